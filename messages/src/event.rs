@@ -1,0 +1,46 @@
+use serde::{Deserialize, Serialize};
+
+use crate::gate::{ArbiterMode, GateState, ReasonSet};
+use crate::wire::wire_message;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum EventKind {
+    GateTransition {
+        from: GateState,
+        to: GateState,
+        mode: ArbiterMode,
+        reasons: ReasonSet,
+    },
+    BeamTransition {
+        beam_on: bool,
+        /// Capture -> consumer switch, when the transition followed a frame.
+        latency_from_capture_ns: Option<i64>,
+    },
+    NodeStarted {
+        pid: u32,
+    },
+    NodeExited {
+        /// `exit 1`, `signal 9 (SIGKILL)`, ...
+        status: String,
+    },
+    CommandAccepted {
+        operator: String,
+    },
+    CommandRejected {
+        why: String,
+    },
+    Fault {
+        what: String,
+    },
+}
+
+/// Something that happened, published on `events` and recorded.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Event {
+    pub node: String,
+    pub produced_ns: i64,
+    pub kind: EventKind,
+    pub text: String,
+}
+
+wire_message!(Event);

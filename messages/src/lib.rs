@@ -1,0 +1,34 @@
+//! Every type that crosses a process boundary in eyegate, the names it travels under, and the
+//! one encode/decode pair (DESIGN §3, §4).
+//!
+//! Nodes never format a key expression or a service name themselves: they ask [`Names`].
+//! Nodes never call postcard themselves: they call [`encode`] and [`decode`], which add and
+//! check [`WIRE_VERSION`] and reject trailing bytes.
+
+mod camera;
+mod command;
+mod event;
+mod features;
+mod frame;
+mod gate;
+mod gaze;
+mod health;
+mod ids;
+mod motion;
+mod names;
+mod preview;
+mod wire;
+
+pub use camera::{CameraState, CameraStatus};
+pub use command::{Command, OperatorCommand};
+pub use event::{Event, EventKind};
+pub use features::{Ellipse, Features, Glint, Missing, MissingReason, Pupil, TorsionSample};
+pub use frame::{CameraId, FrameFlags, FrameHeader, PixelFormat};
+pub use gate::{ArbiterMode, Gate, GateState, Reason, ReasonSet};
+pub use gaze::{Conditioning, EyePose, Gaze, GazeSource, PoseUncertainty};
+pub use health::{Health, HealthState};
+pub use ids::{CalibrationId, FrameStamp, PlanId};
+pub use motion::{EyeState, Motion, MotionFlags};
+pub use names::{NameError, Names, NodeName, Room, Topic};
+pub use preview::{Preview, PreviewEncoding};
+pub use wire::{Message, WIRE_VERSION, WireError, decode, encode};

@@ -1,0 +1,254 @@
+//! Every name on the bus (DESIGN §3), built here and nowhere else.
+
+use std::fmt;
+use std::marker::PhantomData;
+
+use crate::camera::CameraState;
+use crate::command::OperatorCommand;
+use crate::event::Event;
+use crate::features::Features;
+use crate::frame::CameraId;
+use crate::gate::Gate;
+use crate::gaze::Gaze;
+use crate::health::Health;
+use crate::motion::Motion;
+use crate::preview::Preview;
+
+const ROOT: &str = "eyegate";
+
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum NameError {
+    #[error("{what} {value:?} is empty or too long (1 to 48 characters)")]
+    Length { what: &'static str, value: String },
+    #[error("{what} {value:?} may hold only a-z, 0-9, '-' and '_'")]
+    Characters { what: &'static str, value: String },
+}
+
+fn check(what: &'static str, value: &str) -> Result<(), NameError> {
+    if value.is_empty() || value.len() > 48 {
+        return Err(NameError::Length {
+            what,
+            value: value.to_owned(),
+        });
+    }
+    let allowed = |c: char| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-' || c == '_';
+    if !value.chars().all(allowed) {
+        return Err(NameError::Characters {
+            what,
+            value: value.to_owned(),
+        });
+    }
+    Ok(())
+}
+
+/// A treatment room: the namespace of one graph on a shared Zenoh network.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub struct Room(String);
+
+impl Room {
+    pub fn new(name: &str) -> Result<Room, NameError> {
+        check("room", name)?;
+        Ok(Room(name.to_owned()))
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl fmt::Display for Room {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// A node's name in its launch file (`camera-left`, `arbiter`).
+#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct NodeName(String);
+
+impl NodeName {
+    pub fn new(name: &str) -> Result<NodeName, NameError> {
+        check("node name", name)?;
+        Ok(NodeName(name.to_owned()))
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl fmt::Display for NodeName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// A Zenoh key expression bound to the one message type that travels on it.
+#[derive(Debug)]
+pub struct Topic<M> {
+    key: String,
+    message: PhantomData<fn() -> M>,
+}
+
+impl<M> Topic<M> {
+    fn new(key: String) -> Topic<M> {
+        Topic {
+            key,
+            message: PhantomData,
+        }
+    }
+
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+}
+
+impl<M> Clone for Topic<M> {
+    fn clone(&self) -> Self {
+        Topic::new(self.key.clone())
+    }
+}
+
+/// The names of one room.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Names {
+    room: Room,
+}
+
+impl Names {
+    pub fn new(room: Room) -> Names {
+        Names { room }
+    }
+
+    pub fn room(&self) -> &Room {
+        &self.room
+    }
+
+    fn key(&self, rest: &str) -> String {
+        format!("{ROOT}/{}/{rest}", self.room)
+    }
+
+    pub fn camera_state(&self, camera: CameraId) -> Topic<CameraState> {
+        Topic::new(self.key(&format!("camera/{camera}")))
+    }
+
+    pub fn features(&self, camera: CameraId) -> Topic<Features> {
+        Topic::new(self.key(&format!("features/{camera}")))
+    }
+
+    pub fn motion(&self) -> Topic<Motion> {
+        Topic::new(self.key("motion"))
+    }
+
+    pub fn gaze(&self) -> Topic<Gaze> {
+        Topic::new(self.key("gaze"))
+    }
+
+    pub fn gate(&self) -> Topic<Gate> {
+        Topic::new(self.key("gate"))
+    }
+
+    pub fn health(&self, node: &NodeName) -> Topic<Health> {
+        Topic::new(self.key(&format!("health/{node}")))
+    }
+
+    /// Every node's health.
+    pub fn health_all(&self) -> Topic<Health> {
+        Topic::new(self.key("health/*"))
+    }
+
+    pub fn preview(&self, camera: CameraId) -> Topic<Preview> {
+        Topic::new(self.key(&format!("preview/{camera}")))
+    }
+
+    pub fn events(&self) -> Topic<Event> {
+        Topic::new(self.key("events"))
+    }
+
+    pub fn command(&self) -> Topic<OperatorCommand> {
+        Topic::new(self.key("command"))
+    }
+
+    /// Queryable serving the calibration file's text.
+    pub fn calibration(&self) -> String {
+        self.key("calibration")
+    }
+
+    /// Queryable serving the treatment plan file's text.
+    pub fn plan(&self) -> String {
+        self.key("plan")
+    }
+
+    /// Liveliness token of one node.
+    pub fn alive(&self, node: &NodeName) -> String {
+        self.key(&format!("alive/{node}"))
+    }
+
+    /// Every liveliness token of the room.
+    pub fn alive_all(&self) -> String {
+        self.key("alive/*")
+    }
+
+    /// Node name from a liveliness key of this room.
+    pub fn node_of_alive_key(&self, key: &str) -> Option<NodeName> {
+        let prefix = self.key("alive/");
+        key.strip_prefix(&prefix)
+            .and_then(|name| NodeName::new(name).ok())
+    }
+
+    /// Every key of the room, for the recorder, the monitor and the launcher's summary.
+    pub fn everything(&self) -> String {
+        self.key("**")
+    }
+
+    /// The iceoryx2 service carrying one camera's frames.
+    pub fn frames_service(&self, camera: CameraId) -> String {
+        self.key(&format!("frames/{camera}"))
+    }
+
+    /// The iceoryx2 event service that wakes a camera's frame subscribers.
+    pub fn frames_event_service(&self, camera: CameraId) -> String {
+        self.key(&format!("frames/{camera}/ready"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn names() -> Names {
+        Names::new(Room::new("room1").unwrap())
+    }
+
+    #[test]
+    fn keys_follow_the_design() {
+        let n = names();
+        assert_eq!(n.features(CameraId::Left).key(), "eyegate/room1/features/left");
+        assert_eq!(n.camera_state(CameraId::Right).key(), "eyegate/room1/camera/right");
+        assert_eq!(n.gaze().key(), "eyegate/room1/gaze");
+        assert_eq!(n.gate().key(), "eyegate/room1/gate");
+        assert_eq!(n.motion().key(), "eyegate/room1/motion");
+        assert_eq!(n.events().key(), "eyegate/room1/events");
+        assert_eq!(n.command().key(), "eyegate/room1/command");
+        assert_eq!(n.preview(CameraId::Left).key(), "eyegate/room1/preview/left");
+        let arbiter = NodeName::new("arbiter").unwrap();
+        assert_eq!(n.health(&arbiter).key(), "eyegate/room1/health/arbiter");
+        assert_eq!(n.alive(&arbiter), "eyegate/room1/alive/arbiter");
+        assert_eq!(n.node_of_alive_key("eyegate/room1/alive/arbiter"), Some(arbiter));
+        assert_eq!(n.node_of_alive_key("eyegate/room2/alive/arbiter"), None);
+        assert_eq!(n.calibration(), "eyegate/room1/calibration");
+        assert_eq!(n.plan(), "eyegate/room1/plan");
+        assert_eq!(n.frames_service(CameraId::Right), "eyegate/room1/frames/right");
+        assert_eq!(n.everything(), "eyegate/room1/**");
+    }
+
+    #[test]
+    fn bad_names_are_refused() {
+        assert!(Room::new("").is_err());
+        assert!(Room::new("Room 1").is_err());
+        assert!(Room::new("a/b").is_err());
+        assert!(Room::new("a*").is_err());
+        assert!(NodeName::new(&"x".repeat(49)).is_err());
+        assert!(NodeName::new("camera-left").is_ok());
+    }
+}

@@ -1,0 +1,27 @@
+use serde::{Deserialize, Serialize};
+
+use crate::frame::CameraId;
+use crate::ids::FrameStamp;
+use crate::wire::wire_message;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum PreviewEncoding {
+    Mono8,
+    Png,
+    Jpeg,
+}
+
+/// A small, low-rate picture of a camera for the control room, published on `preview/<cam>`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Preview {
+    pub camera: CameraId,
+    pub stamp: FrameStamp,
+    pub width_px: u32,
+    pub height_px: u32,
+    /// Full-frame pixels per preview pixel.
+    pub scale: u32,
+    pub encoding: PreviewEncoding,
+    pub data: Vec<u8>,
+}
+
+wire_message!(Preview);

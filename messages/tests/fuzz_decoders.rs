@@ -1,0 +1,66 @@
+//! Random bytes into every decoder: an error or a value, never a panic.
+
+mod samples;
+
+use messages::*;
+use proptest::prelude::*;
+
+fn all_decoders(bytes: &[u8]) {
+    let _ = decode::<CameraState>(bytes);
+    let _ = decode::<Features>(bytes);
+    let _ = decode::<Motion>(bytes);
+    let _ = decode::<Gaze>(bytes);
+    let _ = decode::<Gate>(bytes);
+    let _ = decode::<Health>(bytes);
+    let _ = decode::<Event>(bytes);
+    let _ = decode::<OperatorCommand>(bytes);
+    let _ = decode::<Preview>(bytes);
+}
+
+fn valid_payloads() -> Vec<Vec<u8>> {
+    vec![
+        encode(&samples::camera_state()),
+        encode(&samples::features()),
+        encode(&samples::motion()),
+        encode(&samples::gaze()),
+        encode(&samples::gate()),
+        encode(&samples::health()),
+        encode(&samples::event()),
+        encode(&samples::command()),
+        encode(&samples::preview()),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(4000))]
+
+    #[test]
+    fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
+        all_decoders(&bytes);
+    }
+
+    #[test]
+    fn random_bytes_after_a_valid_version_never_panic(
+        body in proptest::collection::vec(any::<u8>(), 0..512)
+    ) {
+        let mut bytes = WIRE_VERSION.to_le_bytes().to_vec();
+        bytes.extend(body);
+        all_decoders(&bytes);
+    }
+
+    #[test]
+    fn mutated_valid_messages_never_panic(
+        which in 0usize..9,
+        flips in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..8),
+        cut in any::<usize>(),
+    ) {
+        let mut bytes = valid_payloads().swap_remove(which);
+        for (at, value) in flips {
+            let at = at % bytes.len();
+            bytes[at] = value;
+        }
+        let cut = cut % (bytes.len() + 1);
+        all_decoders(&bytes[..cut]);
+        all_decoders(&bytes);
+    }
+}

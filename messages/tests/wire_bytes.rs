@@ -1,0 +1,123 @@
+//! Pins the exact bytes of one instance of every message: a wire change must be deliberate
+//! (bump `WIRE_VERSION` and update these pins together).
+
+mod samples;
+
+use messages::*;
+use std::mem::{offset_of, size_of};
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+fn pin<M: Message + PartialEq + std::fmt::Debug>(message: M, expected_hex: &str) {
+    let bytes = encode(&message);
+    assert_eq!(
+        hex(&bytes),
+        expected_hex,
+        "{} changed on the wire; if deliberate, bump WIRE_VERSION and re-pin",
+        M::NAME
+    );
+    let back: M = decode(&bytes).unwrap();
+    assert_eq!(back, message);
+}
+
+#[test]
+fn wire_version_is_pinned() {
+    assert_eq!(WIRE_VERSION, 1);
+}
+
+#[test]
+fn camera_state_bytes() {
+    pin(samples::camera_state(), include_str!("pins/camera_state.hex").trim());
+}
+
+#[test]
+fn features_bytes() {
+    pin(samples::features(), include_str!("pins/features.hex").trim());
+}
+
+#[test]
+fn motion_bytes() {
+    pin(samples::motion(), include_str!("pins/motion.hex").trim());
+}
+
+#[test]
+fn gaze_bytes() {
+    pin(samples::gaze(), include_str!("pins/gaze.hex").trim());
+}
+
+#[test]
+fn gate_bytes() {
+    pin(samples::gate(), include_str!("pins/gate.hex").trim());
+}
+
+#[test]
+fn health_bytes() {
+    pin(samples::health(), include_str!("pins/health.hex").trim());
+}
+
+#[test]
+fn event_bytes() {
+    pin(samples::event(), include_str!("pins/event.hex").trim());
+}
+
+#[test]
+fn command_bytes() {
+    pin(samples::command(), include_str!("pins/command.hex").trim());
+}
+
+#[test]
+fn preview_bytes() {
+    pin(samples::preview(), include_str!("pins/preview.hex").trim());
+}
+
+#[test]
+fn frame_header_layout_is_pinned() {
+    assert_eq!(size_of::<FrameHeader>(), 64);
+    assert_eq!(offset_of!(FrameHeader, frame_id), 0);
+    assert_eq!(offset_of!(FrameHeader, capture_ns), 8);
+    assert_eq!(offset_of!(FrameHeader, published_ns), 16);
+    assert_eq!(offset_of!(FrameHeader, calibration_id), 24);
+    assert_eq!(offset_of!(FrameHeader, exposure_us), 32);
+    assert_eq!(offset_of!(FrameHeader, gain_cdb), 36);
+    assert_eq!(offset_of!(FrameHeader, width_px), 40);
+    assert_eq!(offset_of!(FrameHeader, height_px), 44);
+    assert_eq!(offset_of!(FrameHeader, stride_bytes), 48);
+    assert_eq!(offset_of!(FrameHeader, pixel_format), 52);
+    assert_eq!(offset_of!(FrameHeader, flags), 56);
+    assert_eq!(offset_of!(FrameHeader, camera), 60);
+}
+
+#[test]
+fn wrong_version_trailing_bytes_and_truncation_are_errors() {
+    let mut bytes = encode(&samples::gate());
+    bytes.push(0);
+    assert!(matches!(
+        decode::<Gate>(&bytes),
+        Err(WireError::TrailingBytes { extra: 1, .. })
+    ));
+    bytes.pop();
+    bytes[0] = 2;
+    assert!(matches!(
+        decode::<Gate>(&bytes),
+        Err(WireError::WrongVersion { found: 2 })
+    ));
+    assert!(matches!(
+        decode::<Gate>(&[1]),
+        Err(WireError::Truncated { len: 1 })
+    ));
+    let truncated = &encode(&samples::gate())[..10];
+    assert!(matches!(
+        decode::<Gate>(truncated),
+        Err(WireError::Malformed { .. })
+    ));
+}
+
+#[test]
+fn a_message_of_another_type_does_not_pass_for_a_gate() {
+    // Types are not tagged on the wire, but the key expression binds one type per topic;
+    // this only shows that garbage of the wrong shape is refused rather than misread.
+    let bytes = encode(&samples::health());
+    assert!(decode::<Gate>(&bytes).is_err());
+}
