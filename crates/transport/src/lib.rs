@@ -1,1 +1,10 @@
-pub fn x(){}
+//! The two transports of eyegate (DESIGN §2): frames over iceoryx2 shared memory on one host,
+//! everything else as typed messages over Zenoh.
+
+mod bus;
+mod frames;
+
+pub use bus::{AliveToken, Bus, BusConfig, BusError, Publisher, Queryable, Subscription};
+pub use frames::{
+    Frame, FrameError, FrameGeometry, FrameWait, FramePublisher, FrameSubscriber, IpcNode, open_ipc_node,
+};

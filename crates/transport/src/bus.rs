@@ -1,0 +1,320 @@
+//! Typed Zenoh topics: one session per process, configured from the launch file.
+//!
+//! Defaults are the safe ones for a clinic: peer mode, listening only where told (loopback
+//! unless the launch file names the clinic's addresses), multicast scouting off, gossip on
+//! (it only travels over existing links), and the low-latency transport for small messages.
+
+use std::marker::PhantomData;
+use std::time::Duration;
+
+use zenoh::Wait;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::SampleKind;
+
+use messages::{Message, Names, NodeName, Topic, WireError, decode, encode};
+
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    #[error("zenoh config {key} = {value}: {detail}")]
+    Config {
+        key: String,
+        value: String,
+        detail: String,
+    },
+    #[error("opening the zenoh session (listen {listen:?}, connect {connect:?}): {detail}")]
+    Open {
+        listen: Vec<String>,
+        connect: Vec<String>,
+        detail: String,
+    },
+    #[error("{what} on {key}: {detail}")]
+    Declare {
+        what: &'static str,
+        key: String,
+        detail: String,
+    },
+    #[error("put on {key}: {detail}")]
+    Put { key: String, detail: String },
+    #[error("query {key}: {detail}")]
+    Query { key: String, detail: String },
+}
+
+/// How this process joins the Zenoh network.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct BusConfig {
+    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447`; `tcp/127.0.0.1:0` picks a port.
+    pub listen: Vec<String>,
+    /// Endpoints of peers or routers to connect to.
+    pub connect: Vec<String>,
+    /// Zenoh's low-latency transport (no fragmentation: small messages only, never frames).
+    pub low_latency: bool,
+}
+
+impl Default for BusConfig {
+    fn default() -> Self {
+        BusConfig {
+            listen: vec!["tcp/127.0.0.1:0".to_owned()],
+            connect: Vec::new(),
+            low_latency: true,
+        }
+    }
+}
+
+impl BusConfig {
+    fn to_zenoh(&self) -> Result<zenoh::Config, BusError> {
+        let mut config = zenoh::Config::default();
+        let json = |v: &Vec<String>| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
+        let mut set = |key: &str, value: String| {
+            config
+                .insert_json5(key, &value)
+                .map_err(|e| BusError::Config {
+                    key: key.to_owned(),
+                    value,
+                    detail: e.to_string(),
+                })
+        };
+        set("mode", "\"peer\"".into())?;
+        set("listen/endpoints", json(&self.listen))?;
+        set("connect/endpoints", json(&self.connect))?;
+        // Open returns once connected or after this time; links are retried in the background.
+        set("connect/timeout_ms", "3000".into())?;
+        set("connect/exit_on_failure", "false".into())?;
+        set("scouting/multicast/enabled", "false".into())?;
+        set("scouting/gossip/enabled", "true".into())?;
+        if self.low_latency {
+            set("transport/unicast/lowlatency", "true".into())?;
+            set("transport/unicast/qos/enabled", "false".into())?;
+        }
+        Ok(config)
+    }
+}
+
+/// This process's Zenoh session and the names of its room.
+pub struct Bus {
+    session: zenoh::Session,
+    names: Names,
+}
+
+impl Bus {
+    pub fn open(config: &BusConfig, names: Names) -> Result<Bus, BusError> {
+        let session = zenoh::open(config.to_zenoh()?)
+            .wait()
+            .map_err(|e| BusError::Open {
+                listen: config.listen.clone(),
+                connect: config.connect.clone(),
+                detail: e.to_string(),
+            })?;
+        Ok(Bus { session, names })
+    }
+
+    pub fn names(&self) -> &Names {
+        &self.names
+    }
+
+    /// An express publisher: small results go out at once, never batched.
+    pub fn publisher<M: Message>(&self, topic: &Topic<M>) -> Result<Publisher<M>, BusError> {
+        let publisher = self
+            .session
+            .declare_publisher(topic.key().to_owned())
+            .express(true)
+            .congestion_control(CongestionControl::Drop)
+            .priority(Priority::RealTime)
+            .wait()
+            .map_err(|e| BusError::Declare {
+                what: "publisher",
+                key: topic.key().to_owned(),
+                detail: e.to_string(),
+            })?;
+        Ok(Publisher {
+            publisher,
+            key: topic.key().to_owned(),
+            message: PhantomData,
+        })
+    }
+
+    /// Calls `on_message` from Zenoh's thread for every sample on `topic` (a key expression,
+    /// wildcards allowed) with the sample's key and the decoded message or why it did not
+    /// decode. `on_message` must not block: hand the message to the node's event loop.
+    pub fn subscribe<M, F>(&self, topic: &Topic<M>, on_message: F) -> Result<Subscription, BusError>
+    where
+        M: Message + Send + 'static,
+        F: Fn(&str, Result<M, WireError>) + Send + Sync + 'static,
+    {
+        let subscriber = self
+            .session
+            .declare_subscriber(topic.key().to_owned())
+            .callback(move |sample| {
+                let bytes = sample.payload().to_bytes();
+                on_message(sample.key_expr().as_str(), decode::<M>(&bytes));
+            })
+            .wait()
+            .map_err(|e| BusError::Declare {
+                what: "subscriber",
+                key: topic.key().to_owned(),
+                detail: e.to_string(),
+            })?;
+        Ok(Subscription {
+            _subscriber: subscriber,
+        })
+    }
+
+    /// Raw samples on any key expression (recorder, summary): key and payload bytes.
+    pub fn subscribe_raw<F>(&self, key_expr: &str, on_sample: F) -> Result<Subscription, BusError>
+    where
+        F: Fn(&str, &[u8]) + Send + Sync + 'static,
+    {
+        let subscriber = self
+            .session
+            .declare_subscriber(key_expr.to_owned())
+            .callback(move |sample| {
+                let bytes = sample.payload().to_bytes();
+                on_sample(sample.key_expr().as_str(), &bytes);
+            })
+            .wait()
+            .map_err(|e| BusError::Declare {
+                what: "subscriber",
+                key: key_expr.to_owned(),
+                detail: e.to_string(),
+            })?;
+        Ok(Subscription {
+            _subscriber: subscriber,
+        })
+    }
+
+    /// Declares that `node` is alive for as long as the token is held.
+    pub fn declare_alive(&self, node: &NodeName) -> Result<AliveToken, BusError> {
+        let key = self.names.alive(node);
+        let token = self
+            .session
+            .liveliness()
+            .declare_token(key.clone())
+            .wait()
+            .map_err(|e| BusError::Declare {
+                what: "liveliness token",
+                key,
+                detail: e.to_string(),
+            })?;
+        Ok(AliveToken { _token: token })
+    }
+
+    /// Calls `on_change(node, alive)` for every node of the room that appears or vanishes,
+    /// starting with those alive now. A killed peer vanishes at once (its link closes); a hung
+    /// peer stays "alive" until its lease expires, so this is never a safety timer.
+    pub fn watch_alive<F>(&self, on_change: F) -> Result<Subscription, BusError>
+    where
+        F: Fn(NodeName, bool) + Send + Sync + 'static,
+    {
+        let key = self.names.alive_all();
+        let names = self.names.clone();
+        let subscriber = self
+            .session
+            .liveliness()
+            .declare_subscriber(key.clone())
+            .history(true)
+            .callback(move |sample| {
+                if let Some(node) = names.node_of_alive_key(sample.key_expr().as_str()) {
+                    on_change(node, sample.kind() == SampleKind::Put);
+                }
+            })
+            .wait()
+            .map_err(|e| BusError::Declare {
+                what: "liveliness subscriber",
+                key,
+                detail: e.to_string(),
+            })?;
+        Ok(Subscription {
+            _subscriber: subscriber,
+        })
+    }
+
+    /// Answers every query on `key` with `body` (the calibration or plan file's text).
+    pub fn serve(&self, key: &str, body: Vec<u8>) -> Result<Queryable, BusError> {
+        let queryable = self
+            .session
+            .declare_queryable(key.to_owned())
+            .callback(move |query| {
+                let reply_key = query.key_expr().clone();
+                // A failed reply only means the asker went away.
+                let _ = query.reply(reply_key, body.clone()).wait();
+            })
+            .wait()
+            .map_err(|e| BusError::Declare {
+                what: "queryable",
+                key: key.to_owned(),
+                detail: e.to_string(),
+            })?;
+        Ok(Queryable { _queryable: queryable })
+    }
+
+    /// Asks for `key` and returns the first answer's bytes.
+    pub fn fetch(&self, key: &str, timeout: Duration) -> Result<Vec<u8>, BusError> {
+        let query_error = |detail: String| BusError::Query {
+            key: key.to_owned(),
+            detail,
+        };
+        let replies = self
+            .session
+            .get(key.to_owned())
+            .timeout(timeout)
+            .wait()
+            .map_err(|e| query_error(e.to_string()))?;
+        while let Ok(reply) = replies.recv() {
+            match reply.result() {
+                Ok(sample) => return Ok(sample.payload().to_bytes().into_owned()),
+                Err(error) => {
+                    return Err(query_error(format!(
+                        "error reply: {}",
+                        String::from_utf8_lossy(&error.payload().to_bytes())
+                    )));
+                }
+            }
+        }
+        Err(query_error(format!("no answer within {timeout:?}")))
+    }
+}
+
+/// Publishes one message type on one key.
+pub struct Publisher<M> {
+    publisher: zenoh::pubsub::Publisher<'static>,
+    key: String,
+    message: PhantomData<fn(M)>,
+}
+
+impl<M: Message> Publisher<M> {
+    pub fn put(&self, message: &M) -> Result<(), BusError> {
+        self.publisher
+            .put(encode(message))
+            .wait()
+            .map_err(|e| BusError::Put {
+                key: self.key.clone(),
+                detail: e.to_string(),
+            })
+    }
+
+    /// Puts raw bytes: for the player and for tests that inject garbage.
+    pub fn put_bytes(&self, bytes: Vec<u8>) -> Result<(), BusError> {
+        self.publisher.put(bytes).wait().map_err(|e| BusError::Put {
+            key: self.key.clone(),
+            detail: e.to_string(),
+        })
+    }
+
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+}
+
+/// Keeps a subscription open; dropping it unsubscribes.
+pub struct Subscription {
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+}
+
+/// Keeps a liveliness token declared; dropping it withdraws it.
+pub struct AliveToken {
+    _token: zenoh::liveliness::LivelinessToken,
+}
+
+/// Keeps a queryable declared.
+pub struct Queryable {
+    _queryable: zenoh::query::Queryable<()>,
+}

@@ -1,0 +1,439 @@
+//! Camera frames in iceoryx2 shared memory: a [`FrameHeader`] user header in front of the pixels.
+//!
+//! Each camera has a publish-subscribe service for the frames and an event service whose
+//! notification wakes the subscribers (a subscriber has no file descriptor to wait on). Both
+//! sides open the services through [`open_services`], so their settings cannot drift apart.
+//! The frame size is a service attribute and the header's type name carries its version, so
+//! a peer with another size or layout fails to open instead of misreading.
+
+use std::mem::MaybeUninit;
+use std::time::Duration;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher as IoxPublisher;
+use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::service::attribute::{AttributeKey, AttributeSpecifier, AttributeVerifier, AttributeValue};
+use iceoryx2::service::builder::publish_subscribe::{
+    self as publish_subscribe_builder, PublishSubscribeOpenError,
+};
+use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe};
+
+use messages::{CameraId, FrameHeader, Names, PixelFormat};
+
+pub type IpcNode = Node<ipc::Service>;
+type FrameService = publish_subscribe::PortFactory<ipc::Service, [u8], FrameHeader>;
+type EventService = event_factory::PortFactory<ipc::Service>;
+
+/// Subscribers per camera: detector, watchdog, recorder, player checks, tests.
+const MAX_SUBSCRIBERS: usize = 6;
+/// Frames a subscriber may hold queued; it always takes the newest, so two is enough.
+const SUBSCRIBER_BUFFER: usize = 2;
+const FRAME_READY: EventId = EventId::new(1);
+const PUBLISHER_DEAD: EventId = EventId::new(2);
+
+#[derive(Debug, thiserror::Error)]
+pub enum FrameError {
+    #[error("iceoryx2 node {name:?}: {detail}")]
+    Node { name: String, detail: String },
+    #[error("frame service {service:?}: {detail}")]
+    Service { service: String, detail: String },
+    #[error(
+        "frame service {service:?} exists with another frame size or header version than \
+         {width_px}x{height_px} Mono8 / {header}: is a peer from another build or launch file \
+         still running?"
+    )]
+    Incompatible {
+        service: String,
+        width_px: u32,
+        height_px: u32,
+        header: &'static str,
+    },
+    #[error("frame service {service:?}: {detail}")]
+    Port { service: String, detail: String },
+    #[error("{service:?}: sample of {got} bytes with header {width_px}x{height_px}/{stride} (camera {camera})")]
+    BadFrame {
+        service: String,
+        got: usize,
+        width_px: u32,
+        height_px: u32,
+        stride: u32,
+        camera: u8,
+    },
+}
+
+/// The one frame size a channel carries (Mono8, rows packed).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FrameGeometry {
+    pub width_px: u32,
+    pub height_px: u32,
+}
+
+impl FrameGeometry {
+    pub const FULL: FrameGeometry = FrameGeometry {
+        width_px: 1280,
+        height_px: 1024,
+    };
+
+    pub fn frame_bytes(self) -> usize {
+        self.width_px as usize * self.height_px as usize
+    }
+
+    fn attribute(self) -> String {
+        format!("{}x{}/mono8", self.width_px, self.height_px)
+    }
+}
+
+/// Creates this process's iceoryx2 node. `prefix` isolates one launch's shared-memory files
+/// (tests and the launcher use it to prove nothing is left behind).
+pub fn open_ipc_node(name: &str, prefix: Option<&str>) -> Result<IpcNode, FrameError> {
+    let node_error = |detail: String| FrameError::Node {
+        name: name.to_owned(),
+        detail,
+    };
+    let mut config = iceoryx2::config::Config::default();
+    if let Some(prefix) = prefix {
+        config.global.prefix = FileName::new(prefix.as_bytes())
+            .map_err(|e| node_error(format!("prefix {prefix:?} is not a file name: {e:?}")))?;
+    }
+    let node_name = NodeName::new(name).map_err(|e| node_error(format!("{e:?}")))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(&config)
+        // Our own signal handling decides when to stop; iceoryx2 must not swallow SIGTERM.
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| node_error(format!("{e:?}")))
+}
+
+fn attribute_key() -> Result<AttributeKey, String> {
+    AttributeKey::try_from("eyegate.frame").map_err(|e| format!("{e:?}"))
+}
+
+fn open_services(
+    node: &IpcNode,
+    names: &Names,
+    camera: CameraId,
+    geometry: FrameGeometry,
+) -> Result<(FrameService, EventService, String), FrameError> {
+    let service = names.frames_service(camera);
+    let service_error = |detail: String| FrameError::Service {
+        service: service.clone(),
+        detail,
+    };
+    // Frees the ports of peers that died without closing them, so a restarted camera can
+    // take the single publisher slot again.
+    node.try_cleanup_dead_nodes();
+
+    let name = ServiceName::new(&service).map_err(|e| service_error(format!("{e:?}")))?;
+    let key = attribute_key().map_err(&service_error)?;
+    let value = AttributeValue::try_from(geometry.attribute().as_str())
+        .map_err(|e| service_error(format!("{e:?}")))?;
+    let verifier = AttributeVerifier::new()
+        .require(&key, &value)
+        .map_err(|e| service_error(format!("{e:?}")))?;
+    let frames = match frame_service_builder(node, &name).open_with_attributes(&verifier) {
+        Ok(frames) => frames,
+        Err(PublishSubscribeOpenError::DoesNotExist) => {
+            let specifier = AttributeSpecifier::new()
+                .define(&key, &value)
+                .map_err(|e| service_error(format!("{e:?}")))?;
+            frame_service_builder(node, &name)
+                .create_with_attributes(&specifier)
+                // Another process may have created it in between: then open it as usual.
+                .or_else(|_| frame_service_builder(node, &name).open_with_attributes(&verifier))
+                .map_err(|e| map_open_error(&service, geometry, format!("{e:?}")))?
+        }
+        Err(e) => return Err(map_open_error(&service, geometry, format!("{e:?}"))),
+    };
+
+    let event_name = names.frames_event_service(camera);
+    let event_service = ServiceName::new(&event_name).map_err(|e| service_error(format!("{e:?}")))?;
+    let events = node
+        .service_builder(&event_service)
+        .event()
+        .max_notifiers(2)
+        .max_listeners(MAX_SUBSCRIBERS)
+        .notifier_dead_event(PUBLISHER_DEAD)
+        .open_or_create()
+        .map_err(|e| FrameError::Service {
+            service: event_name.clone(),
+            detail: format!("{e:?}"),
+        })?;
+    Ok((frames, events, service))
+}
+
+/// The one definition of a frame service's settings, shared by every publisher and subscriber.
+fn frame_service_builder(
+    node: &IpcNode,
+    name: &ServiceName,
+) -> publish_subscribe_builder::Builder<[u8], FrameHeader, ipc::Service> {
+    node.service_builder(name)
+        .publish_subscribe::<[u8]>()
+        .user_header::<FrameHeader>()
+        .max_publishers(1)
+        .max_subscribers(MAX_SUBSCRIBERS)
+        .history_size(0)
+        .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+        .subscriber_max_borrowed_samples(2)
+        .enable_safe_overflow(true)
+}
+
+fn map_open_error(service: &str, geometry: FrameGeometry, detail: String) -> FrameError {
+    if detail.contains("IncompatibleAttributes") || detail.contains("IncompatibleTypes") {
+        FrameError::Incompatible {
+            service: service.to_owned(),
+            width_px: geometry.width_px,
+            height_px: geometry.height_px,
+            header: "eyegate.FrameHeader.v1",
+        }
+    } else {
+        FrameError::Service {
+            service: service.to_owned(),
+            detail,
+        }
+    }
+}
+
+/// One camera's side of the channel.
+pub struct FramePublisher {
+    publisher: IoxPublisher<ipc::Service, [u8], FrameHeader>,
+    notifier: Notifier<ipc::Service>,
+    geometry: FrameGeometry,
+    camera: CameraId,
+    service: String,
+    _frames: FrameService,
+    _events: EventService,
+}
+
+impl FramePublisher {
+    pub fn create(
+        node: &IpcNode,
+        names: &Names,
+        camera: CameraId,
+        geometry: FrameGeometry,
+    ) -> Result<FramePublisher, FrameError> {
+        let (frames, events, service) = open_services(node, names, camera, geometry)?;
+        let port_error = |detail: String| FrameError::Port {
+            service: service.clone(),
+            detail,
+        };
+        let publisher = frames
+            .publisher_builder()
+            .initial_max_slice_len(geometry.frame_bytes())
+            .max_loaned_samples(2)
+            .create()
+            .map_err(|e| port_error(format!("publisher: {e:?}")))?;
+        let notifier = events
+            .notifier_builder()
+            .default_event_id(FRAME_READY)
+            .create()
+            .map_err(|e| port_error(format!("notifier: {e:?}")))?;
+        Ok(FramePublisher {
+            publisher,
+            notifier,
+            geometry,
+            camera,
+            service,
+            _frames: frames,
+            _events: events,
+        })
+    }
+
+    pub fn geometry(&self) -> FrameGeometry {
+        self.geometry
+    }
+
+    /// Loans a frame in shared memory, lets `fill` write every pixel in place, stamps the
+    /// header (sizes, format, camera and `published_ns` are set here) and wakes subscribers.
+    pub fn publish(
+        &self,
+        mut header: FrameHeader,
+        published_ns: impl FnOnce() -> i64,
+        fill: impl FnOnce(&mut [u8]),
+    ) -> Result<(), FrameError> {
+        let len = self.geometry.frame_bytes();
+        let mut sample = self
+            .publisher
+            .loan_slice_uninit(len)
+            .map_err(|e| FrameError::Port {
+                service: self.service.clone(),
+                detail: format!("loan: {e:?}"),
+            })?;
+        let pixels: &mut [MaybeUninit<u8>] = sample.payload_mut();
+        // SAFETY: the slice lies in a shared-memory segment that the kernel zero-filled when it
+        // was mapped and that only ever holds bytes afterwards, so every byte is initialised;
+        // `fill` overwrites all of them before the sample is sent.
+        let pixels = unsafe { &mut *(pixels as *mut [MaybeUninit<u8>] as *mut [u8]) };
+        fill(pixels);
+        header.width_px = self.geometry.width_px;
+        header.height_px = self.geometry.height_px;
+        header.stride_bytes = self.geometry.width_px;
+        header.pixel_format = PixelFormat::Mono8 as u32;
+        header.camera = self.camera.index() as u8;
+        header.published_ns = published_ns();
+        *sample.user_header_mut() = header;
+        // SAFETY: see above; all bytes are initialised.
+        let sample = unsafe { sample.assume_init() };
+        sample.send().map_err(|e| FrameError::Port {
+            service: self.service.clone(),
+            detail: format!("send: {e:?}"),
+        })?;
+        self.notifier.notify().map_err(|e| FrameError::Port {
+            service: self.service.clone(),
+            detail: format!("notify: {e:?}"),
+        })?;
+        Ok(())
+    }
+}
+
+/// A received frame; the pixels stay in shared memory until it is dropped.
+pub struct Frame {
+    sample: Sample<ipc::Service, [u8], FrameHeader>,
+}
+
+impl Frame {
+    pub fn header(&self) -> &FrameHeader {
+        self.sample.user_header()
+    }
+
+    pub fn pixels(&self) -> &[u8] {
+        self.sample.payload()
+    }
+}
+
+/// One consumer's side of a camera's channel.
+pub struct FrameSubscriber {
+    subscriber: IoxSubscriber<ipc::Service, [u8], FrameHeader>,
+    listener: Listener<ipc::Service>,
+    node: IpcNode,
+    geometry: FrameGeometry,
+    camera: CameraId,
+    service: String,
+    _frames: FrameService,
+    _events: EventService,
+}
+
+/// What a wait produced.
+pub enum FrameWait {
+    /// The newest frame, and how many older queued frames were skipped to reach it.
+    Frame { frame: Frame, skipped: u64 },
+    /// The timeout passed without a frame.
+    Timeout,
+}
+
+impl FrameSubscriber {
+    /// Opens the channel; `node` is kept to clean up after dead publishers while waiting.
+    pub fn open(
+        node: IpcNode,
+        names: &Names,
+        camera: CameraId,
+        geometry: FrameGeometry,
+    ) -> Result<FrameSubscriber, FrameError> {
+        let (frames, events, service) = open_services(&node, names, camera, geometry)?;
+        let port_error = |detail: String| FrameError::Port {
+            service: service.clone(),
+            detail,
+        };
+        let subscriber = frames
+            .subscriber_builder()
+            .create()
+            .map_err(|e| port_error(format!("subscriber: {e:?}")))?;
+        let listener = events
+            .listener_builder()
+            .create()
+            .map_err(|e| port_error(format!("listener: {e:?}")))?;
+        Ok(FrameSubscriber {
+            subscriber,
+            listener,
+            node,
+            geometry,
+            camera,
+            service,
+            _frames: frames,
+            _events: events,
+        })
+    }
+
+    /// Blocks until a frame is announced or `timeout` passes (woken by the publisher's event,
+    /// never by polling) and returns the newest queued frame.
+    pub fn wait_newest(&mut self, timeout: Duration) -> Result<FrameWait, FrameError> {
+        if let Some(received) = self.take_newest()? {
+            return Ok(received);
+        }
+        let mut publisher_died = false;
+        self.listener
+            .timed_wait(
+                |activation| publisher_died |= activation.id == PUBLISHER_DEAD,
+                timeout,
+            )
+            .map_err(|e| FrameError::Port {
+                service: self.service.clone(),
+                detail: format!("wait: {e:?}"),
+            })?;
+        if publisher_died {
+            self.node.try_cleanup_dead_nodes();
+        }
+        Ok(self.take_newest()?.unwrap_or(FrameWait::Timeout))
+    }
+
+    /// Removes the resources of dead peers; call it now and then (e.g. once a second).
+    pub fn cleanup_dead_peers(&self) {
+        self.node.try_cleanup_dead_nodes();
+    }
+
+    fn take_newest(&mut self) -> Result<Option<FrameWait>, FrameError> {
+        let mut newest: Option<Sample<ipc::Service, [u8], FrameHeader>> = None;
+        let mut skipped = 0u64;
+        loop {
+            match self.subscriber.receive() {
+                Ok(Some(sample)) => {
+                    if newest.replace(sample).is_some() {
+                        skipped += 1;
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    return Err(FrameError::Port {
+                        service: self.service.clone(),
+                        detail: format!("receive: {e:?}"),
+                    });
+                }
+            }
+        }
+        let Some(sample) = newest else {
+            return Ok(None);
+        };
+        self.check(&sample)?;
+        Ok(Some(FrameWait::Frame {
+            frame: Frame { sample },
+            skipped,
+        }))
+    }
+
+    fn check(&self, sample: &Sample<ipc::Service, [u8], FrameHeader>) -> Result<(), FrameError> {
+        let header = sample.user_header();
+        let got = sample.payload().len();
+        let consistent = header.width_px == self.geometry.width_px
+            && header.height_px == self.geometry.height_px
+            && header.stride_bytes >= header.width_px
+            && header.payload_len() == got
+            && header.camera() == Some(self.camera)
+            && PixelFormat::from_raw(header.pixel_format).is_some();
+        if consistent {
+            Ok(())
+        } else {
+            Err(FrameError::BadFrame {
+                service: self.service.clone(),
+                got,
+                width_px: header.width_px,
+                height_px: header.height_px,
+                stride: header.stride_bytes,
+                camera: header.camera,
+            })
+        }
+    }
+}
+

@@ -1,0 +1,118 @@
+//! Typed Zenoh topics, liveliness and queryables between two sessions on loopback.
+
+use std::net::TcpListener;
+use std::sync::mpsc;
+use std::time::Duration;
+
+use messages::{Health, HealthState, Names, NodeName, Room};
+use transport::{Bus, BusConfig};
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+fn pair(test: &str) -> (Bus, Bus) {
+    let names = Names::new(Room::new(&format!("t-{test}-{}", std::process::id())).unwrap());
+    let hub = format!("tcp/127.0.0.1:{}", free_port());
+    let a = Bus::open(
+        &BusConfig {
+            listen: vec![hub.clone()],
+            connect: vec![],
+            low_latency: true,
+        },
+        names.clone(),
+    )
+    .unwrap();
+    let b = Bus::open(
+        &BusConfig {
+            listen: vec!["tcp/127.0.0.1:0".into()],
+            connect: vec![hub],
+            low_latency: true,
+        },
+        names,
+    )
+    .unwrap();
+    (a, b)
+}
+
+fn health(n: u64) -> Health {
+    Health {
+        node: "n".into(),
+        produced_ns: n as i64,
+        state: HealthState::Ok,
+        rate_hz: 1.0,
+        skipped_frames: n,
+        latency_p50_ns: 0,
+        latency_max_ns: 0,
+        detail: String::new(),
+    }
+}
+
+#[test]
+fn typed_messages_and_garbage_cross_between_sessions() {
+    let (a, b) = pair("typed");
+    let node = NodeName::new("detector-left").unwrap();
+    let topic = a.names().health(&node);
+    let (tx, rx) = mpsc::channel();
+    let _sub = b
+        .subscribe(&b.names().health_all(), move |key, message| {
+            let _ = tx.send((key.to_owned(), message));
+        })
+        .unwrap();
+    let publisher = a.publisher(&topic).unwrap();
+    // Publish until the subscription has been propagated; each wait is bounded.
+    let mut received = None;
+    for n in 0..200 {
+        publisher.put(&health(n)).unwrap();
+        if let Ok(got) = rx.recv_timeout(Duration::from_millis(25)) {
+            received = Some(got);
+            break;
+        }
+    }
+    let (key, message) = received.expect("no message within 5 s");
+    assert_eq!(key, topic.key());
+    assert_eq!(message.unwrap().node, "n");
+
+    publisher.put_bytes(vec![1, 0, 0xff, 0xff, 0xff]).unwrap();
+    let garbage = loop {
+        let (_, message) = rx.recv_timeout(Duration::from_secs(5)).expect("garbage arrives");
+        if let Err(error) = message {
+            break error;
+        }
+    };
+    assert!(garbage.to_string().contains("Health"), "{garbage}");
+}
+
+#[test]
+fn liveliness_shows_a_node_and_its_departure() {
+    let (a, b) = pair("alive");
+    let (tx, rx) = mpsc::channel();
+    let _watch = b
+        .watch_alive(move |node, alive| {
+            let _ = tx.send((node, alive));
+        })
+        .unwrap();
+    let name = NodeName::new("solver").unwrap();
+    let token = a.declare_alive(&name).unwrap();
+    assert_eq!(rx.recv_timeout(Duration::from_secs(5)).unwrap(), (name.clone(), true));
+    drop(token);
+    assert_eq!(rx.recv_timeout(Duration::from_secs(5)).unwrap(), (name, false));
+}
+
+#[test]
+fn a_queryable_serves_a_file() {
+    let (a, b) = pair("query");
+    let key = a.names().calibration();
+    let _served = a.serve(&key, b"format = 1".to_vec()).unwrap();
+    // The queryable's declaration reaches the other session asynchronously: ask until it
+    // answers, within a bound.
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let mut answer = None;
+    while answer.is_none() && std::time::Instant::now() < deadline {
+        match b.fetch(&key, Duration::from_millis(200)) {
+            Ok(bytes) => answer = Some(bytes),
+            Err(_) => std::thread::sleep(Duration::from_millis(20)),
+        }
+    }
+    assert_eq!(answer.expect("an answer within 10 s"), b"format = 1");
+}
