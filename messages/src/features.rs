@@ -19,6 +19,10 @@ pub enum MissingReason {
     NoReference,
     /// The frame could not be processed (wrong format, incomplete buffer).
     BadFrame,
+    /// The other camera's features of the same frame never arrived.
+    NoStereo,
+    /// The geometry does not determine the value (e.g. optic axis in the baseline plane).
+    DegenerateGeometry,
 }
 
 /// A measured value, or the reason it is missing.

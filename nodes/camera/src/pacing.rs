@@ -1,0 +1,115 @@
+//! The trigger loop: one frame per period on a grid of the shared clock, so both camera
+//! processes give the same `frame_id` to the same instant, like a shared hardware trigger.
+
+use std::time::Duration;
+
+use anyhow::Context;
+
+use messages::{CameraId, CameraState, CameraStatus, FrameFlags, FrameHeader, HealthState};
+use nodekit::{HealthReporter, NodeContext, Shutdown, realtime_ns};
+use transport::{FrameGeometry, FramePublisher};
+
+use crate::sim::SimEye;
+
+pub struct Settings {
+    pub camera: CameraId,
+    pub fps: f64,
+    pub exposure_us: u32,
+}
+
+const STATE_PERIOD_NS: i64 = 500_000_000;
+
+pub fn run(
+    context: &NodeContext,
+    settings: Settings,
+    source: SimEye,
+    shutdown: Shutdown,
+) -> anyhow::Result<()> {
+    let camera = settings.camera;
+    let (width, height) = source.geometry();
+    let geometry = FrameGeometry {
+        width_px: width as u32,
+        height_px: height as u32,
+    };
+    let ipc = context.ipc_node()?;
+    let frames = FramePublisher::create(&ipc, &context.names, camera, geometry)
+        .with_context(|| format!("camera {camera}: frame channel"))?;
+    let state_topic = context.names.camera_state(camera);
+    let state_publisher = context
+        .bus
+        .publisher(&state_topic)
+        .with_context(|| format!("camera {camera}: {}", state_topic.key()))?;
+    let mut health = HealthReporter::new(&context.bus, &context.name)?;
+
+    let period_ns = (1e9 / settings.fps).round() as i64;
+    let half_exposure_ns = settings.exposure_us as i64 * 500;
+    let mut state = CameraState {
+        camera,
+        status: CameraStatus::Starting,
+        backend: "sim".into(),
+        produced_ns: realtime_ns(),
+        calibration_id: Default::default(),
+        last_frame_id: 0,
+        frames_published: 0,
+        frames_dropped: 0,
+        configured_fps: settings.fps as f32,
+        measured_fps: 0.0,
+        width_px: geometry.width_px,
+        height_px: geometry.height_px,
+        exposure_us: settings.exposure_us,
+    };
+    let mut next_id = (realtime_ns() / period_ns) as u64 + 1;
+    let mut last_state_ns = realtime_ns();
+    let mut published_since_state = 0u64;
+    eprintln!(
+        "camera {camera}: sim backend, {width}x{height} Mono8 at {} fps on {}",
+        settings.fps,
+        context.names.frames_service(camera)
+    );
+
+    while !shutdown.requested() {
+        let capture_ns = next_id as i64 * period_ns;
+        let ready_ns = capture_ns + half_exposure_ns;
+        let now = realtime_ns();
+        if ready_ns > now {
+            std::thread::sleep(Duration::from_nanos((ready_ns - now) as u64));
+        }
+        let header = FrameHeader {
+            frame_id: next_id,
+            capture_ns,
+            exposure_us: settings.exposure_us,
+            flags: FrameFlags::SYNTHETIC,
+            ..FrameHeader::default()
+        };
+        let t_s = capture_ns as f64 * 1e-9;
+        frames
+            .publish(header, realtime_ns, |pixels| source.render(t_s, pixels))
+            .with_context(|| format!("camera {camera}: publishing frame {next_id}"))?;
+        state.last_frame_id = next_id;
+        state.frames_published += 1;
+        published_since_state += 1;
+        health.handled(realtime_ns() - capture_ns);
+
+        // A late loop skips trigger instants rather than bunching frames; skipped ones count
+        // as dropped, exactly as a real camera's missed triggers would.
+        let now = realtime_ns();
+        let due = (now - half_exposure_ns) / period_ns;
+        let following = next_id + 1;
+        next_id = following.max(due as u64 + 1);
+        state.frames_dropped += next_id - following;
+
+        if now - last_state_ns >= STATE_PERIOD_NS {
+            state.status = CameraStatus::Streaming;
+            state.measured_fps = (published_since_state as f64 * 1e9 / (now - last_state_ns) as f64) as f32;
+            state.produced_ns = now;
+            state_publisher.put(&state)?;
+            published_since_state = 0;
+            last_state_ns = now;
+        }
+        let dropped = state.frames_dropped;
+        health.skipped_frames = dropped;
+        health.maybe_report(now, HealthState::Ok, || format!("{dropped} triggers missed"))?;
+    }
+    eprintln!("camera {camera}: stopping after {} frames", state.frames_published);
+    Ok(())
+}

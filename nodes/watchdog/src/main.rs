@@ -1,0 +1,124 @@
+//! `watchdog`: blinks, fast eye motion and camera stalls from the frames themselves, by a
+//! method independent of the detector (DESIGN §2: a detector bug must not blind it too).
+
+mod skeleton;
+
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::Parser;
+
+use messages::{CalibrationId, CameraId, FrameStamp, HealthState, Motion, MotionFlags};
+use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
+use transport::{FrameGeometry, FrameSubscriber, FrameWait, Publisher};
+
+#[derive(Parser, Debug)]
+#[command(version, about = "eyegate watchdog node: blinks, saccades and stalls from both cameras")]
+struct Cli {
+    #[command(flatten)]
+    node: NodeArgs,
+    /// Nominal frame period in ms: a camera silent for two periods is reported stalled.
+    #[arg(long, default_value_t = 1000.0 / 224.0)]
+    frame_period_ms: f64,
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    if cli.node.check_args {
+        return Ok(());
+    }
+    let shutdown = Shutdown::install();
+    let context = NodeContext::open(&cli.node, "watchdog")?;
+    let publisher = context.bus.publisher(&context.names.motion())?;
+    let stall_after = Duration::from_secs_f64(2.0 * cli.frame_period_ms / 1000.0);
+    // One thread per camera: the two streams are independent and must not delay each other.
+    let result = std::thread::scope(|scope| {
+        let workers: Vec<_> = CameraId::BOTH
+            .into_iter()
+            .map(|camera| {
+                let context = &context;
+                let publisher = &publisher;
+                scope.spawn(move || watch(context, camera, publisher, stall_after, shutdown))
+            })
+            .collect();
+        let mut health = HealthReporter::new(&context.bus, &context.name)?;
+        while !shutdown.requested() && workers.iter().all(|w| !w.is_finished()) {
+            std::thread::sleep(Duration::from_millis(50));
+            health.maybe_report(realtime_ns(), HealthState::Ok, String::new)?;
+        }
+        for worker in workers {
+            match worker.join() {
+                Ok(result) => result?,
+                Err(_) => anyhow::bail!("watchdog: a camera thread panicked"),
+            }
+        }
+        Ok(())
+    });
+    result
+}
+
+fn watch(
+    context: &NodeContext,
+    camera: CameraId,
+    publisher: &Publisher<Motion>,
+    stall_after: Duration,
+    shutdown: Shutdown,
+) -> anyhow::Result<()> {
+    let mut frames =
+        FrameSubscriber::open(context.ipc_node()?, &context.names, camera, FrameGeometry::FULL)
+            .with_context(|| format!("watchdog {camera}: frame channel"))?;
+    let mut eye = skeleton::EyeWatch::new(FrameGeometry::FULL);
+    let mut last: Option<(FrameStamp, CalibrationId)> = None;
+    let mut stalled = false;
+    while !shutdown.requested() {
+        match frames.wait_newest(stall_after)? {
+            FrameWait::Frame { frame, .. } => {
+                let header = *frame.header();
+                let verdict = eye.step(header.frame_id, frame.pixels());
+                drop(frame);
+                let stamp = FrameStamp {
+                    frame_id: header.frame_id,
+                    capture_ns: header.capture_ns,
+                    frame_published_ns: header.published_ns,
+                };
+                stalled = false;
+                last = Some((stamp, header.calibration()));
+                publisher.put(&Motion {
+                    camera,
+                    stamp,
+                    produced_ns: realtime_ns(),
+                    calibration_id: header.calibration(),
+                    eye_state: verdict.eye_state,
+                    flags: verdict.flags,
+                    angular_speed_deg_s: verdict.angular_speed_deg_s,
+                    lid_aperture: verdict.lid_aperture,
+                    frames_dropped: verdict.frames_dropped,
+                    confidence: verdict.confidence,
+                })?;
+            }
+            FrameWait::Timeout => {
+                // Reported once per stall and again each stall period while it lasts.
+                if let Some((stamp, calibration)) = last {
+                    if !stalled {
+                        eprintln!("watchdog: camera {camera} stalled (no frame in {stall_after:?})");
+                    }
+                    stalled = true;
+                    publisher.put(&Motion {
+                        camera,
+                        stamp,
+                        produced_ns: realtime_ns(),
+                        calibration_id: calibration,
+                        eye_state: messages::EyeState::Unknown,
+                        flags: MotionFlags(MotionFlags::CAMERA_STALLED),
+                        angular_speed_deg_s: 0.0,
+                        lid_aperture: 0.0,
+                        frames_dropped: 0,
+                        confidence: 0.0,
+                    })?;
+                }
+                frames.cleanup_dead_peers();
+            }
+        }
+    }
+    Ok(())
+}
