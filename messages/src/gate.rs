@@ -45,6 +45,7 @@ pub enum Reason {
     Settling = 17,
     LatchedFault = 18,
     NoGaze = 19,
+    /// A camera stalled or reported a fault; clears when its frames flow again.
     CameraFault = 20,
 }
 
@@ -109,7 +110,6 @@ impl Reason {
                 | Reason::CalibrationMismatch
                 | Reason::PlanMismatch
                 | Reason::ClockSkew
-                | Reason::CameraFault
         )
     }
 }

@@ -201,6 +201,12 @@ impl Names {
         self.key("**")
     }
 
+    /// Prefix of the room's iceoryx2 shared-memory files: isolates rooms (and parallel tests)
+    /// on one host and lets the launcher prove that nothing was left behind.
+    pub fn shm_prefix(&self) -> String {
+        format!("eg_{}_", self.room)
+    }
+
     /// The iceoryx2 service carrying one camera's frames.
     pub fn frames_service(&self, camera: CameraId) -> String {
         self.key(&format!("frames/{camera}"))
@@ -240,6 +246,7 @@ mod tests {
         assert_eq!(n.plan(), "eyegate/room1/plan");
         assert_eq!(n.frames_service(CameraId::Right), "eyegate/room1/frames/right");
         assert_eq!(n.everything(), "eyegate/room1/**");
+        assert_eq!(n.shm_prefix(), "eg_room1_");
     }
 
     #[test]

@@ -19,9 +19,6 @@ pub struct NodeArgs {
     /// Zenoh endpoints to listen on (repeatable); port 0 picks a free port.
     #[arg(long = "listen", value_name = "ENDPOINT", default_value = "tcp/127.0.0.1:0")]
     pub listen: Vec<String>,
-    /// Prefix of this launch's iceoryx2 shared-memory files.
-    #[arg(long, value_name = "PREFIX")]
-    pub shm_prefix: Option<String>,
     /// Parse and check the arguments, print nothing on success, and exit (used by the
     /// launcher to refuse a bad launch file before starting anything).
     #[arg(long, hide = true)]
@@ -52,7 +49,6 @@ pub struct NodeContext {
     pub name: NodeName,
     pub names: Names,
     pub bus: Bus,
-    pub shm_prefix: Option<String>,
     _alive: AliveToken,
 }
 
@@ -70,14 +66,13 @@ impl NodeContext {
             name,
             names,
             bus,
-            shm_prefix: args.shm_prefix.clone(),
             _alive: alive,
         })
     }
 
-    /// The iceoryx2 node of this process, under the launch's shared-memory prefix.
+    /// The iceoryx2 node of this process, under the room's shared-memory prefix.
     pub fn ipc_node(&self) -> anyhow::Result<transport::IpcNode> {
-        transport::open_ipc_node(self.name.as_str(), self.shm_prefix.as_deref())
+        transport::open_ipc_node(self.name.as_str(), Some(&self.names.shm_prefix()))
             .with_context(|| format!("node {}: iceoryx2", self.name))
     }
 }

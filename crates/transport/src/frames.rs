@@ -9,7 +9,7 @@
 use std::mem::MaybeUninit;
 use std::time::Duration;
 
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
@@ -364,15 +364,21 @@ impl FrameSubscriber {
             return Ok(received);
         }
         let mut publisher_died = false;
-        self.listener
-            .timed_wait(
-                |activation| publisher_died |= activation.id == PUBLISHER_DEAD,
-                timeout,
-            )
-            .map_err(|e| FrameError::Port {
-                service: self.service.clone(),
-                detail: format!("wait: {e:?}"),
-            })?;
+        let waited = self.listener.timed_wait(
+            |activation| publisher_died |= activation.id == PUBLISHER_DEAD,
+            timeout,
+        );
+        match waited {
+            Ok(_) => {}
+            // A signal (SIGTERM) ends the wait early: the caller's loop checks for shutdown.
+            Err(ListenerWaitError::InterruptSignal) => return Ok(FrameWait::Timeout),
+            Err(e) => {
+                return Err(FrameError::Port {
+                    service: self.service.clone(),
+                    detail: format!("wait: {e:?}"),
+                });
+            }
+        }
         if publisher_died {
             self.node.try_cleanup_dead_nodes();
         }

@@ -105,9 +105,6 @@ impl GateLogic {
         if motion.frames_dropped > self.settings.frame_drop_limit {
             self.latched.insert(Reason::FramesDropped);
         }
-        if motion.flags.contains(MotionFlags::CAMERA_STALLED) {
-            self.latched.insert(Reason::CameraFault);
-        }
         self.check_ids_and_clock(motion.calibration_id, motion.produced_ns, real_ns);
         let slot = motion.camera.index();
         self.motion[slot] = Some((motion, mono_ns));

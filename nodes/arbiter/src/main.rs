@@ -8,7 +8,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 
-use messages::{Event, EventKind, Gaze, HealthState, Motion, NodeName, PlanId};
+use messages::{Event, EventKind, GateState, Gaze, HealthState, Motion, NodeName, PlanId, ReasonSet};
 use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, monotonic_ns, realtime_ns};
 
 #[derive(Parser, Debug)]
@@ -117,6 +117,7 @@ fn main() -> anyhow::Result<()> {
     let events = context.bus.publisher(&names.events())?;
     let mut health = HealthReporter::new(&context.bus, &context.name)?;
     let mut garbage = 0u64;
+    let mut last_logged = (ReasonSet::EMPTY, i64::MIN / 2);
 
     while !shutdown.requested() {
         let input = match rx.recv_timeout(TICK) {
@@ -128,7 +129,11 @@ fn main() -> anyhow::Result<()> {
         let decided = match input {
             Some(Input::Gaze(gaze)) => {
                 let latency = real - gaze.stamp.capture_ns;
+                let had_reference = logic.reference_mm().is_some();
                 let decided = logic.on_gaze(gaze, mono, real);
+                if let (false, Some(r)) = (had_reference, logic.reference_mm()) {
+                    eprintln!("arbiter: reference tumour position [{:.3}, {:.3}, {:.3}] mm", r[0], r[1], r[2]);
+                }
                 health.handled(latency);
                 Some(decided)
             }
@@ -153,6 +158,14 @@ fn main() -> anyhow::Result<()> {
         let decided = decided.or_else(|| logic.on_tick(mono, real, HEARTBEAT_NS));
         if let Some((gate, transition)) = decided {
             gate_publisher.put(&gate)?;
+            // While inhibited, say why now and then: the first thing anyone asks.
+            if gate.state == GateState::Inhibit
+                && (gate.reasons != last_logged.0 || mono - last_logged.1 > 5_000_000_000)
+                && mono - last_logged.1 > 1_000_000_000
+            {
+                eprintln!("arbiter: inhibit ({})", gate.reasons);
+                last_logged = (gate.reasons, mono);
+            }
             if let Some(t) = transition {
                 let text = format!("gate {:?} -> {:?} ({})", t.from, t.to, t.reasons);
                 eprintln!("arbiter: {text}");

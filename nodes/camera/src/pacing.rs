@@ -110,6 +110,9 @@ pub fn run(
         health.skipped_frames = dropped;
         health.maybe_report(now, HealthState::Ok, || format!("{dropped} triggers missed"))?;
     }
+    state.status = CameraStatus::Disconnected;
+    state.produced_ns = realtime_ns();
+    state_publisher.put(&state)?;
     eprintln!("camera {camera}: stopping after {} frames", state.frames_published);
     Ok(())
 }

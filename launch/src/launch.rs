@@ -1,0 +1,295 @@
+//! `eyegate launch`: check everything, start the nodes, supervise, stop, report.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command as Process, ExitCode};
+use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+
+use messages::{Event, EventKind, Names};
+use nodekit::{Shutdown, realtime_ns};
+use transport::{Bus, BusConfig};
+
+use crate::LaunchArgs;
+use crate::launchfile::{self, Checked, LaunchError, NodeSpec, ZenohSection};
+use crate::status::{self, Terminal};
+use crate::summary::{self, Collector, NodeExit};
+use crate::supervise::{self, Happening, LogLine, Plan, Supervised};
+
+const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
+const DEFAULT_NODE_LISTEN: &str = "tcp/127.0.0.1:0";
+
+/// The launch file, checked, with the plans of this host's nodes.
+struct Prepared {
+    checked: Checked,
+    zenoh: ZenohSection,
+    plans: Vec<Plan>,
+}
+
+fn bin_dir() -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the eyegate binary")?;
+    Ok(exe.parent().map(Path::to_path_buf).unwrap_or_default())
+}
+
+fn resolve_binary(checked: &Checked, node: &NodeSpec) -> Result<PathBuf, LaunchError> {
+    let run = node.run.get_ref();
+    let candidate = if run.contains('/') {
+        let base = checked.source.path.parent().unwrap_or(Path::new("."));
+        base.join(run)
+    } else {
+        bin_dir()
+            .map_err(|e| checked.source.error_at(node.run.span().start, Some("run"), e.to_string()))?
+            .join(run)
+    };
+    if candidate.is_file() {
+        Ok(candidate)
+    } else {
+        Err(checked.source.error_at(
+            node.run.span().start,
+            Some("run"),
+            format!(
+                "node {:?}: no binary {} (build the workspace first: cargo build --release)",
+                node.name.get_ref(),
+                candidate.display()
+            ),
+        ))
+    }
+}
+
+/// Runs `binary --check-args ...` so a bad value is refused before anything starts.
+fn check_arguments(checked: &Checked, node: &NodeSpec, binary: &Path, args: &[String]) -> Result<(), LaunchError> {
+    let output = Process::new(binary)
+        .args(args)
+        .arg("--check-args")
+        .output()
+        .map_err(|e| checked.source.error_at(node.run.span().start, Some("run"), format!("cannot run {}: {e}", binary.display())))?;
+    if output.status.success() {
+        return Ok(());
+    }
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    let message = stderr
+        .lines()
+        .find(|l| l.starts_with("error:"))
+        .or_else(|| stderr.lines().next())
+        .unwrap_or("refused its arguments")
+        .trim_start_matches("error: ")
+        .to_owned();
+    // Point at the argument the node complained about, if it names one of ours.
+    let culprit = node.args.iter().find(|(key, _)| {
+        let flag = format!("--{}", key.get_ref().replace('_', "-"));
+        message.contains(&format!("'{flag}")) || message.contains(&format!("{flag} "))
+    });
+    let (offset, key) = match culprit {
+        Some((key, value)) => (value.span().start, format!("args.{}", key.get_ref())),
+        None => (node.name.span().start, "args".to_owned()),
+    };
+    Err(checked.source.error_at(
+        offset,
+        Some(&key),
+        format!("node {:?} ({}): {message}", node.name.get_ref(), node.run.get_ref()),
+    ))
+}
+
+fn prepare(file: &Path, host: Option<&str>) -> anyhow::Result<Prepared> {
+    let checked = launchfile::load(file)?;
+    let mut zenoh = checked.file.zenoh.clone();
+    if let Some(host) = host {
+        if let Some(section) = checked.file.hosts.get(host) {
+            zenoh = section.clone();
+        } else if !checked.file.nodes.iter().any(|n| n.host.as_deref() == Some(host)) {
+            anyhow::bail!("{}: no node and no [hosts.{host}] for host {host:?}", file.display());
+        }
+    }
+    if zenoh.listen.is_empty() {
+        zenoh.listen.push(DEFAULT_LISTEN.to_owned());
+    }
+    if zenoh.listen.iter().any(|l| l.ends_with(":0")) {
+        anyhow::bail!(
+            "{}: [zenoh] listen needs fixed ports: this host's nodes connect there",
+            file.display()
+        );
+    }
+    if zenoh.node_listen.is_empty() {
+        zenoh.node_listen.push(DEFAULT_NODE_LISTEN.to_owned());
+    }
+    let names = Names::new(checked.room.clone());
+    let mut plans = Vec::new();
+    for node in checked.file.nodes.iter().filter(|n| n.host.as_deref() == host) {
+        let binary = resolve_binary(&checked, node)?;
+        let mut args = vec![
+            "--name".to_owned(),
+            node.name.get_ref().clone(),
+            "--room".to_owned(),
+            names.room().to_string(),
+        ];
+        for endpoint in &zenoh.listen {
+            args.extend(["--connect".to_owned(), endpoint.clone()]);
+        }
+        for endpoint in &zenoh.node_listen {
+            args.extend(["--listen".to_owned(), endpoint.clone()]);
+        }
+        for (_, words) in launchfile::node_arguments(node) {
+            args.extend(words);
+        }
+        check_arguments(&checked, node, &binary, &args)?;
+        plans.push(Plan {
+            name: node.name.get_ref().clone(),
+            binary,
+            args,
+            restart: node.restart,
+            realtime: node.realtime.as_ref().map(|p| *p.get_ref()),
+        });
+    }
+    if plans.is_empty() {
+        anyhow::bail!("{}: no node to run on this host", file.display());
+    }
+    Ok(Prepared { checked, zenoh, plans })
+}
+
+/// Serves the calibration and plan files named by the launch file on their queryables.
+fn serve_files(bus: &Bus, checked: &Checked) -> anyhow::Result<Vec<transport::Queryable>> {
+    let base = checked.source.path.parent().unwrap_or(Path::new("."));
+    let mut served = Vec::new();
+    let files = [
+        (&checked.file.calibration, bus.names().calibration(), "calibration"),
+        (&checked.file.plan, bus.names().plan(), "plan"),
+    ];
+    for (entry, key, what) in files {
+        let Some(path) = entry else { continue };
+        let full = base.join(path.get_ref());
+        let text = std::fs::read(&full).map_err(|e| {
+            checked.source.error_at(path.span().start, Some(what), format!("cannot read {}: {e}", full.display()))
+        })?;
+        served.push(bus.serve(&key, text)?);
+    }
+    Ok(served)
+}
+
+pub fn check(file: &Path, host: Option<&str>) -> anyhow::Result<()> {
+    prepare(file, host).map(|_| ())
+}
+
+pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
+    let prepared = prepare(&args.file, args.host.as_deref())?;
+    let shutdown = Shutdown::install();
+    let room = prepared.checked.room.clone();
+    let names = Names::new(room.clone());
+    let bus = Bus::open(
+        &BusConfig {
+            listen: prepared.zenoh.listen.clone(),
+            connect: prepared.zenoh.connect.clone(),
+            low_latency: true,
+        },
+        names.clone(),
+    )
+    .with_context(|| format!("{}: the launcher's Zenoh session", args.file.display()))?;
+    let collector = Arc::new(Mutex::new(Collector::default()));
+    let _subscriptions = summary::collect(&bus, &collector)?;
+    let events = bus.publisher(&names.events())?;
+    let _served = serve_files(&bus, &prepared.checked)?;
+    let announce = |kind: EventKind, text: String| {
+        // The log line is the record of last resort; a failed put must not stop supervision.
+        let _ = events.put(&Event {
+            node: "eyegate".into(),
+            produced_ns: realtime_ns(),
+            kind,
+            text,
+        });
+    };
+
+    let mut terminal = Terminal::new(args.status);
+    terminal.log(&format!(
+        "[eyegate] room {room}: {} nodes from {} (Zenoh on {})",
+        prepared.plans.len(),
+        args.file.display(),
+        prepared.zenoh.listen.join(", ")
+    ));
+    let (log_tx, log_rx) = mpsc::channel::<LogLine>();
+    let mut nodes: Vec<Supervised> = prepared.plans.into_iter().map(Supervised::new).collect();
+    let started_at = Instant::now();
+    let mut failures = 0usize;
+    let handle = |happening: Happening, terminal: &mut Terminal, failures: &mut usize| match happening {
+        Happening::Started { node, pid, realtime_refused } => {
+            terminal.log(&format!("[eyegate] started {node} (pid {pid})"));
+            if realtime_refused {
+                terminal.log(&format!(
+                    "[eyegate] warning: {node} runs without SCHED_FIFO (needs root or CAP_SYS_NICE); latency will suffer under load"
+                ));
+            }
+            announce(EventKind::NodeStarted { pid }, format!("{node} started"));
+        }
+        Happening::Exited { node, status, will_restart } => {
+            *failures += 1;
+            let then = if will_restart { "; restarting" } else { "" };
+            terminal.log(&format!("[eyegate] node {node} died: {status}{then}"));
+            announce(EventKind::NodeExited { status: status.clone() }, format!("{node} {status}"));
+            summary::lock(&collector).node_exited(NodeExit {
+                node,
+                status,
+                after_s: started_at.elapsed().as_secs_f64(),
+                restarted: will_restart,
+            });
+        }
+    };
+    for node in &mut nodes {
+        let happening = node
+            .start(&log_tx)
+            .with_context(|| format!("starting {} ({})", node.plan.name, node.plan.binary.display()))?;
+        handle(happening, &mut terminal, &mut failures);
+    }
+
+    let deadline = args.run_for.map(|d| started_at + d);
+    let mut last_status = Instant::now();
+    let status_every = if args.status { Duration::from_millis(250) } else { Duration::from_secs(5) };
+    while !shutdown.requested() && deadline.is_none_or(|d| Instant::now() < d) {
+        while let Ok(LogLine { node, line }) = log_rx.try_recv() {
+            terminal.log(&format!("[{node}] {line}"));
+        }
+        for node in &mut nodes {
+            for happening in node.poll(&log_tx, false) {
+                handle(happening, &mut terminal, &mut failures);
+            }
+        }
+        if args.status && last_status.elapsed() >= status_every {
+            let status = summary::lock(&collector).status();
+            terminal.status(&status);
+            last_status = Instant::now();
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+
+    terminal.finish();
+    let why = if shutdown.requested() { "signal" } else { "--for elapsed" };
+    terminal.log(&format!("[eyegate] stopping ({why})"));
+    let duration_s = started_at.elapsed().as_secs_f64();
+    for (node, status) in supervise::stop_all(&mut nodes, args.grace) {
+        terminal.log(&format!("[eyegate] {node} stopped: {status}"));
+    }
+    // After the stop: the cameras' final states (sent on SIGTERM) are in.
+    let summary = summary::lock(&collector).summary(room.as_str(), duration_s);
+    while let Ok(LogLine { node, line }) = log_rx.try_recv() {
+        terminal.log(&format!("[{node}] {line}"));
+    }
+    let prefix = names.shm_prefix();
+    match crate::shm::clean(&prefix) {
+        Ok(0) => {}
+        Ok(n) => terminal.log(&format!("[eyegate] removed {n} stale shared-memory files of {prefix}*")),
+        Err(e) => terminal.log(&format!("[eyegate] warning: shared-memory cleanup: {e:#}")),
+    }
+    let left = crate::shm::leftovers(&prefix);
+    if !left.is_empty() {
+        terminal.log(&format!("[eyegate] warning: shared memory left behind: {}", left.join(", ")));
+    }
+
+    if let Some(path) = &args.summary {
+        let json = serde_json::to_string_pretty(&summary)?;
+        std::fs::write(path, json + "\n").with_context(|| format!("writing the summary {}", path.display()))?;
+        terminal.log(&format!("[eyegate] summary written to {}", path.display()));
+    }
+    if args.status {
+        terminal.log(&status::report(&summary));
+    }
+    Ok(if failures == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}

@@ -1,0 +1,312 @@
+//! Launch files (DESIGN §9): the room, the Zenoh endpoints and the nodes of each host.
+//! Unknown keys and bad values are refused with the file, the line and the key.
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use toml::Spanned;
+
+use messages::{NodeName, Room};
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaunchFile {
+    pub room: Spanned<String>,
+    /// Calibration file, relative to the launch file.
+    pub calibration: Option<Spanned<String>>,
+    /// Treatment plan file, relative to the launch file.
+    pub plan: Option<Spanned<String>>,
+    #[serde(default)]
+    pub zenoh: ZenohSection,
+    /// Per-host Zenoh endpoints, overriding `[zenoh]` on that host.
+    #[serde(default)]
+    pub hosts: BTreeMap<String, ZenohSection>,
+    #[serde(rename = "node", default)]
+    pub nodes: Vec<NodeSpec>,
+}
+
+#[derive(Debug, Default, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZenohSection {
+    /// Where the launcher's session listens; this host's nodes connect here.
+    #[serde(default)]
+    pub listen: Vec<String>,
+    /// Other hosts' launchers or routers to join.
+    #[serde(default)]
+    pub connect: Vec<String>,
+    /// Where each node listens (port 0 picks one); loopback unless the clinic says otherwise.
+    #[serde(default)]
+    pub node_listen: Vec<String>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Restart {
+    Never,
+    OnFailure,
+    Always,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NodeSpec {
+    pub name: Spanned<String>,
+    /// The node binary: camera, detector, solver, watchdog, arbiter, beamsim, ...
+    pub run: Spanned<String>,
+    #[serde(default)]
+    pub args: BTreeMap<Spanned<String>, Spanned<toml::Value>>,
+    #[serde(default = "never")]
+    pub restart: Restart,
+    /// SCHED_FIFO priority (1..=99) for the gating path.
+    pub realtime: Option<Spanned<u8>>,
+    /// The host that runs this node; none = every host without `--host`.
+    pub host: Option<String>,
+}
+
+fn never() -> Restart {
+    Restart::Never
+}
+
+/// A refusal that names the file, the line and (when known) the key.
+#[derive(Debug)]
+pub struct LaunchError {
+    pub file: PathBuf,
+    pub line: usize,
+    pub key: Option<String>,
+    pub message: String,
+}
+
+impl fmt::Display for LaunchError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}:{}: ", self.file.display(), self.line)?;
+        if let Some(key) = &self.key {
+            write!(f, "key `{key}`: ")?;
+        }
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for LaunchError {}
+
+/// Source text of a launch file, for turning byte offsets into lines and keys.
+pub struct Source {
+    pub path: PathBuf,
+    pub text: String,
+}
+
+impl Source {
+    pub fn read(path: &Path) -> Result<Source, LaunchError> {
+        let text = std::fs::read_to_string(path).map_err(|e| LaunchError {
+            file: path.to_owned(),
+            line: 0,
+            key: None,
+            message: format!("cannot read: {e}"),
+        })?;
+        Ok(Source {
+            path: path.to_owned(),
+            text,
+        })
+    }
+
+    pub fn line_of(&self, offset: usize) -> usize {
+        self.text[..offset.min(self.text.len())].matches('\n').count() + 1
+    }
+
+    /// The key whose value starts at `offset`: the name before the nearest `=` on its line.
+    fn key_at(&self, offset: usize) -> Option<String> {
+        let offset = offset.min(self.text.len());
+        let line_start = self.text[..offset].rfind('\n').map_or(0, |i| i + 1);
+        let before = &self.text[line_start..offset];
+        let eq = before.rfind('=')?;
+        let name: String = before[..eq]
+            .trim_end()
+            .chars()
+            .rev()
+            .take_while(|c| c.is_alphanumeric() || *c == '_' || *c == '-' || *c == '"')
+            .collect::<Vec<_>>()
+            .into_iter()
+            .rev()
+            .collect();
+        let name = name.trim_matches('"').to_owned();
+        (!name.is_empty()).then_some(name)
+    }
+
+    pub fn error_at(&self, offset: usize, key: Option<&str>, message: impl Into<String>) -> LaunchError {
+        LaunchError {
+            file: self.path.clone(),
+            line: self.line_of(offset),
+            key: key.map(str::to_owned).or_else(|| self.key_at(offset)),
+            message: message.into(),
+        }
+    }
+
+    pub fn parse(&self) -> Result<LaunchFile, LaunchError> {
+        toml::from_str::<LaunchFile>(&self.text).map_err(|e| {
+            let offset = e.span().map_or(0, |s| s.start);
+            let message = e.message().trim().replace('\n', " ");
+            // For an unknown field the span covers the key itself.
+            let key = e
+                .span()
+                .filter(|_| message.starts_with("unknown field"))
+                .map(|s| self.text[s].trim_matches('"').to_owned());
+            self.error_at(offset, key.as_deref(), message)
+        })
+    }
+}
+
+/// A launch file checked for everything that does not need the node binaries.
+pub struct Checked {
+    pub file: LaunchFile,
+    pub room: Room,
+    pub source: Source,
+}
+
+pub fn load(path: &Path) -> Result<Checked, LaunchError> {
+    let source = Source::read(path)?;
+    let file = source.parse()?;
+    let room = Room::new(file.room.get_ref())
+        .map_err(|e| source.error_at(file.room.span().start, Some("room"), e.to_string()))?;
+    let mut seen = BTreeMap::new();
+    for node in &file.nodes {
+        let name = node.name.get_ref();
+        NodeName::new(name)
+            .map_err(|e| source.error_at(node.name.span().start, Some("name"), e.to_string()))?;
+        if let Some(first) = seen.insert(name.clone(), node.name.span().start) {
+            return Err(source.error_at(
+                node.name.span().start,
+                Some("name"),
+                format!("node {name:?} is already defined on line {}", source.line_of(first)),
+            ));
+        }
+        if let Some(priority) = &node.realtime {
+            if !(1..=99).contains(priority.get_ref()) {
+                return Err(source.error_at(
+                    priority.span().start,
+                    Some("realtime"),
+                    format!("SCHED_FIFO priority {} is outside 1..=99", priority.get_ref()),
+                ));
+            }
+        }
+        for (key, value) in &node.args {
+            if let toml::Value::Table(_) | toml::Value::Datetime(_) = value.get_ref() {
+                return Err(source.error_at(
+                    value.span().start,
+                    Some(key.get_ref()),
+                    "node arguments are strings, numbers, booleans or arrays of them",
+                ));
+            }
+        }
+    }
+    for section in std::iter::once(&file.zenoh).chain(file.hosts.values()) {
+        for endpoint in section.listen.iter().chain(&section.connect).chain(&section.node_listen) {
+            if !endpoint.contains('/') {
+                return Err(LaunchError {
+                    file: path.to_owned(),
+                    line: source
+                        .text
+                        .find(endpoint.as_str())
+                        .map_or(0, |o| source.line_of(o)),
+                    key: Some("zenoh".into()),
+                    message: format!("endpoint {endpoint:?} is not of the form proto/address:port"),
+                });
+            }
+        }
+    }
+    Ok(Checked { file, room, source })
+}
+
+/// Command-line arguments for a node from its `args` table: `key = v` becomes `--key v`.
+pub fn node_arguments(node: &NodeSpec) -> Vec<(String, Vec<String>)> {
+    node.args
+        .iter()
+        .map(|(key, value)| {
+            let flag = format!("--{}", key.get_ref().replace('_', "-"));
+            let words = match value.get_ref() {
+                toml::Value::Boolean(true) => vec![flag],
+                toml::Value::Boolean(false) => vec![],
+                toml::Value::Array(items) => {
+                    let joined = items.iter().map(scalar).collect::<Vec<_>>().join(",");
+                    vec![flag, joined]
+                }
+                other => vec![flag, scalar(other)],
+            };
+            (key.get_ref().clone(), words)
+        })
+        .collect()
+}
+
+fn scalar(value: &toml::Value) -> String {
+    match value {
+        toml::Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check(text: &str) -> Result<Checked, LaunchError> {
+        let dir = std::env::temp_dir().join(format!("eyegate-launchfile-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(format!("{:x}.toml", text.len() * 7919 + text.bytes().map(usize::from).sum::<usize>()));
+        std::fs::write(&path, text).unwrap();
+        load(&path)
+    }
+
+    const GOOD: &str = r#"room = "room1"
+[zenoh]
+listen = ["tcp/127.0.0.1:7447"]
+[[node]]
+name = "camera-left"
+run = "camera"
+args = { camera = "left", fps = 224 }
+restart = "on-failure"
+realtime = 50
+"#;
+
+    #[test]
+    fn a_good_file_loads() {
+        let checked = check(GOOD).unwrap();
+        assert_eq!(checked.room.as_str(), "room1");
+        let node = &checked.file.nodes[0];
+        assert_eq!(node.restart, Restart::OnFailure);
+        let args = node_arguments(node);
+        assert_eq!(args[0].1, vec!["--camera", "left"]);
+        assert_eq!(args[1].1, vec!["--fps", "224"]);
+    }
+
+    #[test]
+    fn an_unknown_key_names_file_line_and_key() {
+        let text = GOOD.replace("restart = \"on-failure\"", "restrat = \"on-failure\"");
+        let e = check(&text).err().unwrap();
+        assert_eq!(e.line, 8);
+        assert_eq!(e.key.as_deref(), Some("restrat"));
+        let shown = e.to_string();
+        assert!(shown.contains(".toml:8: key `restrat`: unknown field"), "{shown}");
+        assert!(!shown.contains('\n'));
+    }
+
+    #[test]
+    fn a_bad_value_names_its_key() {
+        let text = GOOD.replace("restart = \"on-failure\"", "restart = \"sometimes\"");
+        let e = check(&text).err().unwrap();
+        assert_eq!((e.line, e.key.as_deref()), (8, Some("restart")));
+        let text = GOOD.replace("realtime = 50", "realtime = 500");
+        let e = check(&text).err().unwrap();
+        assert_eq!((e.line, e.key.as_deref()), (9, Some("realtime")));
+        let text = GOOD.replace("room = \"room1\"", "room = \"Room 1\"");
+        let e = check(&text).err().unwrap();
+        assert_eq!((e.line, e.key.as_deref()), (1, Some("room")));
+    }
+
+    #[test]
+    fn duplicate_node_names_are_refused() {
+        let text = format!("{GOOD}[[node]]\nname = \"camera-left\"\nrun = \"camera\"\n");
+        let e = check(&text).err().unwrap();
+        assert_eq!(e.line, 11);
+        assert!(e.message.contains("already defined on line 5"), "{e}");
+    }
+}

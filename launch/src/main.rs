@@ -1,0 +1,113 @@
+//! `eyegate`: the one user-facing command. `eyegate launch <file>` runs the launch file's nodes
+//! of this host, supervises them and stops them cleanly.
+
+mod launch;
+mod launchfile;
+mod shm;
+mod status;
+mod summary;
+mod supervise;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::{Args, Parser, Subcommand};
+
+#[derive(Parser, Debug)]
+#[command(name = "eyegate", version, about = "eyegate: stereo eye tracking that gates a proton beam")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Run a launch file's nodes on this host until Ctrl-C, SIGTERM or --for.
+    Launch(LaunchArgs),
+    /// Check a launch file (keys, values, node binaries and their arguments) and exit.
+    Check {
+        /// The launch file, e.g. launch/sim.toml.
+        file: PathBuf,
+        /// Check the nodes of this host (as named by `host = ...` in the file).
+        #[arg(long)]
+        host: Option<String>,
+    },
+}
+
+#[derive(Args, Debug)]
+pub struct LaunchArgs {
+    /// The launch file, e.g. launch/sim.toml.
+    pub file: PathBuf,
+    /// Stop the graph after this long (e.g. 10s, 500ms, 2m).
+    #[arg(long = "for", value_name = "DURATION", value_parser = parse_duration)]
+    pub run_for: Option<Duration>,
+    /// Write a JSON summary of the run here when it stops.
+    #[arg(long, value_name = "FILE")]
+    pub summary: Option<PathBuf>,
+    /// Show a live one-line status (gate, frame rates, latency) and the summary at the end.
+    #[arg(long)]
+    pub status: bool,
+    /// Run the nodes of this host (as named by `host = ...`); default: nodes without a host.
+    #[arg(long)]
+    pub host: Option<String>,
+    /// Time between SIGTERM and SIGKILL when stopping.
+    #[arg(long, value_name = "DURATION", default_value = "3s", value_parser = parse_duration)]
+    pub grace: Duration,
+}
+
+fn parse_duration(text: &str) -> Result<Duration, String> {
+    let text = text.trim();
+    let split = text.find(|c: char| !(c.is_ascii_digit() || c == '.')).unwrap_or(text.len());
+    let (number, unit) = text.split_at(split);
+    let value: f64 = number
+        .parse()
+        .map_err(|_| format!("{text:?} is not a duration like 10s, 500ms or 2m"))?;
+    let seconds = match unit {
+        "" | "s" => value,
+        "ms" => value / 1e3,
+        "m" | "min" => value * 60.0,
+        "h" => value * 3600.0,
+        other => return Err(format!("unknown unit {other:?} in {text:?}; use ms, s, m or h")),
+    };
+    if seconds.is_finite() && seconds > 0.0 {
+        Ok(Duration::from_secs_f64(seconds))
+    } else {
+        Err(format!("{text:?} must be a positive duration"))
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Launch(args) => launch::run(&args),
+        Command::Check { file, host } => launch::check(&file, host.as_deref()).map(|_| {
+            println!("{}: ok", file.display());
+            ExitCode::SUCCESS
+        }),
+    };
+    match result {
+        Ok(code) => code,
+        Err(error) => {
+            eprintln!("eyegate: {error:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_duration;
+    use std::time::Duration;
+
+    #[test]
+    fn durations_parse() {
+        assert_eq!(parse_duration("10s"), Ok(Duration::from_secs(10)));
+        assert_eq!(parse_duration("500ms"), Ok(Duration::from_millis(500)));
+        assert_eq!(parse_duration("2m"), Ok(Duration::from_secs(120)));
+        assert_eq!(parse_duration("3"), Ok(Duration::from_secs(3)));
+        assert!(parse_duration("10 parsecs").is_err());
+        assert!(parse_duration("0s").is_err());
+        assert!(parse_duration("").is_err());
+    }
+}

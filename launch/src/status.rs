@@ -1,0 +1,105 @@
+//! The live one-line status and the end-of-run report, for a person at a terminal.
+
+use std::io::{IsTerminal, Write};
+
+use messages::GateState;
+
+use crate::summary::{Status, Summary};
+
+pub struct Terminal {
+    live: bool,
+    shown: bool,
+    last: String,
+}
+
+impl Terminal {
+    pub fn new(status: bool) -> Terminal {
+        Terminal {
+            live: status && std::io::stderr().is_terminal(),
+            shown: false,
+            last: String::new(),
+        }
+    }
+
+    /// Prints a log line, keeping the status line at the bottom.
+    pub fn log(&mut self, line: &str) {
+        let mut err = std::io::stderr().lock();
+        if self.live && self.shown {
+            let _ = write!(err, "\r\x1b[K");
+        }
+        let _ = writeln!(err, "{line}");
+        if self.live && self.shown {
+            let _ = write!(err, "{}", self.last);
+        }
+        let _ = err.flush();
+    }
+
+    pub fn status(&mut self, status: &Status) {
+        let gate = match &status.gate {
+            None => "gate: no data".to_owned(),
+            Some((GateState::Enable, _)) => "gate ENABLE".to_owned(),
+            Some((GateState::Inhibit, reasons)) => format!("gate INHIBIT ({reasons})"),
+        };
+        let line = format!(
+            "{gate} | left {:.0} fps, right {:.0} fps | frame->gate p50 {:.2} ms, p99 {:.2} ms | beam on {:.0}%",
+            status.fps[0],
+            status.fps[1],
+            status.latency_p50_us / 1e3,
+            status.latency_p99_us / 1e3,
+            status.beam_on_fraction * 100.0
+        );
+        self.last = line.clone();
+        if self.live {
+            let mut err = std::io::stderr().lock();
+            let _ = write!(err, "\r\x1b[K{line}");
+            let _ = err.flush();
+            self.shown = true;
+        } else {
+            self.log(&format!("[eyegate] {line}"));
+        }
+    }
+
+    pub fn finish(&mut self) {
+        if self.live && self.shown {
+            let _ = writeln!(std::io::stderr());
+            self.shown = false;
+        }
+    }
+}
+
+pub fn report(summary: &Summary) -> String {
+    let mut out = String::new();
+    out.push_str(&format!("run of room {} for {:.1} s\n", summary.room, summary.duration_s));
+    for (camera, c) in &summary.cameras {
+        out.push_str(&format!(
+            "  camera {camera}: {} frames published, {} dropped, {} features ({} with a pupil)\n",
+            c.frames_published, c.frames_dropped, c.features, c.features_with_pupil
+        ));
+    }
+    out.push_str(&format!(
+        "  gate: {} samples, {} ENABLE, beam on {:.1}% of the time, {} inhibit episodes\n",
+        summary.gate_samples,
+        summary.enable_samples,
+        summary.beam_on_fraction * 100.0,
+        summary.inhibit_episodes
+    ));
+    for (reason, n) in &summary.inhibit_samples_by_reason {
+        out.push_str(&format!("    inhibit samples with {reason}: {n}\n"));
+    }
+    let l = &summary.frame_to_gate_latency;
+    out.push_str(&format!(
+        "  frame published -> gate published: p50 {:.0} us, p99 {:.0} us, max {:.0} us ({} samples)\n",
+        l.p50_us, l.p99_us, l.max_us, l.samples
+    ));
+    out.push_str(&format!("  dropped frames: {}\n", summary.dropped_frames));
+    for exit in &summary.node_exits {
+        out.push_str(&format!(
+            "  node {} {} after {:.1} s{}\n",
+            exit.node,
+            exit.status,
+            exit.after_s,
+            if exit.restarted { " (restarted)" } else { "" }
+        ));
+    }
+    out
+}

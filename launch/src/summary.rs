@@ -1,0 +1,254 @@
+//! What a run did, gathered over Zenoh: frames per camera, gate samples, beam-on fraction,
+//! inhibits by reason, frame -> gate latency, dropped frames, node exits.
+
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex, PoisonError};
+
+use serde::Serialize;
+
+use messages::{CameraId, CameraState, Features, Gate, GateState, Health};
+use transport::{Bus, BusError, Subscription};
+
+#[derive(Default)]
+struct CameraCounts {
+    frames_published: u64,
+    frames_dropped: u64,
+    measured_fps: f32,
+    features: u64,
+    features_with_pupil: u64,
+}
+
+#[derive(Default)]
+pub struct Collector {
+    cameras: [CameraCounts; 2],
+    gate_samples: u64,
+    enable_samples: u64,
+    last_gate: Option<Gate>,
+    first_gate_ns: Option<i64>,
+    enabled_ns: i64,
+    inhibit_samples_by_reason: BTreeMap<&'static str, u64>,
+    inhibit_episodes: u64,
+    /// Gate produced - frame published, for gates issued on a new gaze sample.
+    latencies_ns: Vec<i64>,
+    undecodable: u64,
+    skipped_by_node: BTreeMap<String, u64>,
+    health_detail: BTreeMap<String, String>,
+    node_exits: Vec<NodeExit>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct NodeExit {
+    pub node: String,
+    pub status: String,
+    pub after_s: f64,
+    pub restarted: bool,
+}
+
+#[derive(Debug, Serialize)]
+pub struct CameraSummary {
+    pub frames_published: u64,
+    pub frames_dropped: u64,
+    pub measured_fps: f32,
+    pub features: u64,
+    pub features_with_pupil: u64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct LatencySummary {
+    pub samples: usize,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    pub room: String,
+    pub duration_s: f64,
+    pub cameras: BTreeMap<String, CameraSummary>,
+    pub gate_samples: u64,
+    pub enable_samples: u64,
+    pub beam_on_fraction: f64,
+    pub inhibit_episodes: u64,
+    pub inhibit_samples_by_reason: BTreeMap<&'static str, u64>,
+    pub frame_to_gate_latency: LatencySummary,
+    pub dropped_frames: u64,
+    pub skipped_frames_by_node: BTreeMap<String, u64>,
+    pub undecodable_messages: u64,
+    pub node_exits: Vec<NodeExit>,
+    pub health: BTreeMap<String, String>,
+}
+
+/// A live view for the status line.
+pub struct Status {
+    pub gate: Option<(GateState, String)>,
+    pub fps: [f32; 2],
+    pub latency_p50_us: f64,
+    pub latency_p99_us: f64,
+    pub beam_on_fraction: f64,
+}
+
+fn percentile(sorted: &[i64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let rank = ((p / 100.0) * (sorted.len() - 1) as f64).round() as usize;
+    sorted[rank.min(sorted.len() - 1)] as f64 / 1e3
+}
+
+impl Collector {
+    fn on_gate(&mut self, gate: Gate) {
+        self.gate_samples += 1;
+        self.first_gate_ns.get_or_insert(gate.produced_ns);
+        if gate.state == GateState::Enable {
+            self.enable_samples += 1;
+        } else {
+            for reason in gate.reasons.iter() {
+                *self.inhibit_samples_by_reason.entry(reason.as_str()).or_default() += 1;
+            }
+        }
+        if let Some(previous) = &self.last_gate {
+            if previous.state == GateState::Enable {
+                let end = gate.produced_ns.min(previous.valid_until_ns);
+                self.enabled_ns += (end - previous.produced_ns).max(0);
+            }
+            if previous.state == GateState::Enable && gate.state == GateState::Inhibit {
+                self.inhibit_episodes += 1;
+            }
+        }
+        let new_sample = gate.stamp.is_some_and(|s| {
+            self.last_gate.as_ref().and_then(|g| g.stamp).map(|p| p.frame_id) != Some(s.frame_id)
+        });
+        if let (true, Some(stamp)) = (new_sample, gate.stamp) {
+            if self.latencies_ns.len() < 10_000_000 {
+                self.latencies_ns.push(gate.produced_ns - stamp.frame_published_ns);
+            }
+        }
+        self.last_gate = Some(gate);
+    }
+
+    fn on_camera(&mut self, state: CameraState) {
+        let c = &mut self.cameras[state.camera.index()];
+        c.frames_published = c.frames_published.max(state.frames_published);
+        c.frames_dropped = c.frames_dropped.max(state.frames_dropped);
+        c.measured_fps = state.measured_fps;
+    }
+
+    fn on_features(&mut self, features: Features) {
+        let c = &mut self.cameras[features.camera.index()];
+        c.features += 1;
+        if features.pupil.found().is_some() {
+            c.features_with_pupil += 1;
+        }
+    }
+
+    fn on_health(&mut self, health: Health) {
+        self.skipped_by_node.insert(health.node.clone(), health.skipped_frames);
+        self.health_detail.insert(health.node, health.detail);
+    }
+
+    pub fn node_exited(&mut self, exit: NodeExit) {
+        self.node_exits.push(exit);
+    }
+
+    fn beam_on_fraction(&self) -> f64 {
+        match (&self.first_gate_ns, &self.last_gate) {
+            (Some(first), Some(last)) if last.produced_ns > *first => {
+                self.enabled_ns as f64 / (last.produced_ns - first) as f64
+            }
+            _ => 0.0,
+        }
+    }
+
+    pub fn status(&self) -> Status {
+        let mut recent: Vec<i64> = self.latencies_ns.iter().rev().take(2000).copied().collect();
+        recent.sort_unstable();
+        Status {
+            gate: self.last_gate.as_ref().map(|g| (g.state, g.reasons.to_string())),
+            fps: [self.cameras[0].measured_fps, self.cameras[1].measured_fps],
+            latency_p50_us: percentile(&recent, 50.0),
+            latency_p99_us: percentile(&recent, 99.0),
+            beam_on_fraction: self.beam_on_fraction(),
+        }
+    }
+
+    pub fn summary(&self, room: &str, duration_s: f64) -> Summary {
+        let mut sorted = self.latencies_ns.clone();
+        sorted.sort_unstable();
+        let cameras = CameraId::BOTH
+            .into_iter()
+            .map(|cam| {
+                let c = &self.cameras[cam.index()];
+                (
+                    cam.to_string(),
+                    CameraSummary {
+                        frames_published: c.frames_published,
+                        frames_dropped: c.frames_dropped,
+                        measured_fps: c.measured_fps,
+                        features: c.features,
+                        features_with_pupil: c.features_with_pupil,
+                    },
+                )
+            })
+            .collect();
+        let camera_drops: u64 = self.cameras.iter().map(|c| c.frames_dropped).sum();
+        let skipped: u64 = self.skipped_by_node.iter().filter(|(n, _)| !n.starts_with("camera")).map(|(_, s)| *s).sum();
+        Summary {
+            room: room.to_owned(),
+            duration_s,
+            cameras,
+            gate_samples: self.gate_samples,
+            enable_samples: self.enable_samples,
+            beam_on_fraction: self.beam_on_fraction(),
+            inhibit_episodes: self.inhibit_episodes,
+            inhibit_samples_by_reason: self.inhibit_samples_by_reason.clone(),
+            frame_to_gate_latency: LatencySummary {
+                samples: sorted.len(),
+                p50_us: percentile(&sorted, 50.0),
+                p99_us: percentile(&sorted, 99.0),
+                max_us: sorted.last().map_or(0.0, |m| *m as f64 / 1e3),
+            },
+            dropped_frames: camera_drops + skipped,
+            skipped_frames_by_node: self.skipped_by_node.clone(),
+            undecodable_messages: self.undecodable,
+            node_exits: self.node_exits.clone(),
+            health: self.health_detail.clone(),
+        }
+    }
+}
+
+pub type Shared = Arc<Mutex<Collector>>;
+
+pub fn lock(shared: &Shared) -> std::sync::MutexGuard<'_, Collector> {
+    shared.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// Subscribes the collector to the room's topics; keep the subscriptions alive.
+pub fn collect(bus: &Bus, shared: &Shared) -> Result<Vec<Subscription>, BusError> {
+    let names = bus.names().clone();
+    let mut subs = Vec::new();
+    let c = shared.clone();
+    subs.push(bus.subscribe(&names.gate(), move |_, m| match m {
+        Ok(gate) => lock(&c).on_gate(gate),
+        Err(_) => lock(&c).undecodable += 1,
+    })?);
+    for camera in CameraId::BOTH {
+        let c = shared.clone();
+        subs.push(bus.subscribe(&names.camera_state(camera), move |_, m| match m {
+            Ok(state) => lock(&c).on_camera(state),
+            Err(_) => lock(&c).undecodable += 1,
+        })?);
+        let c = shared.clone();
+        subs.push(bus.subscribe(&names.features(camera), move |_, m| match m {
+            Ok(features) => lock(&c).on_features(features),
+            Err(_) => lock(&c).undecodable += 1,
+        })?);
+    }
+    let c = shared.clone();
+    subs.push(bus.subscribe(&names.health_all(), move |_, m| match m {
+        Ok(health) => lock(&c).on_health(health),
+        Err(_) => lock(&c).undecodable += 1,
+    })?);
+    Ok(subs)
+}
+

@@ -1,0 +1,210 @@
+//! Helpers for multi-process tests: the built binaries, unique rooms and ports, a running
+//! `eyegate launch` whose output can be waited on, always with a bound.
+
+use std::io::{BufRead, BufReader};
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::mpsc::{self, Receiver};
+use std::sync::{Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+/// Whole graphs share the machine's two cores: one at a time keeps their timing honest.
+static GRAPH: Mutex<()> = Mutex::new(());
+
+pub fn one_graph_at_a_time() -> MutexGuard<'static, ()> {
+    GRAPH.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// The directory of the workspace's built binaries (`target/<profile>`).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test binary path");
+    let dir = exe.parent().and_then(Path::parent).expect("target/<profile>").to_path_buf();
+    assert!(
+        dir.join("eyegate").is_file(),
+        "no eyegate in {}: build the workspace first (cargo build --release --workspace)",
+        dir.display()
+    );
+    dir
+}
+
+pub fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root").to_path_buf()
+}
+
+pub fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+static SEQ: AtomicU32 = AtomicU32::new(0);
+
+/// A room name no other test or run uses.
+pub fn unique_room(test: &str) -> String {
+    format!("t-{test}-{}-{}", std::process::id(), SEQ.fetch_add(1, Ordering::SeqCst))
+}
+
+pub fn scratch_dir(room: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("eyegate-{room}"));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// `launch/sim.toml` moved to its own room and port, with `edit` applied to the text.
+pub fn sim_launch_file(room: &str, port: u16, edit: impl FnOnce(String) -> String) -> PathBuf {
+    let text = std::fs::read_to_string(workspace().join("launch/sim.toml")).unwrap();
+    let text = text
+        .replace("room = \"room1\"", &format!("room = \"{room}\""))
+        .replace("tcp/127.0.0.1:7447", &format!("tcp/127.0.0.1:{port}"));
+    let path = scratch_dir(room).join("sim.toml");
+    std::fs::write(&path, edit(text)).unwrap();
+    path
+}
+
+/// A running `eyegate launch`, its output lines (stdout and stderr) on a channel.
+pub struct Launch {
+    pub child: Child,
+    lines: Receiver<String>,
+    pub seen: Vec<String>,
+}
+
+impl Launch {
+    pub fn start(launch_file: &Path, extra: &[&str]) -> Launch {
+        let mut child = Command::new(bin_dir().join("eyegate"))
+            .arg("launch")
+            .arg(launch_file)
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start eyegate");
+        let (tx, rx) = mpsc::channel();
+        for stream in [
+            Box::new(child.stdout.take().unwrap()) as Box<dyn std::io::Read + Send>,
+            Box::new(child.stderr.take().unwrap()),
+        ] {
+            let tx = tx.clone();
+            std::thread::spawn(move || {
+                let mut reader = BufReader::new(stream);
+                let mut buffer = Vec::new();
+                loop {
+                    buffer.clear();
+                    match reader.read_until(b'\n', &mut buffer) {
+                        Ok(0) | Err(_) => break,
+                        Ok(_) => {
+                            let line = String::from_utf8_lossy(&buffer).trim_end().to_owned();
+                            if tx.send(line).is_err() {
+                                break;
+                            }
+                        }
+                    }
+                }
+            });
+        }
+        Launch { child, lines: rx, seen: Vec::new() }
+    }
+
+    /// Waits (bounded) for a line matching `matches`; returns it and when it was read.
+    pub fn wait_for(&mut self, what: &str, timeout: Duration, matches: impl Fn(&str) -> bool) -> (String, Instant) {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(line) => {
+                    let hit = matches(&line);
+                    self.seen.push(line.clone());
+                    if hit {
+                        return (line, Instant::now());
+                    }
+                }
+                Err(_) => panic!(
+                    "no {what} within {timeout:?}; output so far:\n{}",
+                    self.seen.join("\n")
+                ),
+            }
+        }
+    }
+
+    /// The pid of a node, from the launcher's "started <node> (pid N)" line.
+    pub fn pid_of(&mut self, node: &str) -> u32 {
+        let needle = format!("[eyegate] started {node} (pid ");
+        let in_seen = self.seen.iter().rev().find(|l| l.starts_with(&needle)).cloned();
+        let line = match in_seen {
+            Some(line) => line,
+            None => self.wait_for(&format!("start of {node}"), Duration::from_secs(20), |l| l.starts_with(&needle)).0,
+        };
+        line[needle.len()..].trim_end_matches(')').parse().expect("pid")
+    }
+
+    pub fn signal(&self, signal: libc::c_int) {
+        // SAFETY: plain syscall on our child.
+        unsafe { libc::kill(self.child.id() as libc::pid_t, signal) };
+    }
+
+    /// Waits (bounded) for the launcher to exit, collecting the rest of its output.
+    pub fn wait_exit(&mut self, timeout: Duration) -> ExitStatus {
+        let deadline = Instant::now() + timeout;
+        loop {
+            while let Ok(line) = self.lines.try_recv() {
+                self.seen.push(line);
+            }
+            if let Some(status) = self.child.try_wait().unwrap() {
+                // Drain what the reader threads still hold.
+                while let Ok(line) = self.lines.recv_timeout(Duration::from_millis(200)) {
+                    self.seen.push(line);
+                }
+                return status;
+            }
+            assert!(Instant::now() < deadline, "eyegate did not exit within {timeout:?}:\n{}", self.seen.join("\n"));
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Launch {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+pub fn kill(pid: u32, signal: libc::c_int) {
+    // SAFETY: plain syscall.
+    unsafe { libc::kill(pid as libc::pid_t, signal) };
+}
+
+/// Files of a room's shared memory still present.
+pub fn shared_memory_of(room: &str) -> Vec<String> {
+    let prefix = format!("eg_{room}_");
+    let mut found = Vec::new();
+    for dir in ["/dev/shm", "/tmp/iceoryx2", "/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"] {
+        if let Ok(entries) = std::fs::read_dir(dir) {
+            for entry in entries.flatten() {
+                let name = entry.file_name().to_string_lossy().into_owned();
+                if name.starts_with(&prefix) {
+                    found.push(format!("{dir}/{name}"));
+                }
+            }
+        }
+    }
+    found
+}
+
+/// Processes whose command line mentions the room (nodes get `--room <room>`).
+pub fn processes_of(room: &str) -> Vec<u32> {
+    let mut pids = Vec::new();
+    let Ok(entries) = std::fs::read_dir("/proc") else { return pids };
+    for entry in entries.flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else { continue };
+        if let Ok(cmdline) = std::fs::read(format!("/proc/{pid}/cmdline")) {
+            let words: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
+            if words.windows(2).any(|w| w[0] == b"--room" && w[1] == room.as_bytes()) {
+                pids.push(pid);
+            }
+        }
+    }
+    pids
+}

@@ -1,0 +1,58 @@
+//! SIGKILL of any node but beamsim during a launch: beamsim reports the beam off, and the
+//! launcher reports which node died. (The arbiter issue tightens this to a deadline.)
+
+use std::time::{Duration, Instant};
+
+use tests::*;
+
+fn kill_and_watch(node: &str) {
+    let _one = one_graph_at_a_time();
+    let room = unique_room(&format!("kill-{node}"));
+    let file = sim_launch_file(&room, free_port(), |t| t.replace("restart = \"on-failure\"", "restart = \"never\""));
+    let mut launch = Launch::start(&file, &[]);
+    let pid = launch.pid_of(node);
+    launch.wait_for("beam on", Duration::from_secs(30), |l| l.contains("[beamsim]") && l.contains("BEAM ON"));
+
+    let killed_at = Instant::now();
+    kill(pid, libc::SIGKILL);
+    let (off, off_at) = launch.wait_for("beam off after the kill", Duration::from_secs(10), |l| {
+        l.contains("[beamsim]") && l.contains("BEAM OFF")
+    });
+    let died = format!("[eyegate] node {node} died: killed by signal 9 (SIGKILL)");
+    launch.wait_for("the launcher's report", Duration::from_secs(10), |l| l.starts_with(&died));
+    // Seen through two pipes and a log thread, so an upper bound of the true time to off.
+    println!(
+        "killed {node}: beam off seen {:.1} ms later: {off}",
+        off_at.duration_since(killed_at).as_secs_f64() * 1e3
+    );
+    launch.signal(libc::SIGTERM);
+    let status = launch.wait_exit(Duration::from_secs(20));
+    assert_eq!(status.code(), Some(1), "a node died: the launch must not report success");
+    assert!(processes_of(&room).is_empty(), "nodes left running: {:?}", processes_of(&room));
+    assert!(shared_memory_of(&room).is_empty(), "shared memory left: {:?}", shared_memory_of(&room));
+}
+
+#[test]
+fn killing_a_camera_turns_the_beam_off() {
+    kill_and_watch("camera-left");
+}
+
+#[test]
+fn killing_a_detector_turns_the_beam_off() {
+    kill_and_watch("detector-right");
+}
+
+#[test]
+fn killing_the_watchdog_turns_the_beam_off() {
+    kill_and_watch("watchdog");
+}
+
+#[test]
+fn killing_the_solver_turns_the_beam_off() {
+    kill_and_watch("solver");
+}
+
+#[test]
+fn killing_the_arbiter_turns_the_beam_off() {
+    kill_and_watch("arbiter");
+}
