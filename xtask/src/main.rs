@@ -1,0 +1,113 @@
+//! `cargo xtask <command>`: everything longer than one cargo command, the same here and in CI.
+
+mod packages;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode};
+
+const USAGE: &str = "\
+usage: cargo xtask <command>
+
+commands:
+  demo    install what the build needs, build, and run launch/sim.toml (the whole graph on the
+          synthetic rig) with a live status line until Ctrl-C; prints the run's summary
+  test    install what the build needs, build, and run the whole suite (unit and multi-process)
+  bench   run the benchmarks and print their figures (see BENCHMARKS.md)
+  lint    cargo fmt --check and clippy with -D warnings
+";
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."))
+}
+
+fn target_dir() -> PathBuf {
+    match std::env::var_os("CARGO_TARGET_DIR") {
+        Some(dir) => workspace().join(dir),
+        None => workspace().join("target"),
+    }
+}
+
+fn cargo(args: &[&str]) -> Result<(), String> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
+    eprintln!("xtask: cargo {}", args.join(" "));
+    let status = Command::new(&cargo)
+        .args(args)
+        .current_dir(workspace())
+        .status()
+        .map_err(|e| format!("cannot run {cargo}: {e}"))?;
+    if status.success() {
+        Ok(())
+    } else {
+        Err(format!("cargo {} failed ({status})", args.join(" ")))
+    }
+}
+
+fn build() -> Result<(), String> {
+    packages::ensure()?;
+    cargo(&["build", "--release", "--workspace", "--bins"])
+}
+
+fn demo() -> Result<(), String> {
+    build()?;
+    let stamp = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let summary = workspace().join(format!("recordings/demo-{stamp}.summary.json"));
+    let eyegate = target_dir().join("release/eyegate");
+    eprintln!("xtask: running launch/sim.toml; Ctrl-C stops it");
+    let mut command = Command::new(&eyegate);
+    command
+        .args(["launch", "launch/sim.toml", "--status", "--summary"])
+        .arg(&summary)
+        .current_dir(workspace());
+    // Become eyegate, so Ctrl-C reaches it alone and it stops the graph in order.
+    use std::os::unix::process::CommandExt;
+    let error = command.exec();
+    Err(format!("cannot run {}: {error}", eyegate.display()))
+}
+
+fn test() -> Result<(), String> {
+    build()?;
+    // The multi-process tests run the release binaries just built.
+    cargo(&["test", "--release", "--workspace"])
+}
+
+fn bench() -> Result<(), String> {
+    packages::ensure()?;
+    cargo(&["bench", "--workspace"])
+}
+
+fn lint() -> Result<(), String> {
+    packages::ensure()?;
+    cargo(&["fmt", "--all", "--check"])?;
+    cargo(&["clippy", "--release", "--workspace", "--all-targets", "--", "-D", "warnings"])
+}
+
+fn main() -> ExitCode {
+    let command = std::env::args().nth(1);
+    let result = match command.as_deref() {
+        Some("demo") => demo(),
+        Some("test") => test(),
+        Some("bench") => bench(),
+        Some("lint") => lint(),
+        Some("-h" | "--help" | "help") => {
+            print!("{USAGE}");
+            return ExitCode::SUCCESS;
+        }
+        other => {
+            eprint!("{}{USAGE}", other.map(|c| format!("xtask: unknown command {c:?}\n")).unwrap_or_default());
+            return ExitCode::from(2);
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("xtask: {error}");
+            ExitCode::FAILURE
+        }
+    }
+}
