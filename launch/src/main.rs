@@ -3,6 +3,7 @@
 
 mod launch;
 mod launchfile;
+mod rig_cmd;
 mod shm;
 mod status;
 mod summary;
@@ -33,6 +34,16 @@ enum Command {
         #[arg(long)]
         host: Option<String>,
     },
+    /// The synthetic eye rig.
+    #[command(subcommand)]
+    Rig(RigCommand),
+}
+
+#[derive(Subcommand, Debug)]
+enum RigCommand {
+    /// Write N frames of a scenario for both cameras (PGM), the ground truth (JSON lines)
+    /// and the rig's calibration file to a folder.
+    Render(rig_cmd::RenderArgs),
 }
 
 #[derive(Args, Debug)]
@@ -81,6 +92,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Launch(args) => launch::run(&args),
+        Command::Rig(RigCommand::Render(args)) => rig_cmd::render(&args).map(|_| ExitCode::SUCCESS),
         Command::Check { file, host } => launch::check(&file, host.as_deref()).map(|_| {
             println!("{}: ok", file.display());
             ExitCode::SUCCESS

@@ -213,7 +213,7 @@ refractive_index = 1.3375
         let e = Calibration::parse(&EXAMPLE.replace("name = \"led2\"", "nam = \"led2\""), "c.toml")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("c.toml:19:") && e.contains("unknown field `nam`"), "{e}");
+        assert!(e.contains("c.toml:18:") && e.contains("unknown field `nam`"), "{e}");
         let e = Calibration::parse(&EXAMPLE.replace("[[1,0,0],[0,1,0],[0,0,1]], translation_mm = [100", "[[1,0,0],[0,2,0],[0,0,1]], translation_mm = [100"), "c.toml")
             .unwrap_err()
             .to_string();

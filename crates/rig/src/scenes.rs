@@ -1,0 +1,1 @@
+//! Calibration scenes (placeholder module; filled in below).

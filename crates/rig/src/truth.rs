@@ -1,0 +1,129 @@
+//! Exact ground truth of a frame, computed analytically from the eye state and the rig: what
+//! every accuracy claim of the project is measured against.
+
+use nalgebra::{Point2, Point3};
+use serde::{Deserialize, Serialize};
+
+use crate::camera::Camera;
+use crate::ellipse::{self, EllipseFit};
+use crate::eye::{EyeGeometry, EyeModel, EyeState, lid_angles};
+use crate::layout::Layout;
+use crate::optics::{glint_point, refraction_point};
+use crate::scenario::Phase;
+
+/// Points on the pupil boundary used for the imaged contour.
+pub const CONTOUR_POINTS: usize = 72;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GlintTruth {
+    pub led: usize,
+    /// The reflection point q on the cornea, world mm.
+    pub cornea_point_mm: [f64; 3],
+    /// Its image (with lens distortion), px.
+    pub image_px: [f64; 2],
+    /// False when a lid covers q or q lies beyond the corneal cap.
+    pub visible: bool,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CameraTruth {
+    /// v_j of Guestrin & Eizenman: the image of the refracted ray from the pupil centre p.
+    pub pupil_centre_image_px: [f64; 2],
+    /// The imaged pupil boundary (refracted through the cornea), visible points only.
+    pub pupil_contour_px: Vec<[f64; 2]>,
+    /// The ellipse fitted to the whole (unoccluded) imaged boundary: what a detector sees.
+    pub pupil_ellipse: Option<EllipseFit>,
+    /// Fraction of the boundary not hidden by a lid.
+    pub pupil_visible_fraction: f64,
+    pub glints: Vec<GlintTruth>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FrameTruth {
+    pub frame: u64,
+    pub t_s: f64,
+    pub phase: Phase,
+    pub rotation_centre_mm: [f64; 3],
+    pub cornea_centre_mm: [f64; 3],
+    pub pupil_centre_mm: [f64; 3],
+    pub optic_axis: [f64; 3],
+    pub torsion_deg: f64,
+    pub pupil_radius_mm: f64,
+    pub lid_closure: f64,
+    /// Upper lid margin elevation and lower lid margin depression, degrees.
+    pub lid_apertures_deg: [f64; 2],
+    pub cameras: [CameraTruth; 2],
+}
+
+fn arr(p: &Point3<f64>) -> [f64; 3] {
+    [p.x, p.y, p.z]
+}
+
+/// Whether a point on the cornea lies on the visible corneal cap (in front of the limbus).
+pub fn on_cap(g: &EyeGeometry, model: &EyeModel, x: &Point3<f64>) -> bool {
+    (x - g.c).dot(&g.axis) >= model.limbus_offset_mm()
+}
+
+pub fn camera_truth(model: &EyeModel, state: &EyeState, g: &EyeGeometry, camera: &Camera, leds: &[Point3<f64>]) -> CameraTruth {
+    let (r, n) = (model.cornea_radius_mm, model.refractive_index);
+    let image = |inner: &Point3<f64>| -> Option<(Point3<f64>, Point2<f64>)> {
+        let s = refraction_point(&g.c, r, n, inner, &camera.centre)?;
+        Some((s, camera.project(&s)?))
+    };
+    let centre = image(&g.p).map(|(_, px)| [px.x, px.y]).unwrap_or([f64::NAN; 2]);
+    let mut all = Vec::with_capacity(CONTOUR_POINTS);
+    let mut visible = Vec::with_capacity(CONTOUR_POINTS);
+    for i in 0..CONTOUR_POINTS {
+        let phi = i as f64 / CONTOUR_POINTS as f64 * std::f64::consts::TAU;
+        let boundary = g.p + (g.iris_x * phi.cos() + g.iris_y * phi.sin()) * state.pupil_radius_mm;
+        if let Some((s, px)) = image(&boundary) {
+            all.push(px);
+            if !g.lid_covers(&s) {
+                visible.push([px.x, px.y]);
+            }
+        }
+    }
+    let glints = leds
+        .iter()
+        .enumerate()
+        .filter_map(|(led, l)| {
+            let q = glint_point(&g.c, r, l, &camera.centre)?;
+            let px = camera.project(&q)?;
+            Some(GlintTruth {
+                led,
+                cornea_point_mm: arr(&q),
+                image_px: [px.x, px.y],
+                visible: on_cap(g, model, &q) && !g.lid_covers(&q),
+            })
+        })
+        .collect();
+    CameraTruth {
+        pupil_centre_image_px: centre,
+        pupil_visible_fraction: visible.len() as f64 / CONTOUR_POINTS as f64,
+        pupil_ellipse: ellipse::fit(&all),
+        pupil_contour_px: visible,
+        glints,
+    }
+}
+
+pub fn frame_truth(model: &EyeModel, layout: &Layout, state: &EyeState, phase: Phase, frame: u64, t_s: f64) -> FrameTruth {
+    let g = state.geometry(model);
+    let (upper, lower) = lid_angles(model, state.lid_closure);
+    FrameTruth {
+        frame,
+        t_s,
+        phase,
+        rotation_centre_mm: arr(&g.d),
+        cornea_centre_mm: arr(&g.c),
+        pupil_centre_mm: arr(&g.p),
+        optic_axis: [g.axis.x, g.axis.y, g.axis.z],
+        torsion_deg: state.torsion_deg,
+        pupil_radius_mm: state.pupil_radius_mm,
+        lid_closure: state.lid_closure,
+        lid_apertures_deg: [upper, lower],
+        cameras: [
+            camera_truth(model, state, &g, &layout.cameras[0], &layout.leds),
+            camera_truth(model, state, &g, &layout.cameras[1], &layout.leds),
+        ],
+    }
+}
