@@ -19,7 +19,6 @@ use crate::summary::{self, Collector, NodeExit};
 use crate::supervise::{self, Happening, LogLine, Plan, Supervised};
 
 const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
-const DEFAULT_NODE_LISTEN: &str = "tcp/127.0.0.1:0";
 
 /// The launch file, checked, with the plans of this host's nodes.
 struct Prepared {
@@ -111,9 +110,6 @@ fn prepare(file: &Path, host: Option<&str>) -> anyhow::Result<Prepared> {
             file.display()
         );
     }
-    if zenoh.node_listen.is_empty() {
-        zenoh.node_listen.push(DEFAULT_NODE_LISTEN.to_owned());
-    }
     let names = Names::new(checked.room.clone());
     let mut plans = Vec::new();
     for node in checked.file.nodes.iter().filter(|n| n.host.as_deref() == host) {
@@ -127,8 +123,13 @@ fn prepare(file: &Path, host: Option<&str>) -> anyhow::Result<Prepared> {
         for endpoint in &zenoh.listen {
             args.extend(["--connect".to_owned(), endpoint.clone()]);
         }
-        for endpoint in &zenoh.node_listen {
-            args.extend(["--listen".to_owned(), endpoint.clone()]);
+        if let Some(calibration) = &checked.file.calibration {
+            let base = checked.source.path.parent().unwrap_or(Path::new("."));
+            let path = base.join(calibration.get_ref());
+            let path = path.canonicalize().map_err(|e| {
+                checked.source.error_at(calibration.span().start, Some("calibration"), format!("{}: {e}", path.display()))
+            })?;
+            args.extend(["--calibration".to_owned(), path.display().to_string()]);
         }
         for (_, words) in launchfile::node_arguments(node) {
             args.extend(words);
@@ -174,10 +175,18 @@ pub fn check(file: &Path, host: Option<&str>) -> anyhow::Result<()> {
 pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
     let prepared = prepare(&args.file, args.host.as_deref())?;
     let shutdown = Shutdown::install();
+    let mut router_realtime_refused = false;
+    if let Some(priority) = prepared.zenoh.realtime {
+        let param = libc::sched_param { sched_priority: i32::from(priority) };
+        // SAFETY: plain syscall on this (main) thread, before the router's threads exist, so
+        // they inherit it.
+        router_realtime_refused = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0;
+    }
     let room = prepared.checked.room.clone();
     let names = Names::new(room.clone());
     let bus = Bus::open(
         &BusConfig {
+            mode: transport::ZenohMode::Router,
             listen: prepared.zenoh.listen.clone(),
             connect: prepared.zenoh.connect.clone(),
             low_latency: true,
@@ -206,6 +215,9 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
         args.file.display(),
         prepared.zenoh.listen.join(", ")
     ));
+    if router_realtime_refused {
+        terminal.log("[eyegate] warning: the router runs without SCHED_FIFO (needs root or CAP_SYS_NICE)");
+    }
     let (log_tx, log_rx) = mpsc::channel::<LogLine>();
     let mut nodes: Vec<Supervised> = prepared.plans.into_iter().map(Supervised::new).collect();
     let started_at = Instant::now();

@@ -30,15 +30,15 @@ pub struct LaunchFile {
 #[derive(Debug, Default, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ZenohSection {
-    /// Where the launcher's session listens; this host's nodes connect here.
+    /// Where the launcher's router listens; this host's nodes connect here as clients.
     #[serde(default)]
     pub listen: Vec<String>,
     /// Other hosts' launchers or routers to join.
     #[serde(default)]
     pub connect: Vec<String>,
-    /// Where each node listens (port 0 picks one); loopback unless the clinic says otherwise.
-    #[serde(default)]
-    pub node_listen: Vec<String>,
+    /// SCHED_FIFO priority (1..=99) of the launcher's router: every message of the host
+    /// passes through it, so it belongs to the gating path.
+    pub realtime: Option<u8>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -200,7 +200,7 @@ pub fn load(path: &Path) -> Result<Checked, LaunchError> {
         }
     }
     for section in std::iter::once(&file.zenoh).chain(file.hosts.values()) {
-        for endpoint in section.listen.iter().chain(&section.connect).chain(&section.node_listen) {
+        for endpoint in section.listen.iter().chain(&section.connect) {
             if !endpoint.contains('/') {
                 return Err(LaunchError {
                     file: path.to_owned(),

@@ -44,6 +44,11 @@ enum RigCommand {
     /// Write N frames of a scenario for both cameras (PGM), the ground truth (JSON lines)
     /// and the rig's calibration file to a folder.
     Render(rig_cmd::RenderArgs),
+    /// Print the true calibration file of a rig layout (default, thesis).
+    Calibration {
+        #[arg(long, default_value = "default")]
+        layout: String,
+    },
 }
 
 #[derive(Args, Debug)]
@@ -93,6 +98,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Launch(args) => launch::run(&args),
         Command::Rig(RigCommand::Render(args)) => rig_cmd::render(&args).map(|_| ExitCode::SUCCESS),
+        Command::Rig(RigCommand::Calibration { layout }) => rig_cmd::calibration(&layout).map(|_| ExitCode::SUCCESS),
         Command::Check { file, host } => launch::check(&file, host.as_deref()).map(|_| {
             println!("{}: ok", file.display());
             ExitCode::SUCCESS

@@ -80,3 +80,11 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<()> {
     eprintln!("\nwrote {} frames per camera, truth.jsonl and calibration.toml (id {}) to {}", args.frames, calibration.id(), args.out.display());
     Ok(())
 }
+
+pub fn calibration(layout: &str) -> anyhow::Result<()> {
+    let layout = rig::Layout::named(layout)
+        .ok_or_else(|| anyhow::anyhow!("unknown layout {layout:?}; known: {}", rig::Layout::NAMES.join(", ")))?;
+    let calibration = layout.calibration();
+    print!("# True calibration of the synthetic rig's {:?} layout (id {}).\n{}", layout.name, calibration.id(), calibration.to_toml());
+    Ok(())
+}

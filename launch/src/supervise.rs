@@ -74,14 +74,15 @@ fn spawn(plan: &Plan, logs: &Sender<LogLine>) -> std::io::Result<Child> {
         command.pre_exec(move || {
             // Dies with the launcher, even if the launcher is SIGKILLed.
             libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
-            if let Some(priority) = realtime {
-                // Before exec, so every thread the node starts (Zenoh's too) inherits it.
-                // A refusal is detected after spawn and reported.
-                let param = libc::sched_param {
-                    sched_priority: i32::from(priority),
-                };
-                libc::sched_setscheduler(0, libc::SCHED_FIFO, &param);
-            }
+            // Before exec, so every thread the node starts (Zenoh's too) inherits it; a node
+            // without a priority must not inherit the launcher's. A refusal is detected after
+            // spawn and reported.
+            let (policy, priority) = match realtime {
+                Some(priority) => (libc::SCHED_FIFO, i32::from(priority)),
+                None => (libc::SCHED_OTHER, 0),
+            };
+            let param = libc::sched_param { sched_priority: priority };
+            libc::sched_setscheduler(0, policy, &param);
             Ok(())
         });
     }
@@ -235,8 +236,9 @@ pub fn stop_all(nodes: &mut [Supervised], grace: Duration) -> Vec<(String, Strin
         std::thread::sleep(Duration::from_millis(10));
     }
     for node in nodes.iter_mut() {
+        // Signal before taking the child: the group id comes from it.
+        node.signal(libc::SIGKILL);
         if let Some(mut child) = node.child.take() {
-            node.signal(libc::SIGKILL);
             let status = child.wait().map(describe).unwrap_or_else(|e| e.to_string());
             finished.push((node.plan.name.clone(), format!("{status} after the {grace:?} grace period")));
         }

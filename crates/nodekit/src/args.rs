@@ -1,8 +1,15 @@
 use anyhow::Context;
 use clap::Args;
 
+use calibration::Calibration;
 use messages::{Names, NodeName, Room};
-use transport::{AliveToken, Bus, BusConfig};
+use transport::{AliveToken, Bus, BusConfig, ZenohMode};
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    Client,
+    Peer,
+}
 
 /// Arguments every node takes; the launcher fills them from the launch file.
 #[derive(Args, Clone, Debug)]
@@ -16,9 +23,15 @@ pub struct NodeArgs {
     /// Zenoh endpoints to connect to (repeatable), e.g. tcp/127.0.0.1:7447.
     #[arg(long = "connect", value_name = "ENDPOINT")]
     pub connect: Vec<String>,
-    /// Zenoh endpoints to listen on (repeatable); port 0 picks a free port.
-    #[arg(long = "listen", value_name = "ENDPOINT", default_value = "tcp/127.0.0.1:0")]
+    /// Zenoh endpoints to listen on (repeatable; peer mode only); port 0 picks a free port.
+    #[arg(long = "listen", value_name = "ENDPOINT")]
     pub listen: Vec<String>,
+    /// Zenoh mode: `client` of the host's launcher (the default), or `peer`.
+    #[arg(long = "zenoh-mode", value_enum, default_value_t = Mode::Client)]
+    pub zenoh_mode: Mode,
+    /// The rig's calibration file (DESIGN §5); its id is checked against every input.
+    #[arg(long, value_name = "FILE")]
+    pub calibration: Option<std::path::PathBuf>,
     /// Parse and check the arguments, print nothing on success, and exit (used by the
     /// launcher to refuse a bad launch file before starting anything).
     #[arg(long, hide = true)]
@@ -37,6 +50,10 @@ impl NodeArgs {
 
     pub fn bus_config(&self) -> BusConfig {
         BusConfig {
+            mode: match self.zenoh_mode {
+                Mode::Client => ZenohMode::Client,
+                Mode::Peer => ZenohMode::Peer,
+            },
             listen: self.listen.clone(),
             connect: self.connect.clone(),
             low_latency: true,
@@ -47,6 +64,8 @@ impl NodeArgs {
 /// An opened node: its name, the room's names, its Zenoh session and liveliness token.
 pub struct NodeContext {
     pub name: NodeName,
+    /// The calibration named by `--calibration`, if any.
+    pub calibration: Option<Calibration>,
     pub names: Names,
     pub bus: Bus,
     _alive: AliveToken,
@@ -56,6 +75,10 @@ impl NodeContext {
     /// Opens the Zenoh session and declares the node alive.
     pub fn open(args: &NodeArgs, default_name: &str) -> anyhow::Result<NodeContext> {
         let name = args.node_name(default_name)?;
+        let calibration = match &args.calibration {
+            Some(path) => Some(Calibration::load(path).with_context(|| format!("node {name}: --calibration"))?),
+            None => None,
+        };
         let names = Names::new(args.room()?);
         let bus = Bus::open(&args.bus_config(), names.clone())
             .with_context(|| format!("node {name}: zenoh session"))?;
@@ -64,10 +87,16 @@ impl NodeContext {
             .with_context(|| format!("node {name}: liveliness token"))?;
         Ok(NodeContext {
             name,
+            calibration,
             names,
             bus,
             _alive: alive,
         })
+    }
+
+    /// The id every input must carry: the calibration file's, or the uncalibrated id 0.
+    pub fn calibration_id(&self) -> messages::CalibrationId {
+        self.calibration.as_ref().map(Calibration::id).unwrap_or_default()
     }
 
     /// The iceoryx2 node of this process, under the room's shared-memory prefix.

@@ -1,7 +1,7 @@
 //! The sensor: exposure and gain scale the irradiance, shot noise (Poisson, as a Gaussian of
 //! the signal's variance) and read noise are added, then 8-bit quantisation with saturation.
 
-use crate::noise::{Rng, mix};
+use crate::noise::mix;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SensorSettings {

@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use messages::{CameraId, FrameHeader, Gaze, Names, Room};
-use transport::{Bus, BusConfig, FrameGeometry, FramePublisher, FrameSubscriber, FrameWait, open_ipc_node};
+use transport::{Bus, BusConfig, ZenohMode, FrameGeometry, FramePublisher, FrameSubscriber, FrameWait, open_ipc_node};
 
 const RATE_HZ: f64 = 224.0;
 const SAMPLES: usize = 2000;
@@ -123,6 +123,7 @@ fn frames_receiver() {
 }
 
 fn gaze_message() -> Gaze {
+    #[allow(dead_code)]
     #[path = "../../../messages/tests/samples/mod.rs"]
     mod samples;
     samples::gaze()
@@ -136,7 +137,7 @@ fn zenoh_sender(variant: &str, busy: bool, fifo: bool) {
         .unwrap_or_else(|e| panic!("{e}"));
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let bus = Bus::open(
-        &BusConfig { listen: vec![endpoint.clone()], connect: vec![], low_latency: true },
+        &BusConfig { mode: ZenohMode::Router, listen: vec![endpoint.clone()], connect: vec![], low_latency: true },
         names.clone(),
     )
     .unwrap_or_else(|e| panic!("{e}"));
@@ -163,7 +164,7 @@ fn zenoh_receiver() {
     let endpoint = std::env::var("EYEGATE_BENCH_ENDPOINT").unwrap_or_default();
     let names = Names::new(Room::new(&room).unwrap_or_else(|e| panic!("{e}")));
     let bus = Bus::open(
-        &BusConfig { listen: vec!["tcp/127.0.0.1:0".into()], connect: vec![endpoint], low_latency: true },
+        &BusConfig { mode: ZenohMode::Client, listen: vec![], connect: vec![endpoint], low_latency: true },
         names.clone(),
     )
     .unwrap_or_else(|e| panic!("{e}"));

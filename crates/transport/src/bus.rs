@@ -1,8 +1,9 @@
 //! Typed Zenoh topics: one session per process, configured from the launch file.
 //!
-//! Defaults are the safe ones for a clinic: peer mode, listening only where told (loopback
-//! unless the launch file names the clinic's addresses), multicast scouting off, gossip on
-//! (it only travels over existing links), and the low-latency transport for small messages.
+//! Defaults are the safe ones for a clinic: listening only where told (loopback unless the
+//! launch file names the clinic's addresses), multicast scouting off, gossip on (it only
+//! travels over existing links), and the low-latency transport for small messages. On one
+//! host the launcher is the router and every node its client.
 
 use std::marker::PhantomData;
 use std::time::Duration;
@@ -39,9 +40,32 @@ pub enum BusError {
     Query { key: String, detail: String },
 }
 
+/// Zenoh's role for this process.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ZenohMode {
+    /// Routes for its clients: the launcher of each host.
+    Router,
+    /// Talks directly to other peers it meets.
+    Peer,
+    /// Talks only through the router it connects to: every node. Clients never gossip, so
+    /// the graph's links do not churn when nodes come and go.
+    Client,
+}
+
+impl ZenohMode {
+    fn as_str(self) -> &'static str {
+        match self {
+            ZenohMode::Router => "router",
+            ZenohMode::Peer => "peer",
+            ZenohMode::Client => "client",
+        }
+    }
+}
+
 /// How this process joins the Zenoh network.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct BusConfig {
+    pub mode: ZenohMode,
     /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447`; `tcp/127.0.0.1:0` picks a port.
     pub listen: Vec<String>,
     /// Endpoints of peers or routers to connect to.
@@ -53,6 +77,7 @@ pub struct BusConfig {
 impl Default for BusConfig {
     fn default() -> Self {
         BusConfig {
+            mode: ZenohMode::Peer,
             listen: vec!["tcp/127.0.0.1:0".to_owned()],
             connect: Vec::new(),
             low_latency: true,
@@ -73,7 +98,8 @@ impl BusConfig {
                     detail: e.to_string(),
                 })
         };
-        set("mode", "\"peer\"".into())?;
+        set("mode", format!("\"{}\"", self.mode.as_str()))?;
+        // Explicit endpoints only: a Zenoh process listens on all interfaces by default.
         set("listen/endpoints", json(&self.listen))?;
         set("connect/endpoints", json(&self.connect))?;
         // Open returns once connected or after this time; links are retried in the background.

@@ -5,7 +5,7 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use messages::{Health, HealthState, Names, NodeName, Room};
-use transport::{Bus, BusConfig};
+use transport::{Bus, BusConfig, ZenohMode};
 
 fn free_port() -> u16 {
     TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
@@ -16,6 +16,7 @@ fn pair(test: &str) -> (Bus, Bus) {
     let hub = format!("tcp/127.0.0.1:{}", free_port());
     let a = Bus::open(
         &BusConfig {
+            mode: ZenohMode::Router,
             listen: vec![hub.clone()],
             connect: vec![],
             low_latency: true,
@@ -25,7 +26,8 @@ fn pair(test: &str) -> (Bus, Bus) {
     .unwrap();
     let b = Bus::open(
         &BusConfig {
-            listen: vec!["tcp/127.0.0.1:0".into()],
+            mode: ZenohMode::Client,
+            listen: vec![],
             connect: vec![hub],
             low_latency: true,
         },

@@ -85,7 +85,7 @@ fn main() -> anyhow::Result<()> {
         required_nodes: required,
         frame_drop_limit: 10,
         clock_skew_limit_ns: 50_000_000,
-        calibration_id: Default::default(),
+        calibration_id: context.calibration_id(),
         plan_id: PlanId::default(),
     });
     if cli.auto_arm {

@@ -20,9 +20,20 @@ struct Cli {
     /// Frame source.
     #[arg(long, value_enum, default_value_t = Backend::Sim)]
     backend: Backend,
-    /// Scripted scenario of the synthetic rig.
+    /// Scenario of the synthetic rig: a built-in name (treatment, fixation, saccades, blinks,
+    /// pursuit, half_closed, head_shift, torsion, dilation) or a scenario .toml file.
     #[arg(long, default_value = "treatment")]
     scenario: String,
+    /// Sensor noise seed of the synthetic rig.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Pre-render this many seconds of the scenario and stream them in a loop (0 = render
+    /// every frame live, which this machine cannot do at 224 fps).
+    #[arg(long, default_value_t = 0.0)]
+    loop_s: f64,
+    /// Scenario time where the loop starts, seconds.
+    #[arg(long, default_value_t = 0.0)]
+    loop_start_s: f64,
     /// Trigger rate, frames per second (1 to 1000).
     #[arg(long, default_value_t = 224.0, value_parser = parse_fps)]
     fps: f64,
@@ -49,13 +60,33 @@ fn parse_fps(text: &str) -> Result<f64, String> {
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     if cli.node.check_args {
+        // An unknown scenario is a bad value of the launch file: refuse it before starting.
+        rig::Scenario::load(&cli.scenario).map_err(|e| anyhow::anyhow!("invalid value '{}' for '--scenario <SCENARIO>': {e}", cli.scenario))?;
         return Ok(());
     }
     let shutdown = Shutdown::install();
     let default_name = format!("camera-{}", cli.camera);
     let context = NodeContext::open(&cli.node, &default_name)?;
-    let source = sim::SimEye::new(cli.camera, &cli.scenario)
-        .with_context(|| format!("camera {}: scenario {:?}", cli.camera, cli.scenario))?;
+    let source = sim::SimEye::new(&sim::SimSettings {
+        camera: cli.camera,
+        scenario: cli.scenario.clone(),
+        seed: cli.seed,
+        fps: cli.fps,
+        exposure_us: cli.exposure_us,
+        loop_s: cli.loop_s,
+        loop_start_s: cli.loop_start_s,
+    })
+    .with_context(|| format!("camera {}: scenario {:?}", cli.camera, cli.scenario))?;
+    if let Some(calibration) = &context.calibration {
+        if calibration.id() != source.calibration_id() {
+            eprintln!(
+                "camera {}: warning: --calibration (id {}) is not the rig's true calibration (id {}); the arbiter will refuse these frames",
+                cli.camera,
+                calibration.id(),
+                source.calibration_id()
+            );
+        }
+    }
     pacing::run(
         &context,
         pacing::Settings {

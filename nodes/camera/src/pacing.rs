@@ -22,7 +22,7 @@ const STATE_PERIOD_NS: i64 = 500_000_000;
 pub fn run(
     context: &NodeContext,
     settings: Settings,
-    source: SimEye,
+    mut source: SimEye,
     shutdown: Shutdown,
 ) -> anyhow::Result<()> {
     let camera = settings.camera;
@@ -48,7 +48,7 @@ pub fn run(
         status: CameraStatus::Starting,
         backend: "sim".into(),
         produced_ns: realtime_ns(),
-        calibration_id: Default::default(),
+        calibration_id: source.calibration_id(),
         last_frame_id: 0,
         frames_published: 0,
         frames_dropped: 0,
@@ -81,9 +81,12 @@ pub fn run(
             flags: FrameFlags::SYNTHETIC,
             ..FrameHeader::default()
         };
-        let t_s = capture_ns as f64 * 1e-9;
+        let header = FrameHeader {
+            calibration_id: source.calibration_id().0,
+            ..header
+        };
         frames
-            .publish(header, realtime_ns, |pixels| source.render(t_s, pixels))
+            .publish(header, realtime_ns, |pixels| source.fill(next_id, capture_ns, pixels))
             .with_context(|| format!("camera {camera}: publishing frame {next_id}"))?;
         state.last_frame_id = next_id;
         state.frames_published += 1;

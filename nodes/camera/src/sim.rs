@@ -1,129 +1,121 @@
-//! The walking skeleton's synthetic eye: a dark pupil disc on an iris, two bright glints and a
-//! lid for blinks, moving on a fixed script. Both cameras render the same script (the eye state
-//! is a function of the capture time) from slightly different viewpoints.
+//! The `sim` backend: the synthetic rig (crates/rig) renders what this camera sees.
+//!
+//! Live mode renders each frame at its trigger instant straight into shared memory. The
+//! renderer costs more than a 224 fps period on this machine (see BENCHMARKS.md), so the
+//! launch files use loop mode: a window of the scenario is rendered once at start and streamed
+//! in a loop, frame `frame_id mod n` showing scenario time `start + (frame_id mod n) / fps`.
+//! Both cameras compute the same index, so stereo pairs stay consistent.
 
-use messages::CameraId;
+use messages::{CalibrationId, CameraId};
+use rig::{Renderer, Rig, SensorSettings};
 
 const WIDTH: usize = 1280;
 const HEIGHT: usize = 1024;
 
-/// The eye's state at one instant, in pixels of the left camera.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct EyeState {
-    pub pupil_px: [f64; 2],
-    pub pupil_radius_px: f64,
-    /// 0 = open, 1 = closed.
-    pub lid_closure: f64,
+pub struct SimSettings {
+    pub camera: CameraId,
+    pub scenario: String,
+    pub seed: u64,
+    pub fps: f64,
+    pub exposure_us: u32,
+    /// Seconds of the scenario to pre-render and loop; 0 renders live.
+    pub loop_s: f64,
+    pub loop_start_s: f64,
+}
+
+enum Mode {
+    Live,
+    Loop { frames: Vec<Vec<u8>> },
 }
 
 pub struct SimEye {
-    camera: CameraId,
+    rig: Rig,
+    renderer: Renderer,
+    exposure_s: f64,
+    mode: Mode,
+    calibration_id: CalibrationId,
+}
+
+fn lower_priority() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: plain syscall on the calling thread; lowering is always permitted.
+    unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+}
+
+fn prerender(rig: &Rig, renderer: &mut Renderer, settings: &SimSettings, n: usize, exposure_s: f64) -> Vec<Vec<u8>> {
+    let mut frames = Vec::with_capacity(n);
+    let started = std::time::Instant::now();
+    for k in 0..n {
+        let t = settings.loop_start_s + k as f64 / settings.fps;
+        let mut pixels = vec![0u8; WIDTH * HEIGHT];
+        renderer.render(&rig.exposure_states(t, exposure_s), k as u64, &mut pixels);
+        frames.push(pixels);
+        if (k + 1) % 100 == 0 || k + 1 == n {
+            eprintln!(
+                "camera {}: pre-rendered {}/{n} frames of {:?} ({:.1} s)",
+                settings.camera,
+                k + 1,
+                settings.scenario,
+                started.elapsed().as_secs_f64()
+            );
+        }
+    }
+    frames
 }
 
 impl SimEye {
-    pub fn new(camera: CameraId, scenario: &str) -> anyhow::Result<SimEye> {
-        match scenario {
-            "treatment" | "fixation" => Ok(SimEye { camera }),
-            other => anyhow::bail!("unknown scenario {other:?}; this build knows \"treatment\" and \"fixation\""),
-        }
+    pub fn new(settings: &SimSettings) -> anyhow::Result<SimEye> {
+        let rig = Rig::load(&settings.scenario)?;
+        let index = settings.camera.index();
+        let mut renderer = rig.renderer(index, SensorSettings::default(), settings.seed);
+        let calibration_id = rig.layout.calibration().id();
+        let exposure_s = f64::from(settings.exposure_us) * 1e-6;
+        let mode = if settings.loop_s > 0.0 {
+            let n = (settings.loop_s * settings.fps).round().max(1.0) as usize;
+            let frames = std::thread::scope(|scope| {
+                // A worker at normal priority: a minute of rendering under the launcher's
+                // SCHED_FIFO would starve everything else on the host.
+                scope
+                    .spawn(|| {
+                        lower_priority();
+                        prerender(&rig, &mut renderer, settings, n, exposure_s)
+                    })
+                    .join()
+            })
+            .map_err(|_| anyhow::anyhow!("the pre-render thread panicked"))?;
+            Mode::Loop { frames }
+        } else {
+            Mode::Live
+        };
+        Ok(SimEye {
+            rig,
+            renderer,
+            exposure_s,
+            mode,
+            calibration_id,
+        })
     }
 
     pub fn geometry(&self) -> (usize, usize) {
         (WIDTH, HEIGHT)
     }
 
-    /// The scripted eye at `t_s` seconds into the 20 s loop: slow drift, a saccade at 12 s,
-    /// a blink at 6 s and one at 16 s.
-    pub fn state_at(t_s: f64) -> EyeState {
-        let t = t_s.rem_euclid(20.0);
-        let drift_x = 6.0 * (std::f64::consts::TAU * t / 7.0).sin();
-        let drift_y = 4.0 * (std::f64::consts::TAU * t / 11.0).sin();
-        let saccade_x = if (12.0..14.0).contains(&t) { 60.0 } else { 0.0 };
-        let blink = |start: f64| {
-            let phase = (t - start) / 0.15;
-            if (0.0..1.0).contains(&phase) {
-                (std::f64::consts::PI * phase).sin()
-            } else {
-                0.0
-            }
-        };
-        EyeState {
-            pupil_px: [640.0 + drift_x + saccade_x, 512.0 + drift_y],
-            pupil_radius_px: 52.0,
-            lid_closure: blink(6.0).max(blink(16.0)),
-        }
+    /// The rig's true calibration: frames rendered by it carry this id.
+    pub fn calibration_id(&self) -> CalibrationId {
+        self.calibration_id
     }
 
-    /// Writes every pixel of the frame for the eye at `t_s`.
-    pub fn render(&self, t_s: f64, pixels: &mut [u8]) {
-        let eye = SimEye::state_at(t_s);
-        // The right camera sees the eye shifted: a crude stand-in for the stereo geometry.
-        let shift = match self.camera {
-            CameraId::Left => 0.0,
-            CameraId::Right => -24.0,
-        };
-        let cx = eye.pupil_px[0] + shift;
-        let cy = eye.pupil_px[1];
-        pixels.fill(150);
-        disc(pixels, cx, cy, 150.0, 95);
-        disc(pixels, cx, cy, eye.pupil_radius_px, 20);
-        disc(pixels, cx - 18.0, cy + 30.0, 4.0, 255);
-        disc(pixels, cx + 18.0, cy + 30.0, 4.0, 255);
-        if eye.lid_closure > 0.0 {
-            let lid_bottom = ((cy - 200.0) + eye.lid_closure * 420.0).clamp(0.0, HEIGHT as f64);
-            for row in pixels.chunks_exact_mut(WIDTH).take(lid_bottom as usize) {
-                row.fill(165);
+    /// Writes every pixel of frame `frame_id`, captured (mid-exposure) at `capture_ns`.
+    pub fn fill(&mut self, frame_id: u64, capture_ns: i64, pixels: &mut [u8]) {
+        match &self.mode {
+            Mode::Loop { frames } => {
+                pixels.copy_from_slice(&frames[(frame_id % frames.len() as u64) as usize]);
+            }
+            Mode::Live => {
+                let t = capture_ns as f64 * 1e-9;
+                let states = self.rig.exposure_states(t, self.exposure_s);
+                self.renderer.render(&states, frame_id, pixels);
             }
         }
-    }
-}
-
-fn disc(pixels: &mut [u8], cx: f64, cy: f64, r: f64, value: u8) {
-    let y0 = (cy - r).floor().max(0.0) as usize;
-    let y1 = ((cy + r).ceil() as usize).min(HEIGHT - 1);
-    for y in y0..=y1 {
-        let dy = y as f64 - cy;
-        let half = r * r - dy * dy;
-        if half < 0.0 {
-            continue;
-        }
-        let half = half.sqrt();
-        let x0 = (cx - half).ceil().max(0.0) as usize;
-        let x1 = ((cx + half).floor().max(0.0) as usize).min(WIDTH - 1);
-        if x0 <= x1 {
-            pixels[y * WIDTH + x0..=y * WIDTH + x1].fill(value);
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_pupil_is_dark_where_the_script_puts_it() {
-        let eye = SimEye::new(CameraId::Left, "treatment").unwrap();
-        let mut pixels = vec![0u8; WIDTH * HEIGHT];
-        eye.render(1.0, &mut pixels);
-        let s = SimEye::state_at(1.0);
-        let at = |x: f64, y: f64| pixels[y as usize * WIDTH + x as usize];
-        assert_eq!(at(s.pupil_px[0], s.pupil_px[1]), 20);
-        assert_eq!(at(s.pupil_px[0] + 100.0, s.pupil_px[1]), 95);
-        assert_eq!(at(10.0, 10.0), 150);
-    }
-
-    #[test]
-    fn a_blink_covers_the_pupil() {
-        let eye = SimEye::new(CameraId::Left, "treatment").unwrap();
-        let mut pixels = vec![0u8; WIDTH * HEIGHT];
-        eye.render(6.075, &mut pixels);
-        let s = SimEye::state_at(6.075);
-        assert!(s.lid_closure > 0.99);
-        assert_eq!(pixels[s.pupil_px[1] as usize * WIDTH + s.pupil_px[0] as usize], 165);
-    }
-
-    #[test]
-    fn unknown_scenarios_are_refused() {
-        assert!(SimEye::new(CameraId::Left, "nope").is_err());
     }
 }

@@ -4,7 +4,8 @@
 use messages::{Ellipse, Glint, Missing, MissingReason, Pupil, TorsionSample};
 use transport::FrameGeometry;
 
-const DARK: u8 = 50;
+/// Pupil pixels are ~10 DN on the rig; the darkest iris crypts ~28.
+const DARK: u8 = 25;
 const BRIGHT: u8 = 250;
 const COARSE_STEP: usize = 4;
 

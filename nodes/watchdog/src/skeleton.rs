@@ -5,7 +5,8 @@
 use messages::{EyeState, MotionFlags};
 use transport::FrameGeometry;
 
-const DARK: u8 = 50;
+/// Pupil pixels are ~10 DN on the rig; the darkest iris crypts ~28.
+const DARK: u8 = 25;
 const STEP: usize = 2;
 /// Nominal magnification: mm on the eye per pixel (4.8 µm pixels, 50 mm lens, 400 mm).
 const MM_PER_PX: f64 = 0.0048 * 400.0 / 50.0;
