@@ -44,6 +44,11 @@ enum RigCommand {
     /// Write N frames of a scenario for both cameras (PGM), the ground truth (JSON lines)
     /// and the rig's calibration file to a folder.
     Render(rig_cmd::RenderArgs),
+    /// Checkerboard views (9x6 inner corners, 3.5 mm) for camera calibration, with the
+    /// exact corner positions.
+    Checkerboard(rig_cmd::SceneArgs),
+    /// The mirror scene for LED calibration, one view per LED, with its ground truth.
+    Mirror(rig_cmd::SceneArgs),
     /// Print the true calibration file of a rig layout (default, thesis).
     Calibration {
         #[arg(long, default_value = "default")]
@@ -98,6 +103,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Launch(args) => launch::run(&args),
         Command::Rig(RigCommand::Render(args)) => rig_cmd::render(&args).map(|_| ExitCode::SUCCESS),
+        Command::Rig(RigCommand::Checkerboard(args)) => rig_cmd::checkerboard(&args).map(|_| ExitCode::SUCCESS),
+        Command::Rig(RigCommand::Mirror(args)) => rig_cmd::mirror(&args).map(|_| ExitCode::SUCCESS),
         Command::Rig(RigCommand::Calibration { layout }) => rig_cmd::calibration(&layout).map(|_| ExitCode::SUCCESS),
         Command::Check { file, host } => launch::check(&file, host.as_deref()).map(|_| {
             println!("{}: ok", file.display());

@@ -88,3 +88,72 @@ pub fn calibration(layout: &str) -> anyhow::Result<()> {
     print!("# True calibration of the synthetic rig's {:?} layout (id {}).\n{}", layout.name, calibration.id(), calibration.to_toml());
     Ok(())
 }
+
+#[derive(Args, Debug)]
+pub struct SceneArgs {
+    /// Rig layout: default or thesis.
+    #[arg(long, default_value = "default")]
+    pub layout: String,
+    /// Number of checkerboard poses (checkerboard scene only).
+    #[arg(long, default_value_t = 18)]
+    pub views: usize,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    #[arg(long)]
+    pub noiseless: bool,
+    /// Output folder (created): left/, right/ (PGM), truth.json, calibration.toml.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+fn scene_setup(args: &SceneArgs) -> anyhow::Result<(rig::Layout, SensorSettings)> {
+    let layout = rig::Layout::named(&args.layout)
+        .ok_or_else(|| anyhow::anyhow!("unknown layout {:?}; known: {}", args.layout, rig::Layout::NAMES.join(", ")))?;
+    for camera in ["left", "right"] {
+        std::fs::create_dir_all(args.out.join(camera)).with_context(|| format!("creating {}", args.out.join(camera).display()))?;
+    }
+    std::fs::write(args.out.join("calibration.toml"), layout.calibration().to_toml())?;
+    let sensor = if args.noiseless { SensorSettings::noiseless() } else { SensorSettings::default() };
+    Ok((layout, sensor))
+}
+
+/// Checkerboard views for camera calibration (Zhang + stereo).
+pub fn checkerboard(args: &SceneArgs) -> anyhow::Result<()> {
+    let (layout, sensor) = scene_setup(args)?;
+    let board = rig::scenes::Board::THESIS;
+    let views = rig::scenes::checkerboard_views(&layout, &board, args.views, args.seed);
+    if views.len() < args.views {
+        anyhow::bail!("found only {} board poses that both cameras see whole", views.len());
+    }
+    for (i, view) in views.iter().enumerate() {
+        for (camera, name) in ["left", "right"].iter().enumerate() {
+            let pixels = rig::scenes::render_board_view(&layout, &board, view, camera, sensor, noise_stream(args.seed, i, camera));
+            write_pgm(&args.out.join(name).join(format!("view_{i:02}.pgm")), 1280, 1024, &pixels)?;
+        }
+        eprint!("\rrendered {}/{} checkerboard views", i + 1, views.len());
+    }
+    let truth = serde_json::json!({ "board": board, "views": views });
+    std::fs::write(args.out.join("truth.json"), serde_json::to_string_pretty(&truth)?)?;
+    eprintln!("\nwrote {} views, truth.json and calibration.toml to {}", views.len(), args.out.display());
+    Ok(())
+}
+
+/// The mirror scene for the LED positions: one view per LED.
+pub fn mirror(args: &SceneArgs) -> anyhow::Result<()> {
+    let (layout, sensor) = scene_setup(args)?;
+    let views = rig::scenes::mirror_views(&layout);
+    for (i, view) in views.iter().enumerate() {
+        for (camera, name) in ["left", "right"].iter().enumerate() {
+            let pixels = rig::scenes::render_mirror_view(&layout, view, camera, sensor, noise_stream(args.seed, i, camera));
+            write_pgm(&args.out.join(name).join(format!("led{}.pgm", view.led + 1)), 1280, 1024, &pixels)?;
+        }
+    }
+    let truth = serde_json::json!({ "views": views });
+    std::fs::write(args.out.join("truth.json"), serde_json::to_string_pretty(&truth)?)?;
+    eprintln!("wrote {} mirror views, truth.json and calibration.toml to {}", views.len(), args.out.display());
+    Ok(())
+}
+
+fn noise_stream(seed: u64, view: usize, camera: usize) -> u64 {
+    seed.wrapping_mul(1_000_003) ^ ((view as u64) << 8) ^ camera as u64
+}

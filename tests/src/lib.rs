@@ -55,7 +55,10 @@ pub fn sim_launch_file(room: &str, port: u16, edit: impl FnOnce(String) -> Strin
     let text = std::fs::read_to_string(workspace().join("launch/sim.toml")).unwrap();
     let text = text
         .replace("room = \"room1\"", &format!("room = \"{room}\""))
-        .replace("tcp/127.0.0.1:7447", &format!("tcp/127.0.0.1:{port}"));
+        .replace("tcp/127.0.0.1:7447", &format!("tcp/127.0.0.1:{port}"))
+        // A short loop of the rig: pre-rendering the demo's two seconds takes too long here.
+        .replace("loop_s = 2.0", "loop_s = 0.3")
+        .replace("calibration = \"rig/", &format!("calibration = \"{}/launch/rig/", workspace().display()));
     let path = scratch_dir(room).join("sim.toml");
     std::fs::write(&path, edit(text)).unwrap();
     path

@@ -5,7 +5,12 @@ use std::process::Command;
 
 use tests::*;
 
-fn refuse(edit: impl FnOnce(String) -> String) -> String {
+/// Line (1-based) of the first line containing `needle` in the launch file that was refused.
+fn line_of(text: &str, needle: &str) -> usize {
+    text.lines().position(|l| l.contains(needle)).expect("needle in the file") + 1
+}
+
+fn refuse(edit: impl FnOnce(String) -> String) -> (String, String) {
     let room = unique_room("bad");
     let file = sim_launch_file(&room, free_port(), edit);
     let output = Command::new(bin_dir().join("eyegate"))
@@ -19,37 +24,37 @@ fn refuse(edit: impl FnOnce(String) -> String) -> String {
     assert_eq!(stderr.trim_end().lines().count(), 1, "one line: {stderr}");
     assert!(stderr.contains(file.to_str().unwrap()), "{stderr}");
     assert!(processes_of(&room).is_empty());
-    stderr
+    (stderr, std::fs::read_to_string(&file).unwrap())
 }
 
 #[test]
 fn an_unknown_key_is_named_with_its_line() {
-    let e = refuse(|t| t.replace("restart = \"on-failure\"\nrealtime = 50", "restart = \"on-failure\"\nrealtme = 50"));
-    assert!(e.contains(":13: key `realtme`: unknown field"), "{e}");
+    let (e, text) = refuse(|t| t.replace("restart = \"on-failure\"\nrealtime = 50", "restart = \"on-failure\"\nrealtme = 50"));
+    assert!(e.contains(&format!(":{}: key `realtme`: unknown field", line_of(&text, "realtme"))), "{e}");
 }
 
 #[test]
 fn a_bad_node_argument_is_named_with_its_line() {
-    let e = refuse(|t| t.replacen("fps = 224", "fps = 5000", 1));
-    assert!(e.contains(":11: key `args.fps`:"), "{e}");
+    let (e, text) = refuse(|t| t.replacen("fps = 224", "fps = 5000", 1));
+    assert!(e.contains(&format!(":{}: key `args.fps`:", line_of(&text, "fps = 5000"))), "{e}");
     assert!(e.contains("outside 1..=1000"), "{e}");
 }
 
 #[test]
 fn an_unknown_node_argument_is_refused() {
-    let e = refuse(|t| t.replacen("args = { camera = \"left\" }", "args = { camera = \"left\", colour = \"red\" }", 1));
+    let (e, _) = refuse(|t| t.replacen("args = { camera = \"left\" }", "args = { camera = \"left\", colour = \"red\" }", 1));
     assert!(e.contains("key `args`") || e.contains("key `args.colour`"), "{e}");
     assert!(e.contains("--colour"), "{e}");
 }
 
 #[test]
 fn a_bad_restart_policy_is_refused() {
-    let e = refuse(|t| t.replacen("restart = \"on-failure\"", "restart = \"sometimes\"", 1));
-    assert!(e.contains(":12: key `restart`: unknown variant `sometimes`"), "{e}");
+    let (e, text) = refuse(|t| t.replacen("restart = \"on-failure\"", "restart = \"sometimes\"", 1));
+    assert!(e.contains(&format!(":{}: key `restart`: unknown variant `sometimes`", line_of(&text, "sometimes"))), "{e}");
 }
 
 #[test]
 fn a_missing_binary_is_refused() {
-    let e = refuse(|t| t.replacen("run = \"solver\"", "run = \"solvr\"", 1));
+    let (e, _) = refuse(|t| t.replacen("run = \"solver\"", "run = \"solvr\"", 1));
     assert!(e.contains("key `run`") && e.contains("no binary"), "{e}");
 }

@@ -11,13 +11,14 @@ fn frames_from_both_cameras_reach_the_gate() {
     let room = unique_room("sim");
     let file = sim_launch_file(&room, free_port(), |t| t);
     let summary = scratch_dir(&room).join("summary.json");
-    let mut launch = Launch::start(&file, &["--for", "5s", "--summary", summary.to_str().unwrap()]);
+    let mut launch = Launch::start(&file, &["--for", "10s", "--summary", summary.to_str().unwrap()]);
     let status = launch.wait_exit(Duration::from_secs(60));
     assert!(status.success(), "eyegate failed: {status}\n{}", launch.seen.join("\n"));
 
     let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     for camera in ["left", "right"] {
         let c = &s["cameras"][camera];
+        // About 3 s of the 10 go to pre-rendering the rig's loop.
         assert!(c["frames_published"].as_u64().unwrap() > 500, "{camera}: {c}");
         assert!(c["features_with_pupil"].as_u64().unwrap() > 500, "{camera}: {c}");
     }

@@ -20,7 +20,8 @@ use crate::truth::on_cap;
 /// DN per unit reflectance at nominal exposure.
 const SCALE: f32 = 215.0;
 const SKIN: f32 = 0.62;
-const LID: f32 = 0.66;
+// Lids are the same skin as around the eye.
+const LID: f32 = SKIN;
 const LASH: f32 = 0.32;
 const SCLERA: f32 = 0.80;
 const PUPIL: f32 = 0.035;

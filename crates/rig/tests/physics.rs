@@ -192,3 +192,50 @@ fn the_ellipse_centre_and_the_refracted_pupil_centre_differ_as_in_a_real_rig() {
     assert!((0.05..0.5).contains(&median), "median {median}");
     assert!((0.3..1.5).contains(&max), "max {max}");
 }
+
+#[test]
+fn checkerboard_views_are_seen_whole_by_both_cameras_and_render_where_projected() {
+    use rig::scenes::{Board, checkerboard_views, render_board_view};
+    let rig = rig();
+    let views = checkerboard_views(&rig.layout, &Board::THESIS, 18, 1);
+    assert_eq!(views.len(), 18);
+    let view = &views[0];
+    let image = render_board_view(&rig.layout, &Board::THESIS, view, 0, SensorSettings::noiseless(), 0);
+    // At each inner corner the four quadrants alternate black and white.
+    for c in view.corners_px[0].iter().step_by(7) {
+        let q = |dx: f64, dy: f64| px(&image, (c[0] + dx).round() as i64, (c[1] + dy).round() as i64);
+        let (a, b, d, e) = (q(-4.0, -4.0), q(4.0, -4.0), q(-4.0, 4.0), q(4.0, 4.0));
+        assert!((a - e).abs() < 30.0 && (b - d).abs() < 30.0 && (a - b).abs() > 100.0, "corner {c:?}: {a} {b} {d} {e}");
+    }
+}
+
+#[test]
+fn the_mirror_shows_each_led_where_its_reflection_projects() {
+    use rig::scenes::{mirror_views, render_mirror_view};
+    let rig = rig();
+    for view in mirror_views(&rig.layout) {
+        for camera in 0..2 {
+            let truth = view.led_px[camera];
+            assert!(truth[0] > 20.0 && truth[0] < 1260.0 && truth[1] > 20.0 && truth[1] < 1004.0, "led {} off camera {camera}: {truth:?}", view.led);
+            for c in &view.corners_px[camera] {
+                assert!(c[0] > 0.0 && c[0] < 1280.0 && c[1] > 0.0 && c[1] < 1024.0, "board corner off camera {camera}: {c:?}");
+            }
+            let image = render_mirror_view(&rig.layout, &view, camera, SensorSettings::noiseless(), 0);
+            let (mut sx, mut sy, mut sw) = (0.0, 0.0, 0.0);
+            let (cx, cy) = (truth[0].round() as i64, truth[1].round() as i64);
+            for y in cy - 60..=cy + 60 {
+                for x in cx - 60..=cx + 60 {
+                    let w = (px(&image, x, y) - 200.0).max(0.0);
+                    sx += w * x as f64;
+                    sy += w * y as f64;
+                    sw += w;
+                }
+            }
+            let centroid = [sx / sw, sy / sw];
+            let error = ((centroid[0] - truth[0]).powi(2) + (centroid[1] - truth[1]).powi(2)).sqrt();
+            // The disc's image is an ellipse whose centroid is the projected centre to
+            // well under a pixel at this size.
+            assert!(error < 0.3, "led {} camera {camera}: {centroid:?} vs {truth:?}: {error}", view.led);
+        }
+    }
+}
