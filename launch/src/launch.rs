@@ -39,7 +39,11 @@ fn resolve_binary(checked: &Checked, node: &NodeSpec) -> Result<PathBuf, LaunchE
         base.join(run)
     } else {
         bin_dir()
-            .map_err(|e| checked.source.error_at(node.run.span().start, Some("run"), e.to_string()))?
+            .map_err(|e| {
+                checked
+                    .source
+                    .error_at(node.run.span().start, Some("run"), e.to_string())
+            })?
             .join(run)
     };
     if candidate.is_file() {
@@ -58,12 +62,23 @@ fn resolve_binary(checked: &Checked, node: &NodeSpec) -> Result<PathBuf, LaunchE
 }
 
 /// Runs `binary --check-args ...` so a bad value is refused before anything starts.
-fn check_arguments(checked: &Checked, node: &NodeSpec, binary: &Path, args: &[String]) -> Result<(), LaunchError> {
+fn check_arguments(
+    checked: &Checked,
+    node: &NodeSpec,
+    binary: &Path,
+    args: &[String],
+) -> Result<(), LaunchError> {
     let output = Process::new(binary)
         .args(args)
         .arg("--check-args")
         .output()
-        .map_err(|e| checked.source.error_at(node.run.span().start, Some("run"), format!("cannot run {}: {e}", binary.display())))?;
+        .map_err(|e| {
+            checked.source.error_at(
+                node.run.span().start,
+                Some("run"),
+                format!("cannot run {}: {e}", binary.display()),
+            )
+        })?;
     if output.status.success() {
         return Ok(());
     }
@@ -87,7 +102,11 @@ fn check_arguments(checked: &Checked, node: &NodeSpec, binary: &Path, args: &[St
     Err(checked.source.error_at(
         offset,
         Some(&key),
-        format!("node {:?} ({}): {message}", node.name.get_ref(), node.run.get_ref()),
+        format!(
+            "node {:?} ({}): {message}",
+            node.name.get_ref(),
+            node.run.get_ref()
+        ),
     ))
 }
 
@@ -97,8 +116,16 @@ fn prepare(file: &Path, host: Option<&str>) -> anyhow::Result<Prepared> {
     if let Some(host) = host {
         if let Some(section) = checked.file.hosts.get(host) {
             zenoh = section.clone();
-        } else if !checked.file.nodes.iter().any(|n| n.host.as_deref() == Some(host)) {
-            anyhow::bail!("{}: no node and no [hosts.{host}] for host {host:?}", file.display());
+        } else if !checked
+            .file
+            .nodes
+            .iter()
+            .any(|n| n.host.as_deref() == Some(host))
+        {
+            anyhow::bail!(
+                "{}: no node and no [hosts.{host}] for host {host:?}",
+                file.display()
+            );
         }
     }
     if zenoh.listen.is_empty() {
@@ -112,7 +139,12 @@ fn prepare(file: &Path, host: Option<&str>) -> anyhow::Result<Prepared> {
     }
     let names = Names::new(checked.room.clone());
     let mut plans = Vec::new();
-    for node in checked.file.nodes.iter().filter(|n| n.host.as_deref() == host) {
+    for node in checked
+        .file
+        .nodes
+        .iter()
+        .filter(|n| n.host.as_deref() == host)
+    {
         let binary = resolve_binary(&checked, node)?;
         let mut args = vec![
             "--name".to_owned(),
@@ -127,7 +159,11 @@ fn prepare(file: &Path, host: Option<&str>) -> anyhow::Result<Prepared> {
             let base = checked.source.path.parent().unwrap_or(Path::new("."));
             let path = base.join(calibration.get_ref());
             let path = path.canonicalize().map_err(|e| {
-                checked.source.error_at(calibration.span().start, Some("calibration"), format!("{}: {e}", path.display()))
+                checked.source.error_at(
+                    calibration.span().start,
+                    Some("calibration"),
+                    format!("{}: {e}", path.display()),
+                )
             })?;
             args.extend(["--calibration".to_owned(), path.display().to_string()]);
         }
@@ -146,7 +182,11 @@ fn prepare(file: &Path, host: Option<&str>) -> anyhow::Result<Prepared> {
     if plans.is_empty() {
         anyhow::bail!("{}: no node to run on this host", file.display());
     }
-    Ok(Prepared { checked, zenoh, plans })
+    Ok(Prepared {
+        checked,
+        zenoh,
+        plans,
+    })
 }
 
 /// Serves the calibration and plan files named by the launch file on their queryables.
@@ -154,14 +194,22 @@ fn serve_files(bus: &Bus, checked: &Checked) -> anyhow::Result<Vec<transport::Qu
     let base = checked.source.path.parent().unwrap_or(Path::new("."));
     let mut served = Vec::new();
     let files = [
-        (&checked.file.calibration, bus.names().calibration(), "calibration"),
+        (
+            &checked.file.calibration,
+            bus.names().calibration(),
+            "calibration",
+        ),
         (&checked.file.plan, bus.names().plan(), "plan"),
     ];
     for (entry, key, what) in files {
         let Some(path) = entry else { continue };
         let full = base.join(path.get_ref());
         let text = std::fs::read(&full).map_err(|e| {
-            checked.source.error_at(path.span().start, Some(what), format!("cannot read {}: {e}", full.display()))
+            checked.source.error_at(
+                path.span().start,
+                Some(what),
+                format!("cannot read {}: {e}", full.display()),
+            )
         })?;
         served.push(bus.serve(&key, text)?);
     }
@@ -177,10 +225,13 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
     let shutdown = Shutdown::install();
     let mut router_realtime_refused = false;
     if let Some(priority) = prepared.zenoh.realtime {
-        let param = libc::sched_param { sched_priority: i32::from(priority) };
+        let param = libc::sched_param {
+            sched_priority: i32::from(priority),
+        };
         // SAFETY: plain syscall on this (main) thread, before the router's threads exist, so
         // they inherit it.
-        router_realtime_refused = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0;
+        router_realtime_refused =
+            unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0;
     }
     let room = prepared.checked.room.clone();
     let names = Names::new(room.clone());
@@ -216,45 +267,70 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
         prepared.zenoh.listen.join(", ")
     ));
     if router_realtime_refused {
-        terminal.log("[eyegate] warning: the router runs without SCHED_FIFO (needs root or CAP_SYS_NICE)");
+        terminal.log(
+            "[eyegate] warning: the router runs without SCHED_FIFO (needs root or CAP_SYS_NICE)",
+        );
     }
     let (log_tx, log_rx) = mpsc::channel::<LogLine>();
     let mut nodes: Vec<Supervised> = prepared.plans.into_iter().map(Supervised::new).collect();
     let started_at = Instant::now();
     let mut failures = 0usize;
-    let handle = |happening: Happening, terminal: &mut Terminal, failures: &mut usize| match happening {
-        Happening::Started { node, pid, realtime_refused } => {
-            terminal.log(&format!("[eyegate] started {node} (pid {pid})"));
-            if realtime_refused {
-                terminal.log(&format!(
+    let handle = |happening: Happening, terminal: &mut Terminal, failures: &mut usize| {
+        match happening {
+            Happening::Started {
+                node,
+                pid,
+                realtime_refused,
+            } => {
+                terminal.log(&format!("[eyegate] started {node} (pid {pid})"));
+                if realtime_refused {
+                    terminal.log(&format!(
                     "[eyegate] warning: {node} runs without SCHED_FIFO (needs root or CAP_SYS_NICE); latency will suffer under load"
                 ));
+                }
+                announce(EventKind::NodeStarted { pid }, format!("{node} started"));
             }
-            announce(EventKind::NodeStarted { pid }, format!("{node} started"));
-        }
-        Happening::Exited { node, status, will_restart } => {
-            *failures += 1;
-            let then = if will_restart { "; restarting" } else { "" };
-            terminal.log(&format!("[eyegate] node {node} died: {status}{then}"));
-            announce(EventKind::NodeExited { status: status.clone() }, format!("{node} {status}"));
-            summary::lock(&collector).node_exited(NodeExit {
+            Happening::Exited {
                 node,
                 status,
-                after_s: started_at.elapsed().as_secs_f64(),
-                restarted: will_restart,
-            });
+                will_restart,
+            } => {
+                *failures += 1;
+                let then = if will_restart { "; restarting" } else { "" };
+                terminal.log(&format!("[eyegate] node {node} died: {status}{then}"));
+                announce(
+                    EventKind::NodeExited {
+                        status: status.clone(),
+                    },
+                    format!("{node} {status}"),
+                );
+                summary::lock(&collector).node_exited(NodeExit {
+                    node,
+                    status,
+                    after_s: started_at.elapsed().as_secs_f64(),
+                    restarted: will_restart,
+                });
+            }
         }
     };
     for node in &mut nodes {
-        let happening = node
-            .start(&log_tx)
-            .with_context(|| format!("starting {} ({})", node.plan.name, node.plan.binary.display()))?;
+        let happening = node.start(&log_tx).with_context(|| {
+            format!(
+                "starting {} ({})",
+                node.plan.name,
+                node.plan.binary.display()
+            )
+        })?;
         handle(happening, &mut terminal, &mut failures);
     }
 
     let deadline = args.run_for.map(|d| started_at + d);
     let mut last_status = Instant::now();
-    let status_every = if args.status { Duration::from_millis(250) } else { Duration::from_secs(5) };
+    let status_every = if args.status {
+        Duration::from_millis(250)
+    } else {
+        Duration::from_secs(5)
+    };
     while !shutdown.requested() && deadline.is_none_or(|d| Instant::now() < d) {
         while let Ok(LogLine { node, line }) = log_rx.try_recv() {
             terminal.log(&format!("[{node}] {line}"));
@@ -273,7 +349,11 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
     }
 
     terminal.finish();
-    let why = if shutdown.requested() { "signal" } else { "--for elapsed" };
+    let why = if shutdown.requested() {
+        "signal"
+    } else {
+        "--for elapsed"
+    };
     terminal.log(&format!("[eyegate] stopping ({why})"));
     let duration_s = started_at.elapsed().as_secs_f64();
     for (node, status) in supervise::stop_all(&mut nodes, args.grace) {
@@ -287,21 +367,31 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
     let prefix = names.shm_prefix();
     match crate::shm::clean(&prefix) {
         Ok(0) => {}
-        Ok(n) => terminal.log(&format!("[eyegate] removed {n} stale shared-memory files of {prefix}*")),
+        Ok(n) => terminal.log(&format!(
+            "[eyegate] removed {n} stale shared-memory files of {prefix}*"
+        )),
         Err(e) => terminal.log(&format!("[eyegate] warning: shared-memory cleanup: {e:#}")),
     }
     let left = crate::shm::leftovers(&prefix);
     if !left.is_empty() {
-        terminal.log(&format!("[eyegate] warning: shared memory left behind: {}", left.join(", ")));
+        terminal.log(&format!(
+            "[eyegate] warning: shared memory left behind: {}",
+            left.join(", ")
+        ));
     }
 
     if let Some(path) = &args.summary {
         let json = serde_json::to_string_pretty(&summary)?;
-        std::fs::write(path, json + "\n").with_context(|| format!("writing the summary {}", path.display()))?;
+        std::fs::write(path, json + "\n")
+            .with_context(|| format!("writing the summary {}", path.display()))?;
         terminal.log(&format!("[eyegate] summary written to {}", path.display()));
     }
     if args.status {
         terminal.log(&status::report(&summary));
     }
-    Ok(if failures == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
+    Ok(if failures == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }

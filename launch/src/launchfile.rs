@@ -111,7 +111,10 @@ impl Source {
     }
 
     pub fn line_of(&self, offset: usize) -> usize {
-        self.text[..offset.min(self.text.len())].matches('\n').count() + 1
+        self.text[..offset.min(self.text.len())]
+            .matches('\n')
+            .count()
+            + 1
     }
 
     /// The key whose value starts at `offset`: the name before the nearest `=` on its line.
@@ -133,7 +136,12 @@ impl Source {
         (!name.is_empty()).then_some(name)
     }
 
-    pub fn error_at(&self, offset: usize, key: Option<&str>, message: impl Into<String>) -> LaunchError {
+    pub fn error_at(
+        &self,
+        offset: usize,
+        key: Option<&str>,
+        message: impl Into<String>,
+    ) -> LaunchError {
         LaunchError {
             file: self.path.clone(),
             line: self.line_of(offset),
@@ -177,7 +185,10 @@ pub fn load(path: &Path) -> Result<Checked, LaunchError> {
             return Err(source.error_at(
                 node.name.span().start,
                 Some("name"),
-                format!("node {name:?} is already defined on line {}", source.line_of(first)),
+                format!(
+                    "node {name:?} is already defined on line {}",
+                    source.line_of(first)
+                ),
             ));
         }
         if let Some(priority) = &node.realtime {
@@ -185,7 +196,10 @@ pub fn load(path: &Path) -> Result<Checked, LaunchError> {
                 return Err(source.error_at(
                     priority.span().start,
                     Some("realtime"),
-                    format!("SCHED_FIFO priority {} is outside 1..=99", priority.get_ref()),
+                    format!(
+                        "SCHED_FIFO priority {} is outside 1..=99",
+                        priority.get_ref()
+                    ),
                 ));
             }
         }
@@ -251,7 +265,10 @@ mod tests {
     fn check(text: &str) -> Result<Checked, LaunchError> {
         let dir = std::env::temp_dir().join(format!("eyegate-launchfile-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join(format!("{:x}.toml", text.len() * 7919 + text.bytes().map(usize::from).sum::<usize>()));
+        let path = dir.join(format!(
+            "{:x}.toml",
+            text.len() * 7919 + text.bytes().map(usize::from).sum::<usize>()
+        ));
         std::fs::write(&path, text).unwrap();
         load(&path)
     }
@@ -285,7 +302,10 @@ realtime = 50
         assert_eq!(e.line, 8);
         assert_eq!(e.key.as_deref(), Some("restrat"));
         let shown = e.to_string();
-        assert!(shown.contains(".toml:8: key `restrat`: unknown field"), "{shown}");
+        assert!(
+            shown.contains(".toml:8: key `restrat`: unknown field"),
+            "{shown}"
+        );
         assert!(!shown.contains('\n'));
     }
 

@@ -16,7 +16,11 @@ use std::time::Duration;
 use clap::{Args, Parser, Subcommand};
 
 #[derive(Parser, Debug)]
-#[command(name = "eyegate", version, about = "eyegate: stereo eye tracking that gates a proton beam")]
+#[command(
+    name = "eyegate",
+    version,
+    about = "eyegate: stereo eye tracking that gates a proton beam"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -79,7 +83,9 @@ pub struct LaunchArgs {
 
 fn parse_duration(text: &str) -> Result<Duration, String> {
     let text = text.trim();
-    let split = text.find(|c: char| !(c.is_ascii_digit() || c == '.')).unwrap_or(text.len());
+    let split = text
+        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .unwrap_or(text.len());
     let (number, unit) = text.split_at(split);
     let value: f64 = number
         .parse()
@@ -89,7 +95,11 @@ fn parse_duration(text: &str) -> Result<Duration, String> {
         "ms" => value / 1e3,
         "m" | "min" => value * 60.0,
         "h" => value * 3600.0,
-        other => return Err(format!("unknown unit {other:?} in {text:?}; use ms, s, m or h")),
+        other => {
+            return Err(format!(
+                "unknown unit {other:?} in {text:?}; use ms, s, m or h"
+            ));
+        }
     };
     if seconds.is_finite() && seconds > 0.0 {
         Ok(Duration::from_secs_f64(seconds))
@@ -103,9 +113,13 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Launch(args) => launch::run(&args),
         Command::Rig(RigCommand::Render(args)) => rig_cmd::render(&args).map(|_| ExitCode::SUCCESS),
-        Command::Rig(RigCommand::Checkerboard(args)) => rig_cmd::checkerboard(&args).map(|_| ExitCode::SUCCESS),
+        Command::Rig(RigCommand::Checkerboard(args)) => {
+            rig_cmd::checkerboard(&args).map(|_| ExitCode::SUCCESS)
+        }
         Command::Rig(RigCommand::Mirror(args)) => rig_cmd::mirror(&args).map(|_| ExitCode::SUCCESS),
-        Command::Rig(RigCommand::Calibration { layout }) => rig_cmd::calibration(&layout).map(|_| ExitCode::SUCCESS),
+        Command::Rig(RigCommand::Calibration { layout }) => {
+            rig_cmd::calibration(&layout).map(|_| ExitCode::SUCCESS)
+        }
         Command::Check { file, host } => launch::check(&file, host.as_deref()).map(|_| {
             println!("{}: ok", file.display());
             ExitCode::SUCCESS

@@ -38,10 +38,13 @@ pub struct RenderArgs {
 }
 
 fn write_pgm(path: &Path, width: usize, height: usize, pixels: &[u8]) -> anyhow::Result<()> {
-    let mut file = std::io::BufWriter::new(std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?);
+    let mut file = std::io::BufWriter::new(
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
+    );
     write!(file, "P5\n{width} {height}\n255\n")?;
     file.write_all(pixels)?;
-    file.flush().with_context(|| format!("writing {}", path.display()))
+    file.flush()
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 pub fn render(args: &RenderArgs) -> anyhow::Result<()> {
@@ -50,16 +53,27 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<()> {
     }
     let rig = Rig::load(&args.scenario)?;
     for camera in ["left", "right"] {
-        std::fs::create_dir_all(args.out.join(camera)).with_context(|| format!("creating {}", args.out.join(camera).display()))?;
+        std::fs::create_dir_all(args.out.join(camera))
+            .with_context(|| format!("creating {}", args.out.join(camera).display()))?;
     }
     let calibration = rig.layout.calibration();
     std::fs::write(args.out.join("calibration.toml"), calibration.to_toml())?;
-    let sensor = if args.noiseless { SensorSettings::noiseless() } else { SensorSettings::default() };
-    let mut renderers = [rig.renderer(0, sensor, args.seed), rig.renderer(1, sensor, args.seed)];
+    let sensor = if args.noiseless {
+        SensorSettings::noiseless()
+    } else {
+        SensorSettings::default()
+    };
+    let mut renderers = [
+        rig.renderer(0, sensor, args.seed),
+        rig.renderer(1, sensor, args.seed),
+    ];
     let (w, h) = (1280usize, 1024usize);
     let mut pixels = vec![0u8; w * h];
     let truth_path = args.out.join("truth.jsonl");
-    let mut truth = std::io::BufWriter::new(std::fs::File::create(&truth_path).with_context(|| format!("creating {}", truth_path.display()))?);
+    let mut truth = std::io::BufWriter::new(
+        std::fs::File::create(&truth_path)
+            .with_context(|| format!("creating {}", truth_path.display()))?,
+    );
     let exposure_s = f64::from(args.exposure_us) * 1e-6;
     let started = std::time::Instant::now();
     for i in 0..args.frames {
@@ -68,24 +82,48 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<()> {
         for (camera, renderer) in renderers.iter_mut().enumerate() {
             renderer.render(&states, i, &mut pixels);
             let name = if camera == 0 { "left" } else { "right" };
-            write_pgm(&args.out.join(name).join(format!("{i:06}.pgm")), w, h, &pixels)?;
+            write_pgm(
+                &args.out.join(name).join(format!("{i:06}.pgm")),
+                w,
+                h,
+                &pixels,
+            )?;
         }
         serde_json::to_writer(&mut truth, &rig.truth(i, t))?;
         truth.write_all(b"\n")?;
         if (i + 1) % 50 == 0 || i + 1 == args.frames {
-            eprint!("\rrendered {}/{} stereo frames ({:.0} per second)", i + 1, args.frames, (i + 1) as f64 / started.elapsed().as_secs_f64());
+            eprint!(
+                "\rrendered {}/{} stereo frames ({:.0} per second)",
+                i + 1,
+                args.frames,
+                (i + 1) as f64 / started.elapsed().as_secs_f64()
+            );
         }
     }
     truth.flush()?;
-    eprintln!("\nwrote {} frames per camera, truth.jsonl and calibration.toml (id {}) to {}", args.frames, calibration.id(), args.out.display());
+    eprintln!(
+        "\nwrote {} frames per camera, truth.jsonl and calibration.toml (id {}) to {}",
+        args.frames,
+        calibration.id(),
+        args.out.display()
+    );
     Ok(())
 }
 
 pub fn calibration(layout: &str) -> anyhow::Result<()> {
-    let layout = rig::Layout::named(layout)
-        .ok_or_else(|| anyhow::anyhow!("unknown layout {layout:?}; known: {}", rig::Layout::NAMES.join(", ")))?;
+    let layout = rig::Layout::named(layout).ok_or_else(|| {
+        anyhow::anyhow!(
+            "unknown layout {layout:?}; known: {}",
+            rig::Layout::NAMES.join(", ")
+        )
+    })?;
     let calibration = layout.calibration();
-    print!("# True calibration of the synthetic rig's {:?} layout (id {}).\n{}", layout.name, calibration.id(), calibration.to_toml());
+    print!(
+        "# True calibration of the synthetic rig's {:?} layout (id {}).\n{}",
+        layout.name,
+        calibration.id(),
+        calibration.to_toml()
+    );
     Ok(())
 }
 
@@ -107,13 +145,26 @@ pub struct SceneArgs {
 }
 
 fn scene_setup(args: &SceneArgs) -> anyhow::Result<(rig::Layout, SensorSettings)> {
-    let layout = rig::Layout::named(&args.layout)
-        .ok_or_else(|| anyhow::anyhow!("unknown layout {:?}; known: {}", args.layout, rig::Layout::NAMES.join(", ")))?;
+    let layout = rig::Layout::named(&args.layout).ok_or_else(|| {
+        anyhow::anyhow!(
+            "unknown layout {:?}; known: {}",
+            args.layout,
+            rig::Layout::NAMES.join(", ")
+        )
+    })?;
     for camera in ["left", "right"] {
-        std::fs::create_dir_all(args.out.join(camera)).with_context(|| format!("creating {}", args.out.join(camera).display()))?;
+        std::fs::create_dir_all(args.out.join(camera))
+            .with_context(|| format!("creating {}", args.out.join(camera).display()))?;
     }
-    std::fs::write(args.out.join("calibration.toml"), layout.calibration().to_toml())?;
-    let sensor = if args.noiseless { SensorSettings::noiseless() } else { SensorSettings::default() };
+    std::fs::write(
+        args.out.join("calibration.toml"),
+        layout.calibration().to_toml(),
+    )?;
+    let sensor = if args.noiseless {
+        SensorSettings::noiseless()
+    } else {
+        SensorSettings::default()
+    };
     Ok((layout, sensor))
 }
 
@@ -123,18 +174,40 @@ pub fn checkerboard(args: &SceneArgs) -> anyhow::Result<()> {
     let board = rig::scenes::Board::THESIS;
     let views = rig::scenes::checkerboard_views(&layout, &board, args.views, args.seed);
     if views.len() < args.views {
-        anyhow::bail!("found only {} board poses that both cameras see whole", views.len());
+        anyhow::bail!(
+            "found only {} board poses that both cameras see whole",
+            views.len()
+        );
     }
     for (i, view) in views.iter().enumerate() {
         for (camera, name) in ["left", "right"].iter().enumerate() {
-            let pixels = rig::scenes::render_board_view(&layout, &board, view, camera, sensor, noise_stream(args.seed, i, camera));
-            write_pgm(&args.out.join(name).join(format!("view_{i:02}.pgm")), 1280, 1024, &pixels)?;
+            let pixels = rig::scenes::render_board_view(
+                &layout,
+                &board,
+                view,
+                camera,
+                sensor,
+                noise_stream(args.seed, i, camera),
+            );
+            write_pgm(
+                &args.out.join(name).join(format!("view_{i:02}.pgm")),
+                1280,
+                1024,
+                &pixels,
+            )?;
         }
         eprint!("\rrendered {}/{} checkerboard views", i + 1, views.len());
     }
     let truth = serde_json::json!({ "board": board, "views": views });
-    std::fs::write(args.out.join("truth.json"), serde_json::to_string_pretty(&truth)?)?;
-    eprintln!("\nwrote {} views, truth.json and calibration.toml to {}", views.len(), args.out.display());
+    std::fs::write(
+        args.out.join("truth.json"),
+        serde_json::to_string_pretty(&truth)?,
+    )?;
+    eprintln!(
+        "\nwrote {} views, truth.json and calibration.toml to {}",
+        views.len(),
+        args.out.display()
+    );
     Ok(())
 }
 
@@ -144,13 +217,31 @@ pub fn mirror(args: &SceneArgs) -> anyhow::Result<()> {
     let views = rig::scenes::mirror_views(&layout);
     for (i, view) in views.iter().enumerate() {
         for (camera, name) in ["left", "right"].iter().enumerate() {
-            let pixels = rig::scenes::render_mirror_view(&layout, view, camera, sensor, noise_stream(args.seed, i, camera));
-            write_pgm(&args.out.join(name).join(format!("led{}.pgm", view.led + 1)), 1280, 1024, &pixels)?;
+            let pixels = rig::scenes::render_mirror_view(
+                &layout,
+                view,
+                camera,
+                sensor,
+                noise_stream(args.seed, i, camera),
+            );
+            write_pgm(
+                &args.out.join(name).join(format!("led{}.pgm", view.led + 1)),
+                1280,
+                1024,
+                &pixels,
+            )?;
         }
     }
     let truth = serde_json::json!({ "views": views });
-    std::fs::write(args.out.join("truth.json"), serde_json::to_string_pretty(&truth)?)?;
-    eprintln!("wrote {} mirror views, truth.json and calibration.toml to {}", views.len(), args.out.display());
+    std::fs::write(
+        args.out.join("truth.json"),
+        serde_json::to_string_pretty(&truth)?,
+    )?;
+    eprintln!(
+        "wrote {} mirror views, truth.json and calibration.toml to {}",
+        views.len(),
+        args.out.display()
+    );
     Ok(())
 }
 

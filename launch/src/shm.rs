@@ -3,7 +3,12 @@
 use std::path::Path;
 
 /// Where iceoryx2 keeps its files on Linux.
-const DIRS: [&str; 4] = ["/dev/shm", "/tmp/iceoryx2", "/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"];
+const DIRS: [&str; 4] = [
+    "/dev/shm",
+    "/tmp/iceoryx2",
+    "/tmp/iceoryx2/nodes",
+    "/tmp/iceoryx2/services",
+];
 
 /// Removes the stale resources of dead nodes of this launch (through iceoryx2 itself), then
 /// any file still carrying the launch's prefix. Call only once every node has stopped.
@@ -23,7 +28,9 @@ pub fn clean(prefix: &str) -> anyhow::Result<usize> {
 pub fn leftovers(prefix: &str) -> Vec<String> {
     let mut found = Vec::new();
     for dir in DIRS {
-        let Ok(entries) = std::fs::read_dir(dir) else { continue };
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            continue;
+        };
         for entry in entries.flatten() {
             let name = entry.file_name().to_string_lossy().into_owned();
             if name.starts_with(prefix) {
@@ -35,7 +42,9 @@ pub fn leftovers(prefix: &str) -> Vec<String> {
 }
 
 fn remove_prefixed(dir: &Path, prefix: &str) -> anyhow::Result<usize> {
-    let Ok(entries) = std::fs::read_dir(dir) else { return Ok(0) };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(0);
+    };
     let mut removed = 0;
     for entry in entries.flatten() {
         if !entry.file_name().to_string_lossy().starts_with(prefix) {

@@ -69,7 +69,10 @@ impl Terminal {
 
 pub fn report(summary: &Summary) -> String {
     let mut out = String::new();
-    out.push_str(&format!("run of room {} for {:.1} s\n", summary.room, summary.duration_s));
+    out.push_str(&format!(
+        "run of room {} for {:.1} s\n",
+        summary.room, summary.duration_s
+    ));
     for (camera, c) in &summary.cameras {
         out.push_str(&format!(
             "  camera {camera}: {} frames published, {} dropped, {} features ({} with a pupil)\n",

@@ -104,7 +104,10 @@ impl Collector {
             self.enable_samples += 1;
         } else {
             for reason in gate.reasons.iter() {
-                *self.inhibit_samples_by_reason.entry(reason.as_str()).or_default() += 1;
+                *self
+                    .inhibit_samples_by_reason
+                    .entry(reason.as_str())
+                    .or_default() += 1;
             }
         }
         if let Some(previous) = &self.last_gate {
@@ -117,11 +120,16 @@ impl Collector {
             }
         }
         let new_sample = gate.stamp.is_some_and(|s| {
-            self.last_gate.as_ref().and_then(|g| g.stamp).map(|p| p.frame_id) != Some(s.frame_id)
+            self.last_gate
+                .as_ref()
+                .and_then(|g| g.stamp)
+                .map(|p| p.frame_id)
+                != Some(s.frame_id)
         });
         if let (true, Some(stamp)) = (new_sample, gate.stamp) {
             if self.latencies_ns.len() < 10_000_000 {
-                self.latencies_ns.push(gate.produced_ns - stamp.frame_published_ns);
+                self.latencies_ns
+                    .push(gate.produced_ns - stamp.frame_published_ns);
             }
         }
         self.last_gate = Some(gate);
@@ -143,7 +151,8 @@ impl Collector {
     }
 
     fn on_health(&mut self, health: Health) {
-        self.skipped_by_node.insert(health.node.clone(), health.skipped_frames);
+        self.skipped_by_node
+            .insert(health.node.clone(), health.skipped_frames);
         self.health_detail.insert(health.node, health.detail);
     }
 
@@ -164,7 +173,10 @@ impl Collector {
         let mut recent: Vec<i64> = self.latencies_ns.iter().rev().take(2000).copied().collect();
         recent.sort_unstable();
         Status {
-            gate: self.last_gate.as_ref().map(|g| (g.state, g.reasons.to_string())),
+            gate: self
+                .last_gate
+                .as_ref()
+                .map(|g| (g.state, g.reasons.to_string())),
             fps: [self.cameras[0].measured_fps, self.cameras[1].measured_fps],
             latency_p50_us: percentile(&recent, 50.0),
             latency_p99_us: percentile(&recent, 99.0),
@@ -192,7 +204,12 @@ impl Collector {
             })
             .collect();
         let camera_drops: u64 = self.cameras.iter().map(|c| c.frames_dropped).sum();
-        let skipped: u64 = self.skipped_by_node.iter().filter(|(n, _)| !n.starts_with("camera")).map(|(_, s)| *s).sum();
+        let skipped: u64 = self
+            .skipped_by_node
+            .iter()
+            .filter(|(n, _)| !n.starts_with("camera"))
+            .map(|(_, s)| *s)
+            .sum();
         Summary {
             room: room.to_owned(),
             duration_s,
@@ -234,10 +251,12 @@ pub fn collect(bus: &Bus, shared: &Shared) -> Result<Vec<Subscription>, BusError
     })?);
     for camera in CameraId::BOTH {
         let c = shared.clone();
-        subs.push(bus.subscribe(&names.camera_state(camera), move |_, m| match m {
-            Ok(state) => lock(&c).on_camera(state),
-            Err(_) => lock(&c).undecodable += 1,
-        })?);
+        subs.push(
+            bus.subscribe(&names.camera_state(camera), move |_, m| match m {
+                Ok(state) => lock(&c).on_camera(state),
+                Err(_) => lock(&c).undecodable += 1,
+            })?,
+        );
         let c = shared.clone();
         subs.push(bus.subscribe(&names.features(camera), move |_, m| match m {
             Ok(features) => lock(&c).on_features(features),
@@ -251,4 +270,3 @@ pub fn collect(bus: &Bus, shared: &Shared) -> Result<Vec<Subscription>, BusError
     })?);
     Ok(subs)
 }
-

@@ -37,8 +37,16 @@ pub struct Supervised {
 
 /// What happened to a node during one poll.
 pub enum Happening {
-    Started { node: String, pid: u32, realtime_refused: bool },
-    Exited { node: String, status: String, will_restart: bool },
+    Started {
+        node: String,
+        pid: u32,
+        realtime_refused: bool,
+    },
+    Exited {
+        node: String,
+        status: String,
+        will_restart: bool,
+    },
 }
 
 pub fn describe(status: ExitStatus) -> String {
@@ -81,7 +89,9 @@ fn spawn(plan: &Plan, logs: &Sender<LogLine>) -> std::io::Result<Child> {
                 Some(priority) => (libc::SCHED_FIFO, i32::from(priority)),
                 None => (libc::SCHED_OTHER, 0),
             };
-            let param = libc::sched_param { sched_priority: priority };
+            let param = libc::sched_param {
+                sched_priority: priority,
+            };
             libc::sched_setscheduler(0, policy, &param);
             Ok(())
         });
@@ -107,8 +117,16 @@ fn forward(stream: impl Read + Send + 'static, node: String, logs: Sender<LogLin
             match reader.read_until(b'\n', &mut buffer) {
                 Ok(0) | Err(_) => break,
                 Ok(_) => {
-                    let line = String::from_utf8_lossy(&buffer).trim_end_matches(['\n', '\r']).to_owned();
-                    if logs.send(LogLine { node: node.clone(), line }).is_err() {
+                    let line = String::from_utf8_lossy(&buffer)
+                        .trim_end_matches(['\n', '\r'])
+                        .to_owned();
+                    if logs
+                        .send(LogLine {
+                            node: node.clone(),
+                            line,
+                        })
+                        .is_err()
+                    {
                         break;
                     }
                 }
@@ -240,7 +258,10 @@ pub fn stop_all(nodes: &mut [Supervised], grace: Duration) -> Vec<(String, Strin
         node.signal(libc::SIGKILL);
         if let Some(mut child) = node.child.take() {
             let status = child.wait().map(describe).unwrap_or_else(|e| e.to_string());
-            finished.push((node.plan.name.clone(), format!("{status} after the {grace:?} grace period")));
+            finished.push((
+                node.plan.name.clone(),
+                format!("{status} after the {grace:?} grace period"),
+            ));
         }
     }
     finished

@@ -9,13 +9,16 @@ use std::hint::black_box;
 
 fn round_trip<M: Message>(c: &mut Criterion, message: M) {
     let bytes = encode(&message);
-    c.bench_function(&format!("encode+decode {} ({} B)", M::NAME, bytes.len()), |b| {
-        b.iter(|| {
-            let bytes = encode(black_box(&message));
-            let back: M = decode(black_box(&bytes)).unwrap_or_else(|e| panic!("{e}"));
-            black_box(back)
-        })
-    });
+    c.bench_function(
+        &format!("encode+decode {} ({} B)", M::NAME, bytes.len()),
+        |b| {
+            b.iter(|| {
+                let bytes = encode(black_box(&message));
+                let back: M = decode(black_box(&bytes)).unwrap_or_else(|e| panic!("{e}"));
+                black_box(back)
+            })
+        },
+    );
 }
 
 fn codec(c: &mut Criterion) {

@@ -51,7 +51,9 @@ impl std::str::FromStr for CameraId {
         match s {
             "left" => Ok(CameraId::Left),
             "right" => Ok(CameraId::Right),
-            other => Err(format!("unknown camera {other:?}; expected \"left\" or \"right\"")),
+            other => Err(format!(
+                "unknown camera {other:?}; expected \"left\" or \"right\""
+            )),
         }
     }
 }

@@ -229,22 +229,37 @@ mod tests {
     #[test]
     fn keys_follow_the_design() {
         let n = names();
-        assert_eq!(n.features(CameraId::Left).key(), "eyegate/room1/features/left");
-        assert_eq!(n.camera_state(CameraId::Right).key(), "eyegate/room1/camera/right");
+        assert_eq!(
+            n.features(CameraId::Left).key(),
+            "eyegate/room1/features/left"
+        );
+        assert_eq!(
+            n.camera_state(CameraId::Right).key(),
+            "eyegate/room1/camera/right"
+        );
         assert_eq!(n.gaze().key(), "eyegate/room1/gaze");
         assert_eq!(n.gate().key(), "eyegate/room1/gate");
         assert_eq!(n.motion().key(), "eyegate/room1/motion");
         assert_eq!(n.events().key(), "eyegate/room1/events");
         assert_eq!(n.command().key(), "eyegate/room1/command");
-        assert_eq!(n.preview(CameraId::Left).key(), "eyegate/room1/preview/left");
+        assert_eq!(
+            n.preview(CameraId::Left).key(),
+            "eyegate/room1/preview/left"
+        );
         let arbiter = NodeName::new("arbiter").unwrap();
         assert_eq!(n.health(&arbiter).key(), "eyegate/room1/health/arbiter");
         assert_eq!(n.alive(&arbiter), "eyegate/room1/alive/arbiter");
-        assert_eq!(n.node_of_alive_key("eyegate/room1/alive/arbiter"), Some(arbiter));
+        assert_eq!(
+            n.node_of_alive_key("eyegate/room1/alive/arbiter"),
+            Some(arbiter)
+        );
         assert_eq!(n.node_of_alive_key("eyegate/room2/alive/arbiter"), None);
         assert_eq!(n.calibration(), "eyegate/room1/calibration");
         assert_eq!(n.plan(), "eyegate/room1/plan");
-        assert_eq!(n.frames_service(CameraId::Right), "eyegate/room1/frames/right");
+        assert_eq!(
+            n.frames_service(CameraId::Right),
+            "eyegate/room1/frames/right"
+        );
         assert_eq!(n.everything(), "eyegate/room1/**");
         assert_eq!(n.shm_prefix(), "eg_room1_");
     }

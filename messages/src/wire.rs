@@ -47,12 +47,11 @@ pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, WireError> {
     if found != WIRE_VERSION {
         return Err(WireError::WrongVersion { found });
     }
-    let (message, rest) = postcard::take_from_bytes::<M>(body).map_err(|source| {
-        WireError::Malformed {
+    let (message, rest) =
+        postcard::take_from_bytes::<M>(body).map_err(|source| WireError::Malformed {
             message: M::NAME,
             source,
-        }
-    })?;
+        })?;
     if !rest.is_empty() {
         return Err(WireError::TrailingBytes {
             message: M::NAME,

@@ -29,12 +29,18 @@ fn wire_version_is_pinned() {
 
 #[test]
 fn camera_state_bytes() {
-    pin(samples::camera_state(), include_str!("pins/camera_state.hex").trim());
+    pin(
+        samples::camera_state(),
+        include_str!("pins/camera_state.hex").trim(),
+    );
 }
 
 #[test]
 fn features_bytes() {
-    pin(samples::features(), include_str!("pins/features.hex").trim());
+    pin(
+        samples::features(),
+        include_str!("pins/features.hex").trim(),
+    );
 }
 
 #[test]

@@ -20,7 +20,11 @@ pub fn one_graph_at_a_time() -> MutexGuard<'static, ()> {
 /// The directory of the workspace's built binaries (`target/<profile>`).
 pub fn bin_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("test binary path");
-    let dir = exe.parent().and_then(Path::parent).expect("target/<profile>").to_path_buf();
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>")
+        .to_path_buf();
     assert!(
         dir.join("eyegate").is_file(),
         "no eyegate in {}: build the workspace first (cargo build --release --workspace)",
@@ -30,18 +34,29 @@ pub fn bin_dir() -> PathBuf {
 }
 
 pub fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root").to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace root")
+        .to_path_buf()
 }
 
 pub fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 static SEQ: AtomicU32 = AtomicU32::new(0);
 
 /// A room name no other test or run uses.
 pub fn unique_room(test: &str) -> String {
-    format!("t-{test}-{}-{}", std::process::id(), SEQ.fetch_add(1, Ordering::SeqCst))
+    format!(
+        "t-{test}-{}-{}",
+        std::process::id(),
+        SEQ.fetch_add(1, Ordering::SeqCst)
+    )
 }
 
 pub fn scratch_dir(room: &str) -> PathBuf {
@@ -58,7 +73,10 @@ pub fn sim_launch_file(room: &str, port: u16, edit: impl FnOnce(String) -> Strin
         .replace("tcp/127.0.0.1:7447", &format!("tcp/127.0.0.1:{port}"))
         // A short loop of the rig: pre-rendering the demo's two seconds takes too long here.
         .replace("loop_s = 2.0", "loop_s = 0.3")
-        .replace("calibration = \"rig/", &format!("calibration = \"{}/launch/rig/", workspace().display()));
+        .replace(
+            "calibration = \"rig/",
+            &format!("calibration = \"{}/launch/rig/", workspace().display()),
+        );
     let path = scratch_dir(room).join("sim.toml");
     std::fs::write(&path, edit(text)).unwrap();
     path
@@ -105,11 +123,20 @@ impl Launch {
                 }
             });
         }
-        Launch { child, lines: rx, seen: Vec::new() }
+        Launch {
+            child,
+            lines: rx,
+            seen: Vec::new(),
+        }
     }
 
     /// Waits (bounded) for a line matching `matches`; returns it and when it was read.
-    pub fn wait_for(&mut self, what: &str, timeout: Duration, matches: impl Fn(&str) -> bool) -> (String, Instant) {
+    pub fn wait_for(
+        &mut self,
+        what: &str,
+        timeout: Duration,
+        matches: impl Fn(&str) -> bool,
+    ) -> (String, Instant) {
         let deadline = Instant::now() + timeout;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
@@ -132,12 +159,25 @@ impl Launch {
     /// The pid of a node, from the launcher's "started <node> (pid N)" line.
     pub fn pid_of(&mut self, node: &str) -> u32 {
         let needle = format!("[eyegate] started {node} (pid ");
-        let in_seen = self.seen.iter().rev().find(|l| l.starts_with(&needle)).cloned();
+        let in_seen = self
+            .seen
+            .iter()
+            .rev()
+            .find(|l| l.starts_with(&needle))
+            .cloned();
         let line = match in_seen {
             Some(line) => line,
-            None => self.wait_for(&format!("start of {node}"), Duration::from_secs(20), |l| l.starts_with(&needle)).0,
+            None => {
+                self.wait_for(&format!("start of {node}"), Duration::from_secs(20), |l| {
+                    l.starts_with(&needle)
+                })
+                .0
+            }
         };
-        line[needle.len()..].trim_end_matches(')').parse().expect("pid")
+        line[needle.len()..]
+            .trim_end_matches(')')
+            .parse()
+            .expect("pid")
     }
 
     pub fn signal(&self, signal: libc::c_int) {
@@ -159,7 +199,11 @@ impl Launch {
                 }
                 return status;
             }
-            assert!(Instant::now() < deadline, "eyegate did not exit within {timeout:?}:\n{}", self.seen.join("\n"));
+            assert!(
+                Instant::now() < deadline,
+                "eyegate did not exit within {timeout:?}:\n{}",
+                self.seen.join("\n")
+            );
             std::thread::sleep(Duration::from_millis(20));
         }
     }
@@ -183,7 +227,12 @@ pub fn kill(pid: u32, signal: libc::c_int) {
 pub fn shared_memory_of(room: &str) -> Vec<String> {
     let prefix = format!("eg_{room}_");
     let mut found = Vec::new();
-    for dir in ["/dev/shm", "/tmp/iceoryx2", "/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"] {
+    for dir in [
+        "/dev/shm",
+        "/tmp/iceoryx2",
+        "/tmp/iceoryx2/nodes",
+        "/tmp/iceoryx2/services",
+    ] {
         if let Ok(entries) = std::fs::read_dir(dir) {
             for entry in entries.flatten() {
                 let name = entry.file_name().to_string_lossy().into_owned();
@@ -199,12 +248,19 @@ pub fn shared_memory_of(room: &str) -> Vec<String> {
 /// Processes whose command line mentions the room (nodes get `--room <room>`).
 pub fn processes_of(room: &str) -> Vec<u32> {
     let mut pids = Vec::new();
-    let Ok(entries) = std::fs::read_dir("/proc") else { return pids };
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return pids;
+    };
     for entry in entries.flatten() {
-        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else { continue };
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
         if let Ok(cmdline) = std::fs::read(format!("/proc/{pid}/cmdline")) {
             let words: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
-            if words.windows(2).any(|w| w[0] == b"--room" && w[1] == room.as_bytes()) {
+            if words
+                .windows(2)
+                .any(|w| w[0] == b"--room" && w[1] == room.as_bytes())
+            {
                 pids.push(pid);
             }
         }

@@ -7,7 +7,10 @@ use tests::*;
 
 /// Line (1-based) of the first line containing `needle` in the launch file that was refused.
 fn line_of(text: &str, needle: &str) -> usize {
-    text.lines().position(|l| l.contains(needle)).expect("needle in the file") + 1
+    text.lines()
+        .position(|l| l.contains(needle))
+        .expect("needle in the file")
+        + 1
 }
 
 fn refuse(edit: impl FnOnce(String) -> String) -> (String, String) {
@@ -29,28 +32,61 @@ fn refuse(edit: impl FnOnce(String) -> String) -> (String, String) {
 
 #[test]
 fn an_unknown_key_is_named_with_its_line() {
-    let (e, text) = refuse(|t| t.replace("restart = \"on-failure\"\nrealtime = 50", "restart = \"on-failure\"\nrealtme = 50"));
-    assert!(e.contains(&format!(":{}: key `realtme`: unknown field", line_of(&text, "realtme"))), "{e}");
+    let (e, text) = refuse(|t| {
+        t.replace(
+            "restart = \"on-failure\"\nrealtime = 50",
+            "restart = \"on-failure\"\nrealtme = 50",
+        )
+    });
+    assert!(
+        e.contains(&format!(
+            ":{}: key `realtme`: unknown field",
+            line_of(&text, "realtme")
+        )),
+        "{e}"
+    );
 }
 
 #[test]
 fn a_bad_node_argument_is_named_with_its_line() {
     let (e, text) = refuse(|t| t.replacen("fps = 224", "fps = 5000", 1));
-    assert!(e.contains(&format!(":{}: key `args.fps`:", line_of(&text, "fps = 5000"))), "{e}");
+    assert!(
+        e.contains(&format!(
+            ":{}: key `args.fps`:",
+            line_of(&text, "fps = 5000")
+        )),
+        "{e}"
+    );
     assert!(e.contains("outside 1..=1000"), "{e}");
 }
 
 #[test]
 fn an_unknown_node_argument_is_refused() {
-    let (e, _) = refuse(|t| t.replacen("args = { camera = \"left\" }", "args = { camera = \"left\", colour = \"red\" }", 1));
-    assert!(e.contains("key `args`") || e.contains("key `args.colour`"), "{e}");
+    let (e, _) = refuse(|t| {
+        t.replacen(
+            "args = { camera = \"left\" }",
+            "args = { camera = \"left\", colour = \"red\" }",
+            1,
+        )
+    });
+    assert!(
+        e.contains("key `args`") || e.contains("key `args.colour`"),
+        "{e}"
+    );
     assert!(e.contains("--colour"), "{e}");
 }
 
 #[test]
 fn a_bad_restart_policy_is_refused() {
-    let (e, text) = refuse(|t| t.replacen("restart = \"on-failure\"", "restart = \"sometimes\"", 1));
-    assert!(e.contains(&format!(":{}: key `restart`: unknown variant `sometimes`", line_of(&text, "sometimes"))), "{e}");
+    let (e, text) =
+        refuse(|t| t.replacen("restart = \"on-failure\"", "restart = \"sometimes\"", 1));
+    assert!(
+        e.contains(&format!(
+            ":{}: key `restart`: unknown variant `sometimes`",
+            line_of(&text, "sometimes")
+        )),
+        "{e}"
+    );
 }
 
 #[test]

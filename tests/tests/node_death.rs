@@ -8,10 +8,14 @@ use tests::*;
 fn kill_and_watch(node: &str) {
     let _one = one_graph_at_a_time();
     let room = unique_room(&format!("kill-{node}"));
-    let file = sim_launch_file(&room, free_port(), |t| t.replace("restart = \"on-failure\"", "restart = \"never\""));
+    let file = sim_launch_file(&room, free_port(), |t| {
+        t.replace("restart = \"on-failure\"", "restart = \"never\"")
+    });
     let mut launch = Launch::start(&file, &[]);
     let pid = launch.pid_of(node);
-    launch.wait_for("beam on", Duration::from_secs(30), |l| l.contains("[beamsim]") && l.contains("BEAM ON"));
+    launch.wait_for("beam on", Duration::from_secs(30), |l| {
+        l.contains("[beamsim]") && l.contains("BEAM ON")
+    });
 
     let killed_at = Instant::now();
     kill(pid, libc::SIGKILL);
@@ -19,7 +23,9 @@ fn kill_and_watch(node: &str) {
         l.contains("[beamsim]") && l.contains("BEAM OFF")
     });
     let died = format!("[eyegate] node {node} died: killed by signal 9 (SIGKILL)");
-    launch.wait_for("the launcher's report", Duration::from_secs(10), |l| l.starts_with(&died));
+    launch.wait_for("the launcher's report", Duration::from_secs(10), |l| {
+        l.starts_with(&died)
+    });
     // Seen through two pipes and a log thread, so an upper bound of the true time to off.
     println!(
         "killed {node}: beam off seen {:.1} ms later: {off}",
@@ -27,9 +33,21 @@ fn kill_and_watch(node: &str) {
     );
     launch.signal(libc::SIGTERM);
     let status = launch.wait_exit(Duration::from_secs(20));
-    assert_eq!(status.code(), Some(1), "a node died: the launch must not report success");
-    assert!(processes_of(&room).is_empty(), "nodes left running: {:?}", processes_of(&room));
-    assert!(shared_memory_of(&room).is_empty(), "shared memory left: {:?}", shared_memory_of(&room));
+    assert_eq!(
+        status.code(),
+        Some(1),
+        "a node died: the launch must not report success"
+    );
+    assert!(
+        processes_of(&room).is_empty(),
+        "nodes left running: {:?}",
+        processes_of(&room)
+    );
+    assert!(
+        shared_memory_of(&room).is_empty(),
+        "shared memory left: {:?}",
+        shared_memory_of(&room)
+    );
 }
 
 #[test]

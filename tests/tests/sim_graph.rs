@@ -11,26 +11,54 @@ fn frames_from_both_cameras_reach_the_gate() {
     let room = unique_room("sim");
     let file = sim_launch_file(&room, free_port(), |t| t);
     let summary = scratch_dir(&room).join("summary.json");
-    let mut launch = Launch::start(&file, &["--for", "10s", "--summary", summary.to_str().unwrap()]);
+    let mut launch = Launch::start(
+        &file,
+        &["--for", "10s", "--summary", summary.to_str().unwrap()],
+    );
     let status = launch.wait_exit(Duration::from_secs(60));
-    assert!(status.success(), "eyegate failed: {status}\n{}", launch.seen.join("\n"));
+    assert!(
+        status.success(),
+        "eyegate failed: {status}\n{}",
+        launch.seen.join("\n")
+    );
 
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     for camera in ["left", "right"] {
         let c = &s["cameras"][camera];
         // About 3 s of the 10 go to pre-rendering the rig's loop.
-        assert!(c["frames_published"].as_u64().unwrap() > 500, "{camera}: {c}");
-        assert!(c["features_with_pupil"].as_u64().unwrap() > 500, "{camera}: {c}");
+        assert!(
+            c["frames_published"].as_u64().unwrap() > 500,
+            "{camera}: {c}"
+        );
+        assert!(
+            c["features_with_pupil"].as_u64().unwrap() > 500,
+            "{camera}: {c}"
+        );
     }
     let gate_samples = s["gate_samples"].as_u64().unwrap();
     assert!(gate_samples > 500, "{s}");
     // Gates issued on gaze samples carry the frame they derive from: frames reached the gate.
-    assert!(s["frame_to_gate_latency"]["samples"].as_u64().unwrap() > 500, "{s}");
-    assert!(s["enable_samples"].as_u64().unwrap() > 0, "the demo gate never enabled: {s}");
+    assert!(
+        s["frame_to_gate_latency"]["samples"].as_u64().unwrap() > 500,
+        "{s}"
+    );
+    assert!(
+        s["enable_samples"].as_u64().unwrap() > 0,
+        "the demo gate never enabled: {s}"
+    );
     assert!(s["node_exits"].as_array().unwrap().is_empty(), "{s}");
 
-    assert!(processes_of(&room).is_empty(), "nodes left running: {:?}", processes_of(&room));
-    assert!(shared_memory_of(&room).is_empty(), "shared memory left: {:?}", shared_memory_of(&room));
+    assert!(
+        processes_of(&room).is_empty(),
+        "nodes left running: {:?}",
+        processes_of(&room)
+    );
+    assert!(
+        shared_memory_of(&room).is_empty(),
+        "shared memory left: {:?}",
+        shared_memory_of(&room)
+    );
 }
 
 #[test]
@@ -39,11 +67,21 @@ fn sigterm_stops_the_graph_cleanly() {
     let room = unique_room("term");
     let file = sim_launch_file(&room, free_port(), |t| t);
     let mut launch = Launch::start(&file, &[]);
-    launch.wait_for("beam on", Duration::from_secs(30), |l| l.contains("BEAM ON"));
+    launch.wait_for("beam on", Duration::from_secs(30), |l| {
+        l.contains("BEAM ON")
+    });
     launch.signal(libc::SIGTERM);
     let status = launch.wait_exit(Duration::from_secs(20));
     assert!(status.success(), "{status}\n{}", launch.seen.join("\n"));
     assert!(launch.seen.iter().any(|l| l.contains("stopping (signal)")));
-    assert!(processes_of(&room).is_empty(), "nodes left running: {:?}", processes_of(&room));
-    assert!(shared_memory_of(&room).is_empty(), "shared memory left: {:?}", shared_memory_of(&room));
+    assert!(
+        processes_of(&room).is_empty(),
+        "nodes left running: {:?}",
+        processes_of(&room)
+    );
+    assert!(
+        shared_memory_of(&room).is_empty(),
+        "shared memory left: {:?}",
+        shared_memory_of(&room)
+    );
 }

@@ -84,7 +84,15 @@ fn bench() -> Result<(), String> {
 fn lint() -> Result<(), String> {
     packages::ensure()?;
     cargo(&["fmt", "--all", "--check"])?;
-    cargo(&["clippy", "--release", "--workspace", "--all-targets", "--", "-D", "warnings"])
+    cargo(&[
+        "clippy",
+        "--release",
+        "--workspace",
+        "--all-targets",
+        "--",
+        "-D",
+        "warnings",
+    ])
 }
 
 fn main() -> ExitCode {
@@ -99,7 +107,12 @@ fn main() -> ExitCode {
             return ExitCode::SUCCESS;
         }
         other => {
-            eprint!("{}{USAGE}", other.map(|c| format!("xtask: unknown command {c:?}\n")).unwrap_or_default());
+            eprint!(
+                "{}{USAGE}",
+                other
+                    .map(|c| format!("xtask: unknown command {c:?}\n"))
+                    .unwrap_or_default()
+            );
             return ExitCode::from(2);
         }
     };

@@ -45,8 +45,16 @@ fn run(program: &str, args: &[&str]) -> Result<(), String> {
 }
 
 pub fn ensure() -> Result<(), String> {
-    if Command::new("dpkg-query").arg("--version").stdout(Stdio::null()).status().is_err() {
-        eprintln!("xtask: not a Debian system; make sure these are installed: {}", NEEDED.join(" "));
+    if Command::new("dpkg-query")
+        .arg("--version")
+        .stdout(Stdio::null())
+        .status()
+        .is_err()
+    {
+        eprintln!(
+            "xtask: not a Debian system; make sure these are installed: {}",
+            NEEDED.join(" ")
+        );
         return Ok(());
     }
     let missing: Vec<&str> = NEEDED.iter().copied().filter(|p| !installed(p)).collect();
@@ -59,7 +67,11 @@ pub fn ensure() -> Result<(), String> {
     if is_root() {
         run("apt-get", &["update", "-q"])?;
         run("apt-get", &install)
-    } else if Command::new("sudo").args(["-n", "true"]).status().is_ok_and(|s| s.success()) {
+    } else if Command::new("sudo")
+        .args(["-n", "true"])
+        .status()
+        .is_ok_and(|s| s.success())
+    {
         run("sudo", &["-n", "apt-get", "update", "-q"])?;
         let mut with_sudo = vec!["-n", "apt-get"];
         with_sudo.extend(&install);

@@ -107,24 +107,33 @@ impl Calibration {
                 message: e.message().trim().replace('\n', " "),
             }
         })?;
-        calibration.check().map_err(|message| CalibrationError::Invalid {
-            file: file.to_owned(),
-            message,
-        })?;
+        calibration
+            .check()
+            .map_err(|message| CalibrationError::Invalid {
+                file: file.to_owned(),
+                message,
+            })?;
         Ok(calibration)
     }
 
     fn check(&self) -> Result<(), String> {
         if self.format != FORMAT {
-            return Err(format!("format = {} but this build reads format {FORMAT}", self.format));
+            return Err(format!(
+                "format = {} but this build reads format {FORMAT}",
+                self.format
+            ));
         }
         for (name, camera) in [("left", &self.cameras.left), ("right", &self.cameras.right)] {
             let k = camera.camera_matrix;
             if !(k[0][0] > 0.0 && k[1][1] > 0.0 && k[2] == [0.0, 0.0, 1.0]) {
-                return Err(format!("cameras.{name}.camera_matrix is not a camera matrix: {k:?}"));
+                return Err(format!(
+                    "cameras.{name}.camera_matrix is not a camera matrix: {k:?}"
+                ));
             }
             if camera.resolution_px.contains(&0) || !(camera.pixel_size_mm > 0.0) {
-                return Err(format!("cameras.{name}: resolution and pixel size must be positive"));
+                return Err(format!(
+                    "cameras.{name}: resolution and pixel size must be positive"
+                ));
             }
             let r = camera.world_from_camera.rotation;
             for i in 0..3 {
@@ -132,13 +141,18 @@ impl Calibration {
                     let dot: f64 = (0..3).map(|n| r[n][i] * r[n][j]).sum();
                     let expected = if i == j { 1.0 } else { 0.0 };
                     if (dot - expected).abs() > 1e-6 {
-                        return Err(format!("cameras.{name}.world_from_camera.rotation is not a rotation"));
+                        return Err(format!(
+                            "cameras.{name}.world_from_camera.rotation is not a rotation"
+                        ));
                     }
                 }
             }
         }
         if self.leds.len() < 2 {
-            return Err(format!("leds: the gaze model needs at least 2 LEDs, the file has {}", self.leds.len()));
+            return Err(format!(
+                "leds: the gaze model needs at least 2 LEDs, the file has {}",
+                self.leds.len()
+            ));
         }
         Ok(())
     }
@@ -210,13 +224,28 @@ refractive_index = 1.3375
             .to_string();
         assert!(e.starts_with("c.toml:"), "{e}");
         assert!(e.contains("missing field `camera_matrix`"), "{e}");
-        let e = Calibration::parse(&EXAMPLE.replace("name = \"led2\"", "nam = \"led2\""), "c.toml")
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("c.toml:18:") && e.contains("unknown field `nam`"), "{e}");
-        let e = Calibration::parse(&EXAMPLE.replace("[[1,0,0],[0,1,0],[0,0,1]], translation_mm = [100", "[[1,0,0],[0,2,0],[0,0,1]], translation_mm = [100"), "c.toml")
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("cameras.right.world_from_camera.rotation is not a rotation"), "{e}");
+        let e = Calibration::parse(
+            &EXAMPLE.replace("name = \"led2\"", "nam = \"led2\""),
+            "c.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("c.toml:18:") && e.contains("unknown field `nam`"),
+            "{e}"
+        );
+        let e = Calibration::parse(
+            &EXAMPLE.replace(
+                "[[1,0,0],[0,1,0],[0,0,1]], translation_mm = [100",
+                "[[1,0,0],[0,2,0],[0,0,1]], translation_mm = [100",
+            ),
+            "c.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("cameras.right.world_from_camera.rotation is not a rotation"),
+            "{e}"
+        );
     }
 }

@@ -76,7 +76,9 @@ impl NodeContext {
     pub fn open(args: &NodeArgs, default_name: &str) -> anyhow::Result<NodeContext> {
         let name = args.node_name(default_name)?;
         let calibration = match &args.calibration {
-            Some(path) => Some(Calibration::load(path).with_context(|| format!("node {name}: --calibration"))?),
+            Some(path) => Some(
+                Calibration::load(path).with_context(|| format!("node {name}: --calibration"))?,
+            ),
             None => None,
         };
         let names = Names::new(args.room()?);
@@ -96,7 +98,10 @@ impl NodeContext {
 
     /// The id every input must carry: the calibration file's, or the uncalibrated id 0.
     pub fn calibration_id(&self) -> messages::CalibrationId {
-        self.calibration.as_ref().map(Calibration::id).unwrap_or_default()
+        self.calibration
+            .as_ref()
+            .map(Calibration::id)
+            .unwrap_or_default()
     }
 
     /// The iceoryx2 node of this process, under the room's shared-memory prefix.

@@ -25,7 +25,13 @@ pub struct Camera {
 
 impl Camera {
     /// A camera at `centre` looking at `target`, image rows along +y (down) as far as possible.
-    pub fn looking_at(centre: Point3<f64>, target: Point3<f64>, focal_mm: f64, pixel_size_mm: f64, distortion: [f64; 5]) -> Camera {
+    pub fn looking_at(
+        centre: Point3<f64>,
+        target: Point3<f64>,
+        focal_mm: f64,
+        pixel_size_mm: f64,
+        distortion: [f64; 5],
+    ) -> Camera {
         let z = (target - centre).normalize();
         let down = Vec3::y();
         let x = down.cross(&z).normalize();
@@ -51,7 +57,11 @@ impl Camera {
         CameraCalibration {
             resolution_px: [self.width_px, self.height_px],
             pixel_size_mm: self.pixel_size_mm,
-            camera_matrix: [[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]],
+            camera_matrix: [
+                [self.fx, 0.0, self.cx],
+                [0.0, self.fy, self.cy],
+                [0.0, 0.0, 1.0],
+            ],
             distortion: self.distortion,
             world_from_camera: RigidTransform {
                 rotation: [
@@ -66,7 +76,9 @@ impl Camera {
 
     pub fn from_calibration(c: &CameraCalibration) -> Camera {
         let r = c.world_from_camera.rotation;
-        let m = Matrix3::new(r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2]);
+        let m = Matrix3::new(
+            r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2],
+        );
         let t = c.world_from_camera.translation_mm;
         Camera {
             width_px: c.resolution_px[0],
@@ -132,7 +144,13 @@ mod tests {
     use super::*;
 
     fn camera() -> Camera {
-        Camera::looking_at(Point3::new(100.0, -40.0, 0.0), Point3::new(0.0, 0.0, 400.0), 50.0, 0.0048, [-0.05, 0.1, 0.0002, -0.0001, 0.0])
+        Camera::looking_at(
+            Point3::new(100.0, -40.0, 0.0),
+            Point3::new(0.0, 0.0, 400.0),
+            50.0,
+            0.0048,
+            [-0.05, 0.1, 0.0002, -0.0001, 0.0],
+        )
     }
 
     #[test]
@@ -155,6 +173,9 @@ mod tests {
     #[test]
     fn calibration_round_trips() {
         let cam = camera();
-        assert_eq!(Camera::from_calibration(&cam.to_calibration()).project(&Point3::new(1.0, 2.0, 390.0)), cam.project(&Point3::new(1.0, 2.0, 390.0)));
+        assert_eq!(
+            Camera::from_calibration(&cam.to_calibration()).project(&Point3::new(1.0, 2.0, 390.0)),
+            cam.project(&Point3::new(1.0, 2.0, 390.0))
+        );
     }
 }

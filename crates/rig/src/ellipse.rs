@@ -29,13 +29,22 @@ pub fn fit(points: &[Point2<f64>]) -> Option<EllipseFit> {
         }
     }
     let svd = (design.transpose() * &design).symmetric_eigen();
-    let (min_index, _) = svd.eigenvalues.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
+    let (min_index, _) = svd
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))?;
     let v = svd.eigenvectors.column(min_index);
     let (a, b, c, d, e, f) = (v[0], v[1], v[2], v[3], v[4], v[5]);
     // Centre: gradient of the conic vanishes.
     let m = Matrix2::new(2.0 * a, b, b, 2.0 * c);
     let centre = m.try_inverse()? * Vector2::new(-d, -e);
-    let f0 = a * centre.x * centre.x + b * centre.x * centre.y + c * centre.y * centre.y + d * centre.x + e * centre.y + f;
+    let f0 = a * centre.x * centre.x
+        + b * centre.x * centre.y
+        + c * centre.y * centre.y
+        + d * centre.x
+        + e * centre.y
+        + f;
     let q = Matrix2::new(a, b / 2.0, b / 2.0, c);
     let eig = q.symmetric_eigen();
     let (l0, l1) = (eig.eigenvalues[0], eig.eigenvalues[1]);
@@ -43,7 +52,11 @@ pub fn fit(points: &[Point2<f64>]) -> Option<EllipseFit> {
     if !(r0.is_finite() && r1.is_finite()) {
         return None;
     }
-    let (major, minor, axis) = if r0 >= r1 { (r0, r1, eig.eigenvectors.column(0)) } else { (r1, r0, eig.eigenvectors.column(1)) };
+    let (major, minor, axis) = if r0 >= r1 {
+        (r0, r1, eig.eigenvectors.column(0))
+    } else {
+        (r1, r0, eig.eigenvectors.column(1))
+    };
     let mut angle = axis[1].atan2(axis[0]).to_degrees();
     if angle <= -90.0 {
         angle += 180.0;
@@ -68,11 +81,17 @@ mod tests {
             .map(|i| {
                 let u = i as f64 / 64.0 * std::f64::consts::TAU;
                 let (x, y) = (a * u.cos(), b * u.sin());
-                Point2::new(cx + x * t.cos() - y * t.sin(), cy + x * t.sin() + y * t.cos())
+                Point2::new(
+                    cx + x * t.cos() - y * t.sin(),
+                    cy + x * t.sin() + y * t.cos(),
+                )
             })
             .collect();
         let e = fit(&points).unwrap();
-        assert!((e.centre_px[0] - cx).abs() < 1e-9 && (e.centre_px[1] - cy).abs() < 1e-9, "{e:?}");
+        assert!(
+            (e.centre_px[0] - cx).abs() < 1e-9 && (e.centre_px[1] - cy).abs() < 1e-9,
+            "{e:?}"
+        );
         assert!((e.semi_axes_px[0] - a).abs() < 1e-9 && (e.semi_axes_px[1] - b).abs() < 1e-9);
         assert!((e.angle_deg - 20.0).abs() < 1e-7);
     }

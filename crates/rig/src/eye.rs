@@ -42,7 +42,11 @@ impl Default for EyeModel {
 impl EyeModel {
     /// Distance from c to the limbus plane (where cornea and sclera spheres meet).
     pub fn limbus_offset_mm(&self) -> f64 {
-        let (r, s, e) = (self.cornea_radius_mm, self.rotation_to_cornea_centre_mm, self.eyeball_radius_mm);
+        let (r, s, e) = (
+            self.cornea_radius_mm,
+            self.rotation_to_cornea_centre_mm,
+            self.eyeball_radius_mm,
+        );
         // In eye coordinates from d: z² + ρ² = e², (z - s)² + ρ² = r².
         let z = (e * e - r * r + s * s) / (2.0 * s);
         z - s
@@ -108,7 +112,10 @@ impl EyeState {
 pub fn lid_angles(model: &EyeModel, closure: f64) -> (f64, f64) {
     let closure = closure.clamp(0.0, 1.0);
     let travel = model.upper_lid_open_deg + model.lower_lid_open_deg + 6.0;
-    (model.upper_lid_open_deg - closure * travel, model.lower_lid_open_deg)
+    (
+        model.upper_lid_open_deg - closure * travel,
+        model.lower_lid_open_deg,
+    )
 }
 
 impl EyeGeometry {
@@ -130,7 +137,12 @@ pub fn head_frame(d: &Point3<f64>, fixation: &Point3<f64>) -> Rotation3<f64> {
 
 /// Eye orientation from the head frame: `yaw_deg` to the eye's +x (head frame), `pitch_deg`
 /// downward (+y), then `torsion_deg` about the optic axis.
-pub fn orientation(head: &Rotation3<f64>, yaw_deg: f64, pitch_deg: f64, torsion_deg: f64) -> Rotation3<f64> {
+pub fn orientation(
+    head: &Rotation3<f64>,
+    yaw_deg: f64,
+    pitch_deg: f64,
+    torsion_deg: f64,
+) -> Rotation3<f64> {
     let yaw = Rotation3::from_axis_angle(&Vec3::y_axis(), yaw_deg.to_radians());
     let pitch = Rotation3::from_axis_angle(&Vec3::x_axis(), -pitch_deg.to_radians());
     let twist = Rotation3::from_axis_angle(&Vec3::z_axis(), torsion_deg.to_radians());
@@ -145,7 +157,10 @@ mod tests {
     fn the_limbus_lies_between_pupil_plane_and_apex() {
         let m = EyeModel::default();
         let limbus = m.limbus_offset_mm();
-        assert!(limbus > m.pupil_to_cornea_centre_mm && limbus < m.cornea_radius_mm, "{limbus}");
+        assert!(
+            limbus > m.pupil_to_cornea_centre_mm && limbus < m.cornea_radius_mm,
+            "{limbus}"
+        );
     }
 
     #[test]

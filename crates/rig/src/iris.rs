@@ -19,10 +19,23 @@ impl Iris {
         let mut rng = Rng::new(seed);
         // Fibres: many angular sinusoids whose phase drifts slowly with radius.
         let fibres: Vec<(f64, f64, f64, f64)> = (0..48)
-            .map(|_| (1.0 + (rng.uniform() * 90.0).floor(), rng.uniform() * std::f64::consts::TAU, 0.5 + rng.uniform(), rng.uniform() * 3.0))
+            .map(|_| {
+                (
+                    1.0 + (rng.uniform() * 90.0).floor(),
+                    rng.uniform() * std::f64::consts::TAU,
+                    0.5 + rng.uniform(),
+                    rng.uniform() * 3.0,
+                )
+            })
             .collect();
         let crypts: Vec<(f64, f64, f64)> = (0..14)
-            .map(|_| (0.25 + 0.6 * rng.uniform(), rng.uniform() * std::f64::consts::TAU, 0.03 + 0.05 * rng.uniform()))
+            .map(|_| {
+                (
+                    0.25 + 0.6 * rng.uniform(),
+                    rng.uniform() * std::f64::consts::TAU,
+                    0.03 + 0.05 * rng.uniform(),
+                )
+            })
             .collect();
         let mut table = vec![0f32; RADIAL * ANGULAR];
         for i in 0..RADIAL {
@@ -38,9 +51,13 @@ impl Iris {
                 // Collarette: a brighter ring about a third of the way out.
                 r += 0.08 * (-((u - 0.32) / 0.05).powi(2)).exp();
                 for (cu, cphi, size) in &crypts {
-                    let dphi = ((phi - cphi + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI) * (inner_mm + u * (outer_mm - inner_mm));
+                    let dphi = ((phi - cphi + std::f64::consts::PI)
+                        .rem_euclid(std::f64::consts::TAU)
+                        - std::f64::consts::PI)
+                        * (inner_mm + u * (outer_mm - inner_mm));
                     let du = (u - cu) * (outer_mm - inner_mm);
-                    let d2 = (dphi * dphi + du * du) / (size * size * (outer_mm - inner_mm).powi(2));
+                    let d2 =
+                        (dphi * dphi + du * du) / (size * size * (outer_mm - inner_mm).powi(2));
                     r -= 0.12 * (-d2).exp();
                 }
                 // Darker towards the limbus, with fine grain.
@@ -49,12 +66,17 @@ impl Iris {
                 table[i * ANGULAR + j] = r.clamp(0.05, 0.95) as f32;
             }
         }
-        Iris { table, inner_mm, outer_mm }
+        Iris {
+            table,
+            inner_mm,
+            outer_mm,
+        }
     }
 
     /// Reflectance at radius `rho_mm` and angle `phi` (radians) in the eye frame.
     pub fn sample(&self, rho_mm: f64, phi: f64) -> f64 {
-        let u = ((rho_mm - self.inner_mm) / (self.outer_mm - self.inner_mm)).clamp(0.0, 1.0) * (RADIAL - 1) as f64;
+        let u = ((rho_mm - self.inner_mm) / (self.outer_mm - self.inner_mm)).clamp(0.0, 1.0)
+            * (RADIAL - 1) as f64;
         let w = phi.rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU * ANGULAR as f64;
         let (i0, j0) = (u.floor() as usize, w.floor() as usize);
         let (fu, fw) = (u - i0 as f64, w - j0 as f64);

@@ -8,7 +8,7 @@
 
 use nalgebra::Point3;
 
-use calibration::{Calibration, Cameras, Led, FORMAT};
+use calibration::{Calibration, Cameras, FORMAT, Led};
 
 use crate::camera::{Camera, Vec3};
 
@@ -25,13 +25,24 @@ pub struct Layout {
 const FOCAL_MM: f64 = 50.0;
 const PIXEL_MM: f64 = 0.0048;
 /// A mild, realistic distortion (k1 k2 p1 p2 k3) for each camera.
-const DISTORTION: [[f64; 5]; 2] = [[-0.05, 0.10, 0.0002, -0.0001, 0.0], [-0.04, 0.08, -0.0001, 0.0002, 0.0]];
+const DISTORTION: [[f64; 5]; 2] = [
+    [-0.05, 0.10, 0.0002, -0.0001, 0.0],
+    [-0.04, 0.08, -0.0001, 0.0002, 0.0],
+];
 
 impl Layout {
     pub fn named(name: &str) -> Option<Layout> {
         match name {
-            "default" => Some(Layout::build(name, Point3::new(100.0, -60.0, 0.0), Point3::new(50.0, 80.0, 0.0))),
-            "thesis" => Some(Layout::build(name, Point3::new(100.0, 0.0, 0.0), Point3::new(50.0, 0.0, 0.0))),
+            "default" => Some(Layout::build(
+                name,
+                Point3::new(100.0, -60.0, 0.0),
+                Point3::new(50.0, 80.0, 0.0),
+            )),
+            "thesis" => Some(Layout::build(
+                name,
+                Point3::new(100.0, 0.0, 0.0),
+                Point3::new(50.0, 0.0, 0.0),
+            )),
             _ => None,
         }
     }
@@ -42,7 +53,13 @@ impl Layout {
         // The world is the left camera's frame: it looks along +z at the eye.
         let eye_centre = Point3::new(0.0, 0.0, 400.0 + 13.5);
         let cornea_apex = Point3::new(0.0, 0.0, 400.0);
-        let mut left = Camera::looking_at(Point3::origin(), cornea_apex, FOCAL_MM, PIXEL_MM, DISTORTION[0]);
+        let mut left = Camera::looking_at(
+            Point3::origin(),
+            cornea_apex,
+            FOCAL_MM,
+            PIXEL_MM,
+            DISTORTION[0],
+        );
         left.rotation = nalgebra::Rotation3::identity();
         let right = Camera::looking_at(right, cornea_apex, FOCAL_MM, PIXEL_MM, DISTORTION[1]);
         let mid = Point3::from((left.centre.coords + right.centre.coords) / 2.0);
@@ -110,7 +127,10 @@ mod tests {
             let l = Layout::named(name).unwrap();
             for cam in &l.cameras {
                 let p = cam.project(&l.eye_centre).unwrap();
-                assert!((p.x - 639.5).abs() < 100.0 && (p.y - 511.5).abs() < 100.0, "{name}: {p}");
+                assert!(
+                    (p.x - 639.5).abs() < 100.0 && (p.y - 511.5).abs() < 100.0,
+                    "{name}: {p}"
+                );
             }
         }
     }

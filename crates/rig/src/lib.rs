@@ -41,7 +41,11 @@ pub struct Rig {
 impl Rig {
     pub fn new(scenario: Scenario) -> Rig {
         let layout = scenario.layout();
-        Rig { scenario, layout, model: EyeModel::default() }
+        Rig {
+            scenario,
+            layout,
+            model: EyeModel::default(),
+        }
     }
 
     pub fn load(scenario: &str) -> Result<Rig, ScenarioError> {
@@ -69,13 +73,23 @@ impl Rig {
             return vec![self.state_at(t_s).0];
         }
         (0..n)
-            .map(|i| self.state_at(t_s - exposure_s / 2.0 + exposure_s * (i as f64 + 0.5) / n as f64).0)
+            .map(|i| {
+                self.state_at(t_s - exposure_s / 2.0 + exposure_s * (i as f64 + 0.5) / n as f64)
+                    .0
+            })
             .collect()
     }
 
     pub fn truth(&self, frame: u64, t_s: f64) -> FrameTruth {
         let (state, phase) = self.state_at(t_s);
-        truth::frame_truth(&self.model, &self.layout, &state, phase, frame, t_s.rem_euclid(self.scenario.duration_s))
+        truth::frame_truth(
+            &self.model,
+            &self.layout,
+            &state,
+            phase,
+            frame,
+            t_s.rem_euclid(self.scenario.duration_s),
+        )
     }
 
     /// The renderer of camera 0 (left) or 1 (right); each camera has its own noise seed.

@@ -8,7 +8,12 @@ use nalgebra::{Point3, Unit};
 use crate::camera::Vec3;
 
 /// Ray-sphere intersection: the nearest `t >= 0` with |o + t d - c| = r.
-pub fn ray_sphere(origin: &Point3<f64>, dir: &Vec3, centre: &Point3<f64>, radius: f64) -> Option<f64> {
+pub fn ray_sphere(
+    origin: &Point3<f64>,
+    dir: &Vec3,
+    centre: &Point3<f64>,
+    radius: f64,
+) -> Option<f64> {
     let oc = origin - centre;
     let b = oc.dot(dir);
     let c = oc.norm_squared() - radius * radius;
@@ -44,7 +49,11 @@ fn plane_basis(c: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> (Vec3, Vec3
         rest.normalize()
     } else {
         // `b` on the line through c and a: any perpendicular will do.
-        let helper = if e1.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() };
+        let helper = if e1.x.abs() < 0.9 {
+            Vec3::x()
+        } else {
+            Vec3::y()
+        };
         e1.cross(&helper).normalize()
     };
     (e1, e2)
@@ -82,7 +91,12 @@ fn bisect(mut lo: f64, mut hi: f64, f: impl Fn(f64) -> f64) -> Option<f64> {
 
 /// The point on a convex mirror sphere (centre `c`, radius `r`) where light from `light`
 /// reflects into `camera`: the first Purkinje image's source point q (law of reflection).
-pub fn glint_point(c: &Point3<f64>, r: f64, light: &Point3<f64>, camera: &Point3<f64>) -> Option<Point3<f64>> {
+pub fn glint_point(
+    c: &Point3<f64>,
+    r: f64,
+    light: &Point3<f64>,
+    camera: &Point3<f64>,
+) -> Option<Point3<f64>> {
     let (e1, e2) = plane_basis(c, camera, light);
     let angle_to = |p: &Point3<f64>| (p - c).dot(&e2).atan2((p - c).dot(&e1));
     let light_angle = angle_to(light);
@@ -100,7 +114,13 @@ pub fn glint_point(c: &Point3<f64>, r: f64, light: &Point3<f64>, camera: &Point3
 
 /// The point on a refracting sphere (centre `c`, radius `r`, inside index `n`, outside 1)
 /// through which `inner` (a point inside the sphere) is seen from `camera`.
-pub fn refraction_point(c: &Point3<f64>, r: f64, n: f64, inner: &Point3<f64>, camera: &Point3<f64>) -> Option<Point3<f64>> {
+pub fn refraction_point(
+    c: &Point3<f64>,
+    r: f64,
+    n: f64,
+    inner: &Point3<f64>,
+    camera: &Point3<f64>,
+) -> Option<Point3<f64>> {
     let (e1, e2) = plane_basis(c, camera, inner);
     let inner_angle = (inner - c).dot(&e2).atan2((inner - c).dot(&e1));
     if inner_angle.abs() < 1e-15 {
@@ -135,7 +155,11 @@ mod tests {
     use super::*;
 
     fn scene() -> (Point3<f64>, Point3<f64>, Point3<f64>) {
-        (Point3::new(1.0, -2.0, 395.0), Point3::new(100.0, -40.0, 0.0), Point3::new(-30.0, 25.0, 5.0))
+        (
+            Point3::new(1.0, -2.0, 395.0),
+            Point3::new(100.0, -40.0, 0.0),
+            Point3::new(-30.0, 25.0, 5.0),
+        )
     }
 
     #[test]

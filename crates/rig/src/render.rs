@@ -55,12 +55,22 @@ struct Sample {
 }
 
 impl Renderer {
-    pub fn new(model: EyeModel, camera: Camera, leds: Vec<Point3<f64>>, sensor: SensorSettings, seed: u64) -> Renderer {
+    pub fn new(
+        model: EyeModel,
+        camera: Camera,
+        leds: Vec<Point3<f64>>,
+        sensor: SensorSettings,
+        seed: u64,
+    ) -> Renderer {
         let (width, height) = (camera.width_px as usize, camera.height_px as usize);
         let mut rays = Vec::with_capacity(width * height);
         for y in 0..height {
             for x in 0..width {
-                rays.push(camera.ray(nalgebra::Point2::new(x as f64, y as f64)).into_inner());
+                rays.push(
+                    camera
+                        .ray(nalgebra::Point2::new(x as f64, y as f64))
+                        .into_inner(),
+                );
             }
         }
         let background = (0..width * height)
@@ -105,7 +115,11 @@ impl Renderer {
                     let (x, y) = (x0 + rx, y0 + ry);
                     let dir = self.rays[y * self.width + x];
                     let sample = self.shade(state, g, &dir, (x, y));
-                    let value = if sample.near_edge { self.supersample(state, g, x, y) } else { sample.value };
+                    let value = if sample.near_edge {
+                        self.supersample(state, g, x, y)
+                    } else {
+                        sample.value
+                    };
                     self.region[ry * rw + rx] += value * weight * SCALE;
                 }
             }
@@ -121,33 +135,81 @@ impl Renderer {
                 row[x0..x1].copy_from_slice(&self.region[(y - y0) * rw..(y - y0 + 1) * rw]);
                 self.sensor.expose_row(&row, start, stream, line);
             } else {
-                self.sensor.expose_row(&self.background[start..start + self.width], start, stream, line);
+                self.sensor.expose_row(
+                    &self.background[start..start + self.width],
+                    start,
+                    stream,
+                    line,
+                );
             }
         }
     }
 
-    /// Pixel bounds of what the eye can change: the eyeball's front half between the lids.
-    fn region_of(&self, states: &[EyeState], geometries: &[EyeGeometry]) -> (usize, usize, usize, usize) {
+    /// Pixel bounds of what the eye can change: the eyeball between the lid margins (with
+    /// the lashes) and the corneal bulge. Everything else is the cached skin.
+    fn region_of(
+        &self,
+        states: &[EyeState],
+        geometries: &[EyeGeometry],
+    ) -> (usize, usize, usize, usize) {
         let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-        let r = self.model.eyeball_radius_mm + 0.5;
-        for (state, g) in states.iter().zip(geometries) {
-            let (hx, hy, hz) = (state.head * Vec3::x(), state.head * Vec3::y(), state.head * Vec3::z());
-            for sx in [-r, r] {
-                for sy in [-r, r] {
-                    for sz in [0.0, r + 2.0] {
-                        let corner = g.d + hx * sx + hy * sy + hz * sz;
-                        if let Some(p) = self.camera.project(&corner) {
-                            x0 = x0.min(p.x);
-                            x1 = x1.max(p.x);
-                            y0 = y0.min(p.y);
-                            y1 = y1.max(p.y);
-                        }
-                    }
-                }
+        let mut grow = |p: Option<nalgebra::Point2<f64>>| {
+            if let Some(p) = p {
+                x0 = x0.min(p.x);
+                x1 = x1.max(p.x);
+                y0 = y0.min(p.y);
+                y1 = y1.max(p.y);
             }
+        };
+        let m = &self.model;
+        let r = m.eyeball_radius_mm;
+        for (state, g) in states.iter().zip(geometries) {
+            let (upper, lower) = crate::eye::lid_angles(m, state.lid_closure);
+            let (hx, hy, hz) = (
+                state.head * Vec3::x(),
+                state.head * Vec3::y(),
+                state.head * Vec3::z(),
+            );
+            // Lid margin arcs on the eyeball, a little beyond the margins for the lashes; the
+            // upper lid never rises above its open position.
+            let up = (upper.max(-lower) + 3.0)
+                .min(m.upper_lid_open_deg + 3.0)
+                .to_radians();
+            let down = (lower + 2.0).to_radians();
+            for k in 0..=32 {
+                let theta = (k as f64 / 32.0 - 0.5) * std::f64::consts::PI;
+                let (s, c) = theta.sin_cos();
+                let above = hy * -up.sin() + hz * up.cos();
+                let below = hy * down.sin() + hz * down.cos();
+                grow(
+                    self.camera
+                        .project(&(g.d + (hx * s + above * c) * (r + 0.3))),
+                );
+                grow(
+                    self.camera
+                        .project(&(g.d + (hx * s + below * c) * (r + 0.3))),
+                );
+            }
+            // The cornea stands out of the eyeball sphere.
+            for k in 0..16 {
+                let phi = k as f64 / 16.0 * std::f64::consts::TAU;
+                let limbus = g.c + g.axis.into_inner() * m.limbus_offset_mm();
+                let rim = (g.iris_x * phi.cos() + g.iris_y * phi.sin())
+                    * (m.cornea_radius_mm.powi(2) - m.limbus_offset_mm().powi(2)).sqrt();
+                grow(self.camera.project(&(limbus + rim)));
+            }
+            grow(
+                self.camera
+                    .project(&(g.c + g.axis.into_inner() * m.cornea_radius_mm)),
+            );
         }
         let clamp = |v: f64, hi: usize| (v.max(0.0) as usize).min(hi);
-        (clamp(x0 - 2.0, self.width), clamp(y0 - 2.0, self.height), clamp(x1 + 3.0, self.width), clamp(y1 + 3.0, self.height))
+        (
+            clamp(x0 - 3.0, self.width),
+            clamp(y0 - 3.0, self.height),
+            clamp(x1 + 4.0, self.width),
+            clamp(y1 + 4.0, self.height),
+        )
     }
 
     /// The world ray at a (sub-)pixel position, interpolated from the cached table.
@@ -165,7 +227,10 @@ impl Renderer {
         let mut sum = 0.0;
         for sy in 0..SUPER {
             for sx in 0..SUPER {
-                let (ox, oy) = ((sx as f64 + 0.5) / SUPER as f64 - 0.5, (sy as f64 + 0.5) / SUPER as f64 - 0.5);
+                let (ox, oy) = (
+                    (sx as f64 + 0.5) / SUPER as f64 - 0.5,
+                    (sy as f64 + 0.5) / SUPER as f64 - 0.5,
+                );
                 let dir = self.ray_at(x as f64 + ox, y as f64 + oy);
                 sum += self.shade(state, g, &dir, (x, y)).value;
             }
@@ -189,15 +254,27 @@ impl Renderer {
         } else {
             skin
         };
-        Sample { value, near_edge: margin < EDGE_MM || (upper - 0.35).abs() < EDGE_MM }
+        Sample {
+            value,
+            near_edge: margin < EDGE_MM || (upper - 0.35).abs() < EDGE_MM,
+        }
     }
 
-    fn shade(&self, state: &EyeState, g: &EyeGeometry, dir: &Vec3, pixel: (usize, usize)) -> Sample {
+    fn shade(
+        &self,
+        state: &EyeState,
+        g: &EyeGeometry,
+        dir: &Vec3,
+        pixel: (usize, usize),
+    ) -> Sample {
         let origin = self.camera.centre;
         let m = &self.model;
         let Some(t_ball) = ray_sphere(&origin, dir, &g.d, m.eyeball_radius_mm) else {
             let skin = self.background[pixel.1 * self.width + pixel.0] / SCALE;
-            return Sample { value: skin, near_edge: false };
+            return Sample {
+                value: skin,
+                near_edge: false,
+            };
         };
         if let Some(t) = ray_sphere(&origin, dir, &g.c, m.cornea_radius_mm) {
             let s = origin + dir * t;
@@ -208,7 +285,10 @@ impl Renderer {
                 let lid_margin = (s - g.d).dot(&g.upper_lid).max((s - g.d).dot(&g.lower_lid));
                 let normal = (s - g.c) / m.cornea_radius_mm;
                 let Some(inside) = refract(dir, &normal, 1.0, m.refractive_index) else {
-                    return Sample { value: LIMBUS, near_edge: false };
+                    return Sample {
+                        value: LIMBUS,
+                        near_edge: false,
+                    };
                 };
                 let denom = inside.dot(&g.axis);
                 let t_iris = (g.p - s).dot(&g.axis) / denom;
@@ -224,7 +304,10 @@ impl Renderer {
                 } else {
                     LIMBUS
                 };
-                return Sample { value: value + CORNEAL_SHEEN, near_edge: near };
+                return Sample {
+                    value: value + CORNEAL_SHEEN,
+                    near_edge: near,
+                };
             }
         }
         let x = origin + dir * t_ball;
@@ -235,18 +318,32 @@ impl Renderer {
         // Sclera, darker towards the limbus and where the surface turns away.
         let normal = (x - g.d) / m.eyeball_radius_mm;
         let facing = (-dir.dot(&normal)).max(0.0) as f32;
-        Sample { value: SCLERA * (0.55 + 0.45 * facing), near_edge: lid_margin > -EDGE_MM }
+        Sample {
+            value: SCLERA * (0.55 + 0.45 * facing),
+            near_edge: lid_margin > -EDGE_MM,
+        }
     }
 
-    fn add_glints(&mut self, state: &EyeState, g: &EyeGeometry, weight: f32, region: (usize, usize, usize, usize)) {
+    fn add_glints(
+        &mut self,
+        state: &EyeState,
+        g: &EyeGeometry,
+        weight: f32,
+        region: (usize, usize, usize, usize),
+    ) {
         let _ = state;
         let (x0, y0, rw, rh) = region;
         for l in &self.leds {
-            let Some(q) = glint_point(&g.c, self.model.cornea_radius_mm, l, &self.camera.centre) else { continue };
+            let Some(q) = glint_point(&g.c, self.model.cornea_radius_mm, l, &self.camera.centre)
+            else {
+                continue;
+            };
             if !on_cap(g, &self.model, &q) || g.lid_covers(&q) {
                 continue;
             }
-            let Some(px) = self.camera.project(&q) else { continue };
+            let Some(px) = self.camera.project(&q) else {
+                continue;
+            };
             let reach = (6.0 * GLINT_SIGMA_PX).ceil() as i64;
             let (cx, cy) = (px.x.round() as i64, px.y.round() as i64);
             for y in cy - reach..=cy + reach {
@@ -256,7 +353,8 @@ impl Renderer {
                         continue;
                     }
                     let d2 = (x as f64 - px.x).powi(2) + (y as f64 - px.y).powi(2);
-                    let v = GLINT_PEAK_DN * (-d2 / (2.0 * GLINT_SIGMA_PX * GLINT_SIGMA_PX)).exp() as f32;
+                    let v = GLINT_PEAK_DN
+                        * (-d2 / (2.0 * GLINT_SIGMA_PX * GLINT_SIGMA_PX)).exp() as f32;
                     self.region[ry as usize * rw + rx as usize] += v * weight;
                 }
             }
@@ -269,7 +367,12 @@ fn smooth2(seed: u64, x: f64, y: f64) -> f64 {
     let (xi, yi) = (x.floor(), y.floor());
     let (fx, fy) = (x - xi, y - yi);
     let (sx, sy) = (fx * fx * (3.0 - 2.0 * fx), fy * fy * (3.0 - 2.0 * fy));
-    let at = |i: f64, j: f64| lattice(seed, (i as i64).wrapping_mul(73_856_093) ^ (j as i64).wrapping_mul(19_349_663));
+    let at = |i: f64, j: f64| {
+        lattice(
+            seed,
+            (i as i64).wrapping_mul(73_856_093) ^ (j as i64).wrapping_mul(19_349_663),
+        )
+    };
     let top = at(xi, yi) + (at(xi + 1.0, yi) - at(xi, yi)) * sx;
     let bottom = at(xi, yi + 1.0) + (at(xi + 1.0, yi + 1.0) - at(xi, yi + 1.0)) * sx;
     top + (bottom - top) * sy

@@ -61,21 +61,52 @@ impl Default for Fixation {
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Event {
     /// A saccade on the main sequence to (yaw, pitch); back again after `hold_s` if given.
-    Saccade { at_s: f64, yaw_deg: f64, #[serde(default)] pitch_deg: f64, hold_s: Option<f64> },
+    Saccade {
+        at_s: f64,
+        yaw_deg: f64,
+        #[serde(default)]
+        pitch_deg: f64,
+        hold_s: Option<f64>,
+    },
     /// A slow excursion out to (yaw, pitch) and back (raised cosine).
-    Excursion { at_s: f64, duration_s: f64, yaw_deg: f64, #[serde(default)] pitch_deg: f64 },
+    Excursion {
+        at_s: f64,
+        duration_s: f64,
+        yaw_deg: f64,
+        #[serde(default)]
+        pitch_deg: f64,
+    },
     /// Smooth pursuit: a sinusoid of the given amplitude and period.
-    Pursuit { from_s: f64, to_s: f64, yaw_deg: f64, #[serde(default)] pitch_deg: f64, period_s: f64 },
+    Pursuit {
+        from_s: f64,
+        to_s: f64,
+        yaw_deg: f64,
+        #[serde(default)]
+        pitch_deg: f64,
+        period_s: f64,
+    },
     /// A blink of the given duration (closing 30 %, closed 10 %, opening 60 %).
     Blink { at_s: f64, duration_s: f64 },
     /// Lids partly closed (0 open .. 1 closed) between the two times, 100 ms ramps.
-    Lids { from_s: f64, to_s: f64, closure: f64 },
+    Lids {
+        from_s: f64,
+        to_s: f64,
+        closure: f64,
+    },
     /// Head translation, linear from `from_s` to `to_s`, held after.
-    Head { from_s: f64, to_s: f64, shift_mm: [f64; 3] },
+    Head {
+        from_s: f64,
+        to_s: f64,
+        shift_mm: [f64; 3],
+    },
     /// Torsion, linear to `deg` from `from_s` to `to_s`, held after.
     Torsion { from_s: f64, to_s: f64, deg: f64 },
     /// Pupil radius, linear to `radius_mm`, held after.
-    Pupil { from_s: f64, to_s: f64, radius_mm: f64 },
+    Pupil {
+        from_s: f64,
+        to_s: f64,
+        radius_mm: f64,
+    },
 }
 
 /// What the eye is doing, for ground truth.
@@ -110,9 +141,17 @@ fn ramp(t: f64, from: f64, to: f64) -> f64 {
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
     #[error("{file}: cannot read: {source}")]
-    Read { file: String, #[source] source: std::io::Error },
+    Read {
+        file: String,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{file}:{line}: {message}")]
-    Parse { file: String, line: usize, message: String },
+    Parse {
+        file: String,
+        line: usize,
+        message: String,
+    },
     #[error("unknown scenario {0:?}: give a built-in name ({names}) or a .toml file", names = BUILT_IN.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", "))]
     Unknown(String),
     #[error("{file}: {message}")]
@@ -139,7 +178,12 @@ impl Scenario {
             return Scenario::parse(text, name_or_path);
         }
         if name_or_path.ends_with(".toml") {
-            let text = std::fs::read_to_string(Path::new(name_or_path)).map_err(|source| ScenarioError::Read { file: name_or_path.to_owned(), source })?;
+            let text = std::fs::read_to_string(Path::new(name_or_path)).map_err(|source| {
+                ScenarioError::Read {
+                    file: name_or_path.to_owned(),
+                    source,
+                }
+            })?;
             return Scenario::parse(&text, name_or_path);
         }
         Err(ScenarioError::Unknown(name_or_path.to_owned()))
@@ -155,12 +199,19 @@ impl Scenario {
             }
         })?;
         if !(scenario.duration_s > 0.0) {
-            return Err(ScenarioError::Invalid { file: file.to_owned(), message: "duration_s must be positive".into() });
+            return Err(ScenarioError::Invalid {
+                file: file.to_owned(),
+                message: "duration_s must be positive".into(),
+            });
         }
         if Layout::named(&scenario.layout).is_none() {
             return Err(ScenarioError::Invalid {
                 file: file.to_owned(),
-                message: format!("layout {:?} is not one of {:?}", scenario.layout, Layout::NAMES),
+                message: format!(
+                    "layout {:?} is not one of {:?}",
+                    scenario.layout,
+                    Layout::NAMES
+                ),
             });
         }
         Ok(scenario)
@@ -204,7 +255,12 @@ impl Scenario {
         let mut saccading = false;
         for event in &self.events {
             match *event {
-                Event::Saccade { at_s, yaw_deg, pitch_deg, hold_s } => {
+                Event::Saccade {
+                    at_s,
+                    yaw_deg,
+                    pitch_deg,
+                    hold_s,
+                } => {
                     let amplitude = yaw_deg.hypot(pitch_deg);
                     let d = saccade_duration_s(amplitude);
                     let mut s = profile((t - at_s) / d);
@@ -218,13 +274,24 @@ impl Scenario {
                     pitch += pitch_deg * s;
                     saccading |= in_flight && amplitude >= 1.0;
                 }
-                Event::Excursion { at_s, duration_s, yaw_deg, pitch_deg } => {
+                Event::Excursion {
+                    at_s,
+                    duration_s,
+                    yaw_deg,
+                    pitch_deg,
+                } => {
                     let tau = ramp(t, at_s, at_s + duration_s);
                     let s = 0.5 * (1.0 - (std::f64::consts::TAU * tau).cos());
                     yaw += yaw_deg * s;
                     pitch += pitch_deg * s;
                 }
-                Event::Pursuit { from_s, to_s, yaw_deg, pitch_deg, period_s } => {
+                Event::Pursuit {
+                    from_s,
+                    to_s,
+                    yaw_deg,
+                    pitch_deg,
+                    period_s,
+                } => {
                     if (from_s..to_s).contains(&t) {
                         let s = (std::f64::consts::TAU * (t - from_s) / period_s).sin();
                         yaw += yaw_deg * s;
@@ -257,7 +324,11 @@ impl Scenario {
                         phase = Some(p);
                     }
                 }
-                Event::Lids { from_s, to_s, closure: level } => {
+                Event::Lids {
+                    from_s,
+                    to_s,
+                    closure: level,
+                } => {
                     let up = ramp(t, from_s, from_s + 0.1) * (1.0 - ramp(t, to_s, to_s + 0.1));
                     closure = closure.max(level * up);
                 }
@@ -275,9 +346,17 @@ impl Scenario {
         let mut pupil = self.fixation.pupil_radius_mm;
         for event in &self.events {
             match *event {
-                Event::Head { from_s, to_s, shift_mm } => shift += Vec3::from(shift_mm) * ramp(t, from_s, to_s),
+                Event::Head {
+                    from_s,
+                    to_s,
+                    shift_mm,
+                } => shift += Vec3::from(shift_mm) * ramp(t, from_s, to_s),
                 Event::Torsion { from_s, to_s, deg } => torsion += deg * ramp(t, from_s, to_s),
-                Event::Pupil { from_s, to_s, radius_mm } => {
+                Event::Pupil {
+                    from_s,
+                    to_s,
+                    radius_mm,
+                } => {
                     let r = ramp(t, from_s, to_s);
                     if r > 0.0 {
                         pupil += (radius_mm - pupil) * r;
@@ -291,7 +370,11 @@ impl Scenario {
         let head = head_frame(&layout.eye_centre, &layout.fixation);
         let (yaw, pitch, saccading) = self.gaze_at(t);
         let (closure, lid_phase) = self.lids_at(t);
-        let phase = lid_phase.unwrap_or(if saccading { Phase::Saccade } else { Phase::Open });
+        let phase = lid_phase.unwrap_or(if saccading {
+            Phase::Saccade
+        } else {
+            Phase::Open
+        });
         let state = EyeState {
             rotation_centre: d,
             orientation: orientation(&head, yaw, pitch, torsion),
@@ -334,7 +417,10 @@ mod tests {
             .map(|t| axis(t).angle(&axis(t + dt)).to_degrees() / dt)
             .fold(0.0, f64::max);
         // 1.875 A / D for a minimum-jerk profile: 15° in 54 ms -> ~521 °/s.
-        assert!((peak - 1.875 * 15.0 / saccade_duration_s(15.0)).abs() < 5.0, "{peak}");
+        assert!(
+            (peak - 1.875 * 15.0 / saccade_duration_s(15.0)).abs() < 5.0,
+            "{peak}"
+        );
         assert!((axis(0.5).angle(&axis(2.0)).to_degrees() - 15.0).abs() < 1e-6);
         assert_eq!(s.state_at(&layout, 1.02).1, Phase::Saccade);
     }
@@ -345,7 +431,11 @@ mod tests {
         let layout = s.layout();
         let primary = s.state_at(&layout, 0.0).0.head * Vec3::z();
         let worst = (0..6000)
-            .map(|i| (s.state_at(&layout, i as f64 * 0.01).0.orientation * Vec3::z()).angle(&primary).to_degrees())
+            .map(|i| {
+                (s.state_at(&layout, i as f64 * 0.01).0.orientation * Vec3::z())
+                    .angle(&primary)
+                    .to_degrees()
+            })
             .fold(0.0, f64::max);
         assert!(worst < 1.0, "{worst}");
     }
@@ -354,7 +444,13 @@ mod tests {
     fn blinks_close_the_lids() {
         let s = Scenario::load("blinks").unwrap();
         let layout = s.layout();
-        let (closed, phase) = (0..2000).map(|i| s.state_at(&layout, i as f64 * 0.005)).map(|(st, p)| (st.lid_closure, p)).fold((0.0, Phase::Open), |acc, x| if x.0 > acc.0 { x } else { acc });
+        let (closed, phase) = (0..2000)
+            .map(|i| s.state_at(&layout, i as f64 * 0.005))
+            .map(|(st, p)| (st.lid_closure, p))
+            .fold(
+                (0.0, Phase::Open),
+                |acc, x| if x.0 > acc.0 { x } else { acc },
+            );
         assert!(closed > 0.99);
         assert_eq!(phase, Phase::Closed);
     }

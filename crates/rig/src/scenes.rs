@@ -30,9 +30,15 @@ pub struct Board {
 }
 
 impl Board {
-    pub const THESIS: Board = Board { inner_corners: [9, 6], square_mm: 3.5 };
+    pub const THESIS: Board = Board {
+        inner_corners: [9, 6],
+        square_mm: 3.5,
+    };
     /// The small board fixed on a camera housing for the mirror scene.
-    pub const HOUSING: Board = Board { inner_corners: [4, 3], square_mm: 2.0 };
+    pub const HOUSING: Board = Board {
+        inner_corners: [4, 3],
+        square_mm: 2.0,
+    };
 
     /// Reflectance at board coordinates (mm), or `None` off the board.
     fn at(&self, u: f64, v: f64) -> Option<f32> {
@@ -46,7 +52,11 @@ impl Board {
             return Some(WHITE);
         }
         let (i, j) = (fu.floor() as i64, fv.floor() as i64);
-        Some(if (i + j).rem_euclid(2) == 0 { BLACK } else { WHITE })
+        Some(if (i + j).rem_euclid(2) == 0 {
+            BLACK
+        } else {
+            WHITE
+        })
     }
 
     /// Distance (mm) to the nearest square edge, for supersampling.
@@ -80,14 +90,20 @@ impl Pose {
     fn new(rotation: Rotation3<f64>, origin: Point3<f64>) -> Pose {
         let m = rotation.matrix();
         Pose {
-            rotation: [[m[(0, 0)], m[(0, 1)], m[(0, 2)]], [m[(1, 0)], m[(1, 1)], m[(1, 2)]], [m[(2, 0)], m[(2, 1)], m[(2, 2)]]],
+            rotation: [
+                [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
+                [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
+                [m[(2, 0)], m[(2, 1)], m[(2, 2)]],
+            ],
             origin_mm: origin.coords.into(),
         }
     }
 
     fn rotation(&self) -> Rotation3<f64> {
         let r = self.rotation;
-        Rotation3::from_matrix_unchecked(nalgebra::Matrix3::new(r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2]))
+        Rotation3::from_matrix_unchecked(nalgebra::Matrix3::new(
+            r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2],
+        ))
     }
 
     pub fn to_world(&self, u: f64, v: f64) -> Point3<f64> {
@@ -123,7 +139,10 @@ impl Mirror {
     pub fn between(from: &Point3<f64>, to: &Point3<f64>) -> Mirror {
         let normal = (from - to).normalize();
         let mid = Point3::from((from.coords + to.coords) / 2.0);
-        Mirror { normal: normal.into(), point_mm: mid.coords.into() }
+        Mirror {
+            normal: normal.into(),
+            point_mm: mid.coords.into(),
+        }
     }
 
     fn n(&self) -> Vec3 {
@@ -149,13 +168,20 @@ pub struct BoardView {
 }
 
 fn project_all(camera: &Camera, points: &[Point3<f64>]) -> Vec<[f64; 2]> {
-    points.iter().map(|p| camera.project(p).map_or([f64::NAN; 2], |q| [q.x, q.y])).collect()
+    points
+        .iter()
+        .map(|p| camera.project(p).map_or([f64::NAN; 2], |q| [q.x, q.y]))
+        .collect()
 }
 
 /// `n` board poses around the cameras' convergence point, every corner seen by both cameras.
 pub fn board_poses(layout: &Layout, board: &Board, n: usize, seed: u64) -> Vec<Pose> {
     let mut rng = Rng::new(seed ^ 0xB0A2D);
-    let size = Vec3::new((board.inner_corners[0] - 1) as f64, (board.inner_corners[1] - 1) as f64, 0.0) * board.square_mm;
+    let size = Vec3::new(
+        (board.inner_corners[0] - 1) as f64,
+        (board.inner_corners[1] - 1) as f64,
+        0.0,
+    ) * board.square_mm;
     let target = Point3::new(0.0, 0.0, 400.0);
     let mut poses = Vec::new();
     let mut attempts = 0;
@@ -166,13 +192,23 @@ pub fn board_poses(layout: &Layout, board: &Board, n: usize, seed: u64) -> Vec<P
         let spin = (rng.uniform() - 0.5) * 40f64.to_radians();
         // Facing the cameras: the board's +z toward -z of the world.
         let rotation = Rotation3::from_euler_angles(std::f64::consts::PI + tilt_x, tilt_y, spin);
-        let centre = target + Vec3::new((rng.uniform() - 0.5) * 16.0, (rng.uniform() - 0.5) * 12.0, (rng.uniform() - 0.5) * 60.0);
+        let centre = target
+            + Vec3::new(
+                (rng.uniform() - 0.5) * 16.0,
+                (rng.uniform() - 0.5) * 12.0,
+                (rng.uniform() - 0.5) * 60.0,
+            );
         let origin = centre - rotation * (size / 2.0);
         let pose = Pose::new(rotation, origin);
         let corners = board.corners(&pose);
         let inside = layout.cameras.iter().all(|cam| {
             corners.iter().all(|c| {
-                cam.project(c).is_some_and(|p| p.x > 25.0 && p.y > 25.0 && p.x < cam.width_px as f64 - 26.0 && p.y < cam.height_px as f64 - 26.0)
+                cam.project(c).is_some_and(|p| {
+                    p.x > 25.0
+                        && p.y > 25.0
+                        && p.x < cam.width_px as f64 - 26.0
+                        && p.y < cam.height_px as f64 - 26.0
+                })
             })
         });
         if inside {
@@ -183,7 +219,13 @@ pub fn board_poses(layout: &Layout, board: &Board, n: usize, seed: u64) -> Vec<P
 }
 
 /// What one camera sees along a world ray: reflectance x SCALE (DN before the sensor).
-fn trace(camera: &Camera, dir: &Vec3, boards: &[(Board, Pose)], leds: &[Point3<f64>], mirror: Option<&Mirror>) -> (f32, bool) {
+fn trace(
+    camera: &Camera,
+    dir: &Vec3,
+    boards: &[(Board, Pose)],
+    leds: &[Point3<f64>],
+    mirror: Option<&Mirror>,
+) -> (f32, bool) {
     let (origin, dir) = match mirror {
         Some(m) => {
             // Through the mirror: the reflected ray from the mirror point.
@@ -210,7 +252,10 @@ fn trace(camera: &Camera, dir: &Vec3, boards: &[(Board, Pose)], leds: &[Point3<f
                 let r = ((hit.x - l.x).powi(2) + (hit.y - l.y).powi(2)).sqrt();
                 if r < LED_RADIUS_MM + 0.3 {
                     let edge = ((LED_RADIUS_MM + 0.3 - r) / 0.6).clamp(0.0, 1.0) as f32;
-                    return (LED_DN * edge + BACKDROP * SCALE * (1.0 - edge), r > LED_RADIUS_MM - 0.3);
+                    return (
+                        LED_DN * edge + BACKDROP * SCALE * (1.0 - edge),
+                        r > LED_RADIUS_MM - 0.3,
+                    );
                 }
             }
         }
@@ -226,7 +271,14 @@ fn trace(camera: &Camera, dir: &Vec3, boards: &[(Board, Pose)], leds: &[Point3<f
 }
 
 /// Renders a calibration scene for one camera (4x4 supersampling at every edge).
-pub fn render_scene(camera: &Camera, boards: &[(Board, Pose)], leds: &[Point3<f64>], mirror: Option<&Mirror>, sensor: SensorSettings, stream: u64) -> Vec<u8> {
+pub fn render_scene(
+    camera: &Camera,
+    boards: &[(Board, Pose)],
+    leds: &[Point3<f64>],
+    mirror: Option<&Mirror>,
+    sensor: SensorSettings,
+    stream: u64,
+) -> Vec<u8> {
     let (w, h) = (camera.width_px as usize, camera.height_px as usize);
     let sensor = Sensor::new(sensor, w, h);
     let mut out = vec![0u8; w * h];
@@ -239,7 +291,10 @@ pub fn render_scene(camera: &Camera, boards: &[(Board, Pose)], leds: &[Point3<f6
                 let mut sum = 0.0;
                 for sy in 0..4 {
                     for sx in 0..4 {
-                        let p = Point2::new(x as f64 + (sx as f64 + 0.5) / 4.0 - 0.5, y as f64 + (sy as f64 + 0.5) / 4.0 - 0.5);
+                        let p = Point2::new(
+                            x as f64 + (sx as f64 + 0.5) / 4.0 - 0.5,
+                            y as f64 + (sy as f64 + 0.5) / 4.0 - 0.5,
+                        );
                         sum += trace(camera, &camera.ray(p).into_inner(), boards, leds, mirror).0;
                     }
                 }
@@ -259,7 +314,13 @@ pub fn checkerboard_views(layout: &Layout, board: &Board, n: usize, seed: u64) -
         .into_iter()
         .map(|pose| {
             let corners = board.corners(&pose);
-            BoardView { pose, corners_px: [project_all(&layout.cameras[0], &corners), project_all(&layout.cameras[1], &corners)] }
+            BoardView {
+                pose,
+                corners_px: [
+                    project_all(&layout.cameras[0], &corners),
+                    project_all(&layout.cameras[1], &corners),
+                ],
+            }
         })
         .collect()
 }
@@ -281,10 +342,18 @@ pub struct MirrorView {
 
 /// A housing board beside LED `led`, on the housing of the camera nearest to it.
 fn housing_board(layout: &Layout, led: &Point3<f64>) -> Pose {
-    let camera = layout.cameras.iter().min_by(|a, b| (a.centre - led).norm().total_cmp(&(b.centre - led).norm())).unwrap_or(&layout.cameras[0]);
+    let camera = layout
+        .cameras
+        .iter()
+        .min_by(|a, b| (a.centre - led).norm().total_cmp(&(b.centre - led).norm()))
+        .unwrap_or(&layout.cameras[0]);
     // Halfway between the lens and the LED, facing forward (+z): x along world x, y down.
     let centre = Point3::from((camera.centre.coords + led.coords) / 2.0) + Vec3::new(0.0, 0.0, 2.0);
-    let size = Vec3::new((Board::HOUSING.inner_corners[0] - 1) as f64, (Board::HOUSING.inner_corners[1] - 1) as f64, 0.0) * Board::HOUSING.square_mm;
+    let size = Vec3::new(
+        (Board::HOUSING.inner_corners[0] - 1) as f64,
+        (Board::HOUSING.inner_corners[1] - 1) as f64,
+        0.0,
+    ) * Board::HOUSING.square_mm;
     let rotation = Rotation3::identity();
     Pose::new(rotation, centre - size / 2.0)
 }
@@ -303,15 +372,26 @@ pub fn mirror_views(layout: &Layout) -> Vec<MirrorView> {
             );
             let middle = Point3::from((board_centre.coords + led.coords) / 2.0);
             let mirror = Mirror::between(&middle, &target);
-            let corners: Vec<_> = Board::HOUSING.corners(&board_pose).iter().map(|c| mirror.reflect_point(c)).collect();
+            let corners: Vec<_> = Board::HOUSING
+                .corners(&board_pose)
+                .iter()
+                .map(|c| mirror.reflect_point(c))
+                .collect();
             let virtual_led = mirror.reflect_point(led);
-            let led_px = [0, 1].map(|j| layout.cameras[j].project(&virtual_led).map_or([f64::NAN; 2], |p| [p.x, p.y]));
+            let led_px = [0, 1].map(|j| {
+                layout.cameras[j]
+                    .project(&virtual_led)
+                    .map_or([f64::NAN; 2], |p| [p.x, p.y])
+            });
             MirrorView {
                 led: i,
                 mirror,
                 board: Board::HOUSING,
                 board_pose,
-                corners_px: [project_all(&layout.cameras[0], &corners), project_all(&layout.cameras[1], &corners)],
+                corners_px: [
+                    project_all(&layout.cameras[0], &corners),
+                    project_all(&layout.cameras[1], &corners),
+                ],
                 led_mm: led.coords.into(),
                 led_px,
             }
@@ -320,13 +400,40 @@ pub fn mirror_views(layout: &Layout) -> Vec<MirrorView> {
 }
 
 /// Renders one mirror view for camera `camera` (only the view's LED is lit).
-pub fn render_mirror_view(layout: &Layout, view: &MirrorView, camera: usize, sensor: SensorSettings, stream: u64) -> Vec<u8> {
+pub fn render_mirror_view(
+    layout: &Layout,
+    view: &MirrorView,
+    camera: usize,
+    sensor: SensorSettings,
+    stream: u64,
+) -> Vec<u8> {
     let led = Point3::from(view.led_mm);
-    render_scene(&layout.cameras[camera], &[(view.board, view.board_pose)], &[led], Some(&view.mirror), sensor, stream)
+    render_scene(
+        &layout.cameras[camera],
+        &[(view.board, view.board_pose)],
+        &[led],
+        Some(&view.mirror),
+        sensor,
+        stream,
+    )
 }
 
-pub fn render_board_view(layout: &Layout, board: &Board, view: &BoardView, camera: usize, sensor: SensorSettings, stream: u64) -> Vec<u8> {
-    render_scene(&layout.cameras[camera], &[(*board, view.pose)], &[], None, sensor, stream)
+pub fn render_board_view(
+    layout: &Layout,
+    board: &Board,
+    view: &BoardView,
+    camera: usize,
+    sensor: SensorSettings,
+    stream: u64,
+) -> Vec<u8> {
+    render_scene(
+        &layout.cameras[camera],
+        &[(*board, view.pose)],
+        &[],
+        None,
+        sensor,
+        stream,
+    )
 }
 
 /// Unit normal helper for callers that want the mirror as nalgebra types.

@@ -64,13 +64,21 @@ pub fn on_cap(g: &EyeGeometry, model: &EyeModel, x: &Point3<f64>) -> bool {
     (x - g.c).dot(&g.axis) >= model.limbus_offset_mm()
 }
 
-pub fn camera_truth(model: &EyeModel, state: &EyeState, g: &EyeGeometry, camera: &Camera, leds: &[Point3<f64>]) -> CameraTruth {
+pub fn camera_truth(
+    model: &EyeModel,
+    state: &EyeState,
+    g: &EyeGeometry,
+    camera: &Camera,
+    leds: &[Point3<f64>],
+) -> CameraTruth {
     let (r, n) = (model.cornea_radius_mm, model.refractive_index);
     let image = |inner: &Point3<f64>| -> Option<(Point3<f64>, Point2<f64>)> {
         let s = refraction_point(&g.c, r, n, inner, &camera.centre)?;
         Some((s, camera.project(&s)?))
     };
-    let centre = image(&g.p).map(|(_, px)| [px.x, px.y]).unwrap_or([f64::NAN; 2]);
+    let centre = image(&g.p)
+        .map(|(_, px)| [px.x, px.y])
+        .unwrap_or([f64::NAN; 2]);
     let mut all = Vec::with_capacity(CONTOUR_POINTS);
     let mut visible = Vec::with_capacity(CONTOUR_POINTS);
     for i in 0..CONTOUR_POINTS {
@@ -106,7 +114,14 @@ pub fn camera_truth(model: &EyeModel, state: &EyeState, g: &EyeGeometry, camera:
     }
 }
 
-pub fn frame_truth(model: &EyeModel, layout: &Layout, state: &EyeState, phase: Phase, frame: u64, t_s: f64) -> FrameTruth {
+pub fn frame_truth(
+    model: &EyeModel,
+    layout: &Layout,
+    state: &EyeState,
+    phase: Phase,
+    frame: u64,
+    t_s: f64,
+) -> FrameTruth {
     let g = state.geometry(model);
     let (upper, lower) = lid_angles(model, state.lid_closure);
     FrameTruth {

@@ -49,11 +49,22 @@ fn the_rendered_pupil_is_where_the_truth_ellipse_is() {
         let truth = rig.truth(0, t);
         let ellipse = truth.cameras[camera].pupil_ellipse.unwrap();
         // Without LEDs: the glints would punch holes into the dark disc.
-        let mut renderer = Renderer::new(rig.model, rig.layout.cameras[camera].clone(), vec![], SensorSettings::noiseless(), 1);
+        let mut renderer = Renderer::new(
+            rig.model,
+            rig.layout.cameras[camera].clone(),
+            vec![],
+            SensorSettings::noiseless(),
+            1,
+        );
         let image = render(&mut renderer, &state, 0);
         let c = dark_centroid(&image, ellipse.centre_px, ellipse.semi_axes_px[0] + 4.0);
-        let error = ((c[0] - ellipse.centre_px[0]).powi(2) + (c[1] - ellipse.centre_px[1]).powi(2)).sqrt();
-        assert!(error < 0.1, "camera {camera} at {t} s: rendered pupil {c:?} vs truth {:?}: {error} px", ellipse.centre_px);
+        let error =
+            ((c[0] - ellipse.centre_px[0]).powi(2) + (c[1] - ellipse.centre_px[1]).powi(2)).sqrt();
+        assert!(
+            error < 0.1,
+            "camera {camera} at {t} s: rendered pupil {c:?} vs truth {:?}: {error} px",
+            ellipse.centre_px
+        );
     }
 }
 
@@ -66,7 +77,11 @@ fn rendered_glints_are_where_the_analytic_reflection_points_project() {
         let mut renderer = rig.renderer(camera, SensorSettings::noiseless(), 1);
         let image = render(&mut renderer, &state, 0);
         let glints = &truth.cameras[camera].glints;
-        assert_eq!(glints.iter().filter(|g| g.visible).count(), 2, "both glints visible");
+        assert_eq!(
+            glints.iter().filter(|g| g.visible).count(),
+            2,
+            "both glints visible"
+        );
         for g in glints {
             let (cx, cy) = (g.image_px[0].round() as i64, g.image_px[1].round() as i64);
             let (mut sx, mut sy, mut sw) = (0.0, 0.0, 0.0);
@@ -80,7 +95,12 @@ fn rendered_glints_are_where_the_analytic_reflection_points_project() {
             }
             let c = [sx / sw, sy / sw];
             let error = ((c[0] - g.image_px[0]).powi(2) + (c[1] - g.image_px[1]).powi(2)).sqrt();
-            assert!(error < 0.15, "camera {camera} led {}: {c:?} vs {:?}: {error} px", g.led, g.image_px);
+            assert!(
+                error < 0.15,
+                "camera {camera} led {}: {c:?} vs {:?}: {error} px",
+                g.led,
+                g.image_px
+            );
             assert_eq!(px(&image, cx, cy), 255.0, "a glint saturates");
         }
     }
@@ -141,9 +161,26 @@ fn iris_signature(image: &[u8], centre: [f64; 2], radius: f64, n: usize) -> Vec<
 fn the_iris_pattern_rotates_with_torsion() {
     let rig = Rig::load("fixation").unwrap();
     let (state, _) = rig.state_at(0.0);
-    let twisted = |torsion: f64| EyeState { orientation: orientation(&state.head, 0.0, 0.0, torsion), torsion_deg: torsion, ..state };
-    let mut renderer = Renderer::new(rig.model, rig.layout.cameras[0].clone(), vec![], SensorSettings::noiseless(), 1);
-    let truth = rig::truth::frame_truth(&rig.model, &rig.layout, &twisted(0.0), rig::Phase::Open, 0, 0.0);
+    let twisted = |torsion: f64| EyeState {
+        orientation: orientation(&state.head, 0.0, 0.0, torsion),
+        torsion_deg: torsion,
+        ..state
+    };
+    let mut renderer = Renderer::new(
+        rig.model,
+        rig.layout.cameras[0].clone(),
+        vec![],
+        SensorSettings::noiseless(),
+        1,
+    );
+    let truth = rig::truth::frame_truth(
+        &rig.model,
+        &rig.layout,
+        &twisted(0.0),
+        rig::Phase::Open,
+        0,
+        0.0,
+    );
     let centre = truth.cameras[0].pupil_centre_image_px;
     let n = 3600;
     // Between the pupil and the upper lid on every side.
@@ -154,7 +191,11 @@ fn the_iris_pattern_rotates_with_torsion() {
     let (ma, mb) = (mean(&reference), mean(&turned));
     let best = (0..n)
         .max_by(|&a, &b| {
-            let score = |s: usize| (0..n).map(|i| (reference[i] - ma) * (turned[(i + s) % n] - mb)).sum::<f64>();
+            let score = |s: usize| {
+                (0..n)
+                    .map(|i| (reference[i] - ma) * (turned[(i + s) % n] - mb))
+                    .sum::<f64>()
+            };
             score(a).total_cmp(&score(b))
         })
         .unwrap();
@@ -163,7 +204,10 @@ fn the_iris_pattern_rotates_with_torsion() {
         if s > 180.0 { s - 360.0 } else { s }
     };
     // The eye looks ~13° away from the camera, so the image angle differs slightly from 4°.
-    assert!((shift_deg.abs() - 4.0).abs() < 0.5, "iris turned by {shift_deg}° in the image");
+    assert!(
+        (shift_deg.abs() - 4.0).abs() < 0.5,
+        "iris turned by {shift_deg}° in the image"
+    );
 }
 
 #[test]
@@ -171,24 +215,41 @@ fn the_ellipse_centre_and_the_refracted_pupil_centre_differ_as_in_a_real_rig() {
     // Thesis-like rig, gaze swept over ±15°: the imaged contour's ellipse centre is not the
     // image of the refracted pupil centre (v_j); the difference should be ~0.2 px median and
     // up to ~0.7 px at the largest angles.
-    let rig = Rig::new(rig::Scenario::parse("name = \"sweep\"\nduration_s = 1\nlayout = \"thesis\"\n", "sweep").unwrap());
+    let rig = Rig::new(
+        rig::Scenario::parse(
+            "name = \"sweep\"\nduration_s = 1\nlayout = \"thesis\"\n",
+            "sweep",
+        )
+        .unwrap(),
+    );
     let (base, _) = rig.state_at(0.0);
     let mut differences = Vec::new();
     for yaw in (-15..=15).step_by(3) {
         for pitch in (-15..=15).step_by(3) {
-            let state = EyeState { orientation: orientation(&base.head, yaw as f64, pitch as f64, 0.0), ..base };
-            let truth = rig::truth::frame_truth(&rig.model, &rig.layout, &state, rig::Phase::Open, 0, 0.0);
+            let state = EyeState {
+                orientation: orientation(&base.head, yaw as f64, pitch as f64, 0.0),
+                ..base
+            };
+            let truth =
+                rig::truth::frame_truth(&rig.model, &rig.layout, &state, rig::Phase::Open, 0, 0.0);
             for camera in &truth.cameras {
                 let e = camera.pupil_ellipse.unwrap();
                 let v = camera.pupil_centre_image_px;
-                differences.push(Point2::from(e.centre_px).coords.metric_distance(&Point2::from(v).coords));
+                differences.push(
+                    Point2::from(e.centre_px)
+                        .coords
+                        .metric_distance(&Point2::from(v).coords),
+                );
             }
         }
     }
     differences.sort_by(f64::total_cmp);
     let median = differences[differences.len() / 2];
     let max = *differences.last().unwrap();
-    println!("ellipse centre vs v_j: median {median:.3} px, max {max:.3} px over {} views", differences.len());
+    println!(
+        "ellipse centre vs v_j: median {median:.3} px, max {max:.3} px over {} views",
+        differences.len()
+    );
     assert!((0.05..0.5).contains(&median), "median {median}");
     assert!((0.3..1.5).contains(&max), "max {max}");
 }
@@ -200,12 +261,28 @@ fn checkerboard_views_are_seen_whole_by_both_cameras_and_render_where_projected(
     let views = checkerboard_views(&rig.layout, &Board::THESIS, 18, 1);
     assert_eq!(views.len(), 18);
     let view = &views[0];
-    let image = render_board_view(&rig.layout, &Board::THESIS, view, 0, SensorSettings::noiseless(), 0);
+    let image = render_board_view(
+        &rig.layout,
+        &Board::THESIS,
+        view,
+        0,
+        SensorSettings::noiseless(),
+        0,
+    );
     // At each inner corner the four quadrants alternate black and white.
     for c in view.corners_px[0].iter().step_by(7) {
-        let q = |dx: f64, dy: f64| px(&image, (c[0] + dx).round() as i64, (c[1] + dy).round() as i64);
+        let q = |dx: f64, dy: f64| {
+            px(
+                &image,
+                (c[0] + dx).round() as i64,
+                (c[1] + dy).round() as i64,
+            )
+        };
         let (a, b, d, e) = (q(-4.0, -4.0), q(4.0, -4.0), q(-4.0, 4.0), q(4.0, 4.0));
-        assert!((a - e).abs() < 30.0 && (b - d).abs() < 30.0 && (a - b).abs() > 100.0, "corner {c:?}: {a} {b} {d} {e}");
+        assert!(
+            (a - e).abs() < 30.0 && (b - d).abs() < 30.0 && (a - b).abs() > 100.0,
+            "corner {c:?}: {a} {b} {d} {e}"
+        );
     }
 }
 
@@ -216,11 +293,19 @@ fn the_mirror_shows_each_led_where_its_reflection_projects() {
     for view in mirror_views(&rig.layout) {
         for camera in 0..2 {
             let truth = view.led_px[camera];
-            assert!(truth[0] > 20.0 && truth[0] < 1260.0 && truth[1] > 20.0 && truth[1] < 1004.0, "led {} off camera {camera}: {truth:?}", view.led);
+            assert!(
+                truth[0] > 20.0 && truth[0] < 1260.0 && truth[1] > 20.0 && truth[1] < 1004.0,
+                "led {} off camera {camera}: {truth:?}",
+                view.led
+            );
             for c in &view.corners_px[camera] {
-                assert!(c[0] > 0.0 && c[0] < 1280.0 && c[1] > 0.0 && c[1] < 1024.0, "board corner off camera {camera}: {c:?}");
+                assert!(
+                    c[0] > 0.0 && c[0] < 1280.0 && c[1] > 0.0 && c[1] < 1024.0,
+                    "board corner off camera {camera}: {c:?}"
+                );
             }
-            let image = render_mirror_view(&rig.layout, &view, camera, SensorSettings::noiseless(), 0);
+            let image =
+                render_mirror_view(&rig.layout, &view, camera, SensorSettings::noiseless(), 0);
             let (mut sx, mut sy, mut sw) = (0.0, 0.0, 0.0);
             let (cx, cy) = (truth[0].round() as i64, truth[1].round() as i64);
             for y in cy - 60..=cy + 60 {
@@ -232,10 +317,15 @@ fn the_mirror_shows_each_led_where_its_reflection_projects() {
                 }
             }
             let centroid = [sx / sw, sy / sw];
-            let error = ((centroid[0] - truth[0]).powi(2) + (centroid[1] - truth[1]).powi(2)).sqrt();
+            let error =
+                ((centroid[0] - truth[0]).powi(2) + (centroid[1] - truth[1]).powi(2)).sqrt();
             // The disc's image is an ellipse whose centroid is the projected centre to
             // well under a pixel at this size.
-            assert!(error < 0.3, "led {} camera {camera}: {centroid:?} vs {truth:?}: {error}", view.led);
+            assert!(
+                error < 0.3,
+                "led {} camera {camera}: {centroid:?} vs {truth:?}: {error}",
+                view.led
+            );
         }
     }
 }

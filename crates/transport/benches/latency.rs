@@ -12,20 +12,28 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use messages::{CameraId, FrameHeader, Gaze, Names, Room};
-use transport::{Bus, BusConfig, ZenohMode, FrameGeometry, FramePublisher, FrameSubscriber, FrameWait, open_ipc_node};
+use transport::{
+    Bus, BusConfig, FrameGeometry, FramePublisher, FrameSubscriber, FrameWait, ZenohMode,
+    open_ipc_node,
+};
 
 const RATE_HZ: f64 = 224.0;
 const SAMPLES: usize = 2000;
 
 fn now_ns() -> i64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: valid timespec.
     unsafe { libc::clock_gettime(libc::CLOCK_REALTIME, &mut ts) };
     ts.tv_sec * 1_000_000_000 + ts.tv_nsec
 }
 
 fn names(tag: &str) -> Names {
-    Names::new(Room::new(&format!("bench-{tag}-{}", std::process::id())).unwrap_or_else(|e| panic!("{e}")))
+    Names::new(
+        Room::new(&format!("bench-{tag}-{}", std::process::id())).unwrap_or_else(|e| panic!("{e}")),
+    )
 }
 
 fn percentiles(mut us: Vec<f64>) -> String {
@@ -83,16 +91,24 @@ fn pace(i: usize, start: Instant) {
 
 fn frames_sender(variant: &str, busy: bool, fifo: bool) {
     let names = names("frames");
-    let node = open_ipc_node("bench-camera", Some(&names.shm_prefix())).unwrap_or_else(|e| panic!("{e}"));
+    let node =
+        open_ipc_node("bench-camera", Some(&names.shm_prefix())).unwrap_or_else(|e| panic!("{e}"));
     let publisher = FramePublisher::create(&node, &names, CameraId::Left, FrameGeometry::FULL)
         .unwrap_or_else(|e| panic!("{e}"));
     let mut receiver = spawn_receiver("frames", &names, "", fifo);
     std::thread::sleep(Duration::from_millis(500));
-    let (stop, threads) = if busy { load() } else { (Arc::new(AtomicBool::new(true)), vec![]) };
+    let (stop, threads) = if busy {
+        load()
+    } else {
+        (Arc::new(AtomicBool::new(true)), vec![])
+    };
     let start = Instant::now();
     for i in 0..SAMPLES + 50 {
         pace(i, start);
-        let header = FrameHeader { frame_id: i as u64, ..FrameHeader::default() };
+        let header = FrameHeader {
+            frame_id: i as u64,
+            ..FrameHeader::default()
+        };
         publisher
             .publish(header, now_ns, |pixels| pixels.fill(i as u8))
             .unwrap_or_else(|e| panic!("{e}"));
@@ -106,13 +122,17 @@ fn frames_sender(variant: &str, busy: bool, fifo: bool) {
 fn frames_receiver() {
     let room = std::env::var("EYEGATE_BENCH_ROOM").unwrap_or_default();
     let names = Names::new(Room::new(&room).unwrap_or_else(|e| panic!("{e}")));
-    let node = open_ipc_node("bench-detector", Some(&names.shm_prefix())).unwrap_or_else(|e| panic!("{e}"));
+    let node = open_ipc_node("bench-detector", Some(&names.shm_prefix()))
+        .unwrap_or_else(|e| panic!("{e}"));
     let mut subscriber = FrameSubscriber::open(node, &names, CameraId::Left, FrameGeometry::FULL)
         .unwrap_or_else(|e| panic!("{e}"));
     let mut us = Vec::with_capacity(SAMPLES);
     let deadline = Instant::now() + Duration::from_secs(60);
     while us.len() < SAMPLES && Instant::now() < deadline {
-        if let FrameWait::Frame { frame, .. } = subscriber.wait_newest(Duration::from_secs(1)).unwrap_or_else(|e| panic!("{e}")) {
+        if let FrameWait::Frame { frame, .. } = subscriber
+            .wait_newest(Duration::from_secs(1))
+            .unwrap_or_else(|e| panic!("{e}"))
+        {
             let woken = now_ns();
             if frame.header().frame_id >= 50 {
                 us.push((woken - frame.header().published_ns) as f64 / 1e3);
@@ -137,14 +157,25 @@ fn zenoh_sender(variant: &str, busy: bool, fifo: bool) {
         .unwrap_or_else(|e| panic!("{e}"));
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let bus = Bus::open(
-        &BusConfig { mode: ZenohMode::Router, listen: vec![endpoint.clone()], connect: vec![], low_latency: true },
+        &BusConfig {
+            mode: ZenohMode::Router,
+            listen: vec![endpoint.clone()],
+            connect: vec![],
+            low_latency: true,
+        },
         names.clone(),
     )
     .unwrap_or_else(|e| panic!("{e}"));
-    let publisher = bus.publisher(&names.gaze()).unwrap_or_else(|e| panic!("{e}"));
+    let publisher = bus
+        .publisher(&names.gaze())
+        .unwrap_or_else(|e| panic!("{e}"));
     let mut receiver = spawn_receiver("zenoh", &names, &endpoint, fifo);
     std::thread::sleep(Duration::from_secs(2));
-    let (stop, threads) = if busy { load() } else { (Arc::new(AtomicBool::new(true)), vec![]) };
+    let (stop, threads) = if busy {
+        load()
+    } else {
+        (Arc::new(AtomicBool::new(true)), vec![])
+    };
     let mut gaze = gaze_message();
     let start = Instant::now();
     for i in 0..SAMPLES + 50 {
@@ -164,7 +195,12 @@ fn zenoh_receiver() {
     let endpoint = std::env::var("EYEGATE_BENCH_ENDPOINT").unwrap_or_default();
     let names = Names::new(Room::new(&room).unwrap_or_else(|e| panic!("{e}")));
     let bus = Bus::open(
-        &BusConfig { mode: ZenohMode::Client, listen: vec![], connect: vec![endpoint], low_latency: true },
+        &BusConfig {
+            mode: ZenohMode::Client,
+            listen: vec![],
+            connect: vec![endpoint],
+            low_latency: true,
+        },
         names.clone(),
     )
     .unwrap_or_else(|e| panic!("{e}"));
@@ -217,7 +253,10 @@ fn main() {
         ("both cores busy", true, false),
         ("both cores busy, receiver SCHED_FIFO", true, true),
     ] {
-        println!("zenoh gaze message ({} B), one hop at {RATE_HZ} Hz, {variant}:", messages::encode(&gaze_message()).len());
+        println!(
+            "zenoh gaze message ({} B), one hop at {RATE_HZ} Hz, {variant}:",
+            messages::encode(&gaze_message()).len()
+        );
         zenoh_sender(variant, busy, fifo);
     }
 }

@@ -269,7 +269,9 @@ impl Bus {
                 key: key.to_owned(),
                 detail: e.to_string(),
             })?;
-        Ok(Queryable { _queryable: queryable })
+        Ok(Queryable {
+            _queryable: queryable,
+        })
     }
 
     /// Asks for `key` and returns the first answer's bytes.

@@ -15,7 +15,9 @@ use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
-use iceoryx2::service::attribute::{AttributeKey, AttributeSpecifier, AttributeVerifier, AttributeValue};
+use iceoryx2::service::attribute::{
+    AttributeKey, AttributeSpecifier, AttributeValue, AttributeVerifier,
+};
 use iceoryx2::service::builder::publish_subscribe::{
     self as publish_subscribe_builder, PublishSubscribeOpenError,
 };
@@ -53,7 +55,9 @@ pub enum FrameError {
     },
     #[error("frame service {service:?}: {detail}")]
     Port { service: String, detail: String },
-    #[error("{service:?}: sample of {got} bytes with header {width_px}x{height_px}/{stride} (camera {camera})")]
+    #[error(
+        "{service:?}: sample of {got} bytes with header {width_px}x{height_px}/{stride} (camera {camera})"
+    )]
     BadFrame {
         service: String,
         got: usize,
@@ -150,7 +154,8 @@ fn open_services(
     };
 
     let event_name = names.frames_event_service(camera);
-    let event_service = ServiceName::new(&event_name).map_err(|e| service_error(format!("{e:?}")))?;
+    let event_service =
+        ServiceName::new(&event_name).map_err(|e| service_error(format!("{e:?}")))?;
     let events = node
         .service_builder(&event_service)
         .event()
@@ -442,4 +447,3 @@ impl FrameSubscriber {
         }
     }
 }
-

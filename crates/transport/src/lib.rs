@@ -4,7 +4,10 @@
 mod bus;
 mod frames;
 
-pub use bus::{AliveToken, Bus, BusConfig, BusError, Publisher, Queryable, Subscription, ZenohMode};
+pub use bus::{
+    AliveToken, Bus, BusConfig, BusError, Publisher, Queryable, Subscription, ZenohMode,
+};
 pub use frames::{
-    Frame, FrameError, FrameGeometry, FrameWait, FramePublisher, FrameSubscriber, IpcNode, open_ipc_node,
+    Frame, FrameError, FrameGeometry, FramePublisher, FrameSubscriber, FrameWait, IpcNode,
+    open_ipc_node,
 };

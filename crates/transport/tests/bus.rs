@@ -8,7 +8,11 @@ use messages::{Health, HealthState, Names, NodeName, Room};
 use transport::{Bus, BusConfig, ZenohMode};
 
 fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 fn pair(test: &str) -> (Bus, Bus) {
@@ -77,7 +81,9 @@ fn typed_messages_and_garbage_cross_between_sessions() {
 
     publisher.put_bytes(vec![1, 0, 0xff, 0xff, 0xff]).unwrap();
     let garbage = loop {
-        let (_, message) = rx.recv_timeout(Duration::from_secs(5)).expect("garbage arrives");
+        let (_, message) = rx
+            .recv_timeout(Duration::from_secs(5))
+            .expect("garbage arrives");
         if let Err(error) = message {
             break error;
         }
@@ -96,9 +102,15 @@ fn liveliness_shows_a_node_and_its_departure() {
         .unwrap();
     let name = NodeName::new("solver").unwrap();
     let token = a.declare_alive(&name).unwrap();
-    assert_eq!(rx.recv_timeout(Duration::from_secs(5)).unwrap(), (name.clone(), true));
+    assert_eq!(
+        rx.recv_timeout(Duration::from_secs(5)).unwrap(),
+        (name.clone(), true)
+    );
     drop(token);
-    assert_eq!(rx.recv_timeout(Duration::from_secs(5)).unwrap(), (name, false));
+    assert_eq!(
+        rx.recv_timeout(Duration::from_secs(5)).unwrap(),
+        (name, false)
+    );
 }
 
 #[test]

@@ -3,7 +3,9 @@
 use std::time::{Duration, Instant};
 
 use messages::{CameraId, FrameHeader, Names, Room};
-use transport::{FrameError, FrameGeometry, FramePublisher, FrameSubscriber, FrameWait, open_ipc_node};
+use transport::{
+    FrameError, FrameGeometry, FramePublisher, FrameSubscriber, FrameWait, open_ipc_node,
+};
 
 fn names(test: &str) -> Names {
     Names::new(Room::new(&format!("t-{test}-{}", std::process::id())).unwrap())
@@ -28,11 +30,15 @@ fn a_frame_arrives_with_its_header_and_pixels() {
         ..FrameHeader::default()
     };
     publisher
-        .publish(header, || 456, |pixels| {
-            for (i, p) in pixels.iter_mut().enumerate() {
-                *p = (i % 251) as u8;
-            }
-        })
+        .publish(
+            header,
+            || 456,
+            |pixels| {
+                for (i, p) in pixels.iter_mut().enumerate() {
+                    *p = (i % 251) as u8;
+                }
+            },
+        )
         .unwrap();
 
     match subscriber.wait_newest(Duration::from_secs(2)).unwrap() {
@@ -43,7 +49,13 @@ fn a_frame_arrives_with_its_header_and_pixels() {
             assert_eq!((h.width_px, h.height_px, h.stride_bytes), (64, 32, 64));
             assert_eq!(h.camera(), Some(CameraId::Left));
             assert_eq!(frame.pixels().len(), 64 * 32);
-            assert!(frame.pixels().iter().enumerate().all(|(i, p)| *p == (i % 251) as u8));
+            assert!(
+                frame
+                    .pixels()
+                    .iter()
+                    .enumerate()
+                    .all(|(i, p)| *p == (i % 251) as u8)
+            );
         }
         FrameWait::Timeout => panic!("no frame within 2 s"),
     }

@@ -91,7 +91,11 @@ impl GateLogic {
     }
 
     pub fn on_alive(&mut self, node: NodeName, alive: bool) {
-        let presence = if alive { Presence::Alive } else { Presence::Lost };
+        let presence = if alive {
+            Presence::Alive
+        } else {
+            Presence::Lost
+        };
         let known = self.presence.contains_key(&node);
         if alive || known {
             self.presence.insert(node.clone(), presence);
@@ -111,7 +115,12 @@ impl GateLogic {
     }
 
     /// A gaze sample: always answered with a gate message.
-    pub fn on_gaze(&mut self, gaze: Gaze, mono_ns: i64, real_ns: i64) -> (Gate, Option<Transition>) {
+    pub fn on_gaze(
+        &mut self,
+        gaze: Gaze,
+        mono_ns: i64,
+        real_ns: i64,
+    ) -> (Gate, Option<Transition>) {
         self.check_ids_and_clock(gaze.calibration_id, gaze.produced_ns, real_ns);
         self.gaze = Some((gaze, mono_ns));
         self.accumulate_reference(mono_ns);
@@ -144,7 +153,10 @@ impl GateLogic {
         }
         // Only samples that would otherwise enable count toward the reference.
         let reasons = self.eye_reasons(mono_ns);
-        let tumour = self.fresh_gaze(mono_ns).and_then(|g| g.pose.as_ref().ok()).map(|p| p.tumour_mm);
+        let tumour = self
+            .fresh_gaze(mono_ns)
+            .and_then(|g| g.pose.as_ref().ok())
+            .map(|p| p.tumour_mm);
         match tumour {
             Some(t) if reasons.is_empty() => {
                 for (sum, v) in self.reference_sum.iter_mut().zip(t) {
@@ -226,7 +238,10 @@ impl GateLogic {
         match self.reference_mm {
             None => reasons.insert(Reason::NoReference),
             Some(reference) => {
-                let tumour = self.fresh_gaze(mono_ns).and_then(|g| g.pose.as_ref().ok()).map(|p| p.tumour_mm);
+                let tumour = self
+                    .fresh_gaze(mono_ns)
+                    .and_then(|g| g.pose.as_ref().ok())
+                    .map(|p| p.tumour_mm);
                 if let Some(t) = tumour {
                     let d2: f64 = t.iter().zip(reference).map(|(a, b)| (a - b).powi(2)).sum();
                     // NaN compares false: make a non-finite displacement an inhibit too.

@@ -8,7 +8,9 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 
-use messages::{Event, EventKind, GateState, Gaze, HealthState, Motion, NodeName, PlanId, ReasonSet};
+use messages::{
+    Event, EventKind, GateState, Gaze, HealthState, Motion, NodeName, PlanId, ReasonSet,
+};
 use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, monotonic_ns, realtime_ns};
 
 #[derive(Parser, Debug)]
@@ -29,7 +31,11 @@ struct Cli {
     #[arg(long, default_value_t = 200.0)]
     settle_ms: f64,
     /// Nodes whose liveliness is required (comma-separated names).
-    #[arg(long, value_delimiter = ',', default_value = "camera-left,camera-right,detector-left,detector-right,solver,watchdog")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "camera-left,camera-right,detector-left,detector-right,solver,watchdog"
+    )]
     require: Vec<String>,
     /// Arm at start and take the reference from the first stable samples. For the synthetic
     /// rig's demo only: in the clinic, operators arm through authenticated commands.
@@ -38,7 +44,9 @@ struct Cli {
 }
 
 fn parse_deadline(text: &str) -> Result<f64, String> {
-    let ms: f64 = text.parse().map_err(|_| format!("{text:?} is not a number"))?;
+    let ms: f64 = text
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number"))?;
     if ms > 0.0 && ms <= 15.0 {
         Ok(ms)
     } else {
@@ -97,13 +105,19 @@ fn main() -> anyhow::Result<()> {
     let _gaze = context.bus.subscribe(&names.gaze(), {
         let tx = tx.clone();
         move |key, m| {
-            let _ = tx.try_send(m.map(Input::Gaze).unwrap_or_else(|e| Input::Garbage(format!("{key}: {e}"))));
+            let _ = tx.try_send(
+                m.map(Input::Gaze)
+                    .unwrap_or_else(|e| Input::Garbage(format!("{key}: {e}"))),
+            );
         }
     })?;
     let _motion = context.bus.subscribe(&names.motion(), {
         let tx = tx.clone();
         move |key, m| {
-            let _ = tx.try_send(m.map(Input::Motion).unwrap_or_else(|e| Input::Garbage(format!("{key}: {e}"))));
+            let _ = tx.try_send(
+                m.map(Input::Motion)
+                    .unwrap_or_else(|e| Input::Garbage(format!("{key}: {e}"))),
+            );
         }
     })?;
     let _alive = context.bus.watch_alive({
@@ -132,7 +146,10 @@ fn main() -> anyhow::Result<()> {
                 let had_reference = logic.reference_mm().is_some();
                 let decided = logic.on_gaze(gaze, mono, real);
                 if let (false, Some(r)) = (had_reference, logic.reference_mm()) {
-                    eprintln!("arbiter: reference tumour position [{:.3}, {:.3}, {:.3}] mm", r[0], r[1], r[2]);
+                    eprintln!(
+                        "arbiter: reference tumour position [{:.3}, {:.3}, {:.3}] mm",
+                        r[0], r[1], r[2]
+                    );
                 }
                 health.handled(latency);
                 Some(decided)
@@ -182,7 +199,11 @@ fn main() -> anyhow::Result<()> {
                 })?;
             }
         }
-        let state = if garbage > 0 { HealthState::Degraded } else { HealthState::Ok };
+        let state = if garbage > 0 {
+            HealthState::Degraded
+        } else {
+            HealthState::Ok
+        };
         health.maybe_report(real, state, || format!("{garbage} undecodable inputs"))?;
     }
     Ok(())

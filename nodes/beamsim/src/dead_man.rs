@@ -28,16 +28,27 @@ impl DeadMan {
 
     /// Fraction of the time since the first call that the beam was on.
     pub fn on_fraction(&self, now_ns: i64) -> f64 {
-        let Some(start) = self.started_ns else { return 0.0 };
+        let Some(start) = self.started_ns else {
+            return 0.0;
+        };
         let total = (now_ns - start).max(1);
-        let on = self.on_total_ns + if self.beam_on { now_ns - self.on_since_ns } else { 0 };
+        let on = self.on_total_ns
+            + if self.beam_on {
+                now_ns - self.on_since_ns
+            } else {
+                0
+            };
         on as f64 / total as f64
     }
 
     pub fn on_gate(&mut self, gate: Gate, now_ns: i64) -> Option<BeamChange> {
         self.gates_received += 1;
         // An older message arriving late never overrides a newer verdict.
-        if self.latest.as_ref().is_some_and(|l| gate.seq <= l.seq && gate.produced_ns <= l.produced_ns) {
+        if self
+            .latest
+            .as_ref()
+            .is_some_and(|l| gate.seq <= l.seq && gate.produced_ns <= l.produced_ns)
+        {
             return self.check(now_ns);
         }
         self.latest = Some(gate);
@@ -108,7 +119,11 @@ mod tests {
         let mut d = DeadMan::default();
         assert_eq!(d.check(0), None);
         assert!(!d.beam_on());
-        assert!(d.on_gate(gate(1, GateState::Enable, MS), MS).unwrap().beam_on);
+        assert!(
+            d.on_gate(gate(1, GateState::Enable, MS), MS)
+                .unwrap()
+                .beam_on
+        );
         assert_eq!(d.check(8 * MS), None);
         let off = d.check(9 * MS).unwrap();
         assert!(!off.beam_on);

@@ -12,7 +12,10 @@ use messages::{Event, EventKind, Gate, HealthState};
 use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
 
 #[derive(Parser, Debug)]
-#[command(version, about = "eyegate beam simulator: the dead-man consumer of the gate")]
+#[command(
+    version,
+    about = "eyegate beam simulator: the dead-man consumer of the gate"
+)]
 struct Cli {
     #[command(flatten)]
     node: NodeArgs,
@@ -33,10 +36,14 @@ fn main() -> anyhow::Result<()> {
     let shutdown = Shutdown::install();
     let context = NodeContext::open(&cli.node, "beamsim")?;
     let (tx, rx) = mpsc::sync_channel::<Input>(1024);
-    let _gate = context.bus.subscribe(&context.names.gate(), move |key, m| {
-        let input = m.map(Input::Gate).unwrap_or_else(|e| Input::Garbage(format!("{key}: {e}")));
-        let _ = tx.try_send(input);
-    })?;
+    let _gate = context
+        .bus
+        .subscribe(&context.names.gate(), move |key, m| {
+            let input = m
+                .map(Input::Gate)
+                .unwrap_or_else(|e| Input::Garbage(format!("{key}: {e}")));
+            let _ = tx.try_send(input);
+        })?;
     let events = context.bus.publisher(&context.names.events())?;
     let mut health = HealthReporter::new(&context.bus, &context.name)?;
     let mut dead_man = dead_man::DeadMan::default();
@@ -83,7 +90,10 @@ fn main() -> anyhow::Result<()> {
         let beam = if dead_man.beam_on() { "on" } else { "off" };
         let received = dead_man.gates_received;
         health.maybe_report(now, HealthState::Ok, || {
-            format!("beam {beam}, on {:.1}% of the time, {received} gates, {garbage} refused", on * 100.0)
+            format!(
+                "beam {beam}, on {:.1}% of the time, {received} gates, {garbage} refused",
+                on * 100.0
+            )
         })?;
     }
     Ok(())

@@ -10,7 +10,10 @@ use messages::CameraId;
 use nodekit::{NodeArgs, NodeContext, Shutdown};
 
 #[derive(Parser, Debug)]
-#[command(version, about = "eyegate camera node: frames into shared memory at the trigger rate")]
+#[command(
+    version,
+    about = "eyegate camera node: frames into shared memory at the trigger rate"
+)]
 struct Cli {
     #[command(flatten)]
     node: NodeArgs,
@@ -49,7 +52,9 @@ enum Backend {
 }
 
 fn parse_fps(text: &str) -> Result<f64, String> {
-    let fps: f64 = text.parse().map_err(|_| format!("{text:?} is not a number"))?;
+    let fps: f64 = text
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number"))?;
     if (1.0..=1000.0).contains(&fps) {
         Ok(fps)
     } else {
@@ -61,7 +66,12 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     if cli.node.check_args {
         // An unknown scenario is a bad value of the launch file: refuse it before starting.
-        rig::Scenario::load(&cli.scenario).map_err(|e| anyhow::anyhow!("invalid value '{}' for '--scenario <SCENARIO>': {e}", cli.scenario))?;
+        rig::Scenario::load(&cli.scenario).map_err(|e| {
+            anyhow::anyhow!(
+                "invalid value '{}' for '--scenario <SCENARIO>': {e}",
+                cli.scenario
+            )
+        })?;
         return Ok(());
     }
     let shutdown = Shutdown::install();

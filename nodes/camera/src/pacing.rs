@@ -86,7 +86,9 @@ pub fn run(
             ..header
         };
         frames
-            .publish(header, realtime_ns, |pixels| source.fill(next_id, capture_ns, pixels))
+            .publish(header, realtime_ns, |pixels| {
+                source.fill(next_id, capture_ns, pixels)
+            })
             .with_context(|| format!("camera {camera}: publishing frame {next_id}"))?;
         state.last_frame_id = next_id;
         state.frames_published += 1;
@@ -103,7 +105,8 @@ pub fn run(
 
         if now - last_state_ns >= STATE_PERIOD_NS {
             state.status = CameraStatus::Streaming;
-            state.measured_fps = (published_since_state as f64 * 1e9 / (now - last_state_ns) as f64) as f32;
+            state.measured_fps =
+                (published_since_state as f64 * 1e9 / (now - last_state_ns) as f64) as f32;
             state.produced_ns = now;
             state_publisher.put(&state)?;
             published_since_state = 0;
@@ -111,11 +114,16 @@ pub fn run(
         }
         let dropped = state.frames_dropped;
         health.skipped_frames = dropped;
-        health.maybe_report(now, HealthState::Ok, || format!("{dropped} triggers missed"))?;
+        health.maybe_report(now, HealthState::Ok, || {
+            format!("{dropped} triggers missed")
+        })?;
     }
     state.status = CameraStatus::Disconnected;
     state.produced_ns = realtime_ns();
     state_publisher.put(&state)?;
-    eprintln!("camera {camera}: stopping after {} frames", state.frames_published);
+    eprintln!(
+        "camera {camera}: stopping after {} frames",
+        state.frames_published
+    );
     Ok(())
 }

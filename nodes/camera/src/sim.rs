@@ -42,7 +42,13 @@ fn lower_priority() {
     unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
 }
 
-fn prerender(rig: &Rig, renderer: &mut Renderer, settings: &SimSettings, n: usize, exposure_s: f64) -> Vec<Vec<u8>> {
+fn prerender(
+    rig: &Rig,
+    renderer: &mut Renderer,
+    settings: &SimSettings,
+    n: usize,
+    exposure_s: f64,
+) -> Vec<Vec<u8>> {
     let mut frames = Vec::with_capacity(n);
     let started = std::time::Instant::now();
     for k in 0..n {

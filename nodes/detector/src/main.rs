@@ -12,7 +12,10 @@ use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
 use transport::{FrameGeometry, FrameSubscriber, FrameWait};
 
 #[derive(Parser, Debug)]
-#[command(version, about = "eyegate detector node: pupil and glints of one camera's frames")]
+#[command(
+    version,
+    about = "eyegate detector node: pupil and glints of one camera's frames"
+)]
 struct Cli {
     #[command(flatten)]
     node: NodeArgs,

@@ -12,7 +12,10 @@ use messages::{CameraId, Features, HealthState};
 use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
 
 #[derive(Parser, Debug)]
-#[command(version, about = "eyegate gaze solver node: stereo eye pose from both detectors")]
+#[command(
+    version,
+    about = "eyegate gaze solver node: stereo eye pose from both detectors"
+)]
 struct Cli {
     #[command(flatten)]
     node: NodeArgs,
@@ -65,7 +68,11 @@ fn main() -> anyhow::Result<()> {
             Err(mpsc::RecvTimeoutError::Timeout) => {}
             Err(mpsc::RecvTimeoutError::Disconnected) => break,
         }
-        let state = if garbage > 0 { HealthState::Degraded } else { HealthState::Ok };
+        let state = if garbage > 0 {
+            HealthState::Degraded
+        } else {
+            HealthState::Ok
+        };
         let unpaired = pairing.unpaired();
         health.maybe_report(realtime_ns(), state, || {
             format!("{unpaired} unpaired, {garbage} undecodable")

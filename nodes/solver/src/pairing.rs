@@ -5,7 +5,10 @@ use messages::{CameraId, Features};
 /// What pairing yields for one frame id.
 #[derive(Debug, PartialEq)]
 pub enum Paired {
-    Stereo { left: Features, right: Features },
+    Stereo {
+        left: Features,
+        right: Features,
+    },
     /// The partner of this camera's frame never came (it moved on to a newer frame).
     Alone(Features),
 }

@@ -26,7 +26,10 @@ fn pupil_and_glints(features: &Features) -> Result<([f64; 2], [f64; 2]), Missing
     }
     let n = features.glints.len() as f64;
     let mid = features.glints.iter().fold([0.0, 0.0], |acc, g| {
-        [acc[0] + g.undistorted_centre_px[0] / n, acc[1] + g.undistorted_centre_px[1] / n]
+        [
+            acc[0] + g.undistorted_centre_px[0] / n,
+            acc[1] + g.undistorted_centre_px[1] / n,
+        ]
     });
     Ok((pupil, mid))
 }
@@ -57,7 +60,11 @@ pub fn solve(paired: Paired, now_ns: i64) -> Gaze {
         let norm = (tilt[0] * tilt[0] + tilt[1] * tilt[1] + 1.0).sqrt();
         let axis = [tilt[0] / norm, tilt[1] / norm, -1.0 / norm];
         let along = |from: [f64; 3], d: f64| {
-            [from[0] + axis[0] * d, from[1] + axis[1] * d, from[2] + axis[2] * d]
+            [
+                from[0] + axis[0] * d,
+                from[1] + axis[1] * d,
+                from[2] + axis[2] * d,
+            ]
         };
         let rotation_centre = along(cornea, -CORNEA_TO_ROTATION_MM);
         EyePose {

@@ -13,7 +13,10 @@ use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
 use transport::{FrameGeometry, FrameSubscriber, FrameWait, Publisher};
 
 #[derive(Parser, Debug)]
-#[command(version, about = "eyegate watchdog node: blinks, saccades and stalls from both cameras")]
+#[command(
+    version,
+    about = "eyegate watchdog node: blinks, saccades and stalls from both cameras"
+)]
 struct Cli {
     #[command(flatten)]
     node: NodeArgs,
@@ -64,9 +67,13 @@ fn watch(
     stall_after: Duration,
     shutdown: Shutdown,
 ) -> anyhow::Result<()> {
-    let mut frames =
-        FrameSubscriber::open(context.ipc_node()?, &context.names, camera, FrameGeometry::FULL)
-            .with_context(|| format!("watchdog {camera}: frame channel"))?;
+    let mut frames = FrameSubscriber::open(
+        context.ipc_node()?,
+        &context.names,
+        camera,
+        FrameGeometry::FULL,
+    )
+    .with_context(|| format!("watchdog {camera}: frame channel"))?;
     let mut eye = skeleton::EyeWatch::new(FrameGeometry::FULL);
     let mut last: Option<(FrameStamp, CalibrationId)> = None;
     let mut stalled = false;
@@ -100,7 +107,9 @@ fn watch(
                 // Reported once per stall and again each stall period while it lasts.
                 if let Some((stamp, calibration)) = last {
                     if !stalled {
-                        eprintln!("watchdog: camera {camera} stalled (no frame in {stall_after:?})");
+                        eprintln!(
+                            "watchdog: camera {camera} stalled (no frame in {stall_after:?})"
+                        );
                     }
                     stalled = true;
                     publisher.put(&Motion {

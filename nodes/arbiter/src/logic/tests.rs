@@ -134,7 +134,11 @@ fn blink_and_saccade_inhibit_and_clear_by_themselves() {
         assert!(gate.reasons.contains(reason), "{reason}");
         assert_eq!(gate.state, GateState::Inhibit);
         let gate = steady(&mut logic, t + MS, 40);
-        assert_eq!(gate.state, GateState::Enable, "{reason} must clear by itself");
+        assert_eq!(
+            gate.state,
+            GateState::Enable,
+            "{reason} must clear by itself"
+        );
     }
 }
 
@@ -219,19 +223,37 @@ fn missing_pose_low_confidence_and_degenerate_geometry_inhibit() {
     let (mut logic, t) = enabled_logic();
     let mut g = gaze(t, 0.0);
     g.confidence = 0.1;
-    assert!(logic.on_gaze(g, t, t).0.reasons.contains(Reason::LowConfidence));
+    assert!(
+        logic
+            .on_gaze(g, t, t)
+            .0
+            .reasons
+            .contains(Reason::LowConfidence)
+    );
 
     let (mut logic, t) = enabled_logic();
     let mut g = gaze(t, 0.0);
     if let Ok(pose) = &mut g.pose {
         pose.conditioning.degenerate = true;
     }
-    assert!(logic.on_gaze(g, t, t).0.reasons.contains(Reason::DegenerateGeometry));
+    assert!(
+        logic
+            .on_gaze(g, t, t)
+            .0
+            .reasons
+            .contains(Reason::DegenerateGeometry)
+    );
 
     let (mut logic, t) = enabled_logic();
     let mut g = gaze(t, 0.0);
     if let Ok(pose) = &mut g.pose {
         pose.tumour_mm[0] = f64::NAN;
     }
-    assert!(logic.on_gaze(g, t, t).0.reasons.contains(Reason::TumourDisplacement));
+    assert!(
+        logic
+            .on_gaze(g, t, t)
+            .0
+            .reasons
+            .contains(Reason::TumourDisplacement)
+    );
 }
