@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
 //! postcard encode + decode per message type (`cargo bench -p messages`).
 
 #[path = "../tests/samples/mod.rs"]

@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
 //! Random bytes into every decoder: an error or a value, never a panic.
 
 mod samples;

@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
 //! Pins the exact bytes of one instance of every message: a wire change must be deliberate
 //! (bump `WIRE_VERSION` and update these pins together).
 

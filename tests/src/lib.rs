@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Test support: a failed setup is a failed test.
 //! Helpers for multi-process tests: the built binaries, unique rooms and ports, a running
 //! `eyegate launch` whose output can be waited on, always with a bound.
 

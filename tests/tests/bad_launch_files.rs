@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
 //! A bad launch file is refused in one line naming the file, the line and the key, and
 //! nothing is started.
 

@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
 //! SIGKILL of any node but beamsim during a launch: beamsim reports the beam off, and the
 //! launcher reports which node died. (The arbiter issue tightens this to a deadline.)
 

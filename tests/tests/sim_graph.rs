@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
 //! `launch/sim.toml` end to end: frames from both cameras reach the gate, the summary says so,
 //! and the launcher leaves no process or shared memory behind.
 

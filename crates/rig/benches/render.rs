@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
 //! Full 1280x1024 frames per second per core (`cargo bench -p rig`).
 
 use criterion::{Criterion, criterion_group, criterion_main};

@@ -291,12 +291,10 @@ impl Scenario {
                     yaw_deg,
                     pitch_deg,
                     period_s,
-                } => {
-                    if (from_s..to_s).contains(&t) {
-                        let s = (std::f64::consts::TAU * (t - from_s) / period_s).sin();
-                        yaw += yaw_deg * s;
-                        pitch += pitch_deg * s;
-                    }
+                } if (from_s..to_s).contains(&t) => {
+                    let s = (std::f64::consts::TAU * (t - from_s) / period_s).sin();
+                    yaw += yaw_deg * s;
+                    pitch += pitch_deg * s;
                 }
                 _ => {}
             }

@@ -261,10 +261,10 @@ fn trace(
         }
     }
     for (board, pose) in boards {
-        if let Some((u, v)) = pose.hit(&origin, &dir) {
-            if let Some(value) = board.at(u, v) {
-                return (value * SCALE, board.edge_distance(u, v) < 0.08);
-            }
+        if let Some((u, v)) = pose.hit(&origin, &dir)
+            && let Some(value) = board.at(u, v)
+        {
+            return (value * SCALE, board.edge_distance(u, v) < 0.08);
         }
     }
     (BACKDROP * SCALE, false)

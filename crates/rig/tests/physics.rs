@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
 //! The rendered pictures agree with the analytic ground truth: physics, not just pictures.
 
 use nalgebra::Point2;

@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
 //! Transport latency between two processes, as percentiles (`cargo bench -p transport`):
 //! - iceoryx2: a 1280x1024 Mono8 frame, pixels written in place, publish -> subscriber woken;
 //! - Zenoh: one hop of a gaze-sized message sent at 224 Hz (paced, not back to back).

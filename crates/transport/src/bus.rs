@@ -286,18 +286,17 @@ impl Bus {
             .timeout(timeout)
             .wait()
             .map_err(|e| query_error(e.to_string()))?;
-        while let Ok(reply) = replies.recv() {
-            match reply.result() {
-                Ok(sample) => return Ok(sample.payload().to_bytes().into_owned()),
-                Err(error) => {
-                    return Err(query_error(format!(
-                        "error reply: {}",
-                        String::from_utf8_lossy(&error.payload().to_bytes())
-                    )));
-                }
-            }
+        // The first reply decides.
+        let Ok(reply) = replies.recv() else {
+            return Err(query_error(format!("no answer within {timeout:?}")));
+        };
+        match reply.result() {
+            Ok(sample) => Ok(sample.payload().to_bytes().into_owned()),
+            Err(error) => Err(query_error(format!(
+                "error reply: {}",
+                String::from_utf8_lossy(&error.payload().to_bytes())
+            ))),
         }
-        Err(query_error(format!("no answer within {timeout:?}")))
     }
 }
 

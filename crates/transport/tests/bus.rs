@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
 //! Typed Zenoh topics, liveliness and queryables between two sessions on loopback.
 
 use std::net::TcpListener;

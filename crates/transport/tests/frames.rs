@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
 //! Frames through shared memory between two iceoryx2 nodes.
 
 use std::time::{Duration, Instant};

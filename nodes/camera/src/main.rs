@@ -87,15 +87,15 @@ fn main() -> anyhow::Result<()> {
         loop_start_s: cli.loop_start_s,
     })
     .with_context(|| format!("camera {}: scenario {:?}", cli.camera, cli.scenario))?;
-    if let Some(calibration) = &context.calibration {
-        if calibration.id() != source.calibration_id() {
-            eprintln!(
-                "camera {}: warning: --calibration (id {}) is not the rig's true calibration (id {}); the arbiter will refuse these frames",
-                cli.camera,
-                calibration.id(),
-                source.calibration_id()
-            );
-        }
+    if let Some(calibration) = &context.calibration
+        && calibration.id() != source.calibration_id()
+    {
+        eprintln!(
+            "camera {}: warning: --calibration (id {}) is not the rig's true calibration (id {}); the arbiter will refuse these frames",
+            cli.camera,
+            calibration.id(),
+            source.calibration_id()
+        );
     }
     pacing::run(
         &context,
