@@ -191,17 +191,17 @@ pub fn load(path: &Path) -> Result<Checked, LaunchError> {
                 ),
             ));
         }
-        if let Some(priority) = &node.realtime {
-            if !(1..=99).contains(priority.get_ref()) {
-                return Err(source.error_at(
-                    priority.span().start,
-                    Some("realtime"),
-                    format!(
-                        "SCHED_FIFO priority {} is outside 1..=99",
-                        priority.get_ref()
-                    ),
-                ));
-            }
+        if let Some(priority) = &node.realtime
+            && !(1..=99).contains(priority.get_ref())
+        {
+            return Err(source.error_at(
+                priority.span().start,
+                Some("realtime"),
+                format!(
+                    "SCHED_FIFO priority {} is outside 1..=99",
+                    priority.get_ref()
+                ),
+            ));
         }
         for (key, value) in &node.args {
             if let toml::Value::Table(_) | toml::Value::Datetime(_) = value.get_ref() {

@@ -126,11 +126,11 @@ impl Collector {
                 .map(|p| p.frame_id)
                 != Some(s.frame_id)
         });
-        if let (true, Some(stamp)) = (new_sample, gate.stamp) {
-            if self.latencies_ns.len() < 10_000_000 {
-                self.latencies_ns
-                    .push(gate.produced_ns - stamp.frame_published_ns);
-            }
+        if let (true, Some(stamp)) = (new_sample, gate.stamp)
+            && self.latencies_ns.len() < 10_000_000
+        {
+            self.latencies_ns
+                .push(gate.produced_ns - stamp.frame_published_ns);
         }
         self.last_gate = Some(gate);
     }

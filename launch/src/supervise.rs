@@ -173,48 +173,49 @@ impl Supervised {
     /// Reaps an exited child, schedules a restart per policy, starts one that is due.
     pub fn poll(&mut self, logs: &Sender<LogLine>, stopping: bool) -> Vec<Happening> {
         let mut out = Vec::new();
-        if let Some(child) = &mut self.child {
-            if let Ok(Some(status)) = child.try_wait() {
-                self.child = None;
-                let failed = !status.success();
-                let wanted = match self.plan.restart {
-                    Restart::Never => false,
-                    Restart::OnFailure => failed,
-                    Restart::Always => true,
-                };
-                // Ran for a while: the earlier restarts are forgiven.
-                if self.started.elapsed() > Duration::from_secs(30) {
-                    self.restarts = 0;
-                }
-                let will_restart = wanted && !stopping && self.restarts < 5;
-                if wanted && !will_restart && !stopping {
-                    self.gave_up = true;
-                }
-                if will_restart {
-                    let backoff = Duration::from_millis(500 << self.restarts.min(3));
-                    self.restart_at = Some(Instant::now() + backoff);
-                    self.restarts += 1;
-                }
-                out.push(Happening::Exited {
-                    node: self.plan.name.clone(),
-                    status: describe(status),
-                    will_restart,
-                });
+        if let Some(child) = &mut self.child
+            && let Ok(Some(status)) = child.try_wait()
+        {
+            self.child = None;
+            let failed = !status.success();
+            let wanted = match self.plan.restart {
+                Restart::Never => false,
+                Restart::OnFailure => failed,
+                Restart::Always => true,
+            };
+            // Ran for a while: the earlier restarts are forgiven.
+            if self.started.elapsed() > Duration::from_secs(30) {
+                self.restarts = 0;
             }
+            let will_restart = wanted && !stopping && self.restarts < 5;
+            if wanted && !will_restart && !stopping {
+                self.gave_up = true;
+            }
+            if will_restart {
+                let backoff = Duration::from_millis(500 << self.restarts.min(3));
+                self.restart_at = Some(Instant::now() + backoff);
+                self.restarts += 1;
+            }
+            out.push(Happening::Exited {
+                node: self.plan.name.clone(),
+                status: describe(status),
+                will_restart,
+            });
         }
-        if let Some(at) = self.restart_at {
-            if !stopping && Instant::now() >= at {
-                match self.start(logs) {
-                    Ok(started) => out.push(started),
-                    Err(e) => {
-                        self.restart_at = None;
-                        self.gave_up = true;
-                        out.push(Happening::Exited {
-                            node: self.plan.name.clone(),
-                            status: format!("could not restart: {e}"),
-                            will_restart: false,
-                        });
-                    }
+        if let Some(at) = self.restart_at
+            && !stopping
+            && Instant::now() >= at
+        {
+            match self.start(logs) {
+                Ok(started) => out.push(started),
+                Err(e) => {
+                    self.restart_at = None;
+                    self.gave_up = true;
+                    out.push(Happening::Exited {
+                        node: self.plan.name.clone(),
+                        status: format!("could not restart: {e}"),
+                        will_restart: false,
+                    });
                 }
             }
         }
@@ -241,11 +242,11 @@ pub fn stop_all(nodes: &mut [Supervised], grace: Duration) -> Vec<(String, Strin
     let deadline = Instant::now() + grace;
     loop {
         for node in nodes.iter_mut() {
-            if let Some(child) = &mut node.child {
-                if let Ok(Some(status)) = child.try_wait() {
-                    finished.push((node.plan.name.clone(), describe(status)));
-                    node.child = None;
-                }
+            if let Some(child) = &mut node.child
+                && let Ok(Some(status)) = child.try_wait()
+            {
+                finished.push((node.plan.name.clone(), describe(status)));
+                node.child = None;
             }
         }
         if nodes.iter().all(|n| n.child.is_none()) || Instant::now() >= deadline {

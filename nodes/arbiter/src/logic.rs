@@ -273,7 +273,7 @@ impl GateLogic {
         } else {
             ArbiterMode::ArmedInhibit
         };
-        let transition = (state != self.state).then(|| Transition {
+        let transition = (state != self.state).then_some(Transition {
             from: self.state,
             to: state,
             mode,

@@ -54,6 +54,9 @@ fn parse_deadline(text: &str) -> Result<f64, String> {
     }
 }
 
+// Inputs move by value through a bounded channel: a few hundred bytes copied beat an
+// allocation per sample.
+#[allow(clippy::large_enum_variant)]
 enum Input {
     Gaze(Gaze),
     Motion(Motion),

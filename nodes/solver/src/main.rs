@@ -21,6 +21,9 @@ struct Cli {
     node: NodeArgs,
 }
 
+// Inputs move by value through a bounded channel: a few hundred bytes copied beat an
+// allocation per sample.
+#[allow(clippy::large_enum_variant)]
 enum Input {
     Features(Features),
     Garbage(String),

@@ -4,6 +4,7 @@ use messages::{CameraId, Features};
 
 /// What pairing yields for one frame id.
 #[derive(Debug, PartialEq)]
+#[allow(clippy::large_enum_variant)] // Moved straight to the solver; never stored.
 pub enum Paired {
     Stereo {
         left: Features,

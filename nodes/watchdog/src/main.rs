@@ -35,7 +35,8 @@ fn main() -> anyhow::Result<()> {
     let publisher = context.bus.publisher(&context.names.motion())?;
     let stall_after = Duration::from_secs_f64(2.0 * cli.frame_period_ms / 1000.0);
     // One thread per camera: the two streams are independent and must not delay each other.
-    let result = std::thread::scope(|scope| {
+
+    std::thread::scope(|scope| {
         let workers: Vec<_> = CameraId::BOTH
             .into_iter()
             .map(|camera| {
@@ -56,8 +57,7 @@ fn main() -> anyhow::Result<()> {
             }
         }
         Ok(())
-    });
-    result
+    })
 }
 
 fn watch(
