@@ -268,3 +268,11 @@ pub fn processes_of(room: &str) -> Vec<u32> {
     }
     pids
 }
+
+/// After a launch has stopped: no node of the room runs and none of its shared memory is left.
+pub fn assert_nothing_left(room: &str) {
+    let processes = processes_of(room);
+    assert!(processes.is_empty(), "nodes left running: {processes:?}");
+    let files = shared_memory_of(room);
+    assert!(files.is_empty(), "shared memory left: {files:?}");
+}

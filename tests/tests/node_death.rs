@@ -39,16 +39,7 @@ fn kill_and_watch(node: &str) {
         Some(1),
         "a node died: the launch must not report success"
     );
-    assert!(
-        processes_of(&room).is_empty(),
-        "nodes left running: {:?}",
-        processes_of(&room)
-    );
-    assert!(
-        shared_memory_of(&room).is_empty(),
-        "shared memory left: {:?}",
-        shared_memory_of(&room)
-    );
+    assert_nothing_left(&room);
 }
 
 #[test]

@@ -50,16 +50,7 @@ fn frames_from_both_cameras_reach_the_gate() {
     );
     assert!(s["node_exits"].as_array().unwrap().is_empty(), "{s}");
 
-    assert!(
-        processes_of(&room).is_empty(),
-        "nodes left running: {:?}",
-        processes_of(&room)
-    );
-    assert!(
-        shared_memory_of(&room).is_empty(),
-        "shared memory left: {:?}",
-        shared_memory_of(&room)
-    );
+    assert_nothing_left(&room);
 }
 
 #[test]
@@ -75,14 +66,5 @@ fn sigterm_stops_the_graph_cleanly() {
     let status = launch.wait_exit(Duration::from_secs(20));
     assert!(status.success(), "{status}\n{}", launch.seen.join("\n"));
     assert!(launch.seen.iter().any(|l| l.contains("stopping (signal)")));
-    assert!(
-        processes_of(&room).is_empty(),
-        "nodes left running: {:?}",
-        processes_of(&room)
-    );
-    assert!(
-        shared_memory_of(&room).is_empty(),
-        "shared memory left: {:?}",
-        shared_memory_of(&room)
-    );
+    assert_nothing_left(&room);
 }
