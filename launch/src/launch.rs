@@ -326,7 +326,8 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
 
     let deadline = args.run_for.map(|d| started_at + d);
     let mut last_status = Instant::now();
-    let status_every = if args.status {
+    // Redrawn in place on a terminal; into a pipe or file, a line now and then.
+    let status_every = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
         Duration::from_millis(250)
     } else {
         Duration::from_secs(5)

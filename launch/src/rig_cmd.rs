@@ -63,6 +63,11 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<()> {
     } else {
         SensorSettings::default()
     };
+    // Brightness scales with the exposure time (2 ms is the rig's nominal exposure).
+    let sensor = SensorSettings {
+        gain: f64::from(args.exposure_us) / 2000.0,
+        ..sensor
+    };
     let mut renderers = [
         rig.renderer(0, sensor, args.seed),
         rig.renderer(1, sensor, args.seed),

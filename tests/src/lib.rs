@@ -73,7 +73,7 @@ pub fn sim_launch_file(room: &str, port: u16, edit: impl FnOnce(String) -> Strin
         .replace("room = \"room1\"", &format!("room = \"{room}\""))
         .replace("tcp/127.0.0.1:7447", &format!("tcp/127.0.0.1:{port}"))
         // A short loop of the rig: pre-rendering the demo's two seconds takes too long here.
-        .replace("loop_s = 2.0", "loop_s = 0.3")
+        .replace("loop_s = 1.5", "loop_s = 0.3")
         .replace(
             "calibration = \"rig/",
             &format!("calibration = \"{}/launch/rig/", workspace().display()),

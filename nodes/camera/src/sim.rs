@@ -73,7 +73,12 @@ impl SimEye {
     pub fn new(settings: &SimSettings) -> anyhow::Result<SimEye> {
         let rig = Rig::load(&settings.scenario)?;
         let index = settings.camera.index();
-        let mut renderer = rig.renderer(index, SensorSettings::default(), settings.seed);
+        // Brightness scales with the exposure time (2 ms is the rig's nominal exposure).
+        let sensor = SensorSettings {
+            gain: f64::from(settings.exposure_us) / 2000.0,
+            ..SensorSettings::default()
+        };
+        let mut renderer = rig.renderer(index, sensor, settings.seed);
         let calibration_id = rig.layout.calibration().id();
         let exposure_s = f64::from(settings.exposure_us) * 1e-6;
         let mode = if settings.loop_s > 0.0 {
