@@ -116,6 +116,10 @@ pub struct FrameHeader {
     /// 0 = left, 1 = right.
     pub camera: u8,
     pub reserved: [u8; 3],
+    /// Where the area of interest starts on the sensor: add to pixel coordinates to get
+    /// full-sensor coordinates (what the calibration describes).
+    pub offset_x_px: u32,
+    pub offset_y_px: u32,
 }
 
 impl FrameHeader {
@@ -149,6 +153,8 @@ impl Default for FrameHeader {
             flags: 0,
             camera: 0,
             reserved: [0; 3],
+            offset_x_px: 0,
+            offset_y_px: 0,
         }
     }
 }

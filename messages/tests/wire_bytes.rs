@@ -81,7 +81,7 @@ fn preview_bytes() {
 
 #[test]
 fn frame_header_layout_is_pinned() {
-    assert_eq!(size_of::<FrameHeader>(), 64);
+    assert_eq!(size_of::<FrameHeader>(), 72);
     assert_eq!(offset_of!(FrameHeader, frame_id), 0);
     assert_eq!(offset_of!(FrameHeader, capture_ns), 8);
     assert_eq!(offset_of!(FrameHeader, published_ns), 16);
@@ -94,6 +94,8 @@ fn frame_header_layout_is_pinned() {
     assert_eq!(offset_of!(FrameHeader, pixel_format), 52);
     assert_eq!(offset_of!(FrameHeader, flags), 56);
     assert_eq!(offset_of!(FrameHeader, camera), 60);
+    assert_eq!(offset_of!(FrameHeader, offset_x_px), 64);
+    assert_eq!(offset_of!(FrameHeader, offset_y_px), 68);
 }
 
 #[test]

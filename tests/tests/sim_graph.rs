@@ -68,3 +68,65 @@ fn sigterm_stops_the_graph_cleanly() {
     assert!(launch.seen.iter().any(|l| l.contains("stopping (signal)")));
     assert_nothing_left(&room);
 }
+
+#[test]
+fn an_area_of_interest_streams_at_1000_fps() {
+    let _one = one_graph_at_a_time();
+    let room = unique_room("aoi");
+    let aoi = "aoi = \"640x480+320+272\"";
+    let file = sim_launch_file(&room, free_port(), |t| {
+        // 0.1 s of loop at 1000 fps: 100 frames to pre-render.
+        t.replace("fps = 224,", &format!("fps = 1000, {aoi},"))
+            .replace("loop_s = 0.3", "loop_s = 0.1")
+            .replace(
+                "args = { camera = \"left\" }",
+                &format!("args = {{ camera = \"left\", {aoi} }}"),
+            )
+            .replace(
+                "args = { camera = \"right\" }",
+                &format!("args = {{ camera = \"right\", {aoi} }}"),
+            )
+            .replace(
+                "run = \"watchdog\"\n",
+                &format!("run = \"watchdog\"\nargs = {{ frame_period_ms = 1.0, {aoi} }}\n"),
+            )
+            .replace(
+                "args = { auto_arm = true,",
+                "args = { frame_period_ms = 1.0, auto_arm = true,",
+            )
+    });
+    let summary = scratch_dir(&room).join("summary.json");
+    let mut launch = Launch::start(
+        &file,
+        &["--for", "12s", "--summary", summary.to_str().unwrap()],
+    );
+    let status = launch.wait_exit(Duration::from_secs(60));
+    assert!(
+        status.success(),
+        "eyegate failed: {status}\n{}",
+        launch.seen.join("\n")
+    );
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    for camera in ["left", "right"] {
+        let c = &s["cameras"][camera];
+        // Target 1000 fps; on this 2-core VM the trigger loop reaches ~900-960 and misses a few
+        // percent of triggers to scheduling stalls (counted as dropped, never hidden).
+        println!("{camera}: {c}");
+        assert!(c["measured_fps"].as_f64().unwrap() > 850.0, "{camera}: {c}");
+        let published = c["frames_published"].as_f64().unwrap();
+        assert!(
+            c["frames_dropped"].as_f64().unwrap() < 0.1 * published,
+            "{camera}: {c}"
+        );
+        assert!(
+            c["features_with_pupil"].as_u64().unwrap() > 1000,
+            "{camera}: {c}"
+        );
+    }
+    assert!(
+        s["frame_to_gate_latency"]["samples"].as_u64().unwrap() > 1000,
+        "{s}"
+    );
+    assert_nothing_left(&room);
+}

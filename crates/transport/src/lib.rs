@@ -8,6 +8,6 @@ pub use bus::{
     AliveToken, Bus, BusConfig, BusError, Publisher, Queryable, Subscription, ZenohMode,
 };
 pub use frames::{
-    Frame, FrameError, FrameGeometry, FramePublisher, FrameSubscriber, FrameWait, IpcNode,
+    Aoi, Frame, FrameError, FrameGeometry, FramePublisher, FrameSubscriber, FrameWait, IpcNode,
     open_ipc_node,
 };

@@ -144,3 +144,22 @@ fn full_frames_fit() {
         }
     }
 }
+
+#[test]
+fn areas_of_interest_parse_and_must_fit_the_sensor() {
+    use transport::Aoi;
+    assert_eq!("1280x1024".parse::<Aoi>(), Ok(Aoi::FULL));
+    let aoi: Aoi = "640x480+320+272".parse().unwrap();
+    assert_eq!(
+        (
+            aoi.width_px,
+            aoi.height_px,
+            aoi.offset_x_px,
+            aoi.offset_y_px
+        ),
+        (640, 480, 320, 272)
+    );
+    assert!("640x480+700+0".parse::<Aoi>().is_err());
+    assert!("640*480".parse::<Aoi>().is_err());
+    assert!("8x8".parse::<Aoi>().is_err());
+}

@@ -40,6 +40,9 @@ struct Cli {
     /// Trigger rate, frames per second (1 to 1000).
     #[arg(long, default_value_t = 224.0, value_parser = parse_fps)]
     fps: f64,
+    /// Area of interest: 1280x1024 (full frame) or e.g. 640x480+320+272 for up to 1000 fps.
+    #[arg(long, default_value = "1280x1024")]
+    aoi: transport::Aoi,
     /// Exposure time in microseconds.
     #[arg(long, default_value_t = 2000)]
     exposure_us: u32,
@@ -85,6 +88,7 @@ fn main() -> anyhow::Result<()> {
         exposure_us: cli.exposure_us,
         loop_s: cli.loop_s,
         loop_start_s: cli.loop_start_s,
+        aoi: cli.aoi,
     })
     .with_context(|| format!("camera {}: scenario {:?}", cli.camera, cli.scenario))?;
     if let Some(calibration) = &context.calibration

@@ -7,7 +7,7 @@ use anyhow::Context;
 
 use messages::{CameraId, CameraState, CameraStatus, FrameFlags, FrameHeader, HealthState};
 use nodekit::{HealthReporter, NodeContext, Shutdown, realtime_ns};
-use transport::{FrameGeometry, FramePublisher};
+use transport::FramePublisher;
 
 use crate::sim::SimEye;
 
@@ -26,11 +26,9 @@ pub fn run(
     shutdown: Shutdown,
 ) -> anyhow::Result<()> {
     let camera = settings.camera;
-    let (width, height) = source.geometry();
-    let geometry = FrameGeometry {
-        width_px: width as u32,
-        height_px: height as u32,
-    };
+    let aoi = source.aoi();
+    let geometry = aoi.geometry();
+    let (width, height) = (geometry.width_px, geometry.height_px);
     let ipc = context.ipc_node()?;
     let frames = FramePublisher::create(&ipc, &context.names, camera, geometry)
         .with_context(|| format!("camera {camera}: frame channel"))?;
@@ -79,6 +77,8 @@ pub fn run(
             capture_ns,
             exposure_us: settings.exposure_us,
             flags: FrameFlags::SYNTHETIC,
+            offset_x_px: aoi.offset_x_px,
+            offset_y_px: aoi.offset_y_px,
             ..FrameHeader::default()
         };
         let header = FrameHeader {

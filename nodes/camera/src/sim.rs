@@ -8,6 +8,7 @@
 
 use messages::{CalibrationId, CameraId};
 use rig::{Renderer, Rig, SensorSettings};
+use transport::Aoi;
 
 const WIDTH: usize = 1280;
 const HEIGHT: usize = 1024;
@@ -21,6 +22,7 @@ pub struct SimSettings {
     /// Seconds of the scenario to pre-render and loop; 0 renders live.
     pub loop_s: f64,
     pub loop_start_s: f64,
+    pub aoi: Aoi,
 }
 
 enum Mode {
@@ -29,6 +31,9 @@ enum Mode {
 }
 
 pub struct SimEye {
+    aoi: Aoi,
+    /// A full sensor frame, cropped to the area of interest when the AOI is smaller.
+    full: Vec<u8>,
     rig: Rig,
     renderer: Renderer,
     exposure_s: f64,
@@ -42,6 +47,19 @@ fn lower_priority() {
     unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
 }
 
+/// Copies the area of interest out of a full sensor frame.
+fn crop(full: &[u8], aoi: Aoi, out: &mut [u8]) {
+    let (w, x0, y0) = (
+        aoi.width_px as usize,
+        aoi.offset_x_px as usize,
+        aoi.offset_y_px as usize,
+    );
+    for (row, line) in out.chunks_exact_mut(w).enumerate() {
+        let start = (y0 + row) * WIDTH + x0;
+        line.copy_from_slice(&full[start..start + w]);
+    }
+}
+
 fn prerender(
     rig: &Rig,
     renderer: &mut Renderer,
@@ -53,8 +71,11 @@ fn prerender(
     let started = std::time::Instant::now();
     for k in 0..n {
         let t = settings.loop_start_s + k as f64 / settings.fps;
-        let mut pixels = vec![0u8; WIDTH * HEIGHT];
-        renderer.render(&rig.exposure_states(t, exposure_s), k as u64, &mut pixels);
+        let mut full = vec![0u8; WIDTH * HEIGHT];
+        renderer.render(&rig.exposure_states(t, exposure_s), k as u64, &mut full);
+        let aoi = settings.aoi;
+        let mut pixels = vec![0u8; aoi.width_px as usize * aoi.height_px as usize];
+        crop(&full, aoi, &mut pixels);
         frames.push(pixels);
         if (k + 1) % 100 == 0 || k + 1 == n {
             eprintln!(
@@ -99,6 +120,8 @@ impl SimEye {
             Mode::Live
         };
         Ok(SimEye {
+            aoi: settings.aoi,
+            full: vec![0u8; WIDTH * HEIGHT],
             rig,
             renderer,
             exposure_s,
@@ -107,8 +130,8 @@ impl SimEye {
         })
     }
 
-    pub fn geometry(&self) -> (usize, usize) {
-        (WIDTH, HEIGHT)
+    pub fn aoi(&self) -> Aoi {
+        self.aoi
     }
 
     /// The rig's true calibration: frames rendered by it carry this id.
@@ -125,7 +148,12 @@ impl SimEye {
             Mode::Live => {
                 let t = capture_ns as f64 * 1e-9;
                 let states = self.rig.exposure_states(t, self.exposure_s);
-                self.renderer.render(&states, frame_id, pixels);
+                if self.aoi == Aoi::FULL {
+                    self.renderer.render(&states, frame_id, pixels);
+                } else {
+                    self.renderer.render(&states, frame_id, &mut self.full);
+                    crop(&self.full, self.aoi, pixels);
+                }
             }
         }
     }

@@ -9,7 +9,7 @@ use clap::Parser;
 
 use messages::{CameraId, Features, FrameStamp, HealthState};
 use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
-use transport::{FrameGeometry, FrameSubscriber, FrameWait};
+use transport::{Aoi, FrameSubscriber, FrameWait};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -22,6 +22,9 @@ struct Cli {
     /// Which camera's frames to process.
     #[arg(long)]
     camera: CameraId,
+    /// The camera's area of interest (must match the camera node's `--aoi`).
+    #[arg(long, default_value = "1280x1024")]
+    aoi: Aoi,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -36,7 +39,7 @@ fn main() -> anyhow::Result<()> {
         context.ipc_node()?,
         &context.names,
         camera,
-        FrameGeometry::FULL,
+        cli.aoi.geometry(),
     )
     .with_context(|| format!("detector {camera}: frame channel"))?;
     let topic = context.names.features(camera);
@@ -45,7 +48,7 @@ fn main() -> anyhow::Result<()> {
         .publisher(&topic)
         .with_context(|| format!("detector {camera}: {}", topic.key()))?;
     let mut health = HealthReporter::new(&context.bus, &context.name)?;
-    let mut detector = skeleton::Detector::new(FrameGeometry::FULL);
+    let mut detector = skeleton::Detector::new(cli.aoi.geometry());
     let mut last_cleanup_ns = realtime_ns();
 
     while !shutdown.requested() {
@@ -60,7 +63,8 @@ fn main() -> anyhow::Result<()> {
                 health.skipped_frames += skipped;
                 let started = realtime_ns();
                 let header = *frame.header();
-                let found = detector.step(frame.pixels());
+                let mut found = detector.step(frame.pixels());
+                found.shift([f64::from(header.offset_x_px), f64::from(header.offset_y_px)]);
                 drop(frame);
                 let produced_ns = realtime_ns();
                 let features = Features {

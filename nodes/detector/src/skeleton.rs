@@ -16,6 +16,24 @@ pub struct Found {
     pub torsion: Missing<TorsionSample>,
 }
 
+impl Found {
+    /// Moves every image position by `offset` (area-of-interest to full-sensor pixels).
+    pub fn shift(&mut self, offset: [f64; 2]) {
+        let add = |p: &mut [f64; 2]| {
+            p[0] += offset[0];
+            p[1] += offset[1];
+        };
+        if let Missing::Found(pupil) = &mut self.pupil {
+            add(&mut pupil.ellipse.centre_px);
+            add(&mut pupil.undistorted_centre_px);
+        }
+        for glint in &mut self.glints {
+            add(&mut glint.centre_px);
+            add(&mut glint.undistorted_centre_px);
+        }
+    }
+}
+
 pub struct Detector {
     width: usize,
     height: usize,

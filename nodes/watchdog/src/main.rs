@@ -10,7 +10,7 @@ use clap::Parser;
 
 use messages::{CalibrationId, CameraId, FrameStamp, HealthState, Motion, MotionFlags};
 use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
-use transport::{FrameGeometry, FrameSubscriber, FrameWait, Publisher};
+use transport::{Aoi, FrameGeometry, FrameSubscriber, FrameWait, Publisher};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -23,6 +23,9 @@ struct Cli {
     /// Nominal frame period in ms: a camera silent for two periods is reported stalled.
     #[arg(long, default_value_t = 1000.0 / 224.0)]
     frame_period_ms: f64,
+    /// The cameras' area of interest (must match the camera nodes' `--aoi`).
+    #[arg(long, default_value = "1280x1024")]
+    aoi: Aoi,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -34,6 +37,7 @@ fn main() -> anyhow::Result<()> {
     let context = NodeContext::open(&cli.node, "watchdog")?;
     let publisher = context.bus.publisher(&context.names.motion())?;
     let stall_after = Duration::from_secs_f64(2.0 * cli.frame_period_ms / 1000.0);
+    let geometry = cli.aoi.geometry();
     // One thread per camera: the two streams are independent and must not delay each other.
 
     std::thread::scope(|scope| {
@@ -42,7 +46,9 @@ fn main() -> anyhow::Result<()> {
             .map(|camera| {
                 let context = &context;
                 let publisher = &publisher;
-                scope.spawn(move || watch(context, camera, publisher, stall_after, shutdown))
+                scope.spawn(move || {
+                    watch(context, camera, publisher, geometry, stall_after, shutdown)
+                })
             })
             .collect();
         let mut health = HealthReporter::new(&context.bus, &context.name)?;
@@ -64,17 +70,13 @@ fn watch(
     context: &NodeContext,
     camera: CameraId,
     publisher: &Publisher<Motion>,
+    geometry: FrameGeometry,
     stall_after: Duration,
     shutdown: Shutdown,
 ) -> anyhow::Result<()> {
-    let mut frames = FrameSubscriber::open(
-        context.ipc_node()?,
-        &context.names,
-        camera,
-        FrameGeometry::FULL,
-    )
-    .with_context(|| format!("watchdog {camera}: frame channel"))?;
-    let mut eye = skeleton::EyeWatch::new(FrameGeometry::FULL);
+    let mut frames = FrameSubscriber::open(context.ipc_node()?, &context.names, camera, geometry)
+        .with_context(|| format!("watchdog {camera}: frame channel"))?;
+    let mut eye = skeleton::EyeWatch::new(geometry);
     let mut last: Option<(FrameStamp, CalibrationId)> = None;
     let mut stalled = false;
     while !shutdown.requested() {
