@@ -11,6 +11,10 @@ use crate::camera::Vec3;
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EyeModel {
     pub cornea_radius_mm: f64,
+    /// Conic constant of the corneal surface: 0 = sphere (the gaze model's assumption),
+    /// about -0.26 for a real cornea (model-mismatch tests).
+    #[serde(default)]
+    pub cornea_asphericity: f64,
     /// |c - d|.
     pub rotation_to_cornea_centre_mm: f64,
     /// K = |p - c|.
@@ -28,6 +32,7 @@ impl Default for EyeModel {
     fn default() -> Self {
         EyeModel {
             cornea_radius_mm: 7.8,
+            cornea_asphericity: 0.0,
             rotation_to_cornea_centre_mm: 5.7,
             pupil_to_cornea_centre_mm: 4.2,
             refractive_index: 1.3375,

@@ -5,6 +5,7 @@
 //! frame, [`Rig::renderer`] draws what one camera sees of it.
 
 pub mod camera;
+pub mod cornea;
 pub mod ellipse;
 pub mod eye;
 pub mod iris;
@@ -41,10 +42,14 @@ pub struct Rig {
 impl Rig {
     pub fn new(scenario: Scenario) -> Rig {
         let layout = scenario.layout();
+        let model = EyeModel {
+            cornea_asphericity: scenario.eye.cornea_asphericity,
+            ..EyeModel::default()
+        };
         Rig {
             scenario,
             layout,
-            model: EyeModel::default(),
+            model,
         }
     }
 

@@ -13,9 +13,9 @@ use crate::eye::{EyeGeometry, EyeModel, EyeState};
 use crate::iris::Iris;
 use crate::noise::{lattice, mix};
 
-use crate::optics::{glint_point, ray_sphere, refract};
+use crate::cornea::Cornea;
+use crate::optics::{ray_sphere, refract};
 use crate::sensor::{Sensor, SensorSettings};
-use crate::truth::on_cap;
 
 /// DN per unit reflectance at nominal exposure.
 const SCALE: f32 = 215.0;
@@ -110,13 +110,14 @@ impl Renderer {
         self.region.resize(rw * rh, 0.0);
         let weight = 1.0 / states.len() as f32;
         for (state, g) in states.iter().zip(&geometries) {
+            let cornea = &Cornea::new(&self.model, g);
             for ry in 0..rh {
                 for rx in 0..rw {
                     let (x, y) = (x0 + rx, y0 + ry);
                     let dir = self.rays[y * self.width + x];
-                    let sample = self.shade(state, g, &dir, (x, y));
+                    let sample = self.shade(state, g, cornea, &dir, (x, y));
                     let value = if sample.near_edge {
-                        self.supersample(state, g, x, y)
+                        self.supersample(state, g, cornea, x, y)
                     } else {
                         sample.value
                     };
@@ -223,7 +224,14 @@ impl Renderer {
         (top * (1.0 - fy) + bottom * fy).normalize()
     }
 
-    fn supersample(&self, state: &EyeState, g: &EyeGeometry, x: usize, y: usize) -> f32 {
+    fn supersample(
+        &self,
+        state: &EyeState,
+        g: &EyeGeometry,
+        cornea: &Cornea,
+        x: usize,
+        y: usize,
+    ) -> f32 {
         let mut sum = 0.0;
         for sy in 0..SUPER {
             for sx in 0..SUPER {
@@ -232,7 +240,7 @@ impl Renderer {
                     (sy as f64 + 0.5) / SUPER as f64 - 0.5,
                 );
                 let dir = self.ray_at(x as f64 + ox, y as f64 + oy);
-                sum += self.shade(state, g, &dir, (x, y)).value;
+                sum += self.shade(state, g, cornea, &dir, (x, y)).value;
             }
         }
         sum / (SUPER * SUPER) as f32
@@ -264,6 +272,7 @@ impl Renderer {
         &self,
         state: &EyeState,
         g: &EyeGeometry,
+        cornea: &Cornea,
         dir: &Vec3,
         pixel: (usize, usize),
     ) -> Sample {
@@ -276,39 +285,35 @@ impl Renderer {
                 near_edge: false,
             };
         };
-        if let Some(t) = ray_sphere(&origin, dir, &g.c, m.cornea_radius_mm) {
-            let s = origin + dir * t;
-            if on_cap(g, m, &s) {
-                if g.lid_covers(&s) {
-                    return self.lid_or_skin(g, &s, pixel);
-                }
-                let lid_margin = (s - g.d).dot(&g.upper_lid).max((s - g.d).dot(&g.lower_lid));
-                let normal = (s - g.c) / m.cornea_radius_mm;
-                let Some(inside) = refract(dir, &normal, 1.0, m.refractive_index) else {
-                    return Sample {
-                        value: LIMBUS,
-                        near_edge: false,
-                    };
-                };
-                let denom = inside.dot(&g.axis);
-                let t_iris = (g.p - s).dot(&g.axis) / denom;
-                let x = s + inside * t_iris;
-                let local = x - g.p;
-                let rho = local.norm();
-                let near = (rho - state.pupil_radius_mm).abs() < EDGE_MM || lid_margin > -EDGE_MM;
-                let value = if rho < state.pupil_radius_mm {
-                    PUPIL
-                } else if rho < m.iris_radius_mm {
-                    let phi = local.dot(&g.iris_y).atan2(local.dot(&g.iris_x));
-                    self.iris.sample(rho, phi) as f32
-                } else {
-                    LIMBUS
-                };
-                return Sample {
-                    value: value + CORNEAL_SHEEN,
-                    near_edge: near,
-                };
+        if let Some((s, normal)) = cornea.intersect(&origin, dir) {
+            if g.lid_covers(&s) {
+                return self.lid_or_skin(g, &s, pixel);
             }
+            let lid_margin = (s - g.d).dot(&g.upper_lid).max((s - g.d).dot(&g.lower_lid));
+            let Some(inside) = refract(dir, &normal, 1.0, m.refractive_index) else {
+                return Sample {
+                    value: LIMBUS,
+                    near_edge: false,
+                };
+            };
+            let denom = inside.dot(&g.axis);
+            let t_iris = (g.p - s).dot(&g.axis) / denom;
+            let x = s + inside * t_iris;
+            let local = x - g.p;
+            let rho = local.norm();
+            let near = (rho - state.pupil_radius_mm).abs() < EDGE_MM || lid_margin > -EDGE_MM;
+            let value = if rho < state.pupil_radius_mm {
+                PUPIL
+            } else if rho < m.iris_radius_mm {
+                let phi = local.dot(&g.iris_y).atan2(local.dot(&g.iris_x));
+                self.iris.sample(rho, phi) as f32
+            } else {
+                LIMBUS
+            };
+            return Sample {
+                value: value + CORNEAL_SHEEN,
+                near_edge: near,
+            };
         }
         let x = origin + dir * t_ball;
         if g.lid_covers(&x) {
@@ -333,12 +338,12 @@ impl Renderer {
     ) {
         let _ = state;
         let (x0, y0, rw, rh) = region;
+        let cornea = Cornea::new(&self.model, g);
         for l in &self.leds {
-            let Some(q) = glint_point(&g.c, self.model.cornea_radius_mm, l, &self.camera.centre)
-            else {
+            let Some(q) = cornea.glint_point(l, &self.camera.centre) else {
                 continue;
             };
-            if !on_cap(g, &self.model, &q) || g.lid_covers(&q) {
+            if !cornea.on_cap(&q) || g.lid_covers(&q) {
                 continue;
             }
             let Some(px) = self.camera.project(&q) else {

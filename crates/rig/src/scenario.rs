@@ -23,12 +23,22 @@ pub struct Scenario {
     pub seed: u64,
     #[serde(default)]
     pub fixation: Fixation,
+    #[serde(default)]
+    pub eye: EyeOptions,
     #[serde(default, rename = "event")]
     pub events: Vec<Event>,
 }
 
 fn default_layout() -> String {
     "default".into()
+}
+
+/// Options of the eye model.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EyeOptions {
+    /// Conic constant of the cornea: 0 = sphere, about -0.26 for a real cornea.
+    pub cornea_asphericity: f64,
 }
 
 /// Fixational eye movements, always present.

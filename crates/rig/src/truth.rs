@@ -5,10 +5,10 @@ use nalgebra::{Point2, Point3};
 use serde::{Deserialize, Serialize};
 
 use crate::camera::Camera;
+use crate::cornea::Cornea;
 use crate::ellipse::{self, EllipseFit};
 use crate::eye::{EyeGeometry, EyeModel, EyeState, lid_angles};
 use crate::layout::Layout;
-use crate::optics::{glint_point, refraction_point};
 use crate::scenario::Phase;
 
 /// Points on the pupil boundary used for the imaged contour.
@@ -71,9 +71,9 @@ pub fn camera_truth(
     camera: &Camera,
     leds: &[Point3<f64>],
 ) -> CameraTruth {
-    let (r, n) = (model.cornea_radius_mm, model.refractive_index);
+    let cornea = Cornea::new(model, g);
     let image = |inner: &Point3<f64>| -> Option<(Point3<f64>, Point2<f64>)> {
-        let s = refraction_point(&g.c, r, n, inner, &camera.centre)?;
+        let s = cornea.refraction_point(inner, &camera.centre)?;
         Some((s, camera.project(&s)?))
     };
     let centre = image(&g.p)
@@ -95,13 +95,13 @@ pub fn camera_truth(
         .iter()
         .enumerate()
         .filter_map(|(led, l)| {
-            let q = glint_point(&g.c, r, l, &camera.centre)?;
+            let q = cornea.glint_point(l, &camera.centre)?;
             let px = camera.project(&q)?;
             Some(GlintTruth {
                 led,
                 cornea_point_mm: arr(&q),
                 image_px: [px.x, px.y],
-                visible: on_cap(g, model, &q) && !g.lid_covers(&q),
+                visible: cornea.on_cap(&q) && !g.lid_covers(&q),
             })
         })
         .collect();

@@ -330,3 +330,47 @@ fn the_mirror_shows_each_led_where_its_reflection_projects() {
         }
     }
 }
+
+#[test]
+fn an_aspheric_cornea_renders_its_glints_where_its_truth_says() {
+    let rig = Rig::new(
+        rig::Scenario::parse(
+            "name = \"aspheric\"\nduration_s = 10\n[eye]\ncornea_asphericity = -0.26\n",
+            "aspheric",
+        )
+        .unwrap(),
+    );
+    assert_eq!(rig.model.cornea_asphericity, -0.26);
+    let spherical =
+        Rig::new(rig::Scenario::parse("name = \"sphere\"\nduration_s = 10\n", "sphere").unwrap());
+    let (state, _) = rig.state_at(1.0);
+    let truth = rig.truth(0, 1.0);
+    let sphere_truth = spherical.truth(0, 1.0);
+    let mut renderer = rig.renderer(0, SensorSettings::noiseless(), 1);
+    let image = render(&mut renderer, &state, 0);
+    for (g, s) in truth.cameras[0]
+        .glints
+        .iter()
+        .zip(&sphere_truth.cameras[0].glints)
+    {
+        let (cx, cy) = (g.image_px[0].round() as i64, g.image_px[1].round() as i64);
+        let (mut sx, mut sy, mut sw) = (0.0, 0.0, 0.0);
+        for y in cy - 4..=cy + 4 {
+            for x in cx - 4..=cx + 4 {
+                let w = (px(&image, x, y) - 30.0).max(0.0);
+                sx += w * x as f64;
+                sy += w * y as f64;
+                sw += w;
+            }
+        }
+        let error = ((sx / sw - g.image_px[0]).powi(2) + (sy / sw - g.image_px[1]).powi(2)).sqrt();
+        assert!(error < 0.15, "led {}: {error} px", g.led);
+        let shift = ((g.image_px[0] - s.image_px[0]).powi(2)
+            + (g.image_px[1] - s.image_px[1]).powi(2))
+        .sqrt();
+        println!(
+            "led {}: aspheric glint {shift:.3} px from the spherical one",
+            g.led
+        );
+    }
+}
