@@ -66,3 +66,39 @@ fn killing_the_solver_turns_the_beam_off() {
 fn killing_the_arbiter_turns_the_beam_off() {
     kill_and_watch("arbiter");
 }
+
+#[test]
+fn a_node_killed_under_on_failure_is_restarted() {
+    let _one = one_graph_at_a_time();
+    let room = unique_room("restart");
+    let file = sim_launch_file(&room, free_port(), |t| t);
+    let mut launch = Launch::start(&file, &[]);
+    let first = launch.pid_of("detector-left");
+    launch.wait_for("beam on", Duration::from_secs(30), |l| {
+        l.contains("[beamsim]") && l.contains("BEAM ON")
+    });
+    kill(first, libc::SIGKILL);
+    launch.wait_for("the restart notice", Duration::from_secs(10), |l| {
+        l == "[eyegate] node detector-left died: killed by signal 9 (SIGKILL); restarting"
+    });
+    let (line, _) = launch.wait_for("the restarted node", Duration::from_secs(10), |l| {
+        l.starts_with("[eyegate] started detector-left (pid ")
+    });
+    let second: u32 = line["[eyegate] started detector-left (pid ".len()..]
+        .trim_end_matches(')')
+        .parse()
+        .unwrap();
+    assert_ne!(first, second);
+    // A lost node is a system fault: the gate stays latched until an operator reset.
+    launch.wait_for("the latched inhibit", Duration::from_secs(10), |l| {
+        l.contains("latched_fault")
+    });
+    launch.signal(libc::SIGTERM);
+    let status = launch.wait_exit(Duration::from_secs(20));
+    assert_eq!(
+        status.code(),
+        Some(1),
+        "a node died: the launch must not report success"
+    );
+    assert_nothing_left(&room);
+}
