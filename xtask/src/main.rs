@@ -45,9 +45,12 @@ fn cargo(args: &[&str]) -> Result<(), String> {
     }
 }
 
+/// One build for the demo, the tests and the benches: with every target, so the dependencies
+/// are compiled once with the features the tests unify (a `--bins` build would compile zenoh
+/// and the rest a second time with another feature set).
 fn build() -> Result<(), String> {
     packages::ensure()?;
-    cargo(&["build", "--release", "--workspace", "--bins"])
+    cargo(&["build", "--release", "--workspace", "--all-targets"])
 }
 
 fn demo() -> Result<(), String> {

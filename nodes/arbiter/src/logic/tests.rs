@@ -126,6 +126,8 @@ fn blink_and_saccade_inhibit_and_clear_by_themselves() {
         (MotionFlags::SACCADE, Reason::Saccade),
         (MotionFlags::LID_OCCLUSION, Reason::LidOcclusion),
         (MotionFlags::BLUR, Reason::Blur),
+        // A stalled camera inhibits; when its frames flow again the gate may enable.
+        (MotionFlags::CAMERA_STALLED, Reason::CameraFault),
     ] {
         let (mut logic, t) = enabled_logic();
         logic.on_motion(motion(CameraId::Right, t, flag), t, t);
