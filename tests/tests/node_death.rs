@@ -93,6 +93,21 @@ fn a_node_killed_under_on_failure_is_restarted() {
     launch.wait_for("the latched inhibit", Duration::from_secs(10), |l| {
         l.contains("latched_fault")
     });
+
+    // A camera killed while publishing leaves a stale publisher in shared memory; the
+    // restarted camera must clean it up and take the channel again.
+    let camera = launch.pid_of("camera-left");
+    kill(camera, libc::SIGKILL);
+    launch.wait_for(
+        "the camera's restart notice",
+        Duration::from_secs(10),
+        |l| l == "[eyegate] node camera-left died: killed by signal 9 (SIGKILL); restarting",
+    );
+    launch.wait_for(
+        "the restarted camera publishing",
+        Duration::from_secs(30),
+        |l| l.starts_with("[camera-left] camera left: sim backend"),
+    );
     launch.signal(libc::SIGTERM);
     let status = launch.wait_exit(Duration::from_secs(20));
     assert_eq!(
