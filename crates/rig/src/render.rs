@@ -17,8 +17,8 @@ use crate::cornea::Cornea;
 use crate::optics::{ray_sphere, refract};
 use crate::sensor::{Sensor, SensorSettings};
 
-/// DN per unit reflectance at nominal exposure.
-const SCALE: f32 = 215.0;
+/// DN per unit reflectance at nominal exposure (shared with the calibration scenes).
+pub(crate) const SCALE: f32 = 215.0;
 const SKIN: f32 = 0.62;
 // Lids are the same skin as around the eye.
 const LID: f32 = SKIN;

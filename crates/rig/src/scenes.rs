@@ -12,9 +12,9 @@ use serde::{Deserialize, Serialize};
 use crate::camera::{Camera, Vec3};
 use crate::layout::Layout;
 use crate::noise::{Rng, mix};
+use crate::render::SCALE;
 use crate::sensor::{Sensor, SensorSettings};
 
-const SCALE: f32 = 215.0;
 const BLACK: f32 = 0.08;
 const WHITE: f32 = 0.80;
 const BACKDROP: f32 = 0.12;

@@ -23,6 +23,21 @@ fn px(image: &[u8], x: i64, y: i64) -> f64 {
     f64::from(image[y as usize * W + x as usize])
 }
 
+/// Centroid of brightness above the pupil's level in a 9x9 window: where a glint is.
+fn bright_centroid(image: &[u8], at: [f64; 2]) -> [f64; 2] {
+    let (cx, cy) = (at[0].round() as i64, at[1].round() as i64);
+    let (mut sx, mut sy, mut sw) = (0.0, 0.0, 0.0);
+    for y in cy - 4..=cy + 4 {
+        for x in cx - 4..=cx + 4 {
+            let w = (px(image, x, y) - 30.0).max(0.0);
+            sx += w * x as f64;
+            sy += w * y as f64;
+            sw += w;
+        }
+    }
+    [sx / sw, sy / sw]
+}
+
 /// Centroid of darkness around `centre` within `radius`: pupil pixels weigh 1, iris 0.
 fn dark_centroid(image: &[u8], centre: [f64; 2], radius: f64) -> [f64; 2] {
     let (mut sx, mut sy, mut sw) = (0.0, 0.0, 0.0);
@@ -85,16 +100,7 @@ fn rendered_glints_are_where_the_analytic_reflection_points_project() {
         );
         for g in glints {
             let (cx, cy) = (g.image_px[0].round() as i64, g.image_px[1].round() as i64);
-            let (mut sx, mut sy, mut sw) = (0.0, 0.0, 0.0);
-            for y in cy - 4..=cy + 4 {
-                for x in cx - 4..=cx + 4 {
-                    let w = (px(&image, x, y) - 30.0).max(0.0);
-                    sx += w * x as f64;
-                    sy += w * y as f64;
-                    sw += w;
-                }
-            }
-            let c = [sx / sw, sy / sw];
+            let c = bright_centroid(&image, g.image_px);
             let error = ((c[0] - g.image_px[0]).powi(2) + (c[1] - g.image_px[1]).powi(2)).sqrt();
             assert!(
                 error < 0.15,
@@ -353,17 +359,8 @@ fn an_aspheric_cornea_renders_its_glints_where_its_truth_says() {
         .iter()
         .zip(&sphere_truth.cameras[0].glints)
     {
-        let (cx, cy) = (g.image_px[0].round() as i64, g.image_px[1].round() as i64);
-        let (mut sx, mut sy, mut sw) = (0.0, 0.0, 0.0);
-        for y in cy - 4..=cy + 4 {
-            for x in cx - 4..=cx + 4 {
-                let w = (px(&image, x, y) - 30.0).max(0.0);
-                sx += w * x as f64;
-                sy += w * y as f64;
-                sw += w;
-            }
-        }
-        let error = ((sx / sw - g.image_px[0]).powi(2) + (sy / sw - g.image_px[1]).powi(2)).sqrt();
+        let c = bright_centroid(&image, g.image_px);
+        let error = ((c[0] - g.image_px[0]).powi(2) + (c[1] - g.image_px[1]).powi(2)).sqrt();
         assert!(error < 0.15, "led {}: {error} px", g.led);
         let shift = ((g.image_px[0] - s.image_px[0]).powi(2)
             + (g.image_px[1] - s.image_px[1]).powi(2))
