@@ -3,11 +3,12 @@
 
 mod bus;
 mod frames;
+mod geometry;
 
 pub use bus::{
     AliveToken, Bus, BusConfig, BusError, Publisher, Queryable, Subscription, ZenohMode,
 };
 pub use frames::{
-    Aoi, Frame, FrameError, FrameGeometry, FramePublisher, FrameSubscriber, FrameWait, IpcNode,
-    open_ipc_node,
+    Frame, FrameError, FramePublisher, FrameSubscriber, FrameWait, IpcNode, open_ipc_node,
 };
+pub use geometry::{Aoi, FrameGeometry};
