@@ -31,8 +31,11 @@ const CORNEAL_SHEEN: f32 = 0.01;
 const GLINT_PEAK_DN: f32 = 1100.0;
 const GLINT_SIGMA_PX: f64 = 1.1;
 /// A sample this close to an edge (mm, on the surface it lies on) is supersampled.
-const EDGE_MM: f64 = 0.1;
-const SUPER: usize = 4;
+/// About 1.5 px on the eye: wider than a pixel's footprint at 400 mm.
+const EDGE_MM: f64 = 0.06;
+/// Samples per side at the pupil edge (the detector's sub-pixel truth) and at lid margins.
+const SUPER_PUPIL: usize = 4;
+const SUPER_LID: usize = 2;
 
 pub struct Renderer {
     model: EyeModel,
@@ -51,7 +54,8 @@ pub struct Renderer {
 /// One shaded sample: reflectance, and whether it lies close to an edge.
 struct Sample {
     value: f32,
-    near_edge: bool,
+    /// Samples per side this pixel needs: 1, or more at an edge.
+    samples: usize,
 }
 
 impl Renderer {
@@ -73,7 +77,7 @@ impl Renderer {
                 );
             }
         }
-        let background = (0..width * height)
+        let background: Vec<f32> = (0..width * height)
             .map(|i| {
                 let (x, y) = ((i % width) as f64, (i / width) as f64);
                 let coarse = smooth2(seed ^ 0x51, x / 97.0, y / 97.0);
@@ -81,9 +85,10 @@ impl Renderer {
                 (SKIN + 0.05 * coarse as f32 + 0.015 * fine as f32) * SCALE
             })
             .collect();
+        let sensor = Sensor::new(sensor, width, height);
         Renderer {
             model,
-            sensor: Sensor::new(sensor, width, height),
+            sensor,
             camera,
             leds,
             width,
@@ -116,8 +121,8 @@ impl Renderer {
                     let (x, y) = (x0 + rx, y0 + ry);
                     let dir = self.rays[y * self.width + x];
                     let sample = self.shade(state, g, cornea, &dir, (x, y));
-                    let value = if sample.near_edge {
-                        self.supersample(state, g, cornea, x, y)
+                    let value = if sample.samples > 1 {
+                        self.supersample(state, g, cornea, x, y, sample.samples)
                     } else {
                         sample.value
                     };
@@ -136,12 +141,8 @@ impl Renderer {
                 row[x0..x1].copy_from_slice(&self.region[(y - y0) * rw..(y - y0 + 1) * rw]);
                 self.sensor.expose_row(&row, start, stream, line);
             } else {
-                self.sensor.expose_row(
-                    &self.background[start..start + self.width],
-                    start,
-                    stream,
-                    line,
-                );
+                let background = &self.background[start..start + self.width];
+                self.sensor.expose_row(background, start, stream, line);
             }
         }
     }
@@ -231,19 +232,20 @@ impl Renderer {
         cornea: &Cornea,
         x: usize,
         y: usize,
+        n: usize,
     ) -> f32 {
         let mut sum = 0.0;
-        for sy in 0..SUPER {
-            for sx in 0..SUPER {
+        for sy in 0..n {
+            for sx in 0..n {
                 let (ox, oy) = (
-                    (sx as f64 + 0.5) / SUPER as f64 - 0.5,
-                    (sy as f64 + 0.5) / SUPER as f64 - 0.5,
+                    (sx as f64 + 0.5) / n as f64 - 0.5,
+                    (sy as f64 + 0.5) / n as f64 - 0.5,
                 );
                 let dir = self.ray_at(x as f64 + ox, y as f64 + oy);
                 sum += self.shade(state, g, cornea, &dir, (x, y)).value;
             }
         }
-        sum / (SUPER * SUPER) as f32
+        sum / (n * n) as f32
     }
 
     fn lid_or_skin(&self, g: &EyeGeometry, x: &Point3<f64>, pixel: (usize, usize)) -> Sample {
@@ -264,7 +266,11 @@ impl Renderer {
         };
         Sample {
             value,
-            near_edge: margin < EDGE_MM || (upper - 0.35).abs() < EDGE_MM,
+            samples: if margin < EDGE_MM || (upper - 0.35).abs() < EDGE_MM {
+                SUPER_LID
+            } else {
+                1
+            },
         }
     }
 
@@ -282,7 +288,7 @@ impl Renderer {
             let skin = self.background[pixel.1 * self.width + pixel.0] / SCALE;
             return Sample {
                 value: skin,
-                near_edge: false,
+                samples: 1,
             };
         };
         if let Some((s, normal)) = cornea.intersect(&origin, dir) {
@@ -293,7 +299,7 @@ impl Renderer {
             let Some(inside) = refract(dir, &normal, 1.0, m.refractive_index) else {
                 return Sample {
                     value: LIMBUS,
-                    near_edge: false,
+                    samples: 1,
                 };
             };
             let denom = inside.dot(&g.axis);
@@ -301,7 +307,13 @@ impl Renderer {
             let x = s + inside * t_iris;
             let local = x - g.p;
             let rho = local.norm();
-            let near = (rho - state.pupil_radius_mm).abs() < EDGE_MM || lid_margin > -EDGE_MM;
+            let samples = if (rho - state.pupil_radius_mm).abs() < EDGE_MM {
+                SUPER_PUPIL
+            } else if lid_margin > -EDGE_MM {
+                SUPER_LID
+            } else {
+                1
+            };
             let value = if rho < state.pupil_radius_mm {
                 PUPIL
             } else if rho < m.iris_radius_mm {
@@ -312,7 +324,7 @@ impl Renderer {
             };
             return Sample {
                 value: value + CORNEAL_SHEEN,
-                near_edge: near,
+                samples,
             };
         }
         let x = origin + dir * t_ball;
@@ -325,7 +337,7 @@ impl Renderer {
         let facing = (-dir.dot(&normal)).max(0.0) as f32;
         Sample {
             value: SCLERA * (0.55 + 0.45 * facing),
-            near_edge: lid_margin > -EDGE_MM,
+            samples: if lid_margin > -EDGE_MM { SUPER_LID } else { 1 },
         }
     }
 
