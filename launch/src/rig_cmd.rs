@@ -52,17 +52,8 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<()> {
         anyhow::bail!("--fps must be positive");
     }
     let rig = Rig::load(&args.scenario)?;
-    for camera in ["left", "right"] {
-        std::fs::create_dir_all(args.out.join(camera))
-            .with_context(|| format!("creating {}", args.out.join(camera).display()))?;
-    }
-    let calibration = rig.layout.calibration();
-    std::fs::write(args.out.join("calibration.toml"), calibration.to_toml())?;
-    let sensor = if args.noiseless {
-        SensorSettings::noiseless()
-    } else {
-        SensorSettings::default()
-    };
+    let calibration = prepare_out(&args.out, &rig.layout)?;
+    let sensor = sensor_settings(args.noiseless);
     // Brightness scales with the exposure time (2 ms is the rig's nominal exposure).
     let sensor = SensorSettings {
         gain: f64::from(args.exposure_us) / 2000.0,
@@ -157,20 +148,29 @@ fn scene_setup(args: &SceneArgs) -> anyhow::Result<(rig::Layout, SensorSettings)
             rig::Layout::NAMES.join(", ")
         )
     })?;
+    prepare_out(&args.out, &layout)?;
+    Ok((layout, sensor_settings(args.noiseless)))
+}
+
+/// Creates `out/left`, `out/right` and writes the layout's true calibration beside them.
+fn prepare_out(out: &Path, layout: &rig::Layout) -> anyhow::Result<calibration::Calibration> {
     for camera in ["left", "right"] {
-        std::fs::create_dir_all(args.out.join(camera))
-            .with_context(|| format!("creating {}", args.out.join(camera).display()))?;
+        std::fs::create_dir_all(out.join(camera))
+            .with_context(|| format!("creating {}", out.join(camera).display()))?;
     }
-    std::fs::write(
-        args.out.join("calibration.toml"),
-        layout.calibration().to_toml(),
-    )?;
-    let sensor = if args.noiseless {
+    let calibration = layout.calibration();
+    let path = out.join("calibration.toml");
+    std::fs::write(&path, calibration.to_toml())
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(calibration)
+}
+
+fn sensor_settings(noiseless: bool) -> SensorSettings {
+    if noiseless {
         SensorSettings::noiseless()
     } else {
         SensorSettings::default()
-    };
-    Ok((layout, sensor))
+    }
 }
 
 /// Checkerboard views for camera calibration (Zhang + stereo).

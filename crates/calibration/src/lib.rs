@@ -100,11 +100,11 @@ impl Calibration {
     /// Parses the text of a calibration file; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<Calibration, CalibrationError> {
         let calibration: Calibration = toml::from_str(text).map_err(|e| {
-            let offset = e.span().map_or(0, |s| s.start);
+            let (line, message) = toml_error_at(text, &e);
             CalibrationError::Parse {
                 file: file.to_owned(),
-                line: text[..offset.min(text.len())].matches('\n').count() + 1,
-                message: e.message().trim().replace('\n', " "),
+                line,
+                message,
             }
         })?;
         calibration
@@ -170,6 +170,14 @@ impl Calibration {
         first.copy_from_slice(&digest[..8]);
         CalibrationId(u64::from_be_bytes(first))
     }
+}
+
+/// The line (1-based) a TOML error points at and its message on one line: how every TOML
+/// file of the project (calibration, scenarios) reports where it is wrong.
+pub fn toml_error_at(text: &str, error: &toml::de::Error) -> (usize, String) {
+    let offset = error.span().map_or(0, |s| s.start).min(text.len());
+    let line = text[..offset].matches('\n').count() + 1;
+    (line, error.message().trim().replace('\n', " "))
 }
 
 #[cfg(test)]

@@ -129,7 +129,7 @@ impl Renderer {
                     self.region[ry * rw + rx] += value * weight * SCALE;
                 }
             }
-            self.add_glints(state, g, weight, (x0, y0, rw, rh));
+            self.add_glints(g, weight, (x0, y0, rw, rh));
         }
         let stream = mix(self.seed ^ stream);
         let mut row = vec![0f32; self.width];
@@ -341,14 +341,7 @@ impl Renderer {
         }
     }
 
-    fn add_glints(
-        &mut self,
-        state: &EyeState,
-        g: &EyeGeometry,
-        weight: f32,
-        region: (usize, usize, usize, usize),
-    ) {
-        let _ = state;
+    fn add_glints(&mut self, g: &EyeGeometry, weight: f32, region: (usize, usize, usize, usize)) {
         let (x0, y0, rw, rh) = region;
         let cornea = Cornea::new(&self.model, g);
         for l in &self.leds {

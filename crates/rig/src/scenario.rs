@@ -201,11 +201,11 @@ impl Scenario {
 
     pub fn parse(text: &str, file: &str) -> Result<Scenario, ScenarioError> {
         let scenario: Scenario = toml::from_str(text).map_err(|e| {
-            let offset = e.span().map_or(0, |s| s.start);
+            let (line, message) = calibration::toml_error_at(text, &e);
             ScenarioError::Parse {
                 file: file.to_owned(),
-                line: text[..offset.min(text.len())].matches('\n').count() + 1,
-                message: e.message().trim().replace('\n', " "),
+                line,
+                message,
             }
         })?;
         if !(scenario.duration_s > 0.0) {

@@ -59,11 +59,6 @@ fn arr(p: &Point3<f64>) -> [f64; 3] {
     [p.x, p.y, p.z]
 }
 
-/// Whether a point on the cornea lies on the visible corneal cap (in front of the limbus).
-pub fn on_cap(g: &EyeGeometry, model: &EyeModel, x: &Point3<f64>) -> bool {
-    (x - g.c).dot(&g.axis) >= model.limbus_offset_mm()
-}
-
 pub fn camera_truth(
     model: &EyeModel,
     state: &EyeState,
