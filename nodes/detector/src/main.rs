@@ -1,55 +1,144 @@
-//! `detector`: turns one camera's frames into pupil and glint features.
+//! `detector`: one camera's frames in (iceoryx2), pupil, glints and torsion out (Zenoh).
+//! `detector detect` runs the same detector over image files and prints JSON lines.
 
-mod skeleton;
-
+use std::io::IsTerminal;
+use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::Context;
-use clap::Parser;
+use clap::{Parser, Subcommand};
 
-use messages::{CameraId, Features, FrameStamp, HealthState};
+use calibration::Calibration;
+use detector::{Detector, Image, Settings, offline};
+use messages::{CameraId, Command, Features, FrameStamp, HealthState, MissingReason};
 use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
 use transport::{Aoi, FrameSubscriber, FrameWait};
 
 #[derive(Parser, Debug)]
 #[command(
     version,
-    about = "eyegate detector node: pupil and glints of one camera's frames"
+    about = "eyegate detector node: pupil, glints and iris torsion of one camera's frames",
+    args_conflicts_with_subcommands = true
 )]
 struct Cli {
+    #[command(subcommand)]
+    command: Option<Offline>,
     #[command(flatten)]
     node: NodeArgs,
     /// Which camera's frames to process.
     #[arg(long)]
-    camera: CameraId,
+    camera: Option<CameraId>,
     /// The camera's area of interest (must match the camera node's `--aoi`).
     #[arg(long, default_value = "1280x1024")]
     aoi: Aoi,
 }
 
+#[derive(Subcommand, Debug)]
+enum Offline {
+    /// Detect in image files (8-bit PGM; folders are expanded to their .pgm files in name
+    /// order) and print one JSON line per image. The images are a sequence: tracking and
+    /// the torsion reference carry from one to the next.
+    Detect {
+        /// The rig's calibration file: for undistorted positions and LED identities.
+        #[arg(long)]
+        calibration: PathBuf,
+        /// Which camera took the images.
+        #[arg(long)]
+        camera: CameraId,
+        /// An image to take the torsion reference from (default: the first steady frames).
+        #[arg(long)]
+        reference: Option<PathBuf>,
+        /// Sensor position of the images' top-left pixel, when they are an area of interest.
+        #[arg(long, default_value = "0,0", value_parser = parse_offset)]
+        offset: [f64; 2],
+        /// Images or folders of images.
+        #[arg(required = true)]
+        images: Vec<PathBuf>,
+    },
+}
+
+fn parse_offset(s: &str) -> Result<[f64; 2], String> {
+    let (x, y) = s
+        .split_once(',')
+        .ok_or_else(|| format!("{s:?}: expected X,Y in pixels"))?;
+    let n = |v: &str| v.trim().parse::<f64>().map_err(|_| format!("{v:?} is not a number"));
+    Ok([n(x)?, n(y)?])
+}
+
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
+    if let Some(Offline::Detect {
+        calibration,
+        camera,
+        reference,
+        offset,
+        images,
+    }) = cli.command
+    {
+        let calibration = Calibration::load(&calibration)?;
+        let mut detector = Detector::new(Settings::default(), Some(&calibration), camera.index());
+        if let Some(reference) = reference {
+            let (w, h, pixels) = offline::read_pgm(&reference)?;
+            let image = Image::new(&pixels, w, h).context("reference image too small")?;
+            detector.set_reference();
+            detector.detect(&image, offset);
+            if !detector.has_reference() {
+                anyhow::bail!(
+                    "{}: no fully visible pupil to take the torsion reference from",
+                    reference.display()
+                );
+            }
+        }
+        let images = offline::expand(&images)?;
+        let stdout = std::io::stdout();
+        let mut out = std::io::BufWriter::new(stdout.lock());
+        return offline::run(
+            &mut detector,
+            &images,
+            offset,
+            &mut out,
+            std::io::stderr().is_terminal(),
+        );
+    }
+    let Some(camera) = cli.camera else {
+        anyhow::bail!("--camera left|right is required (or use `detector detect`)");
+    };
     if cli.node.check_args {
         return Ok(());
     }
+    node(&cli.node, camera, cli.aoi)
+}
+
+fn node(args: &NodeArgs, camera: CameraId, aoi: Aoi) -> anyhow::Result<()> {
     let shutdown = Shutdown::install();
-    let camera = cli.camera;
-    let context = NodeContext::open(&cli.node, &format!("detector-{camera}"))?;
-    let mut frames = FrameSubscriber::open(
-        context.ipc_node()?,
-        &context.names,
-        camera,
-        cli.aoi.geometry(),
-    )
-    .with_context(|| format!("detector {camera}: frame channel"))?;
+    let context = NodeContext::open(args, &format!("detector-{camera}"))?;
+    let geometry = aoi.geometry();
+    let mut frames = FrameSubscriber::open(context.ipc_node()?, &context.names, camera, geometry)
+        .with_context(|| format!("detector {camera}: frame channel"))?;
     let topic = context.names.features(camera);
     let publisher = context
         .bus
         .publisher(&topic)
         .with_context(|| format!("detector {camera}: {}", topic.key()))?;
     let mut health = HealthReporter::new(&context.bus, &context.name)?;
-    let mut detector = skeleton::Detector::new(cli.aoi.geometry());
+    let mut detector = Detector::new(
+        Settings::default(),
+        context.calibration.as_ref(),
+        camera.index(),
+    );
+    // The operator's "set reference" re-takes the torsion reference.
+    let reference_wanted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let wanted = reference_wanted.clone();
+    let _commands = context
+        .bus
+        .subscribe(&context.names.command(), move |_key, command| {
+            if command.is_ok_and(|c| c.command == Command::SetReference) {
+                wanted.store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+        })?;
+    let (width, height) = (geometry.width_px as usize, geometry.height_px as usize);
     let mut last_cleanup_ns = realtime_ns();
+    let mut bad_frames = 0u64;
 
     while !shutdown.requested() {
         let now = realtime_ns();
@@ -57,38 +146,65 @@ fn main() -> anyhow::Result<()> {
             frames.cleanup_dead_peers();
             last_cleanup_ns = now;
         }
+        if reference_wanted.swap(false, std::sync::atomic::Ordering::Relaxed) {
+            detector.set_reference();
+        }
         match frames.wait_newest(Duration::from_millis(20))? {
             FrameWait::Timeout => {}
             FrameWait::Frame { frame, skipped } => {
                 health.skipped_frames += skipped;
                 let started = realtime_ns();
                 let header = *frame.header();
-                let mut found = detector.step(frame.pixels());
-                found.shift([f64::from(header.offset_x_px), f64::from(header.offset_y_px)]);
+                let offset = [f64::from(header.offset_x_px), f64::from(header.offset_y_px)];
+                let detection = Image::new(frame.pixels(), width, height)
+                    .map(|image| detector.detect(&image, offset));
                 drop(frame);
                 let produced_ns = realtime_ns();
-                let features = Features {
-                    camera,
-                    stamp: FrameStamp {
-                        frame_id: header.frame_id,
-                        capture_ns: header.capture_ns,
-                        frame_published_ns: header.published_ns,
+                let stamp = FrameStamp {
+                    frame_id: header.frame_id,
+                    capture_ns: header.capture_ns,
+                    frame_published_ns: header.published_ns,
+                };
+                let processing_ns = (produced_ns - started).clamp(0, i64::from(u32::MAX)) as u32;
+                let features = match detection {
+                    Some(d) => Features {
+                        camera,
+                        stamp,
+                        produced_ns,
+                        processing_ns,
+                        calibration_id: header.calibration(),
+                        pupil: d.pupil,
+                        glints: d.glints,
+                        glints_missing: d.glints_missing,
+                        torsion: d.torsion,
                     },
-                    produced_ns,
-                    processing_ns: (produced_ns - started).clamp(0, u32::MAX as i64) as u32,
-                    calibration_id: header.calibration(),
-                    pupil: found.pupil,
-                    glints: found.glints,
-                    glints_missing: found.glints_missing,
-                    torsion: found.torsion,
+                    None => {
+                        bad_frames += 1;
+                        Features {
+                            camera,
+                            stamp,
+                            produced_ns,
+                            processing_ns,
+                            calibration_id: header.calibration(),
+                            pupil: messages::Missing::Missing(MissingReason::BadFrame),
+                            glints: Vec::new(),
+                            glints_missing: Some(MissingReason::BadFrame),
+                            torsion: messages::Missing::Missing(MissingReason::BadFrame),
+                        }
+                    }
                 };
                 publisher.put(&features)?;
                 health.handled(produced_ns - header.capture_ns);
             }
         }
         let skipped = health.skipped_frames;
-        health.maybe_report(realtime_ns(), HealthState::Ok, || {
-            format!("{skipped} frames skipped")
+        let state = if bad_frames > 0 {
+            HealthState::Degraded
+        } else {
+            HealthState::Ok
+        };
+        health.maybe_report(realtime_ns(), state, || {
+            format!("{skipped} frames skipped, {bad_frames} bad frames")
         })?;
     }
     Ok(())

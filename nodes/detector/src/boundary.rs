@@ -1,0 +1,160 @@
+//! Sub-pixel pupil boundary points along rays from a coarse centre.
+//!
+//! Each ray's profile is sampled every half pixel; the edge is located first at the
+//! steepest rise, then exactly by the area of the dark part of the step between the pupil
+//! level and the iris level just outside (an integral edge estimate: unbiased for a blurred
+//! step whatever its sub-pixel phase, and it averages the noise over the window). Rays
+//! that cross a glint, leave the image, or find no pupil-to-iris step are dropped.
+
+use crate::coarse::Blob;
+use crate::image::Image;
+
+/// Half-pixel steps along each ray.
+const STEP: f32 = 0.5;
+/// Samples inside and outside the coarse edge that the area estimate integrates: the
+/// window must hold the blurred step, and no more iris texture than needed.
+const INSIDE: usize = 8;
+const HALF_WINDOW: usize = 4;
+/// Samples past the window where the iris level is read.
+const OUTSIDE: usize = 4;
+
+pub struct BoundaryPoints {
+    /// Sub-pixel edge points, one per kept ray.
+    pub points: Vec<[f64; 2]>,
+    /// The ray angle of each point (radians).
+    pub angles: Vec<f64>,
+    /// Rays cast.
+    pub rays: usize,
+    /// Pupil level, DN.
+    pub pupil_level: f32,
+    /// Median iris level just outside the edge, DN.
+    pub iris_level: f32,
+}
+
+/// Casts `rays` rays from the blob's centre across its expected edge.
+pub fn trace(image: &Image, blob: &Blob, rays: usize) -> BoundaryPoints {
+    let (cx, cy) = (blob.centre[0] as f32, blob.centre[1] as f32);
+    let (a, b) = (blob.semi_axes[0] as f32, blob.semi_axes[1] as f32);
+    let (sa, ca) = (blob.angle as f32).sin_cos();
+    let mut out = BoundaryPoints {
+        points: Vec::with_capacity(rays),
+        angles: Vec::with_capacity(rays),
+        rays,
+        pupil_level: 0.0,
+        iris_level: 0.0,
+    };
+    // The pupil level: the median of the inner part of every ray (glints excluded by it).
+    let mut inner = Vec::with_capacity(rays * 4);
+    let mut profiles: Vec<(f32, f32, f32, Vec<f32>)> = Vec::with_capacity(rays);
+    for k in 0..rays {
+        let theta = k as f32 / rays as f32 * std::f32::consts::TAU;
+        let (dy, dx) = theta.sin_cos();
+        // Expected edge radius along this direction on the coarse ellipse.
+        let (u, v) = (dx * ca + dy * sa, -dx * sa + dy * ca);
+        let r_e = 1.0 / ((u / a).powi(2) + (v / b).powi(2)).sqrt();
+        let r0 = (0.55 * r_e).max(2.0);
+        let r1 = 1.45 * r_e + 6.0;
+        let n = ((r1 - r0) / STEP) as usize;
+        let mut profile = Vec::with_capacity(n);
+        for i in 0..n {
+            let r = r0 + i as f32 * STEP;
+            let (x, y) = (cx + r * dx, cy + r * dy);
+            if !image.contains(x, y) {
+                break;
+            }
+            profile.push(image.bilinear(x, y));
+        }
+        inner.extend(profile.iter().take(4));
+        profiles.push((theta, r0, r_e, profile));
+    }
+    if inner.is_empty() {
+        return out;
+    }
+    inner.sort_by(f32::total_cmp);
+    let pupil = inner[inner.len() / 2];
+    out.pupil_level = pupil;
+    let mut iris_levels = Vec::with_capacity(rays);
+    for (theta, r0, _r_e, profile) in &profiles {
+        let Some((edge, iris)) = edge_in(profile, pupil) else {
+            continue;
+        };
+        let r = r0 + edge * STEP;
+        let (dy, dx) = theta.sin_cos();
+        out.points
+            .push([f64::from(cx + r * dx), f64::from(cy + r * dy)]);
+        out.angles.push(f64::from(*theta));
+        iris_levels.push(iris);
+    }
+    if !iris_levels.is_empty() {
+        iris_levels.sort_by(f32::total_cmp);
+        out.iris_level = iris_levels[iris_levels.len() / 2];
+    }
+    out
+}
+
+/// The sub-sample position of the pupil-to-iris step in `profile`, and the iris level.
+fn edge_in(profile: &[f32], pupil: f32) -> Option<(f32, f32)> {
+    let n = profile.len();
+    if n < INSIDE + HALF_WINDOW + OUTSIDE + 4 {
+        return None;
+    }
+    // Steepest rise over one pixel (two samples), from the pupil side.
+    let (mut best, mut at) = (0.0f32, 0usize);
+    for i in INSIDE..n - HALF_WINDOW - OUTSIDE {
+        let rise = profile[i + 1] - profile[i - 1];
+        if rise > best {
+            best = rise;
+            at = i;
+        }
+    }
+    if at == 0 {
+        return None;
+    }
+    let lo = at - INSIDE;
+    let hi = at + HALF_WINDOW;
+    let iris = profile[hi..hi + OUTSIDE].iter().sum::<f32>() / OUTSIDE as f32;
+    let contrast = iris - pupil;
+    // No step (the lid or lashes), or a glint in the window.
+    if !(contrast > 12.0) || best < 0.25 * contrast {
+        return None;
+    }
+    let top = iris + 0.6 * contrast;
+    if profile[lo..hi + OUTSIDE].iter().any(|&v| v > top) {
+        return None;
+    }
+    // The inside of the window must be pupil.
+    if profile[lo] > pupil + 0.25 * contrast {
+        return None;
+    }
+    // Dark length: the area between the iris level and the profile, in samples.
+    let mut dark = 0.0;
+    for (k, &v) in profile[lo..=hi].iter().enumerate() {
+        let w = if k == 0 || k == INSIDE + HALF_WINDOW { 0.5 } else { 1.0 };
+        dark += w * (iris - v) / contrast;
+    }
+    Some((lo as f32 + dark, iris))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_blurred_step_is_located_at_its_half_area_point() {
+        // A step at sample 20.3 blurred over two samples.
+        let profile: Vec<f32> = (0..40)
+            .map(|i| {
+                let t = ((i as f32 - 20.3) / 2.0 + 0.5).clamp(0.0, 1.0);
+                10.0 + 80.0 * t
+            })
+            .collect();
+        let (edge, iris) = edge_in(&profile, 10.0).unwrap();
+        assert!((edge - 20.3).abs() < 1e-3, "{edge}");
+        assert!((iris - 90.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn no_step_no_edge() {
+        assert!(edge_in(&[40.0; 40], 10.0).is_none());
+    }
+}

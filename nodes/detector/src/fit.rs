@@ -1,0 +1,381 @@
+//! Robust ellipse fitting: RANSAC over five-point conics (spread around the contour) to
+//! reject glints, lid and lash edges, then a Levenberg–Marquardt fit of the geometric
+//! ellipse to the inliers with Tukey weights, which also gives the covariance.
+
+use nalgebra::{Matrix5, SMatrix, Vector5};
+
+/// An ellipse: centre, semi-axes (a >= b) and the angle of `a` from +x (radians).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EllipseParams {
+    pub centre: [f64; 2],
+    pub semi_axes: [f64; 2],
+    pub angle: f64,
+}
+
+impl EllipseParams {
+    /// The point at parameter `t` (radians, from the major axis).
+    pub fn point(&self, t: f64) -> [f64; 2] {
+        let (s, c) = self.angle.sin_cos();
+        let (u, v) = (self.semi_axes[0] * t.cos(), self.semi_axes[1] * t.sin());
+        [self.centre[0] + u * c - v * s, self.centre[1] + u * s + v * c]
+    }
+
+    /// Signed distance of `p` from the ellipse (first order, exact on a circle); positive
+    /// outside.
+    pub fn distance(&self, p: [f64; 2]) -> f64 {
+        let (s, c) = self.angle.sin_cos();
+        let (dx, dy) = (p[0] - self.centre[0], p[1] - self.centre[1]);
+        let (u, v) = (dx * c + dy * s, -dx * s + dy * c);
+        let (a2, b2) = (self.semi_axes[0].powi(2), self.semi_axes[1].powi(2));
+        let f = u * u / a2 + v * v / b2 - 1.0;
+        let g = 2.0 * ((u / a2).powi(2) + (v / b2).powi(2)).sqrt();
+        // Scale so that the distance is exact for a circle, where F is not linear in it.
+        let r = (u * u + v * v).sqrt();
+        let linear = f / g.max(1e-12);
+        if r > 0.0 {
+            // On a circle, f = (r² - R²)/R², g = 2r/R²: f/g = (r² - R²)/(2r), distance r - R.
+            linear * 2.0 * r / (r + (r * r - 2.0 * r * linear).max(0.0).sqrt())
+        } else {
+            linear
+        }
+    }
+
+    fn normalised(mut self) -> EllipseParams {
+        if self.semi_axes[1] > self.semi_axes[0] {
+            self.semi_axes.swap(0, 1);
+            self.angle += std::f64::consts::FRAC_PI_2;
+        }
+        self.semi_axes = self.semi_axes.map(f64::abs);
+        // Angle in (-pi/2, pi/2].
+        let pi = std::f64::consts::PI;
+        self.angle = (self.angle + pi / 2.0).rem_euclid(pi) - pi / 2.0;
+        if self.angle <= -pi / 2.0 + 1e-15 {
+            self.angle += pi;
+        }
+        self
+    }
+}
+
+/// The result of a robust fit.
+#[derive(Clone, Debug)]
+pub struct EllipseFit {
+    pub ellipse: EllipseParams,
+    /// Covariance of the centre, px²: xx, xy, yy.
+    pub centre_cov: [f64; 3],
+    /// Covariance of the semi-axes, px²: aa, bb.
+    pub axes_var: [f64; 2],
+    /// Which input points were kept.
+    pub inliers: Vec<bool>,
+    pub inlier_count: usize,
+    /// Robust residual scale of the inliers, px.
+    pub sigma: f64,
+}
+
+/// Least-squares conic through the points with the trace constraint A + C = 1 (no
+/// degenerate zero solution, invariant to rotation), mapped to an ellipse when it is one.
+/// Points are centred and scaled about `origin`/`scale` for conditioning.
+fn conic_fit(points: &[[f64; 2]], which: &mut dyn Iterator<Item = usize>) -> Option<EllipseParams> {
+    let idx: Vec<usize> = which.collect();
+    if idx.len() < 5 {
+        return None;
+    }
+    let n = idx.len() as f64;
+    let (mut ox, mut oy) = (0.0, 0.0);
+    for &i in &idx {
+        ox += points[i][0];
+        oy += points[i][1];
+    }
+    let (ox, oy) = (ox / n, oy / n);
+    let mut scale = 0.0;
+    for &i in &idx {
+        scale += (points[i][0] - ox).hypot(points[i][1] - oy);
+    }
+    let scale = (scale / n).max(1e-9);
+    let mut ata = Matrix5::<f64>::zeros();
+    let mut atb = Vector5::<f64>::zeros();
+    for &i in &idx {
+        let (x, y) = ((points[i][0] - ox) / scale, (points[i][1] - oy) / scale);
+        let row = Vector5::new(x * x - y * y, x * y, x, y, 1.0);
+        ata += row * row.transpose();
+        atb += row * (-y * y);
+    }
+    let sol = ata.lu().solve(&atb)?;
+    let (a, b, c, d, e, f) = (sol[0], sol[1], 1.0 - sol[0], sol[2], sol[3], sol[4]);
+    let det = 4.0 * a * c - b * b;
+    if !(det > 1e-12) {
+        return None;
+    }
+    let cx = (b * e - 2.0 * c * d) / det;
+    let cy = (b * d - 2.0 * a * e) / det;
+    let f0 = a * cx * cx + b * cx * cy + c * cy * cy + d * cx + e * cy + f;
+    // Eigen-decomposition of [[a, b/2], [b/2, c]].
+    let half = (a + c) / 2.0;
+    let root = (((a - c) / 2.0).powi(2) + b * b / 4.0).sqrt();
+    let (l1, l2) = (half - root, half + root); // l1 <= l2: l1 belongs to the major axis
+    if !(l1 > 0.0) || !(-f0 > 0.0) {
+        return None;
+    }
+    let major = (-f0 / l1).sqrt();
+    let minor = (-f0 / l2).sqrt();
+    // Major axis: eigenvector of l1.
+    let angle = if b.abs() < 1e-15 {
+        if a <= c { 0.0 } else { std::f64::consts::FRAC_PI_2 }
+    } else {
+        (l1 - a).atan2(b / 2.0)
+    };
+    let e = EllipseParams {
+        centre: [cx * scale + ox, cy * scale + oy],
+        semi_axes: [major * scale, minor * scale],
+        angle,
+    };
+    (e.semi_axes.iter().all(|v| v.is_finite() && *v > 0.0)).then(|| e.normalised())
+}
+
+/// A small deterministic generator for the RANSAC samples (reproducible frames).
+struct XorShift(u64);
+
+impl XorShift {
+    fn below(&mut self, n: usize) -> usize {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 % n as u64) as usize
+    }
+}
+
+/// Inlier distance of a RANSAC hypothesis, px: boundary points are sub-pixel, lid edges
+/// are pixels off.
+const RANSAC_INLIER_PX: f64 = 0.8;
+const RANSAC_MAX_ROUNDS: usize = 400;
+
+/// A robust ellipse through `points` (at least 8), or `None` when no ellipse explains
+/// enough of them.
+pub fn robust_fit(points: &[[f64; 2]], min_inliers: usize, seed: u64) -> Option<EllipseFit> {
+    let n = points.len();
+    if n < 8 || min_inliers > n {
+        return None;
+    }
+    let mut rng = XorShift(seed | 1);
+    let mut best: Option<(usize, EllipseParams)> = None;
+    let mut rounds_needed = RANSAC_MAX_ROUNDS;
+    let mut round = 0;
+    while round < rounds_needed.min(RANSAC_MAX_ROUNDS) {
+        // Alternate samples spread around the contour (well conditioned) with free ones
+        // (which avoid a contiguous occluded sector more often).
+        let mut sample = [0usize; 5];
+        if round % 2 == 0 {
+            let start = rng.below(n);
+            for (k, s) in sample.iter_mut().enumerate() {
+                *s = (start + k * n / 5 + rng.below((n / 10).max(1))) % n;
+            }
+        } else {
+            for s in sample.iter_mut() {
+                *s = rng.below(n);
+            }
+        }
+        round += 1;
+        let Some(model) = conic_fit(points, &mut sample.iter().copied()) else {
+            continue;
+        };
+        let count = points
+            .iter()
+            .filter(|p| model.distance(**p).abs() < RANSAC_INLIER_PX)
+            .count();
+        if best.is_none_or(|(c, _)| count > c) {
+            best = Some((count, model));
+            let ratio = (count as f64 / n as f64).clamp(0.05, 0.999);
+            // Rounds for a 99.9 % chance of one all-inlier sample.
+            rounds_needed = ((0.001f64).ln() / (1.0 - ratio.powi(5)).ln()).ceil() as usize;
+        }
+    }
+    let (count, model) = best?;
+    if count < min_inliers {
+        return None;
+    }
+    let inliers: Vec<bool> = points
+        .iter()
+        .map(|p| model.distance(*p).abs() < RANSAC_INLIER_PX)
+        .collect();
+    let start = conic_fit(
+        points,
+        &mut inliers.iter().enumerate().filter(|(_, k)| **k).map(|(i, _)| i),
+    )
+    .unwrap_or(model);
+    refine(points, start, min_inliers)
+}
+
+type Jacobian = SMatrix<f64, 1, 5>;
+
+fn with_params(q: &[f64; 5]) -> EllipseParams {
+    EllipseParams {
+        centre: [q[0], q[1]],
+        semi_axes: [q[2], q[3]],
+        angle: q[4],
+    }
+}
+
+/// Levenberg–Marquardt on the geometric distances with Tukey weights.
+fn refine(points: &[[f64; 2]], start: EllipseParams, min_inliers: usize) -> Option<EllipseFit> {
+    let mut q = [
+        start.centre[0],
+        start.centre[1],
+        start.semi_axes[0],
+        start.semi_axes[1],
+        start.angle,
+    ];
+    let mut scale = RANSAC_INLIER_PX;
+    let mut lambda = 1e-3;
+    let residuals = |q: &[f64; 5]| -> Vec<f64> {
+        let e = with_params(q);
+        points.iter().map(|p| e.distance(*p)).collect()
+    };
+    let mut r = residuals(&q);
+    let mut normal = Matrix5::zeros();
+    for _ in 0..12 {
+        // Robust scale from the median absolute residual of the current inliers.
+        let mut abs: Vec<f64> = r.iter().map(|v| v.abs()).filter(|v| *v < 4.0 * scale).collect();
+        if abs.len() < 5 {
+            return None;
+        }
+        abs.sort_by(f64::total_cmp);
+        scale = (1.4826 * abs[abs.len() / 2]).clamp(0.02, RANSAC_INLIER_PX);
+        let c = 4.685 * scale;
+        let weight = |v: f64| {
+            let u = v / c;
+            if u.abs() < 1.0 { (1.0 - u * u).powi(2) } else { 0.0 }
+        };
+        let mut jtj = Matrix5::zeros();
+        let mut jtr = Vector5::zeros();
+        let h = [1e-4, 1e-4, 1e-4, 1e-4, 1e-6];
+        let shifted: Vec<Vec<f64>> = (0..5)
+            .map(|k| {
+                let mut qk = q;
+                qk[k] += h[k];
+                residuals(&qk)
+            })
+            .collect();
+        for (i, &ri) in r.iter().enumerate() {
+            let w = weight(ri);
+            if w == 0.0 {
+                continue;
+            }
+            let j = Jacobian::from_fn(|_, k| (shifted[k][i] - ri) / h[k]);
+            jtj += j.transpose() * j * w;
+            jtr += j.transpose() * (ri * w);
+        }
+        normal = jtj;
+        let cost = |r: &[f64]| r.iter().map(|v| weight(*v) * v * v).sum::<f64>();
+        let before = cost(&r);
+        let mut improved = false;
+        for _ in 0..6 {
+            let mut damped = jtj;
+            for k in 0..5 {
+                damped[(k, k)] += lambda * jtj[(k, k)].max(1e-9);
+            }
+            let Some(step) = damped.lu().solve(&jtr) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let trial: [f64; 5] = std::array::from_fn(|k| q[k] - step[k]);
+            if !(trial[2] > 0.0 && trial[3] > 0.0) {
+                lambda *= 10.0;
+                continue;
+            }
+            let rt = residuals(&trial);
+            if cost(&rt) <= before {
+                let small = step.iter().take(4).all(|s| s.abs() < 1e-5);
+                q = trial;
+                r = rt;
+                lambda = (lambda / 10.0).max(1e-9);
+                improved = !small;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    let limit = (3.0 * scale).max(0.25);
+    let inliers: Vec<bool> = r.iter().map(|v| v.abs() < limit).collect();
+    let inlier_count = inliers.iter().filter(|k| **k).count();
+    if inlier_count < min_inliers.max(6) {
+        return None;
+    }
+    let dof = (inlier_count - 5) as f64;
+    let sigma2 = r
+        .iter()
+        .zip(&inliers)
+        .filter(|(_, k)| **k)
+        .map(|(v, _)| v * v)
+        .sum::<f64>()
+        / dof;
+    let cov = normal.try_inverse().map(|m| m * sigma2)?;
+    let ellipse = with_params(&q).normalised();
+    let swapped = ellipse.semi_axes[0] != q[2];
+    let (va, vb) = if swapped {
+        (cov[(3, 3)], cov[(2, 2)])
+    } else {
+        (cov[(2, 2)], cov[(3, 3)])
+    };
+    Some(EllipseFit {
+        ellipse,
+        centre_cov: [cov[(0, 0)], cov[(0, 1)], cov[(1, 1)]],
+        axes_var: [va, vb],
+        inliers,
+        inlier_count,
+        sigma: sigma2.sqrt(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ellipse() -> EllipseParams {
+        EllipseParams {
+            centre: [640.37, 511.81],
+            semi_axes: [58.3, 51.2],
+            angle: 0.4,
+        }
+    }
+
+    #[test]
+    fn the_distance_is_geometric_near_the_curve() {
+        let e = ellipse();
+        for k in 0..16 {
+            let t = k as f64 * 0.4;
+            let p = e.point(t);
+            assert!(e.distance(p).abs() < 1e-9);
+            // Along the normal.
+            let (d0, d1) = (e.point(t + 1e-6), e.point(t - 1e-6));
+            let tangent = [d0[0] - d1[0], d0[1] - d1[1]];
+            let n = tangent[0].hypot(tangent[1]);
+            let normal = [tangent[1] / n, -tangent[0] / n];
+            let out = [p[0] + 0.5 * normal[0], p[1] + 0.5 * normal[1]];
+            let inward = [p[0] - 0.5 * normal[0], p[1] - 0.5 * normal[1]];
+            let (a, b) = (e.distance(out), e.distance(inward));
+            assert!((a.abs() - 0.5).abs() < 0.01 && (b.abs() - 0.5).abs() < 0.01, "{a} {b}");
+            assert!(a * b < 0.0);
+        }
+    }
+
+    #[test]
+    fn rejects_a_lid_edge_and_recovers_the_ellipse() {
+        let e = ellipse();
+        let mut points: Vec<[f64; 2]> = (0..96)
+            .map(|k| e.point(k as f64 / 96.0 * std::f64::consts::TAU))
+            .collect();
+        // A lid hides a third of the contour: its points lie on a straight margin instead.
+        for (k, p) in points.iter_mut().enumerate().take(32) {
+            p[1] = 480.0 + 0.1 * k as f64;
+        }
+        let fit = robust_fit(&points, 30, 7).unwrap();
+        let f = fit.ellipse;
+        assert!((f.centre[0] - e.centre[0]).abs() < 1e-6, "{f:?}");
+        assert!((f.centre[1] - e.centre[1]).abs() < 1e-6, "{f:?}");
+        assert!((f.semi_axes[0] - e.semi_axes[0]).abs() < 1e-6);
+        assert!((f.angle - e.angle).abs() < 1e-6);
+        assert!(fit.inlier_count >= 62 && fit.inlier_count <= 66, "{}", fit.inlier_count);
+    }
+}
