@@ -36,6 +36,11 @@ pub struct CameraTruth {
     /// Fraction of the boundary not hidden by a lid.
     pub pupil_visible_fraction: f64,
     pub glints: Vec<GlintTruth>,
+    /// Where the iris pattern appears turned in the image, degrees, in the pupil-ellipse-
+    /// normalised frame, signed to grow with torsion. A detector's torsion against a
+    /// reference frame is this minus the reference frame's (it differs from `torsion_deg`
+    /// by the turn that the camera's oblique view adds as the eye rotates).
+    pub iris_rotation_deg: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -100,13 +105,51 @@ pub fn camera_truth(
             })
         })
         .collect();
+    let pupil_ellipse = ellipse::fit(&all);
+    let iris_rotation_deg = pupil_ellipse
+        .map(|e| iris_rotation(state, g, &e, &image))
+        .unwrap_or(f64::NAN);
     CameraTruth {
         pupil_centre_image_px: centre,
         pupil_visible_fraction: visible.len() as f64 / CONTOUR_POINTS as f64,
-        pupil_ellipse: ellipse::fit(&all),
+        pupil_ellipse,
         pupil_contour_px: visible,
         glints,
+        iris_rotation_deg,
     }
+}
+
+/// The circular mean, over iris points at 1.1–1.8 pupil radii, of (image angle in the
+/// ellipse-normalised frame + eye-frame angle), negated: the image shows the iris mirrored,
+/// so a turn of the iris by t moves its image angles by -t.
+fn iris_rotation(
+    state: &EyeState,
+    g: &EyeGeometry,
+    e: &EllipseFit,
+    image: &dyn Fn(&Point3<f64>) -> Option<(Point3<f64>, Point2<f64>)>,
+) -> f64 {
+    let theta = e.angle_deg.to_radians();
+    let (s, c) = theta.sin_cos();
+    let (mut sum_sin, mut sum_cos) = (0.0, 0.0);
+    for scale in [1.1, 1.4, 1.8] {
+        for k in 0..36 {
+            let phi = k as f64 / 36.0 * std::f64::consts::TAU;
+            let radius = state.pupil_radius_mm * scale;
+            let point = g.p + (g.iris_x * phi.cos() + g.iris_y * phi.sin()) * radius;
+            let Some((_, px)) = image(&point) else {
+                continue;
+            };
+            let (dx, dy) = (px.x - e.centre_px[0], px.y - e.centre_px[1]);
+            let (u, v) = (
+                (dx * c + dy * s) / e.semi_axes_px[0],
+                (-dx * s + dy * c) / e.semi_axes_px[1],
+            );
+            let psi = v.atan2(u) + theta;
+            sum_sin += (psi + phi).sin();
+            sum_cos += (psi + phi).cos();
+        }
+    }
+    -sum_sin.atan2(sum_cos).to_degrees()
 }
 
 pub fn frame_truth(

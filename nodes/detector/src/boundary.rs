@@ -23,12 +23,51 @@ pub struct BoundaryPoints {
     pub points: Vec<[f64; 2]>,
     /// The ray angle of each point (radians).
     pub angles: Vec<f64>,
+    /// The unit intensity gradient at each point: across a pupil edge it is the ellipse's
+    /// normal, across a lid margin it is not.
+    pub normals: Vec<[f64; 2]>,
     /// Rays cast.
     pub rays: usize,
     /// Pupil level, DN.
     pub pupil_level: f32,
     /// Median iris level just outside the edge, DN.
     pub iris_level: f32,
+}
+
+impl BoundaryPoints {
+    /// Drops the points within `reach` rays of a ray that found no edge: where a lid
+    /// margin meets the pupil, the step is a corner, not an edge.
+    fn drop_arc_ends(&mut self, reach: usize) {
+        let spacing = std::f64::consts::TAU / self.rays as f64;
+        let mut found = vec![false; self.rays];
+        let index = |angle: f64| ((angle / spacing).round() as usize) % self.rays;
+        for &a in &self.angles {
+            found[index(a)] = true;
+        }
+        let keep: Vec<bool> = self
+            .angles
+            .iter()
+            .map(|&a| {
+                let k = index(a);
+                (1..=reach).all(|d| found[(k + d) % self.rays] && found[(k + self.rays - d) % self.rays])
+            })
+            .collect();
+        let mut i = 0;
+        self.points.retain(|_| {
+            i += 1;
+            keep[i - 1]
+        });
+        let mut i = 0;
+        self.normals.retain(|_| {
+            i += 1;
+            keep[i - 1]
+        });
+        let mut i = 0;
+        self.angles.retain(|_| {
+            i += 1;
+            keep[i - 1]
+        });
+    }
 }
 
 /// Casts `rays` rays from the blob's centre across its expected edge.
@@ -39,33 +78,30 @@ pub fn trace(image: &Image, blob: &Blob, rays: usize) -> BoundaryPoints {
     let mut out = BoundaryPoints {
         points: Vec::with_capacity(rays),
         angles: Vec::with_capacity(rays),
+        normals: Vec::with_capacity(rays),
         rays,
         pupil_level: 0.0,
         iris_level: 0.0,
     };
-    // The pupil level: the median of the inner part of every ray (glints excluded by it).
-    let mut inner = Vec::with_capacity(rays * 4);
-    let mut profiles: Vec<(f32, f32, f32, Vec<f32>)> = Vec::with_capacity(rays);
-    for k in 0..rays {
+    let ray = |k: usize| {
         let theta = k as f32 / rays as f32 * std::f32::consts::TAU;
         let (dy, dx) = theta.sin_cos();
         // Expected edge radius along this direction on the coarse ellipse.
         let (u, v) = (dx * ca + dy * sa, -dx * sa + dy * ca);
         let r_e = 1.0 / ((u / a).powi(2) + (v / b).powi(2)).sqrt();
-        let r0 = (0.55 * r_e).max(2.0);
-        let r1 = 1.45 * r_e + 6.0;
-        let n = ((r1 - r0) / STEP) as usize;
-        let mut profile = Vec::with_capacity(n);
-        for i in 0..n {
+        (theta, dx, dy, (0.6 * r_e).max(2.0), 1.35 * r_e + 6.0)
+    };
+    // The pupil level: the median of the inner ends of the rays (glints excluded by it).
+    let mut inner = Vec::with_capacity(rays * 4);
+    for k in 0..rays {
+        let (_, dx, dy, r0, _) = ray(k);
+        for i in 0..4 {
             let r = r0 + i as f32 * STEP;
             let (x, y) = (cx + r * dx, cy + r * dy);
-            if !image.contains(x, y) {
-                break;
+            if image.contains(x, y) {
+                inner.push(image.bilinear(x, y));
             }
-            profile.push(image.bilinear(x, y));
         }
-        inner.extend(profile.iter().take(4));
-        profiles.push((theta, r0, r_e, profile));
     }
     if inner.is_empty() {
         return out;
@@ -74,17 +110,36 @@ pub fn trace(image: &Image, blob: &Blob, rays: usize) -> BoundaryPoints {
     let pupil = inner[inner.len() / 2];
     out.pupil_level = pupil;
     let mut iris_levels = Vec::with_capacity(rays);
-    for (theta, r0, _r_e, profile) in &profiles {
-        let Some((edge, iris)) = edge_in(profile, pupil) else {
+    let mut profile = Vec::with_capacity(256);
+    for k in 0..rays {
+        let (theta, dx, dy, r0, r1) = ray(k);
+        profile.clear();
+        let n = ((r1 - r0) / STEP) as usize;
+        for i in 0..n {
+            let r = r0 + i as f32 * STEP;
+            let (x, y) = (cx + r * dx, cy + r * dy);
+            if !image.contains(x, y) {
+                break;
+            }
+            profile.push(image.bilinear(x, y));
+        }
+        let Some((edge, iris)) = edge_in(&profile, pupil) else {
             continue;
         };
         let r = r0 + edge * STEP;
-        let (dy, dx) = theta.sin_cos();
-        out.points
-            .push([f64::from(cx + r * dx), f64::from(cy + r * dy)]);
-        out.angles.push(f64::from(*theta));
+        let (x, y) = (cx + r * dx, cy + r * dy);
+        if !(image.contains(x - 1.5, y - 1.5) && image.contains(x + 1.5, y + 1.5)) {
+            continue;
+        }
+        let gx = image.bilinear(x + 1.0, y) - image.bilinear(x - 1.0, y);
+        let gy = image.bilinear(x, y + 1.0) - image.bilinear(x, y - 1.0);
+        let g = gx.hypot(gy).max(1e-6);
+        out.points.push([f64::from(x), f64::from(y)]);
+        out.angles.push(f64::from(theta));
+        out.normals.push([f64::from(gx / g), f64::from(gy / g)]);
         iris_levels.push(iris);
     }
+    out.drop_arc_ends(2);
     if !iris_levels.is_empty() {
         iris_levels.sort_by(f32::total_cmp);
         out.iris_level = iris_levels[iris_levels.len() / 2];

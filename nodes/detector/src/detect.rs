@@ -18,6 +18,8 @@ const RAYS: usize = 128;
 const MIN_VISIBLE: f64 = 0.3;
 /// Frames with a steady, fully visible pupil before the torsion reference is taken.
 const STABLE_FRAMES: u32 = 8;
+/// Frames a whole pupil's shape stays a prior for partly hidden ones (a blink is ~70).
+const PRIOR_FRAMES: u32 = 150;
 /// A lost pupil is "eye closed" for this many frames, then just "no pupil".
 const CLOSED_MEMORY_FRAMES: u32 = 200;
 
@@ -78,6 +80,13 @@ pub struct Detector {
     reference_requested: bool,
     last_torsion: Option<f64>,
     frames: u64,
+    last_coverage: f64,
+    scratch: Signature,
+    /// Each LED's glint offset from the pupil centre when last all were seen: where a lone
+    /// glint is expected for this subject and gaze, better than the calibration's guess.
+    learned_offsets: Option<Vec<[f64; 2]>>,
+    /// The pupil's shape when last seen whole, and the frames since.
+    shape: Option<(fit::EllipseParams, u32)>,
 }
 
 impl Detector {
@@ -107,12 +116,21 @@ impl Detector {
             reference_requested: false,
             last_torsion: None,
             frames: 0,
+            last_coverage: 0.0,
+            scratch: Signature::default(),
+            shape: None,
+            learned_offsets: None,
         }
     }
 
     /// The operator's "set reference": the next good frame becomes the torsion reference.
     pub fn set_reference(&mut self) {
         self.reference_requested = true;
+    }
+
+    #[doc(hidden)]
+    pub fn debug_state(&self) -> String {
+        format!("stable {} coverage {:?}", self.stable_frames, self.last_coverage)
     }
 
     pub fn has_reference(&self) -> bool {
@@ -165,6 +183,9 @@ impl Detector {
             };
             self.frames_since_seen = self.frames_since_seen.saturating_add(1);
             self.stable_frames = 0;
+            if let Some((_, age)) = &mut self.shape {
+                *age = age.saturating_add(1);
+            }
             return Detection {
                 pupil: Missing::Missing(reason),
                 glints: Vec::new(),
@@ -175,6 +196,11 @@ impl Detector {
         };
         let e = fit.ellipse;
         let visible = fit.inlier_count as f64 / RAYS as f64;
+        self.shape = match self.shape {
+            _ if visible > 0.8 => Some((e, 0)),
+            Some((shape, age)) => Some((shape, age.saturating_add(1))),
+            None => None,
+        };
         let steady = self.last.as_ref().is_some_and(|l| {
             (l.ellipse.centre[0] - e.centre[0]).hypot(l.ellipse.centre[1] - e.centre[1]) < 1.0
         });
@@ -254,7 +280,25 @@ impl Detector {
             return Err(trace.points.len() >= 8);
         }
         let seed = self.frames.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        let fit = fit::robust_fit(&trace.points, min_inliers, seed).ok_or(true)?;
+        // Only for a partly hidden pupil, and only a recent shape of a pupil where this one
+        // is: not across a jump of the eye.
+        let partial = trace.points.len() < (0.8 * RAYS as f64) as usize;
+        let prior = self
+            .shape
+            .filter(|(e, age)| {
+                partial
+                    && *age <= PRIOR_FRAMES
+                    && (e.centre[0] - blob.centre[0]).hypot(e.centre[1] - blob.centre[1])
+                        < 0.8 * e.semi_axes[0]
+            })
+            .map(|(e, age)| fit::ShapePrior {
+            semi_axes: e.semi_axes,
+            angle: e.angle,
+            sigma_axes_px: (0.1 + 0.05 * f64::from(age)).min(5.0),
+            sigma_angle: (2.0 + 0.5 * f64::from(age)).min(30.0).to_radians(),
+        });
+        let fit = fit::robust_fit(&trace.points, &trace.normals, min_inliers, seed, prior)
+            .ok_or(true)?;
         let e = fit.ellipse;
         let limits = self.settings.pupil;
         let plausible = e.semi_axes[1] >= limits.min_radius_px * 0.5
@@ -290,7 +334,13 @@ impl Detector {
                     for j in i + 1..spots.len() {
                         let d = (spots[i].centre[0] - spots[j].centre[0])
                             .hypot(spots[i].centre[1] - spots[j].centre[1]);
-                        let cost = (d / target).ln().abs();
+                        // The LEDs' reflections lie close to the pupil, a stray one anywhere.
+                        let from_pupil = |s: &crate::glints::Spot| {
+                            (s.centre[0] - e.centre[0]).hypot(s.centre[1] - e.centre[1])
+                                / e.semi_axes[0]
+                        };
+                        let cost = (d / target).ln().abs()
+                            + 0.5 * (from_pupil(&spots[i]) + from_pupil(&spots[j]));
                         if best.is_none_or(|(c, _, _)| cost < c) {
                             best = Some((cost, i, j));
                         }
@@ -331,6 +381,15 @@ impl Detector {
             })
             .collect();
         glints.sort_by_key(|g| g.led);
+        if glints.len() == wanted && wanted > 0 {
+            let c = [e.centre[0] + offset[0], e.centre[1] + offset[1]];
+            self.learned_offsets = Some(
+                glints
+                    .iter()
+                    .map(|g| [g.centre_px[0] - c[0], g.centre_px[1] - c[1]])
+                    .collect(),
+            );
+        }
         let missing = match glints.len() {
             0 => Some(MissingReason::NoGlints),
             n if n < wanted => Some(MissingReason::OneGlint),
@@ -355,7 +414,13 @@ impl Detector {
                 return vec![led];
             }
         }
-        pattern.assign(spots, pupil)
+        match (&self.learned_offsets, spots) {
+            (Some(offsets), [_]) => LedPattern {
+                offsets: offsets.clone(),
+            }
+            .assign(spots, pupil),
+            _ => pattern.assign(spots, pupil),
+        }
     }
 
     fn torsion(
@@ -375,7 +440,15 @@ impl Detector {
             pupil_level: trace.pupil_level,
             iris_level: trace.iris_level,
         };
-        let signature = Signature::unwrap(image, &annulus);
+        let mut signature = std::mem::take(&mut self.scratch);
+        signature.unwrap_into(image, &annulus);
+        let result = self.torsion_of(&signature, visible);
+        self.scratch = signature;
+        result
+    }
+
+    fn torsion_of(&mut self, signature: &Signature, visible: f64) -> Missing<TorsionSample> {
+        self.last_coverage = signature.coverage();
         let good_for_reference = visible > 0.9 && signature.coverage() > 0.8;
         if good_for_reference
             && (self.reference_requested
@@ -391,7 +464,7 @@ impl Detector {
         if signature.coverage() < 0.2 {
             return Missing::Missing(MissingReason::Occluded);
         }
-        match torsion::measure(reference, &signature, self.last_torsion) {
+        match torsion::measure(reference, signature, self.last_torsion) {
             Some(t) => {
                 self.last_torsion = Some(t.torsion_deg);
                 Missing::Found(TorsionSample {

@@ -40,6 +40,27 @@ impl EllipseParams {
         }
     }
 
+    /// The outward unit normal of the ellipse's level curve through `p`.
+    pub fn normal_at(&self, p: [f64; 2]) -> [f64; 2] {
+        let (s, c) = self.angle.sin_cos();
+        let (dx, dy) = (p[0] - self.centre[0], p[1] - self.centre[1]);
+        let (u, v) = (dx * c + dy * s, -dx * s + dy * c);
+        let (gu, gv) = (u / self.semi_axes[0].powi(2), v / self.semi_axes[1].powi(2));
+        let (gx, gy) = (gu * c - gv * s, gu * s + gv * c);
+        let n = gx.hypot(gy).max(1e-12);
+        [gx / n, gy / n]
+    }
+
+    /// Whether a point with intensity gradient `normal` lies on this ellipse's edge: within
+    /// `distance` px, its gradient along the ellipse's normal.
+    fn explains(&self, p: [f64; 2], normal: [f64; 2], distance: f64) -> bool {
+        if !(self.distance(p).abs() < distance) {
+            return false;
+        }
+        let n = self.normal_at(p);
+        n[0] * normal[0] + n[1] * normal[1] > MIN_NORMAL_COSINE
+    }
+
     fn normalised(mut self) -> EllipseParams {
         if self.semi_axes[1] > self.semi_axes[0] {
             self.semi_axes.swap(0, 1);
@@ -147,10 +168,30 @@ impl XorShift {
 /// are pixels off.
 const RANSAC_INLIER_PX: f64 = 0.8;
 const RANSAC_MAX_ROUNDS: usize = 400;
+/// A boundary point's gradient within 25° of the ellipse's normal (a lid margin meets the
+/// pupil edge at a steeper angle).
+const MIN_NORMAL_COSINE: f64 = 0.906;
 
-/// A robust ellipse through `points` (at least 8), or `None` when no ellipse explains
-/// enough of them.
-pub fn robust_fit(points: &[[f64; 2]], min_inliers: usize, seed: u64) -> Option<EllipseFit> {
+/// What recent frames say of the pupil's shape: a partly hidden pupil's arc fixes its
+/// centre only together with its shape, so the shape seen when it was whole is used as a
+/// prior whose width grows with its age.
+#[derive(Clone, Copy, Debug)]
+pub struct ShapePrior {
+    pub semi_axes: [f64; 2],
+    pub angle: f64,
+    pub sigma_axes_px: f64,
+    pub sigma_angle: f64,
+}
+
+/// A robust ellipse through `points` (at least 8), whose intensity gradients are
+/// `normals`, or `None` when no ellipse explains enough of them.
+pub fn robust_fit(
+    points: &[[f64; 2]],
+    normals: &[[f64; 2]],
+    min_inliers: usize,
+    seed: u64,
+    prior: Option<ShapePrior>,
+) -> Option<EllipseFit> {
     let n = points.len();
     if n < 8 || min_inliers > n {
         return None;
@@ -179,7 +220,8 @@ pub fn robust_fit(points: &[[f64; 2]], min_inliers: usize, seed: u64) -> Option<
         };
         let count = points
             .iter()
-            .filter(|p| model.distance(**p).abs() < RANSAC_INLIER_PX)
+            .zip(normals)
+            .filter(|(p, n)| model.explains(**p, **n, RANSAC_INLIER_PX))
             .count();
         if best.is_none_or(|(c, _)| count > c) {
             best = Some((count, model));
@@ -194,14 +236,25 @@ pub fn robust_fit(points: &[[f64; 2]], min_inliers: usize, seed: u64) -> Option<
     }
     let inliers: Vec<bool> = points
         .iter()
-        .map(|p| model.distance(*p).abs() < RANSAC_INLIER_PX)
+        .zip(normals)
+        .map(|(p, n)| model.explains(*p, *n, RANSAC_INLIER_PX))
         .collect();
-    let start = conic_fit(
+    let mut start = conic_fit(
         points,
         &mut inliers.iter().enumerate().filter(|(_, k)| **k).map(|(i, _)| i),
     )
     .unwrap_or(model);
-    refine(points, start, min_inliers)
+    if let Some(p) = prior {
+        start.semi_axes = p.semi_axes;
+        start.angle = p.angle;
+    }
+    // Only the points whose gradient agrees with the ellipse take part in the refinement.
+    let usable: Vec<bool> = points
+        .iter()
+        .zip(normals)
+        .map(|(p, n)| start.explains(*p, *n, 2.0 * RANSAC_INLIER_PX))
+        .collect();
+    refine(points, &usable, start, min_inliers, prior)
 }
 
 type Jacobian = SMatrix<f64, 1, 5>;
@@ -215,7 +268,13 @@ fn with_params(q: &[f64; 5]) -> EllipseParams {
 }
 
 /// Levenberg–Marquardt on the geometric distances with Tukey weights.
-fn refine(points: &[[f64; 2]], start: EllipseParams, min_inliers: usize) -> Option<EllipseFit> {
+fn refine(
+    points: &[[f64; 2]],
+    usable: &[bool],
+    start: EllipseParams,
+    min_inliers: usize,
+    prior: Option<ShapePrior>,
+) -> Option<EllipseFit> {
     let mut q = [
         start.centre[0],
         start.centre[1],
@@ -227,7 +286,11 @@ fn refine(points: &[[f64; 2]], start: EllipseParams, min_inliers: usize) -> Opti
     let mut lambda = 1e-3;
     let residuals = |q: &[f64; 5]| -> Vec<f64> {
         let e = with_params(q);
-        points.iter().map(|p| e.distance(*p)).collect()
+        points
+            .iter()
+            .zip(usable)
+            .map(|(p, u)| if *u { e.distance(*p) } else { f64::INFINITY })
+            .collect()
     };
     let mut r = residuals(&q);
     let mut normal = Matrix5::zeros();
@@ -260,12 +323,43 @@ fn refine(points: &[[f64; 2]], start: EllipseParams, min_inliers: usize) -> Opti
                 continue;
             }
             let j = Jacobian::from_fn(|_, k| (shifted[k][i] - ri) / h[k]);
+            if !j.iter().all(|v| v.is_finite()) {
+                continue;
+            }
             jtj += j.transpose() * j * w;
             jtr += j.transpose() * (ri * w);
         }
+        // The prior as extra residuals on the shape, in units of the residual scale.
+        let prior_terms = |q: &[f64; 5]| -> [(usize, f64, f64); 3] {
+            match prior {
+                Some(p) => {
+                    let pi = std::f64::consts::PI;
+                    let turn = (q[4] - p.angle + pi / 2.0).rem_euclid(pi) - pi / 2.0;
+                    [
+                        (2, (q[2] - p.semi_axes[0]) / p.sigma_axes_px, 1.0 / p.sigma_axes_px),
+                        (3, (q[3] - p.semi_axes[1]) / p.sigma_axes_px, 1.0 / p.sigma_axes_px),
+                        (4, turn / p.sigma_angle, 1.0 / p.sigma_angle),
+                    ]
+                }
+                None => [(0, 0.0, 0.0); 3],
+            }
+        };
+        let noise = scale * scale;
+        for (k, r, d) in prior_terms(&q) {
+            jtj[(k, k)] += noise * d * d;
+            jtr[k] += noise * d * r;
+        }
         normal = jtj;
-        let cost = |r: &[f64]| r.iter().map(|v| weight(*v) * v * v).sum::<f64>();
-        let before = cost(&r);
+        let cost = |r: &[f64], q: &[f64; 5]| {
+            r.iter()
+                .map(|v| match weight(*v) {
+                    0.0 => 0.0,
+                    w => w * v * v,
+                })
+                .sum::<f64>()
+                + prior_terms(q).iter().map(|(_, r, _)| noise * r * r).sum::<f64>()
+        };
+        let before = cost(&r, &q);
         let mut improved = false;
         for _ in 0..6 {
             let mut damped = jtj;
@@ -282,7 +376,7 @@ fn refine(points: &[[f64; 2]], start: EllipseParams, min_inliers: usize) -> Opti
                 continue;
             }
             let rt = residuals(&trial);
-            if cost(&rt) <= before {
+            if cost(&rt, &trial) <= before {
                 let small = step.iter().take(4).all(|s| s.abs() < 1e-5);
                 q = trial;
                 r = rt;
@@ -370,7 +464,13 @@ mod tests {
         for (k, p) in points.iter_mut().enumerate().take(32) {
             p[1] = 480.0 + 0.1 * k as f64;
         }
-        let fit = robust_fit(&points, 30, 7).unwrap();
+        // Pupil-edge gradients point outward; the lid margin's point straight down.
+        let normals: Vec<[f64; 2]> = points
+            .iter()
+            .enumerate()
+            .map(|(k, p)| if k < 32 { [0.0, 1.0] } else { e.normal_at(*p) })
+            .collect();
+        let fit = robust_fit(&points, &normals, 30, 7, None).unwrap();
         let f = fit.ellipse;
         assert!((f.centre[0] - e.centre[0]).abs() < 1e-6, "{f:?}");
         assert!((f.centre[1] - e.centre[1]).abs() < 1e-6, "{f:?}");

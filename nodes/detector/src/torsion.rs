@@ -14,16 +14,20 @@ pub const ANGLES: usize = 720;
 pub const RINGS: usize = 10;
 const BIN_DEG: f64 = 360.0 / ANGLES as f64;
 /// Search half-range when a previous torsion is known, and when not, in bins.
-const TRACK_BINS: i64 = 24;
+const TRACK_BINS: i64 = 10;
 const ACQUIRE_BINS: i64 = 60;
+/// Consecutive hidden boundary rays that make a lid sector.
+const MIN_LID_RAYS: usize = 4;
 /// Correlation length of the iris texture, in samples (for the uncertainty estimate).
 const CORRELATION_SAMPLES: f64 = 4.0;
 
-/// An unwrapped annulus: z-scored samples per ring and their weights (0 = masked).
+/// An unwrapped annulus: z-scored samples per ring (0 where masked), their weights (0 or
+/// 1) and squares, laid out so the correlation is four multiply-adds per sample.
 #[derive(Clone)]
 pub struct Signature {
     values: Vec<f32>,
     weights: Vec<f32>,
+    squares: Vec<f32>,
 }
 
 /// What is known of the frame to unwrap it.
@@ -43,8 +47,29 @@ fn wrap(i: i64) -> usize {
     i.rem_euclid(ANGLES as i64) as usize
 }
 
+impl Default for Signature {
+    /// An empty signature; [`Signature::unwrap_into`] sizes it.
+    fn default() -> Self {
+        Signature {
+            values: Vec::new(),
+            weights: Vec::new(),
+            squares: Vec::new(),
+        }
+    }
+}
+
 impl Signature {
     pub fn unwrap(image: &Image, annulus: &Annulus) -> Signature {
+        let mut signature = Signature::default();
+        signature.unwrap_into(image, annulus);
+        signature
+    }
+
+    /// Unwraps into this signature's buffers (no allocation per frame).
+    pub fn unwrap_into(&mut self, image: &Image, annulus: &Annulus) {
+        for buffer in [&mut self.values, &mut self.weights, &mut self.squares] {
+            buffer.resize(RINGS * ANGLES, 0.0);
+        }
         let e = annulus.ellipse;
         let (a, b) = (e.semi_axes[0], e.semi_axes[1]);
         let (se, ce) = e.angle.sin_cos();
@@ -54,64 +79,61 @@ impl Signature {
         let bright = annulus.iris_level + 0.5 * (255.0 - annulus.iris_level);
         let dark = annulus.pupil_level + 0.3 * (annulus.iris_level - annulus.pupil_level);
         let hidden = hidden_sectors(annulus.hidden_angles, annulus.ray_spacing);
-        let mut values = vec![0f32; RINGS * ANGLES];
-        let mut weights = vec![0f32; RINGS * ANGLES];
-        let (cos_t, sin_t): (Vec<f64>, Vec<f64>) = (0..ANGLES)
-            .map(|m| {
-                let psi = m as f64 * BIN_DEG.to_radians();
-                (psi.cos(), psi.sin())
-            })
-            .unzip();
+        let mut lid = [false; ANGLES];
         for ring in 0..RINGS {
             let radius = inner + (outer - inner) * ring as f64 / (RINGS - 1) as f64;
             let k = radius / a;
-            let masked_sector = |psi: f64| {
-                hidden.iter().any(|&(centre, half)| {
-                    // A straight lid margin hiding the pupil within `half` of `centre`
-                    // hides this ring within a wider angle.
-                    let d = a * half.cos();
-                    let wide = (d / radius).clamp(-1.0, 1.0).acos();
-                    angle_between(psi, centre) <= wide + 0.02
-                })
-            };
+            // A straight lid margin hiding the pupil within `half` of `centre` hides this
+            // ring within a wider angle.
+            lid.fill(false);
+            for &(centre, half) in &hidden {
+                let wide = (a * half.cos() / radius).clamp(-1.0, 1.0).acos() + 0.02;
+                let (from, to) = (
+                    ((centre - wide).to_degrees() / BIN_DEG).floor() as i64,
+                    ((centre + wide).to_degrees() / BIN_DEG).ceil() as i64,
+                );
+                for m in from..=to {
+                    lid[wrap(m)] = true;
+                }
+            }
             for m in 0..ANGLES {
-                let (c, s) = (cos_t[m], sin_t[m]);
+                let i = ring * ANGLES + m;
+                self.values[i] = 0.0;
+                self.weights[i] = 0.0;
+                let (s, c) = ANGLE_TABLE.get()[m];
                 // Direction psi in the circle frame aligned with the image axes: rotate
                 // into the ellipse frame, scale by the axes, rotate back.
                 let (u, v) = (c * ce + s * se, -c * se + s * ce);
                 let (u, v) = (u * k * a, v * k * b);
                 let x = e.centre[0] + u * ce - v * se;
                 let y = e.centre[1] + u * se + v * ce;
-                let i = ring * ANGLES + m;
-                if !image.contains(x as f32, y as f32) {
+                if lid[m] || !image.contains(x as f32, y as f32) {
                     continue;
                 }
                 let value = image.bilinear(x as f32, y as f32);
-                values[i] = value;
-                let near_glint = annulus
-                    .glints
-                    .iter()
-                    .any(|g| (g[0] - x).hypot(g[1] - y) < 4.0);
-                let psi = m as f64 * BIN_DEG.to_radians();
-                if value > bright || value < dark || near_glint || masked_sector(psi) {
+                let near_glint = annulus.glints.iter().any(|g| {
+                    let (dx, dy) = (g[0] - x, g[1] - y);
+                    dx * dx + dy * dy < 16.0
+                });
+                if value > bright || value < dark || near_glint {
                     continue;
                 }
-                weights[i] = 1.0;
+                self.values[i] = value;
+                self.weights[i] = 1.0;
             }
         }
-        let mut signature = Signature { values, weights };
-        signature.standardise();
-        signature
+        self.standardise();
     }
 
     /// Zero mean and unit variance per ring over the unmasked samples.
     fn standardise(&mut self) {
         for ring in 0..RINGS {
             let range = ring * ANGLES..(ring + 1) * ANGLES;
-            let (v, w) = (&mut self.values[range.clone()], &self.weights[range]);
+            let (v, w) = (&mut self.values[range.clone()], &self.weights[range.clone()]);
             let n: f32 = w.iter().sum();
             if n < 16.0 {
                 v.iter_mut().for_each(|x| *x = 0.0);
+                self.weights[ring * ANGLES..(ring + 1) * ANGLES].fill(0.0);
                 continue;
             }
             let mean = v.iter().zip(w).map(|(x, w)| x * w).sum::<f32>() / n;
@@ -126,6 +148,9 @@ impl Signature {
                 *x = if *w > 0.0 { (*x - mean) / sd } else { 0.0 };
             }
         }
+        for ((q, v), w) in self.squares.iter_mut().zip(&self.values).zip(&self.weights) {
+            *q = v * v * w;
+        }
     }
 
     /// Fraction of samples not masked.
@@ -134,27 +159,25 @@ impl Signature {
     }
 
     /// Normalised correlation of `self` (the current frame) shifted by `shift` bins against
-    /// `reference`, with the per-sample weights.
-    fn correlation(&self, reference: &Signature, shift: i64, weights: Option<&[f32]>) -> (f64, f64) {
+    /// `reference`, and the number of samples both have.
+    fn correlation(&self, reference: &Signature, shift: i64) -> (f64, f64) {
         let (mut xy, mut xx, mut yy, mut n) = (0f32, 0f32, 0f32, 0f32);
+        let s = wrap(shift);
         for ring in 0..RINGS {
             let base = ring * ANGLES;
-            let r_v = &reference.values[base..base + ANGLES];
-            let r_w = &reference.weights[base..base + ANGLES];
-            let c_v = &self.values[base..base + ANGLES];
-            let c_w = &self.weights[base..base + ANGLES];
-            let s = wrap(shift);
             // cur[m + shift] against ref[m], in the two contiguous runs of the wrap.
             for (from, to, j0) in [(0, ANGLES - s, s), (ANGLES - s, ANGLES, 0)] {
                 let len = to - from;
-                let extra = weights.map(|w| &w[from..to]);
+                let r = base + from..base + to;
+                let c = base + j0..base + j0 + len;
+                let (rv, rw, rq) = (&reference.values[r.clone()], &reference.weights[r.clone()], &reference.squares[r]);
+                let (cv, cw, cq) = (&self.values[c.clone()], &self.weights[c.clone()], &self.squares[c]);
                 for k in 0..len {
-                    let (m, j) = (from + k, j0 + k);
-                    let w = r_w[m] * c_w[j] * extra.map_or(1.0, |e| e[k]);
-                    xy += w * r_v[m] * c_v[j];
-                    xx += w * r_v[m] * r_v[m];
-                    yy += w * c_v[j] * c_v[j];
-                    n += w;
+                    // Masked samples are zero, so products need no weights.
+                    xy += rv[k] * cv[k];
+                    xx += rq[k] * cw[k];
+                    yy += cq[k] * rw[k];
+                    n += rw[k] * cw[k];
                 }
             }
         }
@@ -164,7 +187,35 @@ impl Signature {
         }
         (f64::from(xy / denom), f64::from(n))
     }
+
+    /// A copy without the angles whose `keep` is 0.
+    fn masked(&self, keep: &[f32]) -> Signature {
+        let mut out = self.clone();
+        for ring in 0..RINGS {
+            for (m, k) in keep.iter().enumerate() {
+                let i = ring * ANGLES + m;
+                out.values[i] *= k;
+                out.weights[i] *= k;
+                out.squares[i] *= k;
+            }
+        }
+        out
+    }
 }
+
+struct AngleTable(std::sync::OnceLock<Vec<(f64, f64)>>);
+
+impl AngleTable {
+    fn get(&self) -> &[(f64, f64)] {
+        self.0.get_or_init(|| {
+            (0..ANGLES)
+                .map(|m| (m as f64 * BIN_DEG).to_radians().sin_cos())
+                .collect()
+        })
+    }
+}
+
+static ANGLE_TABLE: AngleTable = AngleTable(std::sync::OnceLock::new());
 
 /// Runs of hidden rays as (centre angle, half width), radians.
 fn hidden_sectors(angles: &[f64], spacing: f64) -> Vec<(f64, f64)> {
@@ -189,11 +240,14 @@ fn hidden_sectors(angles: &[f64], spacing: f64) -> Vec<(f64, f64)> {
             runs.pop();
         }
     }
+    // A lid hides a run of rays; single rays are lost to glints and noise.
     runs.into_iter()
+        .filter(|(s, e)| e - s >= (MIN_LID_RAYS - 1) as f64 * spacing - 1e-9)
         .map(|(s, e)| ((s + e) / 2.0, (e - s) / 2.0 + spacing))
         .collect()
 }
 
+#[cfg(test)]
 fn angle_between(a: f64, b: f64) -> f64 {
     let d = (a - b).rem_euclid(std::f64::consts::TAU);
     d.min(std::f64::consts::TAU - d)
@@ -219,11 +273,11 @@ pub fn measure(
         Some(t) => ((-t / BIN_DEG).round() as i64, TRACK_BINS),
         None => (0, ACQUIRE_BINS),
     };
-    let scan = |weights: Option<&[f32]>, from: i64, to: i64| {
+    let scan = |reference: &Signature, from: i64, to: i64| {
         let mut best: Option<(i64, f64)> = None;
         let mut values = Vec::with_capacity((to - from + 1) as usize);
         for s in from..=to {
-            let (c, _) = current.correlation(reference, s, weights);
+            let (c, _) = current.correlation(reference, s);
             values.push(c);
             if best.is_none_or(|(_, b)| c > b) {
                 best = Some((s, c));
@@ -231,10 +285,10 @@ pub fn measure(
         }
         best.map(|b| (b, values))
     };
-    let ((peak_shift, _), _) = scan(None, centre - reach, centre + reach)?;
+    let ((peak_shift, _), _) = scan(reference, centre - reach, centre + reach)?;
     // Second pass: mask the angles that disagree at the peak (lids over the iris, lashes).
-    let weights = disagreement_mask(reference, current, peak_shift);
-    let ((shift, peak), values) = scan(Some(&weights), peak_shift - 2, peak_shift + 2)?;
+    let agreeing = reference.masked(&disagreement_mask(reference, current, peak_shift));
+    let ((shift, peak), values) = scan(&agreeing, peak_shift - 2, peak_shift + 2)?;
     let k = (shift - (peak_shift - 2)) as usize;
     if k == 0 || k + 1 >= values.len() {
         return None;
@@ -245,7 +299,7 @@ pub fn measure(
         return None;
     }
     let offset = 0.5 * (l - r) / curvature;
-    let (_, n) = current.correlation(reference, shift, Some(&weights));
+    let (_, n) = current.correlation(&agreeing, shift);
     let independent = (n / CORRELATION_SAMPLES).max(1.0);
     let sigma_bins = ((1.0 - peak).max(1e-4) / (independent * -curvature)).sqrt();
     Some(TorsionEstimate {
@@ -314,7 +368,7 @@ mod tests {
     #[test]
     fn hidden_rays_form_sectors_across_zero() {
         let spacing = std::f64::consts::TAU / 100.0;
-        let angles: Vec<f64> = [98, 99, 0, 1, 2, 50, 51]
+        let angles: Vec<f64> = [98, 99, 0, 1, 2, 50, 51, 52, 53, 70]
             .iter()
             .map(|k| *k as f64 * spacing)
             .collect();
@@ -325,5 +379,7 @@ mod tests {
             .find(|(c, _)| angle_between(*c, 0.0) < 1e-9)
             .unwrap();
         assert!((wrapped.1 - 3.0 * spacing).abs() < 1e-9, "{sectors:?}");
+        // The single ray at 70 is no lid.
+        assert!(sectors.iter().all(|(c, _)| angle_between(*c, 70.0 * spacing) > 0.1));
     }
 }
