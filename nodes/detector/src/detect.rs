@@ -133,6 +133,11 @@ impl Detector {
         format!("stable {} coverage {:?}", self.stable_frames, self.last_coverage)
     }
 
+    /// Forgets where the pupil was: the next frame is searched whole (re-acquisition).
+    pub fn lose_track(&mut self) {
+        self.frames_since_seen = self.frames_since_seen.max(1);
+    }
+
     pub fn has_reference(&self) -> bool {
         self.reference.is_some()
     }

@@ -23,7 +23,11 @@ impl EllipseParams {
     /// Signed distance of `p` from the ellipse (first order, exact on a circle); positive
     /// outside.
     pub fn distance(&self, p: [f64; 2]) -> f64 {
-        let (s, c) = self.angle.sin_cos();
+        self.distance_with(self.angle.sin_cos(), p)
+    }
+
+    /// [`Self::distance`] with the angle's sine and cosine given (hoisted out of loops).
+    fn distance_with(&self, (s, c): (f64, f64), p: [f64; 2]) -> f64 {
         let (dx, dy) = (p[0] - self.centre[0], p[1] - self.centre[1]);
         let (u, v) = (dx * c + dy * s, -dx * s + dy * c);
         let (a2, b2) = (self.semi_axes[0].powi(2), self.semi_axes[1].powi(2));
@@ -218,10 +222,14 @@ pub fn robust_fit(
         let Some(model) = conic_fit(points, &mut sample.iter().copied()) else {
             continue;
         };
+        let sc = model.angle.sin_cos();
         let count = points
             .iter()
             .zip(normals)
-            .filter(|(p, n)| model.explains(**p, **n, RANSAC_INLIER_PX))
+            .filter(|(p, n)| {
+                model.distance_with(sc, **p).abs() < RANSAC_INLIER_PX
+                    && model.explains(**p, **n, RANSAC_INLIER_PX)
+            })
             .count();
         if best.is_none_or(|(c, _)| count > c) {
             best = Some((count, model));
@@ -286,15 +294,16 @@ fn refine(
     let mut lambda = 1e-3;
     let residuals = |q: &[f64; 5]| -> Vec<f64> {
         let e = with_params(q);
+        let sc = e.angle.sin_cos();
         points
             .iter()
             .zip(usable)
-            .map(|(p, u)| if *u { e.distance(*p) } else { f64::INFINITY })
+            .map(|(p, u)| if *u { e.distance_with(sc, *p) } else { f64::INFINITY })
             .collect()
     };
     let mut r = residuals(&q);
     let mut normal = Matrix5::zeros();
-    for _ in 0..12 {
+    for _ in 0..8 {
         // Robust scale from the median absolute residual of the current inliers.
         let mut abs: Vec<f64> = r.iter().map(|v| v.abs()).filter(|v| *v < 4.0 * scale).collect();
         if abs.len() < 5 {

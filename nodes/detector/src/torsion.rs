@@ -14,7 +14,7 @@ pub const ANGLES: usize = 720;
 pub const RINGS: usize = 10;
 const BIN_DEG: f64 = 360.0 / ANGLES as f64;
 /// Search half-range when a previous torsion is known, and when not, in bins.
-const TRACK_BINS: i64 = 10;
+const TRACK_BINS: i64 = 6;
 const ACQUIRE_BINS: i64 = 60;
 /// Consecutive hidden boundary rays that make a lid sector.
 const MIN_LID_RAYS: usize = 4;
