@@ -265,10 +265,10 @@ mod tests {
     fn check(text: &str) -> Result<Checked, LaunchError> {
         let dir = std::env::temp_dir().join(format!("eyegate-launchfile-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join(format!(
-            "{:x}.toml",
-            text.len() * 7919 + text.bytes().map(usize::from).sum::<usize>()
-        ));
+        // One file per call: tests run in parallel, and texts can be anagrams of each other.
+        static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let path = dir.join(format!("{n}.toml"));
         std::fs::write(&path, text).unwrap();
         load(&path)
     }
