@@ -88,7 +88,11 @@ mod tests {
         CameraCalibration {
             resolution_px: [1280, 1024],
             pixel_size_mm: 0.0048,
-            camera_matrix: [[10417.0, 0.0, 639.5], [0.0, 10410.0, 511.5], [0.0, 0.0, 1.0]],
+            camera_matrix: [
+                [10417.0, 0.0, 639.5],
+                [0.0, 10410.0, 511.5],
+                [0.0, 0.0, 1.0],
+            ],
             distortion: [-0.3, 0.9, 0.0004, -0.0003, 0.0],
             world_from_camera: RigidTransform {
                 rotation: [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]],

@@ -72,7 +72,14 @@ fn hough(pixels: &[u8]) -> opencv::Result<Option<([f64; 3], Vec<[f64; 2]>)>> {
     let y1 = ((cy + reach) as i32).min(H as i32);
     let crop = Mat::roi(&image, Rect::new(x0, y0, x1 - x0, y1 - y0))?;
     let mut large = Mat::default();
-    imgproc::resize(&crop, &mut large, Size::new(0, 0), 2.0, 2.0, imgproc::INTER_LINEAR)?;
+    imgproc::resize(
+        &crop,
+        &mut large,
+        Size::new(0, 0),
+        2.0,
+        2.0,
+        imgproc::INTER_LINEAR,
+    )?;
     let mut bright = Mat::default();
     imgproc::threshold(&large, &mut bright, 200.0, 255.0, imgproc::THRESH_BINARY)?;
     let mut spots = Vector::<Vec3f>::new();

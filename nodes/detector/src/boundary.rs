@@ -49,7 +49,8 @@ impl BoundaryPoints {
             .iter()
             .map(|&a| {
                 let k = index(a);
-                (1..=reach).all(|d| found[(k + d) % self.rays] && found[(k + self.rays - d) % self.rays])
+                (1..=reach)
+                    .all(|d| found[(k + d) % self.rays] && found[(k + self.rays - d) % self.rays])
             })
             .collect();
         let mut i = 0;
@@ -184,7 +185,11 @@ fn edge_in(profile: &[f32], pupil: f32) -> Option<(f32, f32)> {
     // Dark length: the area between the iris level and the profile, in samples.
     let mut dark = 0.0;
     for (k, &v) in profile[lo..=hi].iter().enumerate() {
-        let w = if k == 0 || k == INSIDE + HALF_WINDOW { 0.5 } else { 1.0 };
+        let w = if k == 0 || k == INSIDE + HALF_WINDOW {
+            0.5
+        } else {
+            1.0
+        };
         dark += w * (iris - v) / contrast;
     }
     Some((lo as f32 + dark, iris))

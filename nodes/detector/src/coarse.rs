@@ -224,7 +224,10 @@ fn dark_threshold(cells: &[u16], min_cells: f64) -> Option<u16> {
     if end <= dark + 2 {
         return None;
     }
-    let lowest = smooth[dark + 1..=end].iter().copied().fold(f64::INFINITY, f64::min);
+    let lowest = smooth[dark + 1..=end]
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
     // The middle of the first run of the lowest value.
     let first = (dark + 1..=end).find(|&v| smooth[v] <= lowest)?;
     let last = (first..=end).take_while(|&v| smooth[v] <= lowest).last()?;
@@ -245,7 +248,11 @@ mod tests {
             .map(|i| {
                 let (x, y) = ((i % w) as f64, (i / w) as f64);
                 let iris = 80 + ((x * 0.7).sin() * 20.0) as i32;
-                if (x - cx).hypot(y - cy) < r { 12 } else { iris as u8 }
+                if (x - cx).hypot(y - cy) < r {
+                    12
+                } else {
+                    iris as u8
+                }
             })
             .collect()
     }
@@ -261,7 +268,10 @@ mod tests {
         let blobs = Coarse::new().find(&image, Window::full(&image), limits, None);
         assert_eq!(blobs.len(), 1, "{blobs:?}");
         let b = blobs[0];
-        assert!((b.centre[0] - 150.3).abs() < 1.5 && (b.centre[1] - 120.6).abs() < 1.5, "{b:?}");
+        assert!(
+            (b.centre[0] - 150.3).abs() < 1.5 && (b.centre[1] - 120.6).abs() < 1.5,
+            "{b:?}"
+        );
         assert!((b.semi_axes[0] - 40.0).abs() < 3.0, "{b:?}");
         assert!(!b.touches_edge);
     }
@@ -274,6 +284,10 @@ mod tests {
             min_radius_px: 20.0,
             max_radius_px: 100.0,
         };
-        assert!(Coarse::new().find(&image, Window::full(&image), limits, None).is_empty());
+        assert!(
+            Coarse::new()
+                .find(&image, Window::full(&image), limits, None)
+                .is_empty()
+        );
     }
 }

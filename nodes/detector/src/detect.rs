@@ -130,7 +130,10 @@ impl Detector {
 
     #[doc(hidden)]
     pub fn debug_state(&self) -> String {
-        format!("stable {} coverage {:?}", self.stable_frames, self.last_coverage)
+        format!(
+            "stable {} coverage {:?}",
+            self.stable_frames, self.last_coverage
+        )
     }
 
     /// Forgets where the pupil was: the next frame is searched whole (re-acquisition).
@@ -153,7 +156,9 @@ impl Detector {
         if let Some(last) = self.last.as_ref().filter(|_| self.frames_since_seen == 0) {
             let reach = 2.2 * last.ellipse.semi_axes[0] + 16.0;
             let window = Window::around(image, last.ellipse.centre, reach);
-            let blobs = self.coarse.find(image, window, limits, Some(last.ellipse.centre));
+            let blobs = self
+                .coarse
+                .find(image, window, limits, Some(last.ellipse.centre));
             if let Some(blob) = blobs.first().filter(|b| !b.touches_edge) {
                 match self.pupil_from(image, blob) {
                     Ok(f) => {
@@ -233,7 +238,12 @@ impl Detector {
             ellipse: e,
             glints: glints
                 .iter()
-                .map(|g| ([g.centre_px[0] - offset[0], g.centre_px[1] - offset[1]], g.led))
+                .map(|g| {
+                    (
+                        [g.centre_px[0] - offset[0], g.centre_px[1] - offset[1]],
+                        g.led,
+                    )
+                })
                 .collect(),
         });
 
@@ -297,13 +307,13 @@ impl Detector {
                         < 0.8 * e.semi_axes[0]
             })
             .map(|(e, age)| fit::ShapePrior {
-            semi_axes: e.semi_axes,
-            angle: e.angle,
-            sigma_axes_px: (0.1 + 0.05 * f64::from(age)).min(5.0),
-            sigma_angle: (2.0 + 0.5 * f64::from(age)).min(30.0).to_radians(),
-        });
-        let fit = fit::robust_fit(&trace.points, &trace.normals, min_inliers, seed, prior)
-            .ok_or(true)?;
+                semi_axes: e.semi_axes,
+                angle: e.angle,
+                sigma_axes_px: (0.1 + 0.05 * f64::from(age)).min(5.0),
+                sigma_angle: (2.0 + 0.5 * f64::from(age)).min(30.0).to_radians(),
+            });
+        let fit =
+            fit::robust_fit(&trace.points, &trace.normals, min_inliers, seed, prior).ok_or(true)?;
         let e = fit.ellipse;
         let limits = self.settings.pupil;
         let plausible = e.semi_axes[1] >= limits.min_radius_px * 0.5
@@ -487,7 +497,11 @@ impl Detector {
 }
 
 /// Angles of the rays whose boundary was not seen (no edge, or rejected by the fit).
-fn hidden_angles(trace: &boundary::BoundaryPoints, points: &[[f64; 2]], fit: &EllipseFit) -> Vec<f64> {
+fn hidden_angles(
+    trace: &boundary::BoundaryPoints,
+    points: &[[f64; 2]],
+    fit: &EllipseFit,
+) -> Vec<f64> {
     let spacing = std::f64::consts::TAU / trace.rays as f64;
     let mut seen = vec![false; trace.rays];
     for ((_, angle), keep) in points.iter().zip(&trace.angles).zip(&fit.inliers) {

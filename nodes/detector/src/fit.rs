@@ -17,7 +17,10 @@ impl EllipseParams {
     pub fn point(&self, t: f64) -> [f64; 2] {
         let (s, c) = self.angle.sin_cos();
         let (u, v) = (self.semi_axes[0] * t.cos(), self.semi_axes[1] * t.sin());
-        [self.centre[0] + u * c - v * s, self.centre[1] + u * s + v * c]
+        [
+            self.centre[0] + u * c - v * s,
+            self.centre[1] + u * s + v * c,
+        ]
     }
 
     /// Signed distance of `p` from the ellipse (first order, exact on a circle); positive
@@ -144,7 +147,11 @@ fn conic_fit(points: &[[f64; 2]], which: &mut dyn Iterator<Item = usize>) -> Opt
     let minor = (-f0 / l2).sqrt();
     // Major axis: eigenvector of l1.
     let angle = if b.abs() < 1e-15 {
-        if a <= c { 0.0 } else { std::f64::consts::FRAC_PI_2 }
+        if a <= c {
+            0.0
+        } else {
+            std::f64::consts::FRAC_PI_2
+        }
     } else {
         (l1 - a).atan2(b / 2.0)
     };
@@ -249,7 +256,11 @@ pub fn robust_fit(
         .collect();
     let mut start = conic_fit(
         points,
-        &mut inliers.iter().enumerate().filter(|(_, k)| **k).map(|(i, _)| i),
+        &mut inliers
+            .iter()
+            .enumerate()
+            .filter(|(_, k)| **k)
+            .map(|(i, _)| i),
     )
     .unwrap_or(model);
     if let Some(p) = prior {
@@ -298,14 +309,24 @@ fn refine(
         points
             .iter()
             .zip(usable)
-            .map(|(p, u)| if *u { e.distance_with(sc, *p) } else { f64::INFINITY })
+            .map(|(p, u)| {
+                if *u {
+                    e.distance_with(sc, *p)
+                } else {
+                    f64::INFINITY
+                }
+            })
             .collect()
     };
     let mut r = residuals(&q);
     let mut normal = Matrix5::zeros();
     for _ in 0..8 {
         // Robust scale from the median absolute residual of the current inliers.
-        let mut abs: Vec<f64> = r.iter().map(|v| v.abs()).filter(|v| *v < 4.0 * scale).collect();
+        let mut abs: Vec<f64> = r
+            .iter()
+            .map(|v| v.abs())
+            .filter(|v| *v < 4.0 * scale)
+            .collect();
         if abs.len() < 5 {
             return None;
         }
@@ -314,7 +335,11 @@ fn refine(
         let c = 4.685 * scale;
         let weight = |v: f64| {
             let u = v / c;
-            if u.abs() < 1.0 { (1.0 - u * u).powi(2) } else { 0.0 }
+            if u.abs() < 1.0 {
+                (1.0 - u * u).powi(2)
+            } else {
+                0.0
+            }
         };
         let mut jtj = Matrix5::zeros();
         let mut jtr = Vector5::zeros();
@@ -345,8 +370,16 @@ fn refine(
                     let pi = std::f64::consts::PI;
                     let turn = (q[4] - p.angle + pi / 2.0).rem_euclid(pi) - pi / 2.0;
                     [
-                        (2, (q[2] - p.semi_axes[0]) / p.sigma_axes_px, 1.0 / p.sigma_axes_px),
-                        (3, (q[3] - p.semi_axes[1]) / p.sigma_axes_px, 1.0 / p.sigma_axes_px),
+                        (
+                            2,
+                            (q[2] - p.semi_axes[0]) / p.sigma_axes_px,
+                            1.0 / p.sigma_axes_px,
+                        ),
+                        (
+                            3,
+                            (q[3] - p.semi_axes[1]) / p.sigma_axes_px,
+                            1.0 / p.sigma_axes_px,
+                        ),
                         (4, turn / p.sigma_angle, 1.0 / p.sigma_angle),
                     ]
                 }
@@ -366,7 +399,10 @@ fn refine(
                     w => w * v * v,
                 })
                 .sum::<f64>()
-                + prior_terms(q).iter().map(|(_, r, _)| noise * r * r).sum::<f64>()
+                + prior_terms(q)
+                    .iter()
+                    .map(|(_, r, _)| noise * r * r)
+                    .sum::<f64>()
         };
         let before = cost(&r, &q);
         let mut improved = false;
@@ -458,7 +494,10 @@ mod tests {
             let out = [p[0] + 0.5 * normal[0], p[1] + 0.5 * normal[1]];
             let inward = [p[0] - 0.5 * normal[0], p[1] - 0.5 * normal[1]];
             let (a, b) = (e.distance(out), e.distance(inward));
-            assert!((a.abs() - 0.5).abs() < 0.01 && (b.abs() - 0.5).abs() < 0.01, "{a} {b}");
+            assert!(
+                (a.abs() - 0.5).abs() < 0.01 && (b.abs() - 0.5).abs() < 0.01,
+                "{a} {b}"
+            );
             assert!(a * b < 0.0);
         }
     }
@@ -485,6 +524,10 @@ mod tests {
         assert!((f.centre[1] - e.centre[1]).abs() < 1e-6, "{f:?}");
         assert!((f.semi_axes[0] - e.semi_axes[0]).abs() < 1e-6);
         assert!((f.angle - e.angle).abs() < 1e-6);
-        assert!(fit.inlier_count >= 62 && fit.inlier_count <= 66, "{}", fit.inlier_count);
+        assert!(
+            fit.inlier_count >= 62 && fit.inlier_count <= 66,
+            "{}",
+            fit.inlier_count
+        );
     }
 }

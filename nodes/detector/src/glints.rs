@@ -97,7 +97,12 @@ impl GlintFinder {
             sx += x as f64;
             sy += y as f64;
             touches |= x == window.x0 || y == window.y0 || x + 1 == window.x1 || y + 1 == window.y1;
-            for (nx, ny) in [(x.wrapping_sub(1), y), (x + 1, y), (x, y.wrapping_sub(1)), (x, y + 1)] {
+            for (nx, ny) in [
+                (x.wrapping_sub(1), y),
+                (x + 1, y),
+                (x, y.wrapping_sub(1)),
+                (x, y + 1),
+            ] {
                 if nx < window.x0 || ny < window.y0 || nx >= window.x1 || ny >= window.y1 {
                     continue;
                 }
@@ -137,7 +142,12 @@ fn fit_spot(image: &Image, centroid: [f64; 2], area: usize, peak: f64) -> Option
     let mut border = Vec::with_capacity(8 * FIT_REACH as usize + 8);
     let r = FIT_REACH + 1;
     for k in -r..=r {
-        for (x, y) in [(cx + k, cy - r), (cx + k, cy + r), (cx - r, cy + k), (cx + r, cy + k)] {
+        for (x, y) in [
+            (cx + k, cy - r),
+            (cx + k, cy + r),
+            (cx - r, cy + k),
+            (cx + r, cy + k),
+        ] {
             if inside(x, y) {
                 border.push(image.at(x as usize, y as usize));
             }
@@ -222,14 +232,19 @@ mod tests {
             .map(|i| {
                 let (x, y) = ((i % w) as f64, (i / w) as f64);
                 let d2 = (x - gx).powi(2) + (y - gy).powi(2);
-                (20.0 + 1100.0 * (-d2 / (2.0 * 1.1 * 1.1)).exp()).min(255.0).round() as u8
+                (20.0 + 1100.0 * (-d2 / (2.0 * 1.1 * 1.1)).exp())
+                    .min(255.0)
+                    .round() as u8
             })
             .collect();
         let image = Image::new(&pixels, w, h).unwrap();
         let spots = GlintFinder::new().find(&image, [32.0, 32.0], 28.0, 90.0);
         assert_eq!(spots.len(), 1);
         let s = spots[0];
-        assert!((s.centre[0] - gx).abs() < 0.03 && (s.centre[1] - gy).abs() < 0.03, "{s:?}");
+        assert!(
+            (s.centre[0] - gx).abs() < 0.03 && (s.centre[1] - gy).abs() < 0.03,
+            "{s:?}"
+        );
         assert!((s.sigma - 1.1).abs() < 0.1, "{s:?}");
     }
 }

@@ -40,10 +40,11 @@ impl LedPattern {
         let other = cams[1 - camera];
         let eye = convergence(this, other);
         let o = this.centre_mm();
-        let (radius, k) = calibration.eye.map_or(
-            (CORNEA_RADIUS_MM, PUPIL_TO_CORNEA_CENTRE_MM),
-            |e| (e.cornea_radius_mm, e.pupil_to_cornea_centre_mm),
-        );
+        let (radius, k) = calibration
+            .eye
+            .map_or((CORNEA_RADIUS_MM, PUPIL_TO_CORNEA_CENTRE_MM), |e| {
+                (e.cornea_radius_mm, e.pupil_to_cornea_centre_mm)
+            });
         let to_camera = unit(sub(o, eye));
         let pupil = this.project_world(add(eye, scale(to_camera, k)))?;
         let offsets = calibration
@@ -70,9 +71,7 @@ impl LedPattern {
             let d = [spots[0][0] - pupil[0], spots[0][1] - pupil[1]];
             let best = (0..n)
                 .min_by(|&a, &b| {
-                    let e = |i: usize| {
-                        (d[0] - self.offsets[i][0]).hypot(d[1] - self.offsets[i][1])
-                    };
+                    let e = |i: usize| (d[0] - self.offsets[i][0]).hypot(d[1] - self.offsets[i][1]);
                     e(a).total_cmp(&e(b))
                 })
                 .unwrap_or(0);
@@ -90,16 +89,18 @@ impl LedPattern {
         let mut best: Option<(f64, Vec<u8>)> = None;
         let mut chosen = Vec::with_capacity(spots.len());
         permutations(n, spots.len(), &mut chosen, &mut |leds: &[usize]| {
-                let predicted: Vec<[f64; 2]> = leds.iter().map(|&i| self.offsets[i]).collect();
-                let (ms, mp) = (mean(spots), mean(&predicted));
-                let cost: f64 = spots
-                    .iter()
-                    .zip(&predicted)
-                    .map(|(s, p)| ((s[0] - ms[0]) - (p[0] - mp[0])).hypot((s[1] - ms[1]) - (p[1] - mp[1])))
-                    .sum();
-                if best.as_ref().is_none_or(|(c, _)| cost < *c) {
-                    best = Some((cost, leds.iter().map(|&i| i as u8).collect()));
-                }
+            let predicted: Vec<[f64; 2]> = leds.iter().map(|&i| self.offsets[i]).collect();
+            let (ms, mp) = (mean(spots), mean(&predicted));
+            let cost: f64 = spots
+                .iter()
+                .zip(&predicted)
+                .map(|(s, p)| {
+                    ((s[0] - ms[0]) - (p[0] - mp[0])).hypot((s[1] - ms[1]) - (p[1] - mp[1]))
+                })
+                .sum();
+            if best.as_ref().is_none_or(|(c, _)| cost < *c) {
+                best = Some((cost, leds.iter().map(|&i| i as u8).collect()));
+            }
         });
         best.map(|(_, leds)| leds).unwrap_or_default()
     }
@@ -139,7 +140,11 @@ fn convergence(this: &CameraCalibration, other: &CameraCalibration) -> V3 {
     let w = sub(o1, o2);
     let (b, d, e) = (dot(d1, d2), dot(d1, w), dot(d2, w));
     let denom = 1.0 - b * b;
-    let t = if denom > 1e-9 { (b * e - d) / denom } else { 400.0 };
+    let t = if denom > 1e-9 {
+        (b * e - d) / denom
+    } else {
+        400.0
+    };
     let t = if t > 50.0 { t } else { 400.0 };
     add(o1, scale(d1, t))
 }

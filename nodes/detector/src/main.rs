@@ -61,7 +61,11 @@ fn parse_offset(s: &str) -> Result<[f64; 2], String> {
     let (x, y) = s
         .split_once(',')
         .ok_or_else(|| format!("{s:?}: expected X,Y in pixels"))?;
-    let n = |v: &str| v.trim().parse::<f64>().map_err(|_| format!("{v:?} is not a number"));
+    let n = |v: &str| {
+        v.trim()
+            .parse::<f64>()
+            .map_err(|_| format!("{v:?} is not a number"))
+    };
     Ok([n(x)?, n(y)?])
 }
 

@@ -129,7 +129,10 @@ impl Signature {
     fn standardise(&mut self) {
         for ring in 0..RINGS {
             let range = ring * ANGLES..(ring + 1) * ANGLES;
-            let (v, w) = (&mut self.values[range.clone()], &self.weights[range.clone()]);
+            let (v, w) = (
+                &mut self.values[range.clone()],
+                &self.weights[range.clone()],
+            );
             let n: f32 = w.iter().sum();
             if n < 16.0 {
                 v.iter_mut().for_each(|x| *x = 0.0);
@@ -170,8 +173,16 @@ impl Signature {
                 let len = to - from;
                 let r = base + from..base + to;
                 let c = base + j0..base + j0 + len;
-                let (rv, rw, rq) = (&reference.values[r.clone()], &reference.weights[r.clone()], &reference.squares[r]);
-                let (cv, cw, cq) = (&self.values[c.clone()], &self.weights[c.clone()], &self.squares[c]);
+                let (rv, rw, rq) = (
+                    &reference.values[r.clone()],
+                    &reference.weights[r.clone()],
+                    &reference.squares[r],
+                );
+                let (cv, cw, cq) = (
+                    &self.values[c.clone()],
+                    &self.weights[c.clone()],
+                    &self.squares[c],
+                );
                 for k in 0..len {
                     // Masked samples are zero, so products need no weights.
                     xy += rv[k] * cv[k];
@@ -222,7 +233,10 @@ fn hidden_sectors(angles: &[f64], spacing: f64) -> Vec<(f64, f64)> {
     if angles.is_empty() {
         return Vec::new();
     }
-    let mut sorted: Vec<f64> = angles.iter().map(|a| a.rem_euclid(std::f64::consts::TAU)).collect();
+    let mut sorted: Vec<f64> = angles
+        .iter()
+        .map(|a| a.rem_euclid(std::f64::consts::TAU))
+        .collect();
     sorted.sort_by(f64::total_cmp);
     let mut runs: Vec<(f64, f64)> = Vec::new(); // (start, end)
     for &a in &sorted {
@@ -357,7 +371,13 @@ fn disagreement_mask(reference: &Signature, current: &Signature, shift: i64) -> 
     let limit = median + 4.0 * 1.4826 * mad.max(0.02);
     smooth
         .iter()
-        .map(|v| if v.is_finite() && *v > limit { 0.0 } else { 1.0 })
+        .map(|v| {
+            if v.is_finite() && *v > limit {
+                0.0
+            } else {
+                1.0
+            }
+        })
         .collect()
 }
 
@@ -380,6 +400,10 @@ mod tests {
             .unwrap();
         assert!((wrapped.1 - 3.0 * spacing).abs() < 1e-9, "{sectors:?}");
         // The single ray at 70 is no lid.
-        assert!(sectors.iter().all(|(c, _)| angle_between(*c, 70.0 * spacing) > 0.1));
+        assert!(
+            sectors
+                .iter()
+                .all(|(c, _)| angle_between(*c, 70.0 * spacing) > 0.1)
+        );
     }
 }

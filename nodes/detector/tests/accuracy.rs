@@ -86,7 +86,10 @@ impl Errors {
                     self.open += 1;
                     self.open_found += usize::from(d.pupil.found().is_some());
                     if let Missing::Missing(reason) = &d.pupil {
-                        eprintln!("t {:.4} cam {cam} visible {visible:.3}: no pupil ({reason:?})", f.truth.t_s);
+                        eprintln!(
+                            "t {:.4} cam {cam} visible {visible:.3}: no pupil ({reason:?})",
+                            f.truth.t_s
+                        );
                     }
                 }
                 let (Some(p), Some(e)) = (d.pupil.found(), truth.pupil_ellipse) else {
@@ -112,7 +115,8 @@ impl Errors {
                         self.wrong_led += 1;
                         continue;
                     };
-                    let err = (g.centre_px[0] - t.image_px[0]).hypot(g.centre_px[1] - t.image_px[1]);
+                    let err =
+                        (g.centre_px[0] - t.image_px[0]).hypot(g.centre_px[1] - t.image_px[1]);
                     // A glint matched to the wrong LED is tens of pixels off.
                     if err > 3.0 {
                         eprintln!(
@@ -260,7 +264,10 @@ fn torsion_within_ten_degrees() {
                 panic!("no torsion at t = {:.3}: {:?}", f.truth.t_s, d.torsion);
             };
             errors.push((t.torsion_deg - expected).abs());
-            span = (span.0.min(f.truth.torsion_deg), span.1.max(f.truth.torsion_deg));
+            span = (
+                span.0.min(f.truth.torsion_deg),
+                span.1.max(f.truth.torsion_deg),
+            );
         }
     }
     eprintln!(
