@@ -131,6 +131,29 @@ impl Launch {
         }
     }
 
+    /// A mark in the output: [`Launch::wait_for_since`] also looks at the lines read after it.
+    pub fn mark(&self) -> usize {
+        self.seen.len()
+    }
+
+    /// Like [`Launch::wait_for`], but a line read since `mark` (while waiting for something
+    /// else) counts too: lines of different nodes arrive in no fixed order.
+    pub fn wait_for_since(
+        &mut self,
+        mark: usize,
+        what: &str,
+        timeout: Duration,
+        matches: impl Fn(&str) -> bool,
+    ) -> (String, Instant) {
+        if let Some(line) = self.seen[mark.min(self.seen.len())..]
+            .iter()
+            .find(|l| matches(l))
+        {
+            return (line.clone(), Instant::now());
+        }
+        self.wait_for(what, timeout, matches)
+    }
+
     /// Waits (bounded) for a line matching `matches`; returns it and when it was read.
     pub fn wait_for(
         &mut self,
@@ -211,8 +234,19 @@ impl Launch {
 }
 
 impl Drop for Launch {
+    /// A test that failed still stops its graph the launcher's way (SIGTERM: nodes stopped,
+    /// shared memory removed), so its leftovers do not burden the tests after it; SIGKILL
+    /// only if that takes too long.
     fn drop(&mut self) {
         if let Ok(None) = self.child.try_wait() {
+            kill(self.child.id(), libc::SIGTERM);
+            let deadline = Instant::now() + Duration::from_secs(15);
+            while Instant::now() < deadline {
+                if let Ok(Some(_)) = self.child.try_wait() {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
             let _ = self.child.kill();
             let _ = self.child.wait();
         }

@@ -19,14 +19,18 @@ fn kill_and_watch(node: &str) {
     });
 
     let killed_at = Instant::now();
+    let mark = launch.mark();
     kill(pid, libc::SIGKILL);
     let (off, off_at) = launch.wait_for("beam off after the kill", Duration::from_secs(10), |l| {
         l.contains("[beamsim]") && l.contains("BEAM OFF")
     });
     let died = format!("[eyegate] node {node} died: killed by signal 9 (SIGKILL)");
-    launch.wait_for("the launcher's report", Duration::from_secs(10), |l| {
-        l.starts_with(&died)
-    });
+    launch.wait_for_since(
+        mark,
+        "the launcher's report",
+        Duration::from_secs(10),
+        |l| l.starts_with(&died),
+    );
     // Seen through two pipes and a log thread, so an upper bound of the true time to off.
     println!(
         "killed {node}: beam off seen {:.1} ms later: {off}",
@@ -77,8 +81,9 @@ fn a_node_killed_under_on_failure_is_restarted() {
     launch.wait_for("beam on", Duration::from_secs(30), |l| {
         l.contains("[beamsim]") && l.contains("BEAM ON")
     });
+    let killed = launch.mark();
     kill(first, libc::SIGKILL);
-    launch.wait_for("the restart notice", Duration::from_secs(10), |l| {
+    launch.wait_for_since(killed, "the restart notice", Duration::from_secs(10), |l| {
         l == "[eyegate] node detector-left died: killed by signal 9 (SIGKILL); restarting"
     });
     let (line, _) = launch.wait_for("the restarted node", Duration::from_secs(10), |l| {
@@ -90,20 +95,26 @@ fn a_node_killed_under_on_failure_is_restarted() {
         .unwrap();
     assert_ne!(first, second);
     // A lost node is a system fault: the gate stays latched until an operator reset.
-    launch.wait_for("the latched inhibit", Duration::from_secs(10), |l| {
-        l.contains("latched_fault")
-    });
+    launch.wait_for_since(
+        killed,
+        "the latched inhibit",
+        Duration::from_secs(10),
+        |l| l.contains("latched_fault"),
+    );
 
     // A camera killed while publishing leaves a stale publisher in shared memory; the
     // restarted camera must clean it up and take the channel again.
     let camera = launch.pid_of("camera-left");
+    let killed = launch.mark();
     kill(camera, libc::SIGKILL);
-    launch.wait_for(
+    launch.wait_for_since(
+        killed,
         "the camera's restart notice",
         Duration::from_secs(10),
         |l| l == "[eyegate] node camera-left died: killed by signal 9 (SIGKILL); restarting",
     );
-    launch.wait_for(
+    launch.wait_for_since(
+        killed,
         "the restarted camera publishing",
         Duration::from_secs(30),
         |l| l.starts_with("[camera-left] camera left: sim backend"),

@@ -108,7 +108,8 @@ fn open_services(
         detail,
     };
     // Frees the ports of peers that died without closing them, so a restarted camera can
-    // take the single publisher slot again.
+    // take the single publisher slot again. It scans every node of the machine (milliseconds):
+    // only here and when a peer is reported dead, never periodically in a frame loop.
     node.try_cleanup_dead_nodes();
 
     let name = ServiceName::new(&service).map_err(|e| service_error(format!("{e:?}")))?;
@@ -368,11 +369,6 @@ impl FrameSubscriber {
             self.node.try_cleanup_dead_nodes();
         }
         Ok(self.take_newest()?.unwrap_or(FrameWait::Timeout))
-    }
-
-    /// Removes the resources of dead peers; call it now and then (e.g. once a second).
-    pub fn cleanup_dead_peers(&self) {
-        self.node.try_cleanup_dead_nodes();
     }
 
     fn take_newest(&mut self) -> Result<Option<FrameWait>, FrameError> {

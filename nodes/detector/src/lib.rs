@@ -16,6 +16,7 @@ pub mod glints;
 pub mod image;
 pub mod leds;
 pub mod offline;
+pub mod pace;
 pub mod torsion;
 
 pub use detect::{Detection, Detector, Mode, Settings};

@@ -9,6 +9,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 
 use calibration::Calibration;
+use detector::pace::Pace;
 use detector::{Detector, Image, Settings, offline};
 use messages::{CameraId, Command, Features, FrameStamp, HealthState, MissingReason};
 use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
@@ -141,15 +142,10 @@ fn node(args: &NodeArgs, camera: CameraId, aoi: Aoi) -> anyhow::Result<()> {
             }
         })?;
     let (width, height) = (geometry.width_px as usize, geometry.height_px as usize);
-    let mut last_cleanup_ns = realtime_ns();
     let mut bad_frames = 0u64;
+    let mut pace = Pace::new();
 
     while !shutdown.requested() {
-        let now = realtime_ns();
-        if now - last_cleanup_ns > 1_000_000_000 {
-            frames.cleanup_dead_peers();
-            last_cleanup_ns = now;
-        }
         if reference_wanted.swap(false, std::sync::atomic::Ordering::Relaxed) {
             detector.set_reference();
         }
@@ -159,6 +155,10 @@ fn node(args: &NodeArgs, camera: CameraId, aoi: Aoi) -> anyhow::Result<()> {
                 health.skipped_frames += skipped;
                 let started = realtime_ns();
                 let header = *frame.header();
+                if !pace.wants(header.frame_id, header.capture_ns) {
+                    health.skipped_frames += 1;
+                    continue;
+                }
                 let offset = [f64::from(header.offset_x_px), f64::from(header.offset_y_px)];
                 let detection = Image::new(frame.pixels(), width, height)
                     .map(|image| detector.detect(&image, offset));
@@ -169,6 +169,7 @@ fn node(args: &NodeArgs, camera: CameraId, aoi: Aoi) -> anyhow::Result<()> {
                     capture_ns: header.capture_ns,
                     frame_published_ns: header.published_ns,
                 };
+                pace.processed(produced_ns - started);
                 let processing_ns = (produced_ns - started).clamp(0, i64::from(u32::MAX)) as u32;
                 let features = match detection {
                     Some(d) => Features {
@@ -207,8 +208,11 @@ fn node(args: &NodeArgs, camera: CameraId, aoi: Aoi) -> anyhow::Result<()> {
         } else {
             HealthState::Ok
         };
+        let stride = pace.stride();
         health.maybe_report(realtime_ns(), state, || {
-            format!("{skipped} frames skipped, {bad_frames} bad frames")
+            format!(
+                "{skipped} frames skipped, {bad_frames} bad frames, processing 1 frame in {stride}"
+            )
         })?;
     }
     Ok(())

@@ -127,7 +127,6 @@ fn watch(
                         confidence: 0.0,
                     })?;
                 }
-                frames.cleanup_dead_peers();
             }
         }
     }
