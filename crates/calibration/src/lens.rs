@@ -3,33 +3,43 @@
 
 use crate::CameraCalibration;
 
+/// Brown–Conrady distortion (OpenCV's model, k1 k2 p1 p2 k3) of normalised image
+/// coordinates: the one lens model of the project (the rig renders with it too).
+pub fn distort(distortion: &[f64; 5], x: f64, y: f64) -> (f64, f64) {
+    let [k1, k2, p1, p2, k3] = *distortion;
+    let r2 = x * x + y * y;
+    let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+    (
+        x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+        y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
+    )
+}
+
+/// Inverse of [`distort`] by fixed-point iteration (converges for realistic lenses).
+pub fn undistort(distortion: &[f64; 5], xd: f64, yd: f64) -> (f64, f64) {
+    let (mut x, mut y) = (xd, yd);
+    for _ in 0..20 {
+        let (dx, dy) = distort(distortion, x, y);
+        x -= dx - xd;
+        y -= dy - yd;
+    }
+    (x, y)
+}
+
 impl CameraCalibration {
     fn intrinsics(&self) -> (f64, f64, f64, f64) {
         let k = self.camera_matrix;
         (k[0][0], k[1][1], k[0][2], k[1][2])
     }
 
-    /// Lens distortion of normalised image coordinates (OpenCV's model, k1 k2 p1 p2 k3).
+    /// Lens distortion of normalised image coordinates.
     pub fn distort_normalised(&self, x: f64, y: f64) -> (f64, f64) {
-        let [k1, k2, p1, p2, k3] = self.distortion;
-        let r2 = x * x + y * y;
-        let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-        (
-            x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
-            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
-        )
+        distort(&self.distortion, x, y)
     }
 
-    /// Inverse of [`Self::distort_normalised`] by fixed-point iteration (converges for
-    /// realistic lenses).
+    /// Distortion removed from normalised image coordinates.
     pub fn undistort_normalised(&self, xd: f64, yd: f64) -> (f64, f64) {
-        let (mut x, mut y) = (xd, yd);
-        for _ in 0..20 {
-            let (dx, dy) = self.distort_normalised(x, y);
-            x -= dx - xd;
-            y -= dy - yd;
-        }
-        (x, y)
+        undistort(&self.distortion, xd, yd)
     }
 
     /// A pixel of the real camera as the pixel of the ideal pinhole camera with the same

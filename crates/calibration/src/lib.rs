@@ -5,7 +5,7 @@
 //! World frame = the left camera's frame, OpenCV convention (x right, y down, z forward), mm.
 //! Every reader and writer of the file uses these types, so the names exist once.
 
-mod lens;
+pub mod lens;
 
 use std::path::Path;
 

@@ -96,24 +96,12 @@ impl Camera {
 
     /// Lens distortion of normalised image coordinates.
     pub fn distort(&self, x: f64, y: f64) -> (f64, f64) {
-        let [k1, k2, p1, p2, k3] = self.distortion;
-        let r2 = x * x + y * y;
-        let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-        (
-            x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
-            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
-        )
+        calibration::lens::distort(&self.distortion, x, y)
     }
 
-    /// Inverse of [`Camera::distort`] by fixed-point iteration (converges for realistic lenses).
+    /// Inverse of [`Camera::distort`].
     pub fn undistort(&self, xd: f64, yd: f64) -> (f64, f64) {
-        let (mut x, mut y) = (xd, yd);
-        for _ in 0..20 {
-            let (dx, dy) = self.distort(x, y);
-            x -= dx - xd;
-            y -= dy - yd;
-        }
-        (x, y)
+        calibration::lens::undistort(&self.distortion, xd, yd)
     }
 
     /// World point -> pixel (centre of the top-left pixel is (0, 0)); `None` behind the camera.

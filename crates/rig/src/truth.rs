@@ -119,15 +119,13 @@ pub fn camera_truth(
     }
 }
 
+/// An eye point to its refraction point on the cornea and its pixel.
+type Imaging<'a> = dyn Fn(&Point3<f64>) -> Option<(Point3<f64>, Point2<f64>)> + 'a;
+
 /// The circular mean, over iris points at 1.1–1.8 pupil radii, of (image angle in the
 /// ellipse-normalised frame + eye-frame angle), negated: the image shows the iris mirrored,
 /// so a turn of the iris by t moves its image angles by -t.
-fn iris_rotation(
-    state: &EyeState,
-    g: &EyeGeometry,
-    e: &EllipseFit,
-    image: &dyn Fn(&Point3<f64>) -> Option<(Point3<f64>, Point2<f64>)>,
-) -> f64 {
+fn iris_rotation(state: &EyeState, g: &EyeGeometry, e: &EllipseFit, image: &Imaging) -> f64 {
     let theta = e.angle_deg.to_radians();
     let (s, c) = theta.sin_cos();
     let (mut sum_sin, mut sum_cos) = (0.0, 0.0);

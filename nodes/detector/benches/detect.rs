@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
 //! Detector speed on rig frames (1280x1024, treatment scenario, realistic noise): tracking
 //! mode (pupil + glints + torsion), full-frame search, and a pipeline like the thesis's
 //! (smoothing, adaptive threshold, OpenCV HoughCircles for the pupil at radii 40–95 px,
@@ -9,7 +10,6 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use opencv::core::{Mat, Rect, Size, Vec3f, Vector};
 use opencv::imgproc;
-use opencv::prelude::*;
 
 use detector::{Detector, Image, Settings};
 use rig::{FrameTruth, Rig, SensorSettings};
@@ -32,8 +32,11 @@ fn frames() -> (Vec<Vec<u8>>, Vec<FrameTruth>, calibration::Calibration) {
     (images, truths, rig.layout.calibration())
 }
 
+/// The pupil circle (centre x, y, radius) and glint centres the Hough pipeline found.
+type HoughResult = Option<([f64; 3], Vec<[f64; 2]>)>;
+
 /// The thesis's pipeline: pupil centre and radius, and up to two glint centres.
-fn hough(pixels: &[u8]) -> opencv::Result<Option<([f64; 3], Vec<[f64; 2]>)>> {
+fn hough(pixels: &[u8]) -> opencv::Result<HoughResult> {
     let image = Mat::new_rows_cols_with_data(H as i32, W as i32, pixels)?;
     let mut smooth = Mat::default();
     imgproc::blur_def(&image, &mut smooth, Size::new(9, 9))?;
@@ -132,12 +135,12 @@ fn accuracy(images: &[Vec<u8>], truths: &[FrameTruth], calibration: &calibration
             continue;
         };
         let image = Image::new(pixels, W, H).unwrap();
-        if let Some(p) = detector.detect(&image, [0.0, 0.0]).pupil.found() {
+        let d = detector.detect(&image, [0.0, 0.0]);
+        if let Some(p) = d.pupil.found() {
             found += 1;
             let c = p.ellipse.centre_px;
             ours.push((c[0] - e.centre_px[0]).hypot(c[1] - e.centre_px[1]));
         }
-        let d = detector.detect(&image, [0.0, 0.0]);
         ours_glints.extend(d.glints.iter().map(|g| glint_error(truth, g.centre_px)));
         if let Ok(Some((circle, glints))) = hough(pixels) {
             theirs_found += 1;

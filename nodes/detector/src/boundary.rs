@@ -53,21 +53,12 @@ impl BoundaryPoints {
                     .all(|d| found[(k + d) % self.rays] && found[(k + self.rays - d) % self.rays])
             })
             .collect();
-        let mut i = 0;
-        self.points.retain(|_| {
-            i += 1;
-            keep[i - 1]
-        });
-        let mut i = 0;
-        self.normals.retain(|_| {
-            i += 1;
-            keep[i - 1]
-        });
-        let mut i = 0;
-        self.angles.retain(|_| {
-            i += 1;
-            keep[i - 1]
-        });
+        let mut k = keep.iter();
+        self.points.retain(|_| k.next() == Some(&true));
+        let mut k = keep.iter();
+        self.normals.retain(|_| k.next() == Some(&true));
+        let mut k = keep.iter();
+        self.angles.retain(|_| k.next() == Some(&true));
     }
 }
 

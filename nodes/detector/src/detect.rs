@@ -80,7 +80,6 @@ pub struct Detector {
     reference_requested: bool,
     last_torsion: Option<f64>,
     frames: u64,
-    last_coverage: f64,
     scratch: Signature,
     /// Each LED's glint offset from the pupil centre when last all were seen: where a lone
     /// glint is expected for this subject and gaze, better than the calibration's guess.
@@ -116,7 +115,6 @@ impl Detector {
             reference_requested: false,
             last_torsion: None,
             frames: 0,
-            last_coverage: 0.0,
             scratch: Signature::default(),
             shape: None,
             learned_offsets: None,
@@ -126,14 +124,6 @@ impl Detector {
     /// The operator's "set reference": the next good frame becomes the torsion reference.
     pub fn set_reference(&mut self) {
         self.reference_requested = true;
-    }
-
-    #[doc(hidden)]
-    pub fn debug_state(&self) -> String {
-        format!(
-            "stable {} coverage {:?}",
-            self.stable_frames, self.last_coverage
-        )
     }
 
     /// Forgets where the pupil was: the next frame is searched whole (re-acquisition).
@@ -181,7 +171,7 @@ impl Detector {
                 }
             }
         }
-        let Some((fit, points, trace)) = found else {
+        let Some((fit, trace)) = found else {
             let reason = if occluded {
                 MissingReason::Occluded
             } else if self.ever_seen && self.last_centre_near_edge {
@@ -228,7 +218,7 @@ impl Detector {
         self.ever_seen = true;
 
         let (glints, glints_missing) = self.glints(image, &e, trace.iris_level, offset);
-        let hidden: Vec<f64> = hidden_angles(&trace, &points, &fit);
+        let hidden: Vec<f64> = hidden_angles(&trace, &fit);
         let glint_px: Vec<[f64; 2]> = glints
             .iter()
             .map(|g| [g.centre_px[0] - offset[0], g.centre_px[1] - offset[1]])
@@ -248,7 +238,8 @@ impl Detector {
         });
 
         let centre = [e.centre[0] + offset[0], e.centre[1] + offset[1]];
-        let boundary: Vec<[f32; 2]> = points
+        let boundary: Vec<[f32; 2]> = trace
+            .points
             .iter()
             .zip(&fit.inliers)
             .filter(|(_, keep)| **keep)
@@ -283,12 +274,11 @@ impl Detector {
 
     /// Boundary and fit for one candidate; `Err(true)` when it looks like a pupil mostly
     /// hidden (too little boundary), `Err(false)` when it is no pupil.
-    #[allow(clippy::type_complexity)]
     fn pupil_from(
         &mut self,
         image: &Image,
         blob: &Blob,
-    ) -> Result<(EllipseFit, Vec<[f64; 2]>, boundary::BoundaryPoints), bool> {
+    ) -> Result<(EllipseFit, boundary::BoundaryPoints), bool> {
         let trace = boundary::trace(image, blob, RAYS);
         let min_inliers = (MIN_VISIBLE * RAYS as f64).ceil() as usize;
         if trace.points.len() < min_inliers {
@@ -324,8 +314,7 @@ impl Detector {
         if !plausible {
             return Err(false);
         }
-        let points = trace.points.clone();
-        Ok((fit, points, trace))
+        Ok((fit, trace))
     }
 
     fn glints(
@@ -463,7 +452,6 @@ impl Detector {
     }
 
     fn torsion_of(&mut self, signature: &Signature, visible: f64) -> Missing<TorsionSample> {
-        self.last_coverage = signature.coverage();
         let good_for_reference = visible > 0.9 && signature.coverage() > 0.8;
         if good_for_reference
             && (self.reference_requested
@@ -497,14 +485,10 @@ impl Detector {
 }
 
 /// Angles of the rays whose boundary was not seen (no edge, or rejected by the fit).
-fn hidden_angles(
-    trace: &boundary::BoundaryPoints,
-    points: &[[f64; 2]],
-    fit: &EllipseFit,
-) -> Vec<f64> {
+fn hidden_angles(trace: &boundary::BoundaryPoints, fit: &EllipseFit) -> Vec<f64> {
     let spacing = std::f64::consts::TAU / trace.rays as f64;
     let mut seen = vec![false; trace.rays];
-    for ((_, angle), keep) in points.iter().zip(&trace.angles).zip(&fit.inliers) {
+    for (angle, keep) in trace.angles.iter().zip(&fit.inliers) {
         if *keep {
             let k = ((angle / spacing).round() as usize) % trace.rays;
             seen[k] = true;

@@ -11,7 +11,7 @@ use clap::{Parser, Subcommand};
 use calibration::Calibration;
 use detector::pace::Pace;
 use detector::{Detector, Image, Settings, offline};
-use messages::{CameraId, Command, Features, FrameStamp, HealthState, MissingReason};
+use messages::{CameraId, Command, Features, FrameStamp, HealthState, Missing, MissingReason};
 use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
 use transport::{Aoi, FrameSubscriber, FrameWait};
 
@@ -171,32 +171,29 @@ fn node(args: &NodeArgs, camera: CameraId, aoi: Aoi) -> anyhow::Result<()> {
                 };
                 pace.processed(produced_ns - started);
                 let processing_ns = (produced_ns - started).clamp(0, i64::from(u32::MAX)) as u32;
-                let features = match detection {
-                    Some(d) => Features {
-                        camera,
-                        stamp,
-                        produced_ns,
-                        processing_ns,
-                        calibration_id: header.calibration(),
-                        pupil: d.pupil,
-                        glints: d.glints,
-                        glints_missing: d.glints_missing,
-                        torsion: d.torsion,
-                    },
+                let (pupil, glints, glints_missing, torsion) = match detection {
+                    Some(d) => (d.pupil, d.glints, d.glints_missing, d.torsion),
                     None => {
                         bad_frames += 1;
-                        Features {
-                            camera,
-                            stamp,
-                            produced_ns,
-                            processing_ns,
-                            calibration_id: header.calibration(),
-                            pupil: messages::Missing::Missing(MissingReason::BadFrame),
-                            glints: Vec::new(),
-                            glints_missing: Some(MissingReason::BadFrame),
-                            torsion: messages::Missing::Missing(MissingReason::BadFrame),
-                        }
+                        let bad = MissingReason::BadFrame;
+                        (
+                            Missing::Missing(bad),
+                            Vec::new(),
+                            Some(bad),
+                            Missing::Missing(bad),
+                        )
                     }
+                };
+                let features = Features {
+                    camera,
+                    stamp,
+                    produced_ns,
+                    processing_ns,
+                    calibration_id: header.calibration(),
+                    pupil,
+                    glints,
+                    glints_missing,
+                    torsion,
                 };
                 publisher.put(&features)?;
                 health.handled(produced_ns - header.capture_ns);

@@ -96,18 +96,17 @@ impl Signature {
                     lid[wrap(m)] = true;
                 }
             }
-            for m in 0..ANGLES {
+            for (m, (&hidden, &(s, c))) in lid.iter().zip(ANGLE_TABLE.get()).enumerate() {
                 let i = ring * ANGLES + m;
                 self.values[i] = 0.0;
                 self.weights[i] = 0.0;
-                let (s, c) = ANGLE_TABLE.get()[m];
                 // Direction psi in the circle frame aligned with the image axes: rotate
                 // into the ellipse frame, scale by the axes, rotate back.
                 let (u, v) = (c * ce + s * se, -c * se + s * ce);
                 let (u, v) = (u * k * a, v * k * b);
                 let x = e.centre[0] + u * ce - v * se;
                 let y = e.centre[1] + u * se + v * ce;
-                if lid[m] || !image.contains(x as f32, y as f32) {
+                if hidden || !image.contains(x as f32, y as f32) {
                     continue;
                 }
                 let value = image.bilinear(x as f32, y as f32);

@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
 //! Accuracy against the synthetic rig's ground truth (issue bounds), on fixed seeds and the
 //! rig's realistic sensor noise: bursts of consecutive frames (so tracking and search both
 //! run) over the treatment scenario, a sweep of pupil sizes and gaze angles, half-closed
