@@ -1,0 +1,160 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
+//! The watchdog against the rig's ground truth: blinks, saccades, half-closed lids and
+//! steady fixation, frame by frame at 224 fps with the rig's sensor noise.
+
+use messages::{EyeState, MotionFlags};
+use rig::{FrameTruth, Phase, Rig, SensorSettings};
+use watchdog::eyewatch::{EyeWatch, Settings, Verdict};
+
+const FPS: f64 = 224.0;
+
+/// Both cameras' verdicts on consecutive frames from `from_s` to `to_s`, rendered on two
+/// threads.
+fn watch(rig: &Rig, from_s: f64, to_s: f64) -> Vec<(FrameTruth, [Verdict; 2])> {
+    let n = ((to_s - from_s) * FPS).round() as u64;
+    let run = |camera: usize| {
+        let mut renderer = rig.renderer(camera, SensorSettings::default(), 3);
+        let mut w = EyeWatch::new(Settings::default(), 1280, 1024);
+        let mut pixels = vec![0u8; 1280 * 1024];
+        (0..n)
+            .map(|i| {
+                let t = from_s + i as f64 / FPS;
+                renderer.render(&rig.exposure_states(t, 0.002), i, &mut pixels);
+                w.step(i, &pixels)
+            })
+            .collect::<Vec<_>>()
+    };
+    let (left, right) = std::thread::scope(|s| {
+        let l = s.spawn(|| run(0));
+        let r = s.spawn(|| run(1));
+        (l.join().unwrap(), r.join().unwrap())
+    });
+    (0..n as usize)
+        .map(|i| {
+            let t = from_s + i as f64 / FPS;
+            (rig.truth(i as u64, t), [left[i], right[i]])
+        })
+        .collect()
+}
+
+fn blinking(v: &Verdict) -> bool {
+    v.flags.contains(MotionFlags::BLINK)
+}
+
+#[test]
+fn every_blink_is_seen_within_a_frame_of_its_onset() {
+    let rig = Rig::load("blinks").unwrap();
+    for at in [1.0, 4.0, 7.0] {
+        let frames = watch(&rig, at - 0.2, at + 0.5);
+        let onset = frames
+            .iter()
+            .position(|(t, _)| t.phase == Phase::Closing)
+            .expect("the blink starts");
+        for cam in 0..2 {
+            let seen = frames
+                .iter()
+                .position(|(_, v)| blinking(&v[cam]))
+                .unwrap_or_else(|| panic!("blink at {at} s not seen by camera {cam}"));
+            eprintln!("blink at {at} s, camera {cam}: onset frame {onset}, seen at {seen}");
+            assert!(
+                seen >= onset && seen <= onset + 1,
+                "onset {onset}, seen {seen}"
+            );
+            // A blink all the while the lids cover the eye, "closed" at some point, and open
+            // again soon after the lids are back.
+            for (t, v) in &frames {
+                if t.phase == Phase::Closed {
+                    assert!(blinking(&v[cam]), "t {:.4}: {:?}", t.t_s, v[cam]);
+                }
+            }
+            assert!(
+                frames
+                    .iter()
+                    .any(|(_, v)| v[cam].eye_state == EyeState::Closed)
+            );
+            let reopened = frames
+                .iter()
+                .rposition(|(t, _)| t.phase != Phase::Open)
+                .unwrap();
+            for (t, v) in &frames[(reopened + 20).min(frames.len())..] {
+                assert_eq!(
+                    v[cam].eye_state,
+                    EyeState::Open,
+                    "t {:.4}: {:?}",
+                    t.t_s,
+                    v[cam]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn saccades_of_two_degrees_and_more_are_seen_within_two_frames() {
+    let rig = Rig::load("saccades").unwrap();
+    for at in [1.0, 3.0, 5.0, 8.0] {
+        let frames = watch(&rig, at - 0.1, at + 0.1);
+        let onset = frames
+            .iter()
+            .position(|(t, _)| t.phase == Phase::Saccade)
+            .expect("the saccade starts");
+        for cam in 0..2 {
+            let seen = frames
+                .iter()
+                .position(|(_, v)| v[cam].flags.contains(MotionFlags::SACCADE))
+                .unwrap_or_else(|| panic!("saccade at {at} s not seen by camera {cam}"));
+            let before: Vec<f32> = frames[..onset]
+                .iter()
+                .map(|(_, v)| v[cam].angular_speed_deg_s)
+                .collect();
+            eprintln!(
+                "saccade at {at} s, camera {cam}: onset frame {onset}, seen at {seen}; speeds before {:.1?}",
+                &before[before.len().saturating_sub(4)..]
+            );
+            assert!(
+                seen >= onset && seen <= onset + 2,
+                "onset {onset}, seen {seen}"
+            );
+        }
+    }
+}
+
+#[test]
+fn half_closed_lids_are_occlusion_not_blinks() {
+    // The lids close to 0.45 from 2 s on; the reference opening is taken before.
+    let rig = Rig::load("half_closed").unwrap();
+    let frames = watch(&rig, 1.5, 3.0);
+    for (t, v) in frames.iter().filter(|(t, _)| t.t_s > 2.3) {
+        for v in v {
+            assert!(
+                v.flags.contains(MotionFlags::LID_OCCLUSION),
+                "t {:.4}: {v:?}",
+                t.t_s
+            );
+            assert!(!blinking(v), "t {:.4}: {v:?}", t.t_s);
+            assert!(v.lid_aperture < 0.8);
+        }
+    }
+}
+
+#[test]
+fn steady_fixation_has_no_events() {
+    let rig = Rig::load("fixation").unwrap();
+    let frames = watch(&rig, 0.0, 5.0);
+    let (mut max_speed, mut max_lid) = (0f32, 0f32);
+    for (t, v) in &frames[8..] {
+        for (cam, v) in v.iter().enumerate() {
+            max_speed = max_speed.max(v.angular_speed_deg_s);
+            max_lid = max_lid.max(v.lid_speed_px.abs());
+            assert!(
+                !v.flags.contains(MotionFlags::SACCADE) && !blinking(v),
+                "t {:.4} camera {cam}: {v:?}",
+                t.t_s
+            );
+        }
+    }
+    eprintln!(
+        "fixation: {} frames, largest speed {max_speed:.1} °/s, largest lid speed {max_lid:.2} px/frame",
+        frames.len()
+    );
+}
