@@ -90,6 +90,30 @@ impl CameraCalibration {
     }
 }
 
+impl crate::Calibration {
+    /// The point of camera `camera`'s (0 left, 1 right) optical axis closest to the other
+    /// camera's axis: where the rig puts the eye. `None` for parallel axes or a point
+    /// behind the camera.
+    pub fn axes_meet_mm(&self, camera: usize) -> Option<[f64; 3]> {
+        let cams = [&self.cameras.left, &self.cameras.right];
+        let (this, other) = (cams[camera.min(1)], cams[1 - camera.min(1)]);
+        let axis = |c: &CameraCalibration| {
+            let k = c.camera_matrix;
+            (c.centre_mm(), c.ray_world([k[0][2], k[1][2]]))
+        };
+        let ((o1, d1), (o2, d2)) = (axis(this), axis(other));
+        let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+        let w = [o1[0] - o2[0], o1[1] - o2[1], o1[2] - o2[2]];
+        let (b, d, e) = (dot(d1, d2), dot(d1, w), dot(d2, w));
+        let denom = 1.0 - b * b;
+        if !(denom > 1e-9) {
+            return None;
+        }
+        let t = (b * e - d) / denom;
+        (t > 0.0).then(|| [0, 1, 2].map(|i| o1[i] + d1[i] * t))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use crate::{CameraCalibration, RigidTransform};

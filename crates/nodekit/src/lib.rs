@@ -4,6 +4,7 @@
 mod args;
 mod clock;
 mod health;
+pub mod images;
 mod shutdown;
 
 pub use args::{NodeArgs, NodeContext};

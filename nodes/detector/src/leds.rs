@@ -3,7 +3,7 @@
 //! matched to that pattern (relative positions, which do not depend on where the eye
 //! looks), so LED indices agree between the two cameras by construction.
 
-use calibration::{Calibration, CameraCalibration};
+use calibration::Calibration;
 
 const CORNEA_RADIUS_MM: f64 = 7.8;
 const PUPIL_TO_CORNEA_CENTRE_MM: f64 = 4.2;
@@ -36,9 +36,18 @@ pub struct LedPattern {
 impl LedPattern {
     pub fn from_calibration(calibration: &Calibration, camera: usize) -> Option<LedPattern> {
         let cams = [&calibration.cameras.left, &calibration.cameras.right];
-        let this = cams[camera];
-        let other = cams[1 - camera];
-        let eye = convergence(this, other);
+        let this = cams[camera.min(1)];
+        // Where the rig expects the eye; 400 mm ahead for parallel axes.
+        let eye = calibration
+            .axes_meet_mm(camera)
+            .filter(|e| dot(sub(*e, this.centre_mm()), sub(*e, this.centre_mm())) > 2500.0)
+            .unwrap_or_else(|| {
+                let k = this.camera_matrix;
+                add(
+                    this.centre_mm(),
+                    scale(this.ray_world([k[0][2], k[1][2]]), 400.0),
+                )
+            });
         let o = this.centre_mm();
         let (radius, k) = calibration
             .eye
@@ -126,25 +135,4 @@ fn permutations(n: usize, k: usize, chosen: &mut Vec<usize>, visit: &mut dyn FnM
             chosen.pop();
         }
     }
-}
-
-/// The point of this camera's optical axis closest to the other camera's axis: where the
-/// rig expects the eye. 400 mm ahead when the axes are parallel.
-fn convergence(this: &CameraCalibration, other: &CameraCalibration) -> V3 {
-    let axis = |c: &CameraCalibration| {
-        let k = c.camera_matrix;
-        c.ray_world([k[0][2], k[1][2]])
-    };
-    let (o1, d1) = (this.centre_mm(), axis(this));
-    let (o2, d2) = (other.centre_mm(), axis(other));
-    let w = sub(o1, o2);
-    let (b, d, e) = (dot(d1, d2), dot(d1, w), dot(d2, w));
-    let denom = 1.0 - b * b;
-    let t = if denom > 1e-9 {
-        (b * e - d) / denom
-    } else {
-        400.0
-    };
-    let t = if t > 50.0 { t } else { 400.0 };
-    add(o1, scale(d1, t))
 }

@@ -83,7 +83,7 @@ fn main() -> anyhow::Result<()> {
         let calibration = Calibration::load(&calibration)?;
         let mut detector = Detector::new(Settings::default(), Some(&calibration), camera.index());
         if let Some(reference) = reference {
-            let (w, h, pixels) = offline::read_pgm(&reference)?;
+            let (w, h, pixels) = nodekit::images::read_pgm(&reference)?;
             let image = Image::new(&pixels, w, h).context("reference image too small")?;
             detector.set_reference();
             detector.detect(&image, offset);
@@ -94,7 +94,7 @@ fn main() -> anyhow::Result<()> {
                 );
             }
         }
-        let images = offline::expand(&images)?;
+        let images = nodekit::images::expand(&images)?;
         let stdout = std::io::stdout();
         let mut out = std::io::BufWriter::new(stdout.lock());
         return offline::run(

@@ -43,7 +43,7 @@ impl Default for Settings {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Verdict {
     pub eye_state: EyeState,
     pub flags: MotionFlags,
@@ -85,6 +85,10 @@ pub struct EyeWatch {
     last_aperture: f64,
     margins: [f32; 2],
     lid_column: Option<f64>,
+    /// Frames the upper lid has been still.
+    lid_still: u32,
+    /// The aperture when the last blink began: opening ends near it.
+    open_aperture: f64,
 }
 
 impl EyeWatch {
@@ -102,7 +106,14 @@ impl EyeWatch {
             last_aperture: 1.0,
             margins: [f32::NAN; 2],
             lid_column: None,
+            lid_still: 0,
+            open_aperture: 1.0,
         }
+    }
+
+    /// The frame size this watch expects.
+    pub fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
     }
 
     fn cw(&self) -> usize {
@@ -161,10 +172,15 @@ impl EyeWatch {
         self.last_aperture = aperture;
         // Lid speed in sensor px per frame, positive downward.
         let lid_speed = match (upper, self.previous.as_ref().and_then(|p| p.upper_lid)) {
-            (Some(now), Some(before)) => (now - before) * HALF as f64 / (dropped + 1) as f64,
-            _ => 0.0,
+            (Some(now), Some(before)) => Some((now - before) * HALF as f64 / (dropped + 1) as f64),
+            _ => None,
         };
         let state = self.next_state(aperture, lid_speed, dark.is_some());
+        self.lid_still = match lid_speed {
+            Some(v) if v.abs() <= LID_ONSET_PX => self.lid_still + 1,
+            _ => 0,
+        };
+        let lid_speed = lid_speed.unwrap_or(0.0);
         if matches!(
             state,
             EyeState::Closing | EyeState::Closed | EyeState::Opening
@@ -178,7 +194,7 @@ impl EyeWatch {
         // Eye motion, only while the lids are out of the way.
         let mut speed = 0.0;
         let mut confidence = 0.5;
-        if let (Some(p), EyeState::Open) = (&self.previous, state)
+        if let (Some(p), EyeState::Open, 2..) = (&self.previous, state, self.lid_still)
             && let Some((shift, peak)) = self.motion(&p.cells, p.centre)
         {
             let px = shift[0].hypot(shift[1]) * HALF as f64;
@@ -257,12 +273,20 @@ impl EyeWatch {
 
     /// Open -> Closing on a fast downward lid, Closing -> Closed when the gap is gone,
     /// Closed -> Opening when the lid rises, Opening -> Open when it is back and still.
-    fn next_state(&mut self, aperture: f64, lid_speed: f64, pupil_seen: bool) -> EyeState {
+    /// `lid_speed` is `None` when the upper lid was not found in this frame: then the lid is
+    /// not known to be still, and a blink in progress goes on.
+    fn next_state(&mut self, aperture: f64, lid_speed: Option<f64>, pupil_seen: bool) -> EyeState {
         use EyeState::*;
-        let down = lid_speed > LID_ONSET_PX;
-        let up = lid_speed < -LID_ONSET_PX;
-        let still = lid_speed.abs() <= LID_ONSET_PX;
+        let down = lid_speed.is_some_and(|v| v > LID_ONSET_PX);
+        let up = lid_speed.is_some_and(|v| v < -LID_ONSET_PX);
+        let still = lid_speed.is_some_and(|v| v.abs() <= LID_ONSET_PX);
         let closed = aperture < CLOSED_APERTURE || !pupil_seen && aperture < 0.5;
+        if matches!(self.state, Unknown | Open) {
+            self.open_aperture = aperture;
+        }
+        // Open again: back near the opening before the blink, or stopped part-way (the lid
+        // then rests over the eye: occlusion, not a blink).
+        let reopened = aperture > 0.9 * self.open_aperture || self.lid_still >= 3;
         self.state = match self.state {
             Unknown | Open if down => Closing,
             Unknown | Open if closed => Closed,
@@ -270,12 +294,13 @@ impl EyeWatch {
             Open => Open,
             Closing if closed => Closed,
             Closing if up => Opening,
-            Closing if still && pupil_seen => Open,
+            // A false start: the lid is still again with the eye as open as before.
+            Closing if still && pupil_seen && reopened => Open,
             Closing => Closing,
             Closed if up || (!closed && pupil_seen) => Opening,
             Closed => Closed,
             Opening if down => Closing,
-            Opening if still && pupil_seen => Open,
+            Opening if still && pupil_seen && reopened => Open,
             Opening => Opening,
         };
         self.state

@@ -9,3 +9,4 @@
 //! exposure).
 
 pub mod eyewatch;
+pub mod offline;
