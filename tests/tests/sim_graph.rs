@@ -98,7 +98,9 @@ fn an_area_of_interest_streams_at_1000_fps() {
     let summary = scratch_dir(&room).join("summary.json");
     let mut launch = Launch::start(
         &file,
-        &["--for", "12s", "--summary", summary.to_str().unwrap()],
+        // Long enough for both cameras to stream for seconds: each pre-renders 300 frames
+        // (SCHED_OTHER) while the other camera's chain already runs under SCHED_FIFO.
+        &["--for", "20s", "--summary", summary.to_str().unwrap()],
     );
     let status = launch.wait_exit(Duration::from_secs(60));
     assert!(
