@@ -67,6 +67,7 @@ struct Reference {
 struct Previous {
     frame_id: u64,
     cells: Vec<f32>,
+    quarter: Vec<f32>,
     centre: [f64; 2],
     upper_lid: Option<f64>,
 }
@@ -78,6 +79,7 @@ pub struct EyeWatch {
     /// Crop origin on the sensor.
     crop: Option<[usize; 2]>,
     cells: Vec<f32>,
+    quarter: Vec<f32>,
     previous: Option<Previous>,
     reference: Option<Reference>,
     steady: u32,
@@ -99,6 +101,7 @@ impl EyeWatch {
             height,
             crop: None,
             cells: Vec::new(),
+            quarter: Vec::new(),
             previous: None,
             reference: None,
             steady: 0,
@@ -144,6 +147,7 @@ impl EyeWatch {
             return self.verdict(EyeState::Unknown, flags, 0.0, 0.0, dropped, 0.0, 0.0);
         };
         self.halve(pixels, origin);
+        quarter(&self.cells, self.cw(), &mut self.quarter);
         let (cw, ch) = (self.cw(), self.ch());
         let dark = self.dark_centre();
         let centre = dark.map_or([cw as f64 / 2.0, ch as f64 / 2.0], |d| d.0);
@@ -195,7 +199,7 @@ impl EyeWatch {
         let mut speed = 0.0;
         let mut confidence = 0.5;
         if let (Some(p), EyeState::Open, 2..) = (&self.previous, state, self.lid_still)
-            && let Some((shift, peak)) = self.motion(&p.cells, p.centre)
+            && let Some((shift, peak)) = self.motion(p, p.centre)
         {
             let px = shift[0].hypot(shift[1]) * HALF as f64;
             let rad = px / self.settings.px_per_mm / self.settings.rotation_radius_mm;
@@ -208,7 +212,8 @@ impl EyeWatch {
 
         // Frame quality against the reference.
         let (sharpness, _) = self.quality(centre);
-        let mean = self.cells.iter().map(|&v| f64::from(v)).sum::<f64>() / self.cells.len() as f64;
+        let mean =
+            self.quarter.iter().map(|&v| f64::from(v)).sum::<f64>() / self.quarter.len() as f64;
         let saturated =
             self.cells.iter().filter(|&&v| v >= 250.0).count() as f64 / self.cells.len() as f64;
         if let Some(r) = self.reference {
@@ -235,14 +240,16 @@ impl EyeWatch {
             });
         }
         let cells = std::mem::take(&mut self.cells);
-        let reuse = self.previous.take().map(|p| p.cells);
+        let quarter = std::mem::take(&mut self.quarter);
+        let reuse = self.previous.take().map(|p| (p.cells, p.quarter));
         self.previous = Some(Previous {
             frame_id,
             cells,
+            quarter,
             centre,
             upper_lid: upper,
         });
-        self.cells = reuse.unwrap_or_default();
+        (self.cells, self.quarter) = reuse.unwrap_or_default();
         self.verdict(
             state, flags, speed, aperture, dropped, confidence, lid_speed,
         )
@@ -359,13 +366,14 @@ impl EyeWatch {
         }
     }
 
-    /// Centre and radius (cells) of the darkest region of the crop, and its threshold.
+    /// Centre and radius (half-resolution cells) of the darkest region of the crop, and its
+    /// threshold; found on the quarter-resolution image, which is plenty for a pupil.
     fn dark_centre(&self) -> Option<([f64; 2], f64, f32)> {
         let mut histogram = [0u32; 256];
-        for &v in &self.cells {
+        for &v in &self.quarter {
             histogram[(v as usize).min(255)] += 1;
         }
-        let total = self.cells.len() as u32;
+        let total = self.quarter.len() as u32;
         let at = |fraction: f64| {
             let target = (f64::from(total) * fraction) as u32;
             let mut seen = 0;
@@ -377,27 +385,29 @@ impl EyeWatch {
             }
             255.0
         };
-        // The darkest ~60 cells: a pupil mostly hidden by a lid still has them.
+        // The darkest ~15 quarter cells: a pupil mostly hidden by a lid still has them.
         let (dark, median) = (at(0.001), at(0.5));
         if !(dark < 0.35 * median) {
             return None;
         }
         // Below the dark limbus ring and the lashes: the pupil alone.
         let threshold = dark + 0.25 * (median - dark);
-        let cw = self.cw();
+        let qw = self.cw() / 2;
         let (mut n, mut sx, mut sy) = (0f64, 0f64, 0f64);
-        for (i, &v) in self.cells.iter().enumerate() {
-            if v < threshold {
-                n += 1.0;
-                sx += (i % cw) as f64;
-                sy += (i / cw) as f64;
+        for (y, row) in self.quarter.chunks_exact(qw).enumerate() {
+            for (x, &v) in row.iter().enumerate() {
+                if v < threshold {
+                    n += 1.0;
+                    sx += x as f64;
+                    sy += y as f64;
+                }
             }
         }
-        // At least a small pupil's worth of cells.
-        (n >= 40.0).then(|| {
+        // At least a small pupil's worth of cells; quarter cells to half cells.
+        (n >= 10.0).then(|| {
             (
-                [sx / n, sy / n],
-                (n / std::f64::consts::PI).sqrt(),
+                [2.0 * sx / n + 0.5, 2.0 * sy / n + 0.5],
+                2.0 * (n / std::f64::consts::PI).sqrt(),
                 threshold,
             )
         })
@@ -461,7 +471,7 @@ impl EyeWatch {
 
     /// The displacement (cells) of the previous frame's patch around `centre` in this
     /// frame, and the correlation at the peak: quarter resolution first, then half.
-    fn motion(&self, previous: &[f32], centre: [f64; 2]) -> Option<([f64; 2], f64)> {
+    fn motion(&self, previous: &Previous, centre: [f64; 2]) -> Option<([f64; 2], f64)> {
         let (cw, ch) = (self.cw() as i64, self.ch() as i64);
         let half = PATCH as i64 / 2;
         let (px, py) = (
@@ -476,38 +486,47 @@ impl EyeWatch {
         {
             return None;
         }
-        let score = |dx: i64, dy: i64, step: i64| {
+        let score = |dx: i64, dy: i64| {
             ncc(
-                previous,
+                &previous.cells,
                 &self.cells,
                 cw as usize,
                 [px, py],
                 [dx, dy],
                 PATCH as i64,
-                step,
             )
         };
-        // Coarse: every second cell, even shifts.
+        // Coarse: on the quarter-resolution images, the patch's half size, even shifts.
+        let qw = cw as usize / 2;
         let mut best = (0i64, 0i64, f64::MIN);
         for dy in -SEARCH_QUARTER..=SEARCH_QUARTER {
             for dx in -SEARCH_QUARTER..=SEARCH_QUARTER {
-                let s = score(2 * dx, 2 * dy, 2);
+                let s = ncc(
+                    &previous.quarter,
+                    &self.quarter,
+                    qw,
+                    [px / 2, py / 2],
+                    [dx, dy],
+                    PATCH as i64 / 2,
+                );
                 if s > best.2 {
                     best = (2 * dx, 2 * dy, s);
                 }
             }
         }
-        // Fine: every cell, ±1 around the coarse peak, then a parabola per axis.
-        let mut fine = (best.0, best.1, f64::MIN);
-        for dy in best.1 - 2..=best.1 + 2 {
-            for dx in best.0 - 2..=best.0 + 2 {
-                let s = score(dx, dy, 1);
-                if s > fine.2 {
-                    fine = (dx, dy, s);
+        // Fine: every cell, ±1 around the coarse peak (its odd neighbours), then a parabola
+        // per axis through the same scores.
+        let mut grid = [[0f64; 3]; 3];
+        let mut fine = (1usize, 1usize, f64::MIN);
+        for (j, row) in grid.iter_mut().enumerate() {
+            for (i, value) in row.iter_mut().enumerate() {
+                *value = score(best.0 + i as i64 - 1, best.1 + j as i64 - 1);
+                if *value > fine.2 {
+                    fine = (i, j, *value);
                 }
             }
         }
-        let (bx, by, peak) = fine;
+        let (i, j, peak) = fine;
         let sub = |l: f64, c: f64, r: f64| {
             let d = l - 2.0 * c + r;
             if d < 0.0 {
@@ -516,8 +535,18 @@ impl EyeWatch {
                 0.0
             }
         };
-        let ox = sub(score(bx - 1, by, 1), peak, score(bx + 1, by, 1));
-        let oy = sub(score(bx, by - 1, 1), peak, score(bx, by + 1, 1));
+        // At the grid's edge the peak is not bracketed: no sub-cell step that way.
+        let ox = if i == 1 {
+            sub(grid[1][0], peak, grid[1][2])
+        } else {
+            0.0
+        };
+        let oy = if j == 1 {
+            sub(grid[0][1], peak, grid[2][1])
+        } else {
+            0.0
+        };
+        let (bx, by) = (best.0 + i as i64 - 1, best.1 + j as i64 - 1);
         Some(([bx as f64 + ox, by as f64 + oy], peak))
     }
 
@@ -546,6 +575,20 @@ impl EyeWatch {
             (0.0, 0.0)
         } else {
             (lap / n, sum / n)
+        }
+    }
+}
+
+/// 2x2 means of a `width`-wide cell image (odd edges dropped).
+fn quarter(cells: &[f32], width: usize, out: &mut Vec<f32>) {
+    let (qw, qh) = (width / 2, cells.len() / width / 2);
+    out.clear();
+    out.resize(qw * qh, 0.0);
+    for y in 0..qh {
+        let a = &cells[2 * y * width..][..2 * qw];
+        let b = &cells[(2 * y + 1) * width..][..2 * qw];
+        for (x, o) in out[y * qw..(y + 1) * qw].iter_mut().enumerate() {
+            *o = 0.25 * (a[2 * x] + a[2 * x + 1] + b[2 * x] + b[2 * x + 1]);
         }
     }
 }
@@ -587,34 +630,22 @@ fn strongest_step(profile: &[f32], sign: f32) -> Option<f64> {
 }
 
 /// Normalised cross-correlation of the `size` patch of `a` at `origin` with the patch of `b`
-/// shifted by `shift`, sampling every `step` cells.
-fn ncc(
-    a: &[f32],
-    b: &[f32],
-    width: usize,
-    origin: [i64; 2],
-    shift: [i64; 2],
-    size: i64,
-    step: i64,
-) -> f64 {
-    let (mut sa, mut sb, mut saa, mut sbb, mut sab, mut n) = (0f32, 0f32, 0f32, 0f32, 0f32, 0f32);
-    let mut y = 0;
-    while y < size {
-        let ra = ((origin[1] + y) as usize) * width + origin[0] as usize;
-        let rb = ((origin[1] + y + shift[1]) as usize) * width + (origin[0] + shift[0]) as usize;
-        let mut x = 0;
-        while x < size {
-            let (va, vb) = (a[ra + x as usize], b[rb + x as usize]);
+/// shifted by `shift` (images `width` cells wide).
+fn ncc(a: &[f32], b: &[f32], width: usize, origin: [i64; 2], shift: [i64; 2], size: i64) -> f64 {
+    let (mut sa, mut sb, mut saa, mut sbb, mut sab) = (0f32, 0f32, 0f32, 0f32, 0f32);
+    let size = size as usize;
+    for y in 0..size {
+        let ra = (origin[1] as usize + y) * width + origin[0] as usize;
+        let rb = ((origin[1] + shift[1]) as usize + y) * width + (origin[0] + shift[0]) as usize;
+        for (&va, &vb) in a[ra..ra + size].iter().zip(&b[rb..rb + size]) {
             sa += va;
             sb += vb;
             saa += va * va;
             sbb += vb * vb;
             sab += va * vb;
-            n += 1.0;
-            x += step;
         }
-        y += step;
     }
+    let n = (size * size) as f32;
     let cov = sab - sa * sb / n;
     let var = (saa - sa * sa / n) * (sbb - sb * sb / n);
     if var > 0.0 {

@@ -158,3 +158,50 @@ fn steady_fixation_has_no_events() {
         frames.len()
     );
 }
+
+#[test]
+fn blur_exposure_and_dropped_frames_are_flagged() {
+    let rig = Rig::load("fixation").unwrap();
+    let mut renderer = rig.renderer(0, SensorSettings::default(), 3);
+    let mut w = EyeWatch::new(Settings::default(), 1280, 1024);
+    let mut pixels = vec![0u8; 1280 * 1024];
+    let mut id = 0;
+    for i in 0..12 {
+        renderer.render(
+            &rig.exposure_states(1.0 + i as f64 / FPS, 0.002),
+            i,
+            &mut pixels,
+        );
+        let v = w.step(id, &pixels);
+        id += 1;
+        assert!(v.flags.is_empty(), "frame {i}: {v:?}");
+    }
+    // Defocus: a 7x7 box blur.
+    let mut blurred = pixels.clone();
+    for y in 3..1021 {
+        for x in 3..1277 {
+            let mut sum = 0u32;
+            for dy in 0..7 {
+                for dx in 0..7 {
+                    sum += u32::from(pixels[(y + dy - 3) * 1280 + x + dx - 3]);
+                }
+            }
+            blurred[y * 1280 + x] = (sum / 49) as u8;
+        }
+    }
+    let v = w.step(id, &blurred);
+    id += 1;
+    assert!(v.flags.contains(MotionFlags::BLUR), "{v:?}");
+    let dim: Vec<u8> = pixels.iter().map(|&p| p / 3).collect();
+    let v = w.step(id, &dim);
+    id += 1;
+    assert!(v.flags.contains(MotionFlags::UNDEREXPOSED), "{v:?}");
+    let bright: Vec<u8> = pixels.iter().map(|&p| p.saturating_mul(2)).collect();
+    let v = w.step(id, &bright);
+    id += 1;
+    assert!(v.flags.contains(MotionFlags::OVEREXPOSED), "{v:?}");
+    // Three frame ids missing.
+    let v = w.step(id + 3, &pixels);
+    assert_eq!(v.frames_dropped, 3);
+    assert!(v.flags.contains(MotionFlags::FRAMES_DROPPED), "{v:?}");
+}
