@@ -205,3 +205,23 @@ fn blur_exposure_and_dropped_frames_are_flagged() {
     assert_eq!(v.frames_dropped, 3);
     assert!(v.flags.contains(MotionFlags::FRAMES_DROPPED), "{v:?}");
 }
+
+#[test]
+#[ignore = "60 s of frames: ~7 min of rendering per camera"]
+fn sixty_seconds_of_fixation_have_no_events() {
+    let rig = Rig::load("fixation").unwrap();
+    let frames = watch(&rig, 0.0, 60.0);
+    let (mut max_speed, mut max_lid, mut events) = (0f32, 0f32, 0);
+    for (_, v) in &frames[8..] {
+        for v in v {
+            max_speed = max_speed.max(v.angular_speed_deg_s);
+            max_lid = max_lid.max(v.lid_speed_px.abs());
+            events += usize::from(v.flags.contains(MotionFlags::SACCADE) || blinking(v));
+        }
+    }
+    eprintln!(
+        "60 s fixation: {} frames, {events} events, largest speed {max_speed:.1} °/s, largest lid speed {max_lid:.2} px/frame",
+        frames.len()
+    );
+    assert_eq!(events, 0);
+}
