@@ -85,10 +85,11 @@ fn check_arguments(
     let stderr = String::from_utf8_lossy(&output.stderr);
     let message = stderr
         .lines()
-        .find(|l| l.starts_with("error:"))
+        .find(|l| l.starts_with("error:") || l.starts_with("Error:"))
         .or_else(|| stderr.lines().next())
         .unwrap_or("refused its arguments")
         .trim_start_matches("error: ")
+        .trim_start_matches("Error: ")
         .to_owned();
     // Point at the argument the node complained about, if it names one of ours.
     let culprit = node.args.iter().find(|(key, _)| {

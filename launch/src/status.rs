@@ -41,12 +41,16 @@ impl Terminal {
             Some((GateState::Inhibit, reasons)) => format!("gate INHIBIT ({reasons})"),
         };
         let line = format!(
-            "{gate} | left {:.0} fps, right {:.0} fps | frame->gate p50 {:.2} ms, p99 {:.2} ms | beam on {:.0}%",
+            "{gate} | left {:.0} fps, right {:.0} fps | frame->gate p50 {:.2} ms, p99 {:.2} ms | beam on {:.0}% | blinks {}/{}, saccades {}/{}",
             status.fps[0],
             status.fps[1],
             status.latency_p50_us / 1e3,
             status.latency_p99_us / 1e3,
-            status.beam_on_fraction * 100.0
+            status.beam_on_fraction * 100.0,
+            status.blinks[0],
+            status.blinks[1],
+            status.saccades[0],
+            status.saccades[1],
         );
         self.last = line.clone();
         if self.live {
@@ -94,6 +98,23 @@ pub fn report(summary: &Summary) -> String {
         "  frame published -> gate published: p50 {:.0} us, p99 {:.0} us, max {:.0} us ({} samples)\n",
         l.p50_us, l.p99_us, l.max_us, l.samples
     ));
+    for (camera, m) in &summary.motion {
+        let events: Vec<String> = m.events.iter().map(|(e, n)| format!("{e} {n}")).collect();
+        out.push_str(&format!(
+            "  watchdog {camera}: {} verdicts, onsets: {}\n",
+            m.verdicts,
+            if events.is_empty() {
+                "none".to_owned()
+            } else {
+                events.join(", ")
+            }
+        ));
+        for after in &m.stall_reported_after_ms {
+            out.push_str(&format!(
+                "    stall reported {after:.1} ms after the last frame\n"
+            ));
+        }
+    }
     out.push_str(&format!("  dropped frames: {}\n", summary.dropped_frames));
     for exit in &summary.node_exits {
         out.push_str(&format!(

@@ -1,12 +1,12 @@
 //! What a run did, gathered over Zenoh: frames per camera, gate samples, beam-on fraction,
-//! inhibits by reason, frame -> gate latency, dropped frames, node exits.
+//! inhibits by reason, frame -> gate latency, dropped frames, the watchdog's events, node exits.
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, PoisonError};
 
 use serde::Serialize;
 
-use messages::{CameraId, CameraState, Features, Gate, GateState, Health};
+use messages::{CameraId, CameraState, Features, Gate, GateState, Health, Motion, MotionFlags};
 use transport::{Bus, BusError, Subscription};
 
 #[derive(Default)]
@@ -18,9 +18,21 @@ struct CameraCounts {
     features_with_pupil: u64,
 }
 
+/// The watchdog's verdicts on one camera.
+#[derive(Default)]
+struct MotionCounts {
+    verdicts: u64,
+    previous: MotionFlags,
+    /// Onsets: verdicts with a flag the previous verdict did not have.
+    events: BTreeMap<&'static str, u64>,
+    /// For each stall: its report's production minus the last frame's publication.
+    stall_reported_after_ns: Vec<i64>,
+}
+
 #[derive(Default)]
 pub struct Collector {
     cameras: [CameraCounts; 2],
+    motion: [MotionCounts; 2],
     gate_samples: u64,
     enable_samples: u64,
     last_gate: Option<Gate>,
@@ -54,6 +66,15 @@ pub struct CameraSummary {
 }
 
 #[derive(Debug, Serialize)]
+pub struct MotionSummary {
+    pub verdicts: u64,
+    /// Onsets by flag name (blink, saccade, lid_occlusion, camera_stalled, ...).
+    pub events: BTreeMap<&'static str, u64>,
+    /// Per stall, how long after the last frame's publication the watchdog reported it.
+    pub stall_reported_after_ms: Vec<f64>,
+}
+
+#[derive(Debug, Serialize)]
 pub struct LatencySummary {
     pub samples: usize,
     pub p50_us: f64,
@@ -72,6 +93,8 @@ pub struct Summary {
     pub inhibit_episodes: u64,
     pub inhibit_samples_by_reason: BTreeMap<&'static str, u64>,
     pub frame_to_gate_latency: LatencySummary,
+    /// The watchdog's verdicts and events per camera.
+    pub motion: BTreeMap<String, MotionSummary>,
     pub dropped_frames: u64,
     pub skipped_frames_by_node: BTreeMap<String, u64>,
     pub undecodable_messages: u64,
@@ -86,6 +109,9 @@ pub struct Status {
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
     pub beam_on_fraction: f64,
+    /// Blink and saccade onsets so far, per camera.
+    pub blinks: [u64; 2],
+    pub saccades: [u64; 2],
 }
 
 fn percentile(sorted: &[i64], p: f64) -> f64 {
@@ -150,6 +176,20 @@ impl Collector {
         }
     }
 
+    fn on_motion(&mut self, motion: Motion) {
+        let m = &mut self.motion[motion.camera.index()];
+        m.verdicts += 1;
+        let onsets = MotionFlags(motion.flags.0 & !m.previous.0);
+        for name in onsets.names() {
+            *m.events.entry(name).or_default() += 1;
+        }
+        if onsets.contains(MotionFlags::CAMERA_STALLED) {
+            m.stall_reported_after_ns
+                .push(motion.produced_ns - motion.stamp.frame_published_ns);
+        }
+        m.previous = motion.flags;
+    }
+
     fn on_health(&mut self, health: Health) {
         self.skipped_by_node
             .insert(health.node.clone(), health.skipped_frames);
@@ -181,6 +221,14 @@ impl Collector {
             latency_p50_us: percentile(&recent, 50.0),
             latency_p99_us: percentile(&recent, 99.0),
             beam_on_fraction: self.beam_on_fraction(),
+            blinks: self
+                .motion
+                .each_ref()
+                .map(|m| m.events.get("blink").copied().unwrap_or(0)),
+            saccades: self
+                .motion
+                .each_ref()
+                .map(|m| m.events.get("saccade").copied().unwrap_or(0)),
         }
     }
 
@@ -199,6 +247,24 @@ impl Collector {
                         measured_fps: c.measured_fps,
                         features: c.features,
                         features_with_pupil: c.features_with_pupil,
+                    },
+                )
+            })
+            .collect();
+        let motion = CameraId::BOTH
+            .into_iter()
+            .map(|cam| {
+                let m = &self.motion[cam.index()];
+                (
+                    cam.to_string(),
+                    MotionSummary {
+                        verdicts: m.verdicts,
+                        events: m.events.clone(),
+                        stall_reported_after_ms: m
+                            .stall_reported_after_ns
+                            .iter()
+                            .map(|ns| *ns as f64 / 1e6)
+                            .collect(),
                     },
                 )
             })
@@ -225,6 +291,7 @@ impl Collector {
                 p99_us: percentile(&sorted, 99.0),
                 max_us: sorted.last().map_or(0.0, |m| *m as f64 / 1e3),
             },
+            motion,
             dropped_frames: camera_drops + skipped,
             skipped_frames_by_node: self.skipped_by_node.clone(),
             undecodable_messages: self.undecodable,
@@ -263,6 +330,11 @@ pub fn collect(bus: &Bus, shared: &Shared) -> Result<Vec<Subscription>, BusError
             Err(_) => lock(&c).undecodable += 1,
         })?);
     }
+    let c = shared.clone();
+    subs.push(bus.subscribe(&names.motion(), move |_, m| match m {
+        Ok(motion) => lock(&c).on_motion(motion),
+        Err(_) => lock(&c).undecodable += 1,
+    })?);
     let c = shared.clone();
     subs.push(bus.subscribe(&names.health_all(), move |_, m| match m {
         Ok(health) => lock(&c).on_health(health),

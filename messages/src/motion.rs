@@ -38,6 +38,26 @@ impl MotionFlags {
     pub fn is_empty(self) -> bool {
         self.0 == 0
     }
+
+    /// Every flag with its name, in bit order.
+    pub const NAMED: [(u32, &'static str); 8] = [
+        (Self::BLINK, "blink"),
+        (Self::SACCADE, "saccade"),
+        (Self::LID_OCCLUSION, "lid_occlusion"),
+        (Self::BLUR, "blur"),
+        (Self::UNDEREXPOSED, "underexposed"),
+        (Self::OVEREXPOSED, "overexposed"),
+        (Self::FRAMES_DROPPED, "frames_dropped"),
+        (Self::CAMERA_STALLED, "camera_stalled"),
+    ];
+
+    /// The names of the flags set, in bit order; unknown bits are ignored.
+    pub fn names(self) -> impl Iterator<Item = &'static str> {
+        Self::NAMED
+            .into_iter()
+            .filter(move |(bit, _)| self.contains(*bit))
+            .map(|(_, name)| name)
+    }
 }
 
 /// The watchdog's verdict on one camera's frame, published on `motion`.

@@ -66,14 +66,25 @@ pub fn scratch_dir(room: &str) -> PathBuf {
     dir
 }
 
-/// `launch/sim.toml` moved to its own room and port, with `edit` applied to the text.
+/// The loop of `launch/sim.toml`'s cameras: a blink and a saccade of the treatment scenario.
+pub const DEMO_LOOP: &str = "loop_s = 1.0, loop_start_s = [13.8, 26.8]";
+
+/// `launch/sim.toml` moved to its own room and port, its cameras on a short loop of steady
+/// fixation (pre-rendering the demo's blink and saccade takes too long for every test), with
+/// `edit` applied to the text.
 pub fn sim_launch_file(room: &str, port: u16, edit: impl FnOnce(String) -> String) -> PathBuf {
+    demo_launch_file(room, port, |text| {
+        assert!(text.contains(DEMO_LOOP), "launch/sim.toml changed its loop");
+        edit(text.replace(DEMO_LOOP, "loop_s = 0.3, loop_start_s = [13.5]"))
+    })
+}
+
+/// `launch/sim.toml` as the demo runs it, moved to its own room and port, with `edit` applied.
+pub fn demo_launch_file(room: &str, port: u16, edit: impl FnOnce(String) -> String) -> PathBuf {
     let text = std::fs::read_to_string(workspace().join("launch/sim.toml")).unwrap();
     let text = text
         .replace("room = \"room1\"", &format!("room = \"{room}\""))
         .replace("tcp/127.0.0.1:7447", &format!("tcp/127.0.0.1:{port}"))
-        // A short loop of the rig: pre-rendering the demo's two seconds takes too long here.
-        .replace("loop_s = 1.5", "loop_s = 0.3")
         .replace(
             "calibration = \"rig/",
             &format!("calibration = \"{}/launch/rig/", workspace().display()),

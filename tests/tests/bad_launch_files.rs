@@ -95,3 +95,16 @@ fn a_missing_binary_is_refused() {
     let (e, _) = refuse(|t| t.replacen("run = \"solver\"", "run = \"solvr\"", 1));
     assert!(e.contains("key `run`") && e.contains("no binary"), "{e}");
 }
+
+#[test]
+fn a_loop_past_the_end_of_its_scenario_is_refused() {
+    let (e, text) = refuse(|t| t.replacen("loop_start_s = [", "loop_start_s = [59.5, ", 1));
+    assert!(
+        e.contains(&format!(
+            ":{}: key `args.loop_start_s`:",
+            line_of(&text, "59.5")
+        )),
+        "{e}"
+    );
+    assert!(e.contains("runs past the end"), "{e}");
+}

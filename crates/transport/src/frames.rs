@@ -7,9 +7,9 @@
 //! a peer with another size or layout fails to open instead of misreading.
 
 use std::mem::MaybeUninit;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
-use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
@@ -306,8 +306,10 @@ pub struct FrameSubscriber {
 pub enum FrameWait {
     /// The newest frame, and how many older queued frames were skipped to reach it.
     Frame { frame: Frame, skipped: u64 },
-    /// The timeout passed without a frame.
+    /// The whole timeout passed without a frame.
     Timeout,
+    /// A signal (e.g. SIGTERM) ended the wait early: the caller's loop checks for shutdown.
+    Interrupted,
 }
 
 impl FrameSubscriber {
@@ -343,32 +345,65 @@ impl FrameSubscriber {
         })
     }
 
-    /// Blocks until a frame is announced or `timeout` passes (woken by the publisher's event,
-    /// never by polling) and returns the newest queued frame.
+    /// Blocks until a frame arrives or `timeout` passes without one (woken by the publisher's
+    /// event, never by polling) and returns the newest queued frame.
     pub fn wait_newest(&mut self, timeout: Duration) -> Result<FrameWait, FrameError> {
-        if let Some(received) = self.take_newest()? {
-            return Ok(received);
-        }
-        let mut publisher_died = false;
-        let waited = self.listener.timed_wait(
-            |activation| publisher_died |= activation.id == PUBLISHER_DEAD,
-            timeout,
-        );
-        match waited {
-            Ok(_) => {}
-            // A signal (SIGTERM) ends the wait early: the caller's loop checks for shutdown.
-            Err(ListenerWaitError::InterruptSignal) => return Ok(FrameWait::Timeout),
-            Err(e) => {
-                return Err(FrameError::Port {
+        // A wake-up without a new frame (the notification of a frame already taken, a dead
+        // publisher) is not the end of the wait: a stall is silence for the whole timeout.
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(received) = self.take_newest()? {
+                return Ok(received);
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(FrameWait::Timeout);
+            }
+            if !self.poll_listener(left)? {
+                return Ok(FrameWait::Interrupted);
+            }
+            let mut publisher_died = false;
+            self.listener
+                .try_wait(|activation| publisher_died |= activation.id == PUBLISHER_DEAD)
+                .map_err(|e| FrameError::Port {
                     service: self.service.clone(),
                     detail: format!("wait: {e:?}"),
-                });
+                })?;
+            if publisher_died {
+                self.node.try_cleanup_dead_nodes();
             }
         }
-        if publisher_died {
-            self.node.try_cleanup_dead_nodes();
+    }
+
+    /// Waits until the listener has an event or `timeout` passes; false when a signal ended
+    /// the wait. ppoll rather than the listener's own timed wait: that sets SO_RCVTIMEO, which
+    /// the kernel counts in whole jiffies (an 8.9 ms wait returned after 13 to 16 ms here); a
+    /// stall must be reported after two frame periods, not four.
+    fn poll_listener(&self, timeout: Duration) -> Result<bool, FrameError> {
+        // SAFETY: the descriptor stays open as long as the listener, which outlives this call.
+        let fd = unsafe { self.listener.file_descriptor().native_handle() };
+        let mut poll = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let timeout = libc::timespec {
+            tv_sec: timeout.as_secs() as libc::time_t,
+            tv_nsec: libc::c_long::from(timeout.subsec_nanos()),
+        };
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+        let ready = unsafe { libc::ppoll(&mut poll, 1, &timeout, std::ptr::null()) };
+        if ready >= 0 {
+            return Ok(true);
         }
-        Ok(self.take_newest()?.unwrap_or(FrameWait::Timeout))
+        let error = std::io::Error::last_os_error();
+        if error.kind() == std::io::ErrorKind::Interrupted {
+            return Ok(false);
+        }
+        Err(FrameError::Port {
+            service: self.service.clone(),
+            detail: format!("poll: {error}"),
+        })
     }
 
     fn take_newest(&mut self) -> Result<Option<FrameWait>, FrameError> {

@@ -58,7 +58,7 @@ fn a_frame_arrives_with_its_header_and_pixels() {
                     .all(|(i, p)| *p == (i % 251) as u8)
             );
         }
-        FrameWait::Timeout => panic!("no frame within 2 s"),
+        FrameWait::Timeout | FrameWait::Interrupted => panic!("no frame within 2 s"),
     }
 }
 
@@ -82,7 +82,7 @@ fn a_slow_subscriber_gets_the_newest_frame_and_counts_the_skipped() {
             // The buffer holds two: one was skipped in the queue, the rest overflowed.
             assert_eq!(skipped, 1);
         }
-        FrameWait::Timeout => panic!("no frame"),
+        FrameWait::Timeout | FrameWait::Interrupted => panic!("no frame"),
     }
 }
 
@@ -99,6 +99,34 @@ fn a_wait_without_frames_times_out() {
         FrameWait::Timeout
     ));
     assert!(started.elapsed() >= Duration::from_millis(40));
+}
+
+#[test]
+fn the_notification_of_a_frame_already_taken_does_not_end_a_wait_early() {
+    let names = names("stale");
+    let pub_node = open_ipc_node("camera", None).unwrap();
+    let publisher = FramePublisher::create(&pub_node, &names, CameraId::Left, SMALL).unwrap();
+    let sub_node = open_ipc_node("detector", None).unwrap();
+    let mut subscriber = FrameSubscriber::open(sub_node, &names, CameraId::Left, SMALL).unwrap();
+    for frame_id in 0..2u64 {
+        let header = FrameHeader {
+            frame_id,
+            ..FrameHeader::default()
+        };
+        publisher.publish(header, || 0, |p| p.fill(1)).unwrap();
+    }
+    // Both frames are taken before their notifications are read.
+    assert!(matches!(
+        subscriber.wait_newest(Duration::from_secs(2)).unwrap(),
+        FrameWait::Frame { skipped: 1, .. }
+    ));
+    let started = Instant::now();
+    assert!(matches!(
+        subscriber.wait_newest(Duration::from_millis(50)).unwrap(),
+        FrameWait::Timeout
+    ));
+    // A watchdog would otherwise call a flowing camera stalled.
+    assert!(started.elapsed() >= Duration::from_millis(50));
 }
 
 #[test]
@@ -140,7 +168,7 @@ fn full_frames_fit() {
                 assert_eq!(frame.header().frame_id, frame_id);
                 assert_eq!(frame.pixels()[1280 * 1024 - 1], frame_id as u8);
             }
-            FrameWait::Timeout => panic!("no frame"),
+            FrameWait::Timeout | FrameWait::Interrupted => panic!("no frame"),
         }
     }
 }

@@ -30,13 +30,14 @@ struct Cli {
     /// Sensor noise seed of the synthetic rig.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Pre-render this many seconds of the scenario and stream them in a loop (0 = render
-    /// every frame live, which this machine cannot do at 224 fps).
+    /// Pre-render this many seconds of the scenario from each --loop-start-s and stream them
+    /// in a loop (0 = render every frame live, which this machine cannot do at 224 fps).
     #[arg(long, default_value_t = 0.0)]
     loop_s: f64,
-    /// Scenario time where the loop starts, seconds.
-    #[arg(long, default_value_t = 0.0)]
-    loop_start_s: f64,
+    /// Scenario times where the loop's excerpts start, seconds, e.g. 13.8,26.8: the excerpts
+    /// play one after another.
+    #[arg(long, value_delimiter = ',', default_value = "0", value_parser = parse_start)]
+    loop_start_s: Vec<f64>,
     /// Trigger rate, frames per second (1 to 1000).
     #[arg(long, default_value_t = 224.0, value_parser = parse_fps)]
     fps: f64,
@@ -54,6 +55,14 @@ enum Backend {
     Sim,
 }
 
+fn parse_start(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(t) if t.is_finite() && t >= 0.0 => Ok(t),
+        Ok(t) => Err(format!("{t} is not a scenario time (seconds, 0 or more)")),
+        Err(_) => Err(format!("{text:?} is not a number")),
+    }
+}
+
 fn parse_fps(text: &str) -> Result<f64, String> {
     let fps: f64 = text
         .parse()
@@ -69,12 +78,25 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     if cli.node.check_args {
         // An unknown scenario is a bad value of the launch file: refuse it before starting.
-        rig::Scenario::load(&cli.scenario).map_err(|e| {
+        let scenario = rig::Scenario::load(&cli.scenario).map_err(|e| {
             anyhow::anyhow!(
                 "invalid value '{}' for '--scenario <SCENARIO>': {e}",
                 cli.scenario
             )
         })?;
+        if cli.loop_s > 0.0
+            && let Some(late) = cli
+                .loop_start_s
+                .iter()
+                .find(|&&t| t + cli.loop_s > scenario.duration_s)
+        {
+            anyhow::bail!(
+                "invalid value '{late}' for '--loop-start-s': the excerpt {late}..{} s runs past the end of scenario {:?} ({} s)",
+                late + cli.loop_s,
+                cli.scenario,
+                scenario.duration_s
+            );
+        }
         return Ok(());
     }
     let shutdown = Shutdown::install();
@@ -87,7 +109,7 @@ fn main() -> anyhow::Result<()> {
         fps: cli.fps,
         exposure_us: cli.exposure_us,
         loop_s: cli.loop_s,
-        loop_start_s: cli.loop_start_s,
+        loop_start_s: cli.loop_start_s.clone(),
         aoi: cli.aoi,
     })
     .with_context(|| format!("camera {}: scenario {:?}", cli.camera, cli.scenario))?;

@@ -2,9 +2,10 @@
 //!
 //! Live mode renders each frame at its trigger instant straight into shared memory. The
 //! renderer costs more than a 224 fps period on this machine (see BENCHMARKS.md), so the
-//! launch files use loop mode: a window of the scenario is rendered once at start and streamed
-//! in a loop, frame `frame_id mod n` showing scenario time `start + (frame_id mod n) / fps`.
-//! Both cameras compute the same index, so stereo pairs stay consistent.
+//! launch files use loop mode: excerpts of the scenario are rendered once at start and streamed
+//! one after another in a loop; frame `frame_id` shows excerpt `k = (frame_id mod n) / m` at
+//! scenario time `start[k] + ((frame_id mod n) mod m) / fps`, with `m` frames per excerpt and
+//! `n` in all. Both cameras compute the same index, so stereo pairs stay consistent.
 
 use messages::{CalibrationId, CameraId};
 use rig::{Renderer, Rig, SensorSettings};
@@ -19,9 +20,10 @@ pub struct SimSettings {
     pub seed: u64,
     pub fps: f64,
     pub exposure_us: u32,
-    /// Seconds of the scenario to pre-render and loop; 0 renders live.
+    /// Seconds of the scenario to pre-render from each start and loop; 0 renders live.
     pub loop_s: f64,
-    pub loop_start_s: f64,
+    /// Where each excerpt of the loop starts, scenario seconds.
+    pub loop_start_s: Vec<f64>,
     pub aoi: Aoi,
 }
 
@@ -64,13 +66,14 @@ fn prerender(
     rig: &Rig,
     renderer: &mut Renderer,
     settings: &SimSettings,
-    n: usize,
+    per_excerpt: usize,
     exposure_s: f64,
 ) -> Vec<Vec<u8>> {
+    let n = per_excerpt * settings.loop_start_s.len();
     let mut frames = Vec::with_capacity(n);
     let started = std::time::Instant::now();
     for k in 0..n {
-        let t = settings.loop_start_s + k as f64 / settings.fps;
+        let t = settings.loop_start_s[k / per_excerpt] + (k % per_excerpt) as f64 / settings.fps;
         let mut full = vec![0u8; WIDTH * HEIGHT];
         renderer.render(&rig.exposure_states(t, exposure_s), k as u64, &mut full);
         let aoi = settings.aoi;
@@ -103,6 +106,10 @@ impl SimEye {
         let calibration_id = rig.layout.calibration().id();
         let exposure_s = f64::from(settings.exposure_us) * 1e-6;
         let mode = if settings.loop_s > 0.0 {
+            anyhow::ensure!(
+                !settings.loop_start_s.is_empty(),
+                "a loop needs at least one start time"
+            );
             let n = (settings.loop_s * settings.fps).round().max(1.0) as usize;
             let frames = std::thread::scope(|scope| {
                 // A worker at normal priority: a minute of rendering under the launcher's

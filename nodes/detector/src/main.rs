@@ -150,7 +150,7 @@ fn node(args: &NodeArgs, camera: CameraId, aoi: Aoi) -> anyhow::Result<()> {
             detector.set_reference();
         }
         match frames.wait_newest(Duration::from_millis(20))? {
-            FrameWait::Timeout => {}
+            FrameWait::Timeout | FrameWait::Interrupted => {}
             FrameWait::Frame { frame, skipped } => {
                 health.skipped_frames += skipped;
                 let started = realtime_ns();

@@ -91,6 +91,8 @@ pub struct EyeWatch {
     lid_still: u32,
     /// The aperture when the last blink began: opening ends near it.
     open_aperture: f64,
+    /// The last measured eye speed was a saccade's.
+    moving: bool,
 }
 
 impl EyeWatch {
@@ -111,6 +113,7 @@ impl EyeWatch {
             lid_column: None,
             lid_still: 0,
             open_aperture: 1.0,
+            moving: false,
         }
     }
 
@@ -205,9 +208,12 @@ impl EyeWatch {
             let rad = px / self.settings.px_per_mm / self.settings.rotation_radius_mm;
             speed = rad.to_degrees() / ((dropped + 1) as f64 * self.settings.frame_period_s);
             confidence = peak.clamp(0.0, 1.0);
-            if speed > self.settings.saccade_deg_s {
-                flags.insert(MotionFlags::SACCADE);
-            }
+            self.moving = speed > self.settings.saccade_deg_s;
+        }
+        // A saccade lasts until a measurement says otherwise: the lid moving with the eye
+        // stops the measurement, not the eye.
+        if self.moving {
+            flags.insert(MotionFlags::SACCADE);
         }
 
         // Frame quality against the reference.

@@ -1,7 +1,7 @@
 //! `watchdog`: blinks, fast eye motion and camera stalls from the frames themselves, by a
 //! method independent of the detector (DESIGN §2: a detector bug must not blind it too).
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Parser;
@@ -163,9 +163,14 @@ fn watch(
     );
     let mut last: Option<(FrameStamp, CalibrationId)> = None;
     let mut stalled = false;
+    // Two periods from when the last frame arrived (or the last stall report), by this
+    // process's clock: the time spent on that frame counts against the deadline.
+    let mut deadline = Instant::now() + stall_after;
     while !shutdown.requested() {
-        match frames.wait_newest(stall_after)? {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match frames.wait_newest(left)? {
             FrameWait::Frame { frame, .. } => {
+                deadline = Instant::now() + stall_after;
                 let header = *frame.header();
                 let verdict = eye.step(header.frame_id, frame.pixels());
                 drop(frame);
@@ -174,6 +179,12 @@ fn watch(
                     capture_ns: header.capture_ns,
                     frame_published_ns: header.published_ns,
                 };
+                if stalled {
+                    eprintln!(
+                        "watchdog: camera {camera} streams again (frame {})",
+                        header.frame_id
+                    );
+                }
                 stalled = false;
                 last = Some((stamp, header.calibration()));
                 publisher.put(&Motion {
@@ -189,19 +200,16 @@ fn watch(
                     confidence: verdict.confidence,
                 })?;
             }
+            FrameWait::Interrupted => {}
             FrameWait::Timeout => {
                 // Reported once per stall and again each stall period while it lasts.
+                deadline = Instant::now() + stall_after;
                 if let Some((stamp, calibration)) = last {
-                    if !stalled {
-                        eprintln!(
-                            "watchdog: camera {camera} stalled (no frame in {stall_after:?})"
-                        );
-                    }
-                    stalled = true;
+                    let produced_ns = realtime_ns();
                     publisher.put(&Motion {
                         camera,
                         stamp,
-                        produced_ns: realtime_ns(),
+                        produced_ns,
                         calibration_id: calibration,
                         eye_state: messages::EyeState::Unknown,
                         flags: MotionFlags(MotionFlags::CAMERA_STALLED),
@@ -210,6 +218,14 @@ fn watch(
                         frames_dropped: 0,
                         confidence: 0.0,
                     })?;
+                    if !stalled {
+                        eprintln!(
+                            "watchdog: camera {camera} stalled: no frame for {:.1} ms since frame {} (limit {stall_after:?})",
+                            (produced_ns - stamp.frame_published_ns) as f64 / 1e6,
+                            stamp.frame_id
+                        );
+                    }
+                    stalled = true;
                 }
             }
         }

@@ -5,29 +5,9 @@ use std::path::PathBuf;
 
 use serde::Serialize;
 
-use messages::MotionFlags;
 use nodekit::images::read_pgm;
 
 use crate::eyewatch::{EyeWatch, Verdict};
-
-const FLAG_NAMES: [(u32, &str); 8] = [
-    (MotionFlags::BLINK, "blink"),
-    (MotionFlags::SACCADE, "saccade"),
-    (MotionFlags::LID_OCCLUSION, "lid_occlusion"),
-    (MotionFlags::BLUR, "blur"),
-    (MotionFlags::UNDEREXPOSED, "underexposed"),
-    (MotionFlags::OVEREXPOSED, "overexposed"),
-    (MotionFlags::FRAMES_DROPPED, "frames_dropped"),
-    (MotionFlags::CAMERA_STALLED, "camera_stalled"),
-];
-
-pub fn flag_names(flags: MotionFlags) -> Vec<&'static str> {
-    FLAG_NAMES
-        .iter()
-        .filter(|(bit, _)| flags.contains(*bit))
-        .map(|(_, name)| *name)
-        .collect()
-}
 
 #[derive(Serialize)]
 struct Record<'a> {
@@ -67,7 +47,7 @@ pub fn run(
             let record = Record {
                 image: &name,
                 frame: n as u64,
-                events: flag_names(verdict.flags),
+                events: verdict.flags.names().collect(),
                 verdict: &verdict,
             };
             serde_json::to_writer(&mut *out, &record)?;

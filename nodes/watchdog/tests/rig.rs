@@ -11,9 +11,13 @@ const FPS: f64 = 224.0;
 /// Both cameras' verdicts on consecutive frames from `from_s` to `to_s`, rendered on two
 /// threads.
 fn watch(rig: &Rig, from_s: f64, to_s: f64) -> Vec<(FrameTruth, [Verdict; 2])> {
+    watch_seeded(rig, from_s, to_s, 3)
+}
+
+fn watch_seeded(rig: &Rig, from_s: f64, to_s: f64, seed: u64) -> Vec<(FrameTruth, [Verdict; 2])> {
     let n = ((to_s - from_s) * FPS).round() as u64;
     let run = |camera: usize| {
-        let mut renderer = rig.renderer(camera, SensorSettings::default(), 3);
+        let mut renderer = rig.renderer(camera, SensorSettings::default(), seed);
         let mut w = EyeWatch::new(Settings::default(), 1280, 1024);
         let mut pixels = vec![0u8; 1280 * 1024];
         (0..n)
@@ -115,7 +119,57 @@ fn saccades_of_two_degrees_and_more_are_seen_within_two_frames() {
                 seen >= onset && seen <= onset + 2,
                 "onset {onset}, seen {seen}"
             );
+            assert_unbroken(&frames, cam);
         }
+    }
+}
+
+/// The saccade flag is one unbroken run: it does not drop out while the eye still moves.
+fn assert_unbroken(frames: &[(FrameTruth, [Verdict; 2])], cam: usize) {
+    let flagged: Vec<usize> = frames
+        .iter()
+        .enumerate()
+        .filter(|(_, (_, v))| v[cam].flags.contains(MotionFlags::SACCADE))
+        .map(|(i, _)| i)
+        .collect();
+    assert!(!flagged.is_empty(), "camera {cam}: no saccade flagged");
+    assert_eq!(
+        flagged.last().unwrap() - flagged[0] + 1,
+        flagged.len(),
+        "camera {cam}: flagged frames {flagged:?}"
+    );
+}
+
+/// The demo's loop (launch/sim.toml): frames of its first excerpt (13.8 s), then its second
+/// (26.8 s), the camera's noise seed 1. The saccade there has a vertical part: the upper lid
+/// moves with the eye for a frame, which stops the motion measurement for two frames; the
+/// saccade must stay flagged through them.
+#[test]
+fn a_saccade_stays_flagged_while_the_lid_moves_with_the_eye() {
+    let rig = Rig::load("treatment").unwrap();
+    let times: Vec<(u64, f64)> = (0..20)
+        .map(|i| (i, 13.8 + i as f64 / FPS))
+        .chain((0..67).map(|i| (i, 26.8 + i as f64 / FPS)))
+        .collect();
+    for cam in 0..2 {
+        let mut renderer = rig.renderer(cam, SensorSettings::default(), 1);
+        let mut w = EyeWatch::new(Settings::default(), 1280, 1024);
+        let mut pixels = vec![0u8; 1280 * 1024];
+        let verdicts: Vec<Verdict> = times
+            .iter()
+            .enumerate()
+            .map(|(id, &(noise, t))| {
+                renderer.render(&rig.exposure_states(t, 0.002), noise, &mut pixels);
+                w.step(id as u64, &pixels)
+            })
+            .collect();
+        let frames: Vec<_> = times
+            .iter()
+            .zip(&verdicts)
+            .map(|(&(i, t), v)| (rig.truth(i, t), [*v, *v]))
+            .skip(20)
+            .collect();
+        assert_unbroken(&frames, cam);
     }
 }
 
@@ -206,22 +260,46 @@ fn blur_exposure_and_dropped_frames_are_flagged() {
     assert!(v.flags.contains(MotionFlags::FRAMES_DROPPED), "{v:?}");
 }
 
+/// One camera's verdicts on consecutive frames from `from_s` to `to_s`.
+fn watch_one(rig: &Rig, camera: usize, from_s: f64, to_s: f64) -> Vec<Verdict> {
+    let n = ((to_s - from_s) * FPS).round() as u64;
+    let mut renderer = rig.renderer(camera, SensorSettings::default(), 3);
+    let mut w = EyeWatch::new(Settings::default(), 1280, 1024);
+    let mut pixels = vec![0u8; 1280 * 1024];
+    (0..n)
+        .map(|i| {
+            let t = from_s + i as f64 / FPS;
+            renderer.render(&rig.exposure_states(t, 0.002), i, &mut pixels);
+            w.step(i, &pixels)
+        })
+        .collect()
+}
+
+/// The full minute on the left camera (the right one is covered by the 5 s test above; both
+/// for the whole minute would double the suite's longest test to ~9 min here). Two halves on
+/// two threads, the second starting 8 frames early so that its warm-up is frames the first
+/// half already watched.
 #[test]
-#[ignore = "60 s of frames: ~7 min of rendering per camera"]
 fn sixty_seconds_of_fixation_have_no_events() {
     let rig = Rig::load("fixation").unwrap();
-    let frames = watch(&rig, 0.0, 60.0);
+    let warm_up = 8;
+    let half = 30.0;
+    let (first, second) = std::thread::scope(|s| {
+        let a = s.spawn(|| watch_one(&rig, 0, 0.0, half));
+        let b = s.spawn(|| watch_one(&rig, 0, half - warm_up as f64 / FPS, 60.0));
+        (a.join().unwrap(), b.join().unwrap())
+    });
+    let watched: Vec<&Verdict> = first[warm_up..].iter().chain(&second[warm_up..]).collect();
     let (mut max_speed, mut max_lid, mut events) = (0f32, 0f32, 0);
-    for (_, v) in &frames[8..] {
-        for v in v {
-            max_speed = max_speed.max(v.angular_speed_deg_s);
-            max_lid = max_lid.max(v.lid_speed_px.abs());
-            events += usize::from(v.flags.contains(MotionFlags::SACCADE) || blinking(v));
-        }
+    for v in &watched {
+        max_speed = max_speed.max(v.angular_speed_deg_s);
+        max_lid = max_lid.max(v.lid_speed_px.abs());
+        events += usize::from(v.flags.contains(MotionFlags::SACCADE) || blinking(v));
     }
     eprintln!(
-        "60 s fixation: {} frames, {events} events, largest speed {max_speed:.1} °/s, largest lid speed {max_lid:.2} px/frame",
-        frames.len()
+        "60 s fixation, left camera: {} frames watched, {events} events, largest speed {max_speed:.1} °/s, largest lid speed {max_lid:.2} px/frame",
+        watched.len() + warm_up
     );
+    assert_eq!(watched.len() + warm_up, 60 * 224);
     assert_eq!(events, 0);
 }
