@@ -94,7 +94,10 @@ fn check_arguments(
     // Point at the argument the node complained about, if it names one of ours.
     let culprit = node.args.iter().find(|(key, _)| {
         let flag = format!("--{}", key.get_ref().replace('_', "-"));
-        message.contains(&format!("'{flag}")) || message.contains(&format!("{flag} "))
+        // Whole flags only: --loop-s is a prefix of --loop-start-s.
+        message.contains(&format!("'{flag}'"))
+            || message.contains(&format!("'{flag} "))
+            || message.contains(&format!("{flag} "))
     });
     let (offset, key) = match culprit {
         Some((key, value)) => (value.span().start, format!("args.{}", key.get_ref())),

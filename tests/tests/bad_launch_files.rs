@@ -98,11 +98,11 @@ fn a_missing_binary_is_refused() {
 
 #[test]
 fn a_loop_past_the_end_of_its_scenario_is_refused() {
-    let (e, text) = refuse(|t| t.replacen("loop_start_s = [", "loop_start_s = [59.5, ", 1));
+    let (e, text) = refuse(|t| t.replacen("loop_start_s = [", "loop_start_s = [59.9, ", 1));
     assert!(
         e.contains(&format!(
             ":{}: key `args.loop_start_s`:",
-            line_of(&text, "59.5")
+            line_of(&text, "59.9")
         )),
         "{e}"
     );

@@ -91,7 +91,7 @@ fn main() -> anyhow::Result<()> {
                 .find(|&&t| t + cli.loop_s > scenario.duration_s)
         {
             anyhow::bail!(
-                "invalid value '{late}' for '--loop-start-s': the excerpt {late}..{} s runs past the end of scenario {:?} ({} s)",
+                "invalid value '{late}' for '--loop-start-s': the excerpt {late}..{:.3} s runs past the end of scenario {:?} ({} s)",
                 late + cli.loop_s,
                 cli.scenario,
                 scenario.duration_s
