@@ -6,6 +6,7 @@
 //! Every reader and writer of the file uses these types, so the names exist once.
 
 pub mod lens;
+pub mod plan;
 
 use std::path::Path;
 

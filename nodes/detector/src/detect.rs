@@ -325,9 +325,9 @@ impl Detector {
         offset: [f64; 2],
     ) -> (Vec<Glint>, Option<MissingReason>) {
         let reach = 3.0 * e.semi_axes[0];
-        let mut spots = self
-            .glint_finder
-            .find(image, e.centre, reach, f64::from(iris_level));
+        let mut spots =
+            self.glint_finder
+                .find(image, e.centre, reach, f64::from(iris_level), Some(e));
         let wanted = self.leds.as_ref().map_or(2, |p| p.offsets.len());
         // Spurious reflections: keep the spots that best fit the LED pattern's spacing.
         if spots.len() > wanted {

@@ -1,24 +1,105 @@
-//! `solver`: pairs both cameras' features by frame_id and publishes the eye pose.
+//! `solver`: pairs both cameras' features by frame_id and publishes the eye pose, or solves
+//! detector output offline (`solver solve`).
 
-mod pairing;
-mod skeleton;
-
+use std::io::BufReader;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::Duration;
 
-use clap::Parser;
+use anyhow::Context;
+use clap::{Parser, Subcommand};
 
-use messages::{CameraId, Features, HealthState};
+use calibration::Calibration;
+use calibration::plan::Plan;
+use messages::{CameraId, Command, Features, HealthState};
 use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
+use solver::pairing::Pairing;
+use solver::solve::{Settings, Solver};
+use solver::stereo::Vec3;
 
 #[derive(Parser, Debug)]
 #[command(
     version,
-    about = "eyegate gaze solver node: stereo eye pose from both detectors"
+    about = "eyegate gaze solver node: stereo eye pose from both detectors",
+    args_conflicts_with_subcommands = true
 )]
 struct Cli {
+    #[command(subcommand)]
+    command: Option<Offline>,
     #[command(flatten)]
     node: NodeArgs,
+    /// The treatment plan (tumour position in eye coordinates); without it, the demo's tumour
+    /// at [3, -2, -10] mm.
+    #[arg(long, value_name = "FILE")]
+    plan: Option<PathBuf>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Offline {
+    /// Solve `detector detect` output: one JSON line per frame with corneal centre, pupil
+    /// centre, optic axis, torsion, tumour, uncertainty and conditioning, or the reason there
+    /// is no pose. Input: --left and --right files paired line by line, or standard input
+    /// with one `{"left": LINE, "right": LINE}` per frame.
+    Solve {
+        /// The rig's calibration file.
+        #[arg(long)]
+        calibration: PathBuf,
+        /// The treatment plan (tumour position); default: the demo's tumour.
+        #[arg(long)]
+        plan: Option<PathBuf>,
+        /// `detector detect --camera left` output.
+        #[arg(long, requires = "right")]
+        left: Option<PathBuf>,
+        /// `detector detect --camera right` output.
+        #[arg(long, requires = "left")]
+        right: Option<PathBuf>,
+    },
+}
+
+fn settings(plan: Option<&PathBuf>) -> anyhow::Result<Settings> {
+    let mut settings = Settings::default();
+    if let Some(path) = plan {
+        let plan = Plan::load(path)?;
+        settings.tumour_eye_mm = Vec3::from(plan.tumour_eye_mm);
+    }
+    Ok(settings)
+}
+
+fn open(path: &PathBuf) -> anyhow::Result<BufReader<std::fs::File>> {
+    let file = std::fs::File::open(path).with_context(|| format!("{}", path.display()))?;
+    Ok(BufReader::new(file))
+}
+
+fn offline(command: Offline) -> anyhow::Result<()> {
+    let Offline::Solve {
+        calibration,
+        plan,
+        left,
+        right,
+    } = command;
+    let calibration = Calibration::load(&calibration)?;
+    let mut solver = Solver::new(&calibration, settings(plan.as_ref())?);
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let frames = match (left, right) {
+        (Some(l), Some(r)) => {
+            let (mut a, mut b) = (open(&l)?, open(&r)?);
+            solver::offline::run_pair(
+                &mut solver,
+                (&mut a, &l.display().to_string()),
+                (&mut b, &r.display().to_string()),
+                &mut out,
+            )?
+        }
+        _ => {
+            let stdin = std::io::stdin();
+            solver::offline::run_stereo(&mut solver, &mut stdin.lock(), "stdin", &mut out)?
+        }
+    };
+    eprintln!("solved {frames} frames");
+    Ok(())
 }
 
 // Inputs move by value through a bounded channel: a few hundred bytes copied beat an
@@ -31,11 +112,23 @@ enum Input {
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
+    if let Some(command) = cli.command {
+        return offline(command);
+    }
+    let settings = settings(cli.plan.as_ref())?;
     if cli.node.check_args {
+        if cli.node.calibration.is_none() {
+            anyhow::bail!("the solver needs --calibration (the launch file's `calibration`)");
+        }
         return Ok(());
     }
     let shutdown = Shutdown::install();
     let context = NodeContext::open(&cli.node, "solver")?;
+    let calibration = context
+        .calibration
+        .as_ref()
+        .context("the solver needs --calibration (the launch file's `calibration`)")?;
+    let mut solver = Solver::new(calibration, settings);
     let (tx, rx) = mpsc::sync_channel::<Input>(256);
     let mut subscriptions = Vec::new();
     for camera in CameraId::BOTH {
@@ -50,16 +143,30 @@ fn main() -> anyhow::Result<()> {
             let _ = tx.try_send(input);
         })?);
     }
+    // The operator's "set reference" re-takes the frame the pose is written against, as the
+    // detectors re-take their torsion reference.
+    let reference_wanted = Arc::new(AtomicBool::new(false));
+    let wanted = reference_wanted.clone();
+    let _commands = context
+        .bus
+        .subscribe(&context.names.command(), move |_key, command| {
+            if command.is_ok_and(|c| c.command == Command::SetReference) {
+                wanted.store(true, Ordering::Relaxed);
+            }
+        })?;
     let publisher = context.bus.publisher(&context.names.gaze())?;
     let mut health = HealthReporter::new(&context.bus, &context.name)?;
-    let mut pairing = pairing::Pairing::new();
+    let mut pairing = Pairing::new();
     let mut garbage = 0u64;
 
     while !shutdown.requested() {
+        if reference_wanted.swap(false, Ordering::Relaxed) {
+            solver.retake_reference();
+        }
         match rx.recv_timeout(Duration::from_millis(20)) {
             Ok(Input::Features(features)) => {
                 for outcome in pairing.push(features) {
-                    let gaze = skeleton::solve(outcome, realtime_ns());
+                    let gaze = solver.gaze(&outcome, realtime_ns());
                     publisher.put(&gaze)?;
                     health.handled(gaze.produced_ns - gaze.stamp.capture_ns);
                 }

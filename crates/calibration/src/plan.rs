@@ -1,0 +1,117 @@
+//! The treatment plan file (DESIGN §5): where the tumour is in the eye and how far it may
+//! move, in TOML, identified by a content hash ([`PlanId`]) like the calibration.
+//!
+//! ```toml
+//! format = 1
+//! # Eye coordinates: origin at the eye's rotation centre, +z the optic axis out of the eye,
+//! # +y down and +x to the camera side's right at the reference pose, mm.
+//! tumour_eye_mm = [3.0, -2.0, -10.0]
+//! tolerance_mm = 1.0        # tumour displacement from its reference position
+//! tolerance_deg = 3.0       # eye rotation from the reference orientation
+//! settle_ms = 200           # all conditions hold this long before the beam may return
+//! ```
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+pub use messages::PlanId;
+
+use crate::{CalibrationError, FORMAT, toml_error_at};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Plan {
+    pub format: u32,
+    pub tumour_eye_mm: [f64; 3],
+    pub tolerance_mm: f64,
+    pub tolerance_deg: f64,
+    pub settle_ms: u32,
+}
+
+impl Plan {
+    /// Reads and checks a plan file; errors name the file, the line and the field.
+    pub fn load(path: &Path) -> Result<Plan, CalibrationError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| CalibrationError::Read {
+            file: file.clone(),
+            source,
+        })?;
+        Plan::parse(&text, &file)
+    }
+
+    pub fn parse(text: &str, file: &str) -> Result<Plan, CalibrationError> {
+        let plan: Plan = toml::from_str(text).map_err(|e| {
+            let (line, message) = toml_error_at(text, &e);
+            CalibrationError::Parse {
+                file: file.to_owned(),
+                line,
+                message,
+            }
+        })?;
+        let invalid = |message: String| CalibrationError::Invalid {
+            file: file.to_owned(),
+            message,
+        };
+        if plan.format != FORMAT {
+            return Err(invalid(format!(
+                "format = {} but this build reads format {FORMAT}",
+                plan.format
+            )));
+        }
+        if !plan.tumour_eye_mm.iter().all(|v| v.is_finite())
+            || plan.tumour_eye_mm.iter().map(|v| v * v).sum::<f64>().sqrt() > 15.0
+        {
+            return Err(invalid(format!(
+                "tumour_eye_mm = {:?} is not a point inside an eye (within 15 mm of its rotation centre)",
+                plan.tumour_eye_mm
+            )));
+        }
+        if !(plan.tolerance_mm > 0.0 && plan.tolerance_deg > 0.0) {
+            return Err(invalid(
+                "tolerance_mm and tolerance_deg must be positive".to_owned(),
+            ));
+        }
+        Ok(plan)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    pub fn id(&self) -> PlanId {
+        let digest = Sha256::digest(self.to_toml().as_bytes());
+        let mut first = [0u8; 8];
+        first.copy_from_slice(&digest[..8]);
+        PlanId(u64::from_be_bytes(first))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const EXAMPLE: &str = "format = 1\ntumour_eye_mm = [3.0, -2.0, -10.0]\ntolerance_mm = 1.0\ntolerance_deg = 3.0\nsettle_ms = 200\n";
+
+    #[test]
+    fn a_plan_reads_and_its_id_ignores_formatting() {
+        let plan = Plan::parse(EXAMPLE, "plan.toml").unwrap();
+        assert_eq!(plan.tumour_eye_mm, [3.0, -2.0, -10.0]);
+        let spaced = EXAMPLE.replace(" = ", "   =   ");
+        assert_eq!(Plan::parse(&spaced, "p").unwrap().id(), plan.id());
+    }
+
+    #[test]
+    fn a_bad_field_is_named_with_its_line() {
+        let text = EXAMPLE.replace("tolerance_mm = 1.0", "tolerance_mm = \"one\"");
+        let e = Plan::parse(&text, "plan.toml").unwrap_err().to_string();
+        assert!(e.starts_with("plan.toml:3:"), "{e}");
+        let text = EXAMPLE.replace("settle_ms", "settle");
+        let e = Plan::parse(&text, "plan.toml").unwrap_err().to_string();
+        assert!(e.contains("settle"), "{e}");
+        let text = EXAMPLE.replace("-10.0]", "-40.0]");
+        let e = Plan::parse(&text, "plan.toml").unwrap_err().to_string();
+        assert!(e.contains("inside an eye"), "{e}");
+    }
+}

@@ -1,0 +1,92 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
+//! Solves per second on one core: the linear stereo solution alone, and a whole sample
+//! (linear solution, pose, first-order uncertainty by 2 x 12 more linear solves).
+
+use criterion::{Criterion, criterion_group, criterion_main};
+
+use messages::{CameraId, Features, FrameStamp, Glint, Missing, Pupil, TorsionSample};
+use rig::Rig;
+use solver::solve::{Settings, Solver};
+use solver::stereo::{RigGeometry, StereoObservation, solve_linear};
+
+fn features(
+    calibration: &calibration::Calibration,
+    truth: &rig::FrameTruth,
+    camera: usize,
+) -> Features {
+    let lens = if camera == 0 {
+        &calibration.cameras.left
+    } else {
+        &calibration.cameras.right
+    };
+    let t = &truth.cameras[camera];
+    let cov = [0.0025, 0.0, 0.0025];
+    Features {
+        camera: if camera == 0 {
+            CameraId::Left
+        } else {
+            CameraId::Right
+        },
+        stamp: FrameStamp::default(),
+        produced_ns: 0,
+        processing_ns: 0,
+        calibration_id: calibration.id(),
+        pupil: Missing::Found(Pupil {
+            ellipse: Default::default(),
+            centre_cov_px2: cov,
+            undistorted_centre_px: lens.undistort_pixel(t.pupil_centre_image_px),
+            boundary_px: vec![],
+            confidence: 1.0,
+        }),
+        glints: t
+            .glints
+            .iter()
+            .map(|g| Glint {
+                led: g.led as u8,
+                centre_px: g.image_px,
+                undistorted_centre_px: lens.undistort_pixel(g.image_px),
+                centre_cov_px2: cov,
+                confidence: 1.0,
+            })
+            .collect(),
+        glints_missing: None,
+        torsion: Missing::Found(TorsionSample {
+            torsion_deg: 0.0,
+            sigma_deg: 0.05,
+            confidence: 1.0,
+        }),
+    }
+}
+
+fn bench(c: &mut Criterion) {
+    let rig = Rig::load("treatment").unwrap();
+    let calibration = rig.layout.calibration();
+    let truth = rig.truth(0, 1.0);
+    let (left, right) = (
+        features(&calibration, &truth, 0),
+        features(&calibration, &truth, 1),
+    );
+    let geometry = RigGeometry::new(&calibration);
+    let observation = StereoObservation {
+        pupil_px: [0, 1].map(|j| {
+            let f = if j == 0 { &left } else { &right };
+            f.pupil.found().unwrap().undistorted_centre_px
+        }),
+        glints_px: [&left, &right].map(|f| {
+            f.glints
+                .iter()
+                .map(|g| (usize::from(g.led), g.undistorted_centre_px))
+                .collect()
+        }),
+    };
+    c.bench_function("linear stereo solution", |b| {
+        b.iter(|| solve_linear(&geometry, std::hint::black_box(&observation)).unwrap())
+    });
+    let mut solver = Solver::new(&calibration, Settings::default());
+    c.bench_function("sample: linear + pose + uncertainty", |b| {
+        b.iter(|| solver.solve(std::hint::black_box(&left), &right).unwrap())
+    });
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,421 @@
+//! One stereo frame's features to a gaze sample: the linear solution, the pose, first-order
+//! uncertainty from the detectors' pixel covariances, and a reason whenever there is no pose.
+
+use nalgebra::{Matrix3, Rotation3, SMatrix, Unit};
+
+use calibration::Calibration;
+use messages::{
+    CalibrationId, Conditioning, EyePose, Features, Gaze, GazeSource, Missing, MissingReason,
+    PoseUncertainty, TorsionSample,
+};
+
+use crate::pairing::Paired;
+use crate::pose::{
+    EyeConstants, Pose, angle_difference_deg, fick_angles, head_frame, image_iris_rotation_deg,
+    orientation, pose,
+};
+use crate::stereo::{
+    LinearFailure, LinearSolution, RigGeometry, StereoObservation, Vec3, solve_linear,
+};
+
+/// Share of the predicted false torsion taken as the model's uncertainty.
+const OBLIQUE_MODEL_SHARE: f64 = 0.1;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Settings {
+    pub eye: EyeConstants,
+    /// The tumour in eye coordinates (pose.rs), from the treatment plan.
+    pub tumour_eye_mm: Vec3,
+    /// Below this angle between the two optic-axis planes the sample is degenerate: the axis
+    /// would be the noise's.
+    pub min_plane_angle_deg: f64,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            eye: EyeConstants::default(),
+            // Near the posterior pole, off the axis, so that torsion moves it.
+            tumour_eye_mm: Vec3::new(3.0, -2.0, -10.0),
+            min_plane_angle_deg: 2.0,
+        }
+    }
+}
+
+/// The reference the pose is written against (pose.rs): taken at the first valid sample
+/// and again after an operator's SetReference.
+#[derive(Clone, Copy, Debug)]
+struct Reference {
+    head: Rotation3<f64>,
+    tumour: Vec3,
+}
+
+/// A measured pixel with its covariance (px²: xx, xy, yy).
+#[derive(Clone, Copy, Debug)]
+struct Measured {
+    px: [f64; 2],
+    cov: [f64; 3],
+}
+
+/// Undistorted pupil centres and glints with their covariances, the torsion, the confidence.
+struct Inputs {
+    pupils: [Measured; 2],
+    glints: [Vec<(usize, Measured)>; 2],
+    /// Each camera's torsion against its detector's reference, as measured in its image.
+    torsion: [Option<TorsionSample>; 2],
+    confidence: f32,
+}
+
+pub struct Solver {
+    rig: RigGeometry,
+    settings: Settings,
+    calibration_id: CalibrationId,
+    reference: Option<Reference>,
+}
+
+/// A solved sample before it becomes a message.
+#[derive(Clone, Copy, Debug)]
+pub struct Solution {
+    pub linear: LinearSolution,
+    pub pose: Pose,
+    pub uncertainty: PoseUncertainty,
+    pub tumour_displacement_mm: f64,
+    pub rotation_deg: f64,
+}
+
+fn inputs(left: &Features, right: &Features) -> Result<Inputs, MissingReason> {
+    let mut confidence = 1.0f32;
+    let mut pupil = |f: &Features| match &f.pupil {
+        Missing::Found(p) => {
+            confidence = confidence.min(p.confidence);
+            Ok(Measured {
+                px: p.undistorted_centre_px,
+                cov: p.centre_cov_px2,
+            })
+        }
+        Missing::Missing(reason) => Err(*reason),
+    };
+    let pupils = [pupil(left)?, pupil(right)?];
+    let glints = [left, right].map(|f| {
+        f.glints
+            .iter()
+            .map(|g| {
+                (
+                    usize::from(g.led),
+                    Measured {
+                        px: g.undistorted_centre_px,
+                        cov: g.centre_cov_px2,
+                    },
+                )
+            })
+            .collect::<Vec<_>>()
+    });
+    for f in [left, right] {
+        for g in &f.glints {
+            confidence = confidence.min(g.confidence);
+        }
+    }
+    let torsion = [
+        left.torsion.found().copied(),
+        right.torsion.found().copied(),
+    ];
+    if torsion.iter().all(Option::is_none) {
+        return Err(match &left.torsion {
+            Missing::Missing(reason) => *reason,
+            Missing::Found(_) => MissingReason::NoReference,
+        });
+    }
+    Ok(Inputs {
+        pupils,
+        glints,
+        torsion,
+        confidence,
+    })
+}
+
+/// Inverse-variance mean of the cameras' torsion values (degrees, sigma); (mean, sigma).
+fn fuse_torsion(samples: &[(f64, f64)]) -> (f64, f64) {
+    let weights: Vec<f64> = samples
+        .iter()
+        .map(|(_, sigma)| 1.0 / sigma.max(1e-3).powi(2))
+        .collect();
+    let total: f64 = weights.iter().sum();
+    let mean = samples
+        .iter()
+        .zip(&weights)
+        .map(|((t, _), w)| t * w)
+        .sum::<f64>()
+        / total;
+    (mean, total.sqrt().recip())
+}
+
+fn glint_reason(left: &Features, right: &Features) -> MissingReason {
+    left.glints_missing
+        .or(right.glints_missing)
+        .unwrap_or(MissingReason::OneGlint)
+}
+
+/// The flat list of measured pixels (pupils first, then glints) and the observation they make.
+fn observation(inputs: &Inputs, shift: Option<(usize, usize, f64)>) -> StereoObservation {
+    let mut k = 0;
+    let mut take = |m: &Measured| {
+        let mut px = m.px;
+        if let Some((index, axis, h)) = shift
+            && index == k
+        {
+            px[axis] += h;
+        }
+        k += 1;
+        px
+    };
+    let pupil_px = [take(&inputs.pupils[0]), take(&inputs.pupils[1])];
+    let glints_px = [0, 1].map(|j| {
+        inputs.glints[j]
+            .iter()
+            .map(|(led, m)| (*led, take(m)))
+            .collect()
+    });
+    StereoObservation {
+        pupil_px,
+        glints_px,
+    }
+}
+
+impl Solver {
+    pub fn new(calibration: &Calibration, settings: Settings) -> Solver {
+        let eye = calibration.eye.map_or(settings.eye, |e| EyeConstants {
+            pupil_to_cornea_mm: e.pupil_to_cornea_centre_mm,
+            ..settings.eye
+        });
+        Solver {
+            rig: RigGeometry::new(calibration),
+            settings: Settings { eye, ..settings },
+            calibration_id: calibration.id(),
+            reference: None,
+        }
+    }
+
+    /// The next valid sample becomes the reference (the operator's SetReference).
+    pub fn retake_reference(&mut self) {
+        self.reference = None;
+    }
+
+    pub fn rig(&self) -> &RigGeometry {
+        &self.rig
+    }
+
+    /// A gaze message for what pairing decided about one frame.
+    pub fn gaze(&mut self, paired: &Paired, now_ns: i64) -> Gaze {
+        let (stamp, features_id) = match paired {
+            Paired::Stereo { left, .. } => (left.stamp, left.calibration_id),
+            Paired::Alone(f) => (f.stamp, f.calibration_id),
+        };
+        let solved = match paired {
+            Paired::Stereo { left, right } => self.solve(left, right),
+            Paired::Alone(_) => Err(MissingReason::NoStereo),
+        };
+        let (pose, confidence) = match solved {
+            Ok((solution, confidence)) => (Ok(self.message_pose(&solution)), confidence),
+            Err(reason) => (Err(reason), 0.0),
+        };
+        Gaze {
+            stamp,
+            produced_ns: now_ns,
+            // The features' id: the arbiter refuses a sample whose inputs came from another
+            // calibration than the one it holds; ours is checked at start.
+            calibration_id: if features_id == CalibrationId::default() {
+                self.calibration_id
+            } else {
+                features_id
+            },
+            source: GazeSource::Stereo,
+            pose,
+            confidence,
+        }
+    }
+
+    fn message_pose(&self, s: &Solution) -> EyePose {
+        let arr = |v: &Vec3| [v.x, v.y, v.z];
+        EyePose {
+            cornea_centre_mm: arr(&s.pose.cornea_centre),
+            pupil_centre_mm: arr(&s.pose.pupil_centre),
+            rotation_centre_mm: arr(&s.pose.rotation_centre),
+            optic_axis: arr(&s.pose.optic_axis),
+            torsion_deg: s.pose.torsion_deg,
+            tumour_mm: arr(&s.pose.tumour),
+            tumour_displacement_mm: Some(s.tumour_displacement_mm),
+            rotation_deg: Some(s.rotation_deg),
+            uncertainty: s.uncertainty,
+            conditioning: Conditioning {
+                m2_condition: s.linear.m2_condition,
+                plane_angle_deg: s.linear.plane_angle_deg,
+                degenerate: false,
+            },
+        }
+    }
+
+    /// The stereo solution of one frame and its confidence, or why there is none.
+    pub fn solve(
+        &mut self,
+        left: &Features,
+        right: &Features,
+    ) -> Result<(Solution, f32), MissingReason> {
+        let inputs = inputs(left, right)?;
+        let linear = solve_linear(&self.rig, &observation(&inputs, None)).map_err(|f| match f {
+            LinearFailure::TooFewGlints => glint_reason(left, right),
+            LinearFailure::DegenerateAxis => MissingReason::DegenerateGeometry,
+        })?;
+        if linear.plane_angle_deg < self.settings.min_plane_angle_deg {
+            return Err(MissingReason::DegenerateGeometry);
+        }
+        let reference = *self.reference.get_or_insert_with(|| {
+            let head = head_frame(&linear.optic_axis);
+            let p = pose(
+                &self.settings.eye,
+                &head,
+                &self.settings.tumour_eye_mm,
+                &linear.cornea_centre,
+                &linear.optic_axis,
+                0.0,
+            );
+            Reference {
+                head,
+                tumour: p.tumour,
+            }
+        });
+        let (torsion, torsion_sigma) = self.eye_torsion(&inputs, &linear, &reference.head);
+        let solve_pose = |linear: &LinearSolution, torsion: f64| {
+            pose(
+                &self.settings.eye,
+                &reference.head,
+                &self.settings.tumour_eye_mm,
+                &linear.cornea_centre,
+                &linear.optic_axis,
+                torsion,
+            )
+        };
+        let pose_now = solve_pose(&linear, torsion);
+        let uncertainty = self.propagate(&inputs, &pose_now, torsion_sigma, &solve_pose);
+        let rotation_deg = (reference.head.inverse() * pose_now.orientation)
+            .angle()
+            .to_degrees();
+        Ok((
+            Solution {
+                linear,
+                pose: pose_now,
+                uncertainty,
+                tumour_displacement_mm: (pose_now.tumour - reference.tumour).norm(),
+                rotation_deg,
+            },
+            inputs.confidence,
+        ))
+    }
+
+    /// The eye's torsion from the cameras' image-plane measurements: each camera sees the
+    /// iris turn by the torsion plus the turn its oblique view adds as the eye rotates
+    /// (false torsion), which the geometry predicts and removes.
+    fn eye_torsion(
+        &self,
+        inputs: &Inputs,
+        linear: &LinearSolution,
+        head: &Rotation3<f64>,
+    ) -> (f64, f64) {
+        let (yaw, pitch) = fick_angles(head, &linear.optic_axis);
+        let turned = orientation(head, yaw, pitch, 0.0);
+        let p = linear.cornea_centre
+            + linear.optic_axis.into_inner() * self.settings.eye.pupil_to_cornea_mm;
+        let samples: Vec<(f64, f64)> = inputs
+            .torsion
+            .iter()
+            .zip(&self.rig.cameras)
+            .filter_map(|(sample, camera)| {
+                let sample = sample.as_ref()?;
+                let oblique = angle_difference_deg(
+                    image_iris_rotation_deg(camera, &turned, &p),
+                    image_iris_rotation_deg(camera, head, &p),
+                );
+                // The oblique view's turn is modelled without the cornea's refraction: to
+                // about a tenth of itself on the rig (residuals 3-8 % over ±7° of gaze).
+                let sigma = sample.sigma_deg.hypot(OBLIQUE_MODEL_SHARE * oblique);
+                Some((sample.torsion_deg - oblique, sigma))
+            })
+            .collect();
+        fuse_torsion(&samples)
+    }
+
+    /// First-order covariance of c, the axis and the tumour from the pixels' covariances
+    /// (central differences), plus the torsion's share of the tumour's.
+    fn propagate(
+        &self,
+        inputs: &Inputs,
+        now: &Pose,
+        torsion_sigma: f64,
+        solve_pose: &dyn Fn(&LinearSolution, f64) -> Pose,
+    ) -> PoseUncertainty {
+        const H: f64 = 1e-3;
+        let measured: Vec<&Measured> = inputs
+            .pupils
+            .iter()
+            .chain(inputs.glints.iter().flatten().map(|(_, m)| m))
+            .collect();
+        let mut cov = SMatrix::<f64, 9, 9>::zeros();
+        let torsion = now.torsion_deg;
+        // Per measured point: its 9x2 Jacobian J, then J Σ Jᵀ (points are independent).
+        for (k, m) in measured.iter().enumerate() {
+            let mut jacobian = SMatrix::<f64, 9, 2>::zeros();
+            for axis in 0..2 {
+                let side = |h: f64| {
+                    solve_linear(&self.rig, &observation(inputs, Some((k, axis, h))))
+                        .ok()
+                        .map(|l| {
+                            let p = solve_pose(&l, torsion);
+                            let a = p.optic_axis.into_inner();
+                            let c = p.cornea_centre;
+                            let t = p.tumour;
+                            nalgebra::SVector::<f64, 9>::from_column_slice(&[
+                                c.x, c.y, c.z, a.x, a.y, a.z, t.x, t.y, t.z,
+                            ])
+                        })
+                };
+                if let (Some(plus), Some(minus)) = (side(H), side(-H)) {
+                    jacobian.set_column(axis, &((plus - minus) / (2.0 * H)));
+                }
+            }
+            let sigma = nalgebra::Matrix2::new(m.cov[0], m.cov[1], m.cov[1], m.cov[2]);
+            cov += jacobian * sigma * jacobian.transpose();
+        }
+        // The tumour turns with torsion about the axis: d(tumour)/d(torsion) in mm per degree.
+        let linear_now = LinearSolution {
+            cornea_centre: now.cornea_centre,
+            optic_axis: now.optic_axis,
+            m2_condition: 0.0,
+            plane_angle_deg: 0.0,
+        };
+        let dt = (solve_pose(&linear_now, torsion + H).tumour
+            - solve_pose(&linear_now, torsion - H).tumour)
+            / (2.0 * H);
+        let c_cov: Matrix3<f64> = cov.fixed_view::<3, 3>(0, 0).into();
+        let axis_cov: Matrix3<f64> = cov.fixed_view::<3, 3>(3, 3).into();
+        let tumour_cov: Matrix3<f64> = Matrix3::from(cov.fixed_view::<3, 3>(6, 6))
+            + dt * dt.transpose() * torsion_sigma.powi(2);
+        PoseUncertainty {
+            cornea_centre_cov_mm2: [
+                c_cov[(0, 0)],
+                c_cov[(0, 1)],
+                c_cov[(0, 2)],
+                c_cov[(1, 1)],
+                c_cov[(1, 2)],
+                c_cov[(2, 2)],
+            ],
+            // The axis error is an angle: the perturbation of the unit vector, in degrees.
+            optic_axis_sigma_deg: axis_cov.trace().max(0.0).sqrt().to_degrees(),
+            torsion_sigma_deg: torsion_sigma,
+            tumour_displacement_sigma_mm: tumour_cov.trace().max(0.0).sqrt(),
+        }
+    }
+}
+
+/// The unit axis of a message, for comparisons.
+pub fn axis_of(pose: &EyePose) -> Unit<Vec3> {
+    Unit::new_normalize(Vec3::from(pose.optic_axis))
+}

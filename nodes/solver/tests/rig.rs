@@ -1,0 +1,317 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
+//! The solver against the synthetic rig's ground truth: exact features (the model is exact),
+//! and the detector's output on rendered frames of the treatment scenario (the issue's
+//! accuracy bounds), with the reported uncertainty checked against the errors.
+
+use calibration::Calibration;
+use detector::{Detection, Detector, Image};
+use messages::{
+    CameraId, Features, FrameStamp, Glint, Missing, MissingReason, Pupil, TorsionSample,
+};
+use nalgebra::{Rotation3, Vector3};
+use rig::{FrameTruth, Rig, Scenario, SensorSettings};
+use solver::pose::head_frame;
+use solver::solve::{Settings, Solution, Solver};
+
+const FPS: f64 = 224.0;
+const EXPOSURE_S: f64 = 0.002;
+
+fn v(a: [f64; 3]) -> Vector3<f64> {
+    Vector3::from(a)
+}
+
+fn angle_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    a.normalize()
+        .dot(&b.normalize())
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees()
+}
+
+/// Features made from the rig's exact image points: v_j and the glints, undistorted as a
+/// detector would report them, and the iris rotation against `reference`'s.
+fn exact_features(
+    calibration: &Calibration,
+    truth: &FrameTruth,
+    reference: &FrameTruth,
+    camera: usize,
+) -> Features {
+    let lens = if camera == 0 {
+        &calibration.cameras.left
+    } else {
+        &calibration.cameras.right
+    };
+    let t = &truth.cameras[camera];
+    let cov = [0.05f64.powi(2), 0.0, 0.05f64.powi(2)];
+    Features {
+        camera: if camera == 0 {
+            CameraId::Left
+        } else {
+            CameraId::Right
+        },
+        stamp: FrameStamp {
+            frame_id: truth.frame,
+            ..FrameStamp::default()
+        },
+        produced_ns: 0,
+        processing_ns: 0,
+        calibration_id: calibration.id(),
+        pupil: Missing::Found(Pupil {
+            ellipse: Default::default(),
+            centre_cov_px2: cov,
+            undistorted_centre_px: lens.undistort_pixel(t.pupil_centre_image_px),
+            boundary_px: vec![],
+            confidence: 1.0,
+        }),
+        glints: t
+            .glints
+            .iter()
+            .filter(|g| g.visible)
+            .map(|g| Glint {
+                led: g.led as u8,
+                centre_px: g.image_px,
+                undistorted_centre_px: lens.undistort_pixel(g.image_px),
+                centre_cov_px2: cov,
+                confidence: 1.0,
+            })
+            .collect(),
+        glints_missing: None,
+        torsion: Missing::Found(TorsionSample {
+            torsion_deg: t.iris_rotation_deg - reference.cameras[camera].iris_rotation_deg,
+            sigma_deg: 0.05,
+            confidence: 1.0,
+        }),
+    }
+}
+
+#[test]
+fn exact_features_give_the_exact_cornea_and_axis_in_both_layouts() {
+    for layout in ["default", "thesis"] {
+        let mut scenario = Scenario::load("treatment").unwrap();
+        scenario.layout = layout.to_owned();
+        let rig = Rig::new(scenario);
+        let times = [1.0, 8.5, 9.5, 20.0, 27.3, 51.0];
+        let calibration = rig.layout.calibration();
+        let mut solver = Solver::new(
+            &calibration,
+            Settings {
+                // Exactness, not conditioning, is tested here.
+                min_plane_angle_deg: 0.0,
+                ..Settings::default()
+            },
+        );
+        let reference = rig.truth(0, times[0]);
+        let (mut worst_c, mut worst_axis) = (0f64, 0f64);
+        for (i, &t) in times.iter().enumerate() {
+            let truth = rig.truth(i as u64, t);
+            let left = exact_features(&calibration, &truth, &reference, 0);
+            let right = exact_features(&calibration, &truth, &reference, 1);
+            let (s, _) = solver.solve(&left, &right).unwrap();
+            worst_c = worst_c.max((s.pose.cornea_centre - v(truth.cornea_centre_mm)).norm());
+            worst_axis = worst_axis.max(angle_deg(&s.pose.optic_axis, &v(truth.optic_axis)));
+            let p = (s.pose.pupil_centre - v(truth.pupil_centre_mm)).norm();
+            let d = (s.pose.rotation_centre - v(truth.rotation_centre_mm)).norm();
+            assert!(p < 1e-6 && d < 1e-6, "{layout} at {t} s: p {p}, d {d}");
+        }
+        eprintln!(
+            "{layout} layout: exact features, worst c {worst_c:.2e} mm, worst axis {worst_axis:.2e}°"
+        );
+        assert!(worst_c < 1e-6, "{layout}: c off by {worst_c} mm");
+        assert!(worst_axis < 1e-6, "{layout}: axis off by {worst_axis}°");
+    }
+}
+
+fn features(camera: usize, frame: u64, d: &Detection) -> Features {
+    Features {
+        camera: if camera == 0 {
+            CameraId::Left
+        } else {
+            CameraId::Right
+        },
+        stamp: FrameStamp {
+            frame_id: frame,
+            ..FrameStamp::default()
+        },
+        produced_ns: 0,
+        processing_ns: 0,
+        calibration_id: Default::default(),
+        pupil: d.pupil.clone(),
+        glints: d.glints.clone(),
+        glints_missing: d.glints_missing,
+        torsion: d.torsion.clone(),
+    }
+}
+
+/// One solved frame with its truth.
+struct Solved {
+    truth: FrameTruth,
+    orientation: Rotation3<f64>,
+    result: Result<Solution, MissingReason>,
+}
+
+/// Renders bursts of consecutive frames, detects and solves them.
+fn run(rig: &Rig, starts: &[f64], burst: usize, settings: Settings) -> Vec<Solved> {
+    let calibration = rig.layout.calibration();
+    let mut solver = Solver::new(&calibration, settings);
+    let per_camera = |camera: usize| {
+        let mut renderer = rig.renderer(camera, SensorSettings::default(), 5);
+        let mut detector = Detector::new(Default::default(), Some(&calibration), camera);
+        let mut pixels = vec![0u8; 1280 * 1024];
+        let mut out = Vec::new();
+        for (b, &start) in starts.iter().enumerate() {
+            for i in 0..burst {
+                let t = start + i as f64 / FPS;
+                let index = (b * burst + i) as u64;
+                renderer.render(&rig.exposure_states(t, EXPOSURE_S), index, &mut pixels);
+                let image = Image::new(&pixels, 1280, 1024).unwrap();
+                out.push((index, t, detector.detect(&image, [0.0, 0.0])));
+            }
+        }
+        out
+    };
+    let (left, right) = std::thread::scope(|s| {
+        let l = s.spawn(|| per_camera(0));
+        let r = s.spawn(|| per_camera(1));
+        (l.join().unwrap(), r.join().unwrap())
+    });
+    left.iter()
+        .zip(&right)
+        .map(|((index, t, l), (_, _, r))| {
+            let result = solver
+                .solve(&features(0, *index, l), &features(1, *index, r))
+                .map(|(s, _)| s);
+            Solved {
+                truth: rig.truth(*index, *t),
+                orientation: rig.state_at(*t).0.orientation,
+                result,
+            }
+        })
+        .collect()
+}
+
+fn quantile(values: &[f64], q: f64) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+#[test]
+fn detected_features_meet_the_accuracy_bounds_in_the_default_layout() {
+    let rig = Rig::load("treatment").unwrap();
+    // Fixation, the excursion (7° yaw), after the blink, the saccade's hold, the second
+    // excursion (3° yaw, 6° pitch); 40 consecutive frames each.
+    let frames = run(&rig, &[1.0, 9.0, 20.0, 27.2, 51.0], 40, Settings::default());
+    let tumour_eye = Settings::default().tumour_eye_mm;
+    // The first solved frame is the solver's reference; the truth's tumour is written
+    // against the same reference pose.
+    let first = frames.iter().position(|f| f.result.is_ok()).unwrap();
+    let reference = &frames[first];
+    let r = reference.result.as_ref().unwrap();
+    let head_true = head_frame(&v(reference.truth.optic_axis));
+    let d_ref = v(reference.truth.rotation_centre_mm);
+    let tumour_true = |f: &Solved| {
+        v(f.truth.rotation_centre_mm)
+            + f.orientation * reference.orientation.inverse() * (head_true * tumour_eye)
+    };
+    let tumour_true_ref = d_ref + head_true * tumour_eye;
+    let tumour_est_ref = r.pose.tumour;
+
+    let (mut c_err, mut axis_err, mut tumour_err) = (vec![], vec![], vec![]);
+    let (mut within_c, mut within_axis, mut within_tumour, mut n) = (0, 0, 0, 0);
+    let mut missing = 0;
+    for f in &frames {
+        let Ok(s) = &f.result else {
+            missing += 1;
+            continue;
+        };
+        let c = (s.pose.cornea_centre - v(f.truth.cornea_centre_mm)).norm();
+        let a = angle_deg(&s.pose.optic_axis, &v(f.truth.optic_axis));
+        let displacement_est = s.pose.tumour - tumour_est_ref;
+        let displacement_true = tumour_true(f) - tumour_true_ref;
+        let t = (displacement_est - displacement_true).norm();
+        c_err.push(c);
+        axis_err.push(a);
+        tumour_err.push(t);
+        let u = &s.uncertainty;
+        let c_sigma =
+            (u.cornea_centre_cov_mm2[0] + u.cornea_centre_cov_mm2[3] + u.cornea_centre_cov_mm2[5])
+                .sqrt();
+        within_c += usize::from(c <= 2.0 * c_sigma);
+        within_axis += usize::from(a <= 2.0 * u.optic_axis_sigma_deg);
+        within_tumour += usize::from(t <= 2.0 * u.tumour_displacement_sigma_mm);
+        n += 1;
+    }
+    let share = |k: usize| k as f64 / n as f64;
+    eprintln!(
+        "default layout, {n} of {} frames solved ({missing} without a pose): c median {:.4} / p99 {:.4} mm; axis median {:.4}° / p99 {:.4}°; tumour displacement median {:.4} / p99 {:.4} mm; within 2 sigma: c {:.3}, axis {:.3}, tumour {:.3}",
+        frames.len(),
+        quantile(&c_err, 0.5),
+        quantile(&c_err, 0.99),
+        quantile(&axis_err, 0.5),
+        quantile(&axis_err, 0.99),
+        quantile(&tumour_err, 0.5),
+        quantile(&tumour_err, 0.99),
+        share(within_c),
+        share(within_axis),
+        share(within_tumour),
+    );
+    assert!(quantile(&axis_err, 0.5) <= 0.05);
+    assert!(quantile(&axis_err, 0.99) <= 0.2);
+    assert!(quantile(&c_err, 0.5) <= 0.02);
+    assert!(quantile(&tumour_err, 0.5) <= 0.05);
+    for (what, k) in [
+        ("c", within_c),
+        ("axis", within_axis),
+        ("tumour", within_tumour),
+    ] {
+        assert!(
+            (0.90..=0.99).contains(&share(k)),
+            "{what}: {:.3} of samples within 2 sigma",
+            share(k)
+        );
+    }
+}
+
+/// The thesis's layout (cameras side by side, the gaze near the baseline's plane): the linear
+/// method's axis there is the noise's. Measured with the degeneracy check off, then checked
+/// that with it on no sample carries an axis error beyond 0.2° (a sample is refused as
+/// degenerate instead).
+#[test]
+fn in_the_thesis_layout_degenerate_samples_are_refused_not_guessed() {
+    let mut scenario = Scenario::load("treatment").unwrap();
+    scenario.layout = "thesis".to_owned();
+    let rig = Rig::new(scenario);
+    let starts = [1.0, 9.0, 27.2, 51.0];
+    let open = Settings {
+        min_plane_angle_deg: 0.0,
+        ..Settings::default()
+    };
+    let report = |frames: &[Solved], what: &str| {
+        let (mut errors, mut angles, mut refused) = (vec![], vec![], 0);
+        for f in frames {
+            match &f.result {
+                Ok(s) => {
+                    errors.push(angle_deg(&s.pose.optic_axis, &v(f.truth.optic_axis)));
+                    angles.push(s.linear.plane_angle_deg);
+                }
+                Err(MissingReason::DegenerateGeometry) => refused += 1,
+                Err(_) => {}
+            }
+        }
+        eprintln!(
+            "thesis layout, {what}: {} solved, {refused} refused as degenerate; axis error median {:.3}° p99 {:.3}° max {:.3}°; plane angle median {:.2}°",
+            errors.len(),
+            quantile(&errors, 0.5),
+            quantile(&errors, 0.99),
+            quantile(&errors, 1.0),
+            quantile(&angles, 0.5),
+        );
+        errors
+    };
+    report(&run(&rig, &starts, 25, open), "no degeneracy check");
+    let checked = report(
+        &run(&rig, &starts, 25, Settings::default()),
+        "default check",
+    );
+    assert!(checked.iter().all(|e| *e <= 0.2), "{checked:?}");
+}
