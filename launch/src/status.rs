@@ -98,6 +98,16 @@ pub fn report(summary: &Summary) -> String {
         "  frame published -> gate published: p50 {:.0} us, p99 {:.0} us, max {:.0} us ({} samples)\n",
         l.p50_us, l.p99_us, l.max_us, l.samples
     ));
+    let g = &summary.gaze;
+    let missing: Vec<String> = g.missing.iter().map(|(r, n)| format!("{r} {n}")).collect();
+    out.push_str(&format!(
+        "  gaze: {} samples, {} solved (median sigma: optic axis {:.4}°, tumour {:.4} mm); without a pose: {}\n",
+        g.samples,
+        g.solved,
+        g.optic_axis_sigma_deg_p50,
+        g.tumour_displacement_sigma_mm_p50,
+        if missing.is_empty() { "none".to_owned() } else { missing.join(", ") }
+    ));
     for (camera, m) in &summary.motion {
         let events: Vec<String> = m.events.iter().map(|(e, n)| format!("{e} {n}")).collect();
         out.push_str(&format!(

@@ -6,7 +6,9 @@ use std::sync::{Arc, Mutex, PoisonError};
 
 use serde::Serialize;
 
-use messages::{CameraId, CameraState, Features, Gate, GateState, Health, Motion, MotionFlags};
+use messages::{
+    CameraId, CameraState, Features, Gate, GateState, Gaze, Health, Motion, MotionFlags,
+};
 use transport::{Bus, BusError, Subscription};
 
 #[derive(Default)]
@@ -29,9 +31,20 @@ struct MotionCounts {
     stall_reported_after_ns: Vec<i64>,
 }
 
+/// The solver's samples.
+#[derive(Default)]
+struct GazeCounts {
+    samples: u64,
+    missing: BTreeMap<String, u64>,
+    /// Per solved sample: optic-axis sigma (deg) and tumour-displacement sigma (mm).
+    axis_sigma_deg: Vec<f64>,
+    tumour_sigma_mm: Vec<f64>,
+}
+
 #[derive(Default)]
 pub struct Collector {
     cameras: [CameraCounts; 2],
+    gaze: GazeCounts,
     motion: [MotionCounts; 2],
     gate_samples: u64,
     enable_samples: u64,
@@ -75,6 +88,16 @@ pub struct MotionSummary {
 }
 
 #[derive(Debug, Serialize)]
+pub struct GazeSummary {
+    pub samples: u64,
+    pub solved: u64,
+    /// Samples without a pose, by reason (no_stereo, no_pupil, degenerate_geometry, ...).
+    pub missing: BTreeMap<String, u64>,
+    pub optic_axis_sigma_deg_p50: f64,
+    pub tumour_displacement_sigma_mm_p50: f64,
+}
+
+#[derive(Debug, Serialize)]
 pub struct LatencySummary {
     pub samples: usize,
     pub p50_us: f64,
@@ -95,6 +118,8 @@ pub struct Summary {
     pub frame_to_gate_latency: LatencySummary,
     /// The watchdog's verdicts and events per camera.
     pub motion: BTreeMap<String, MotionSummary>,
+    /// The solver's samples and their reported uncertainty.
+    pub gaze: GazeSummary,
     pub dropped_frames: u64,
     pub skipped_frames_by_node: BTreeMap<String, u64>,
     pub undecodable_messages: u64,
@@ -173,6 +198,20 @@ impl Collector {
         c.features += 1;
         if features.pupil.found().is_some() {
             c.features_with_pupil += 1;
+        }
+    }
+
+    fn on_gaze(&mut self, gaze: Gaze) {
+        let g = &mut self.gaze;
+        g.samples += 1;
+        match &gaze.pose {
+            Ok(pose) if g.axis_sigma_deg.len() < 10_000_000 => {
+                g.axis_sigma_deg.push(pose.uncertainty.optic_axis_sigma_deg);
+                g.tumour_sigma_mm
+                    .push(pose.uncertainty.tumour_displacement_sigma_mm);
+            }
+            Ok(_) => {}
+            Err(reason) => *g.missing.entry(format!("{reason:?}")).or_default() += 1,
         }
     }
 
@@ -269,6 +308,18 @@ impl Collector {
                 )
             })
             .collect();
+        let median = |v: &[f64]| {
+            let mut v = v.to_vec();
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+        };
+        let gaze = GazeSummary {
+            samples: self.gaze.samples,
+            solved: self.gaze.axis_sigma_deg.len() as u64,
+            missing: self.gaze.missing.clone(),
+            optic_axis_sigma_deg_p50: median(&self.gaze.axis_sigma_deg),
+            tumour_displacement_sigma_mm_p50: median(&self.gaze.tumour_sigma_mm),
+        };
         let camera_drops: u64 = self.cameras.iter().map(|c| c.frames_dropped).sum();
         let skipped: u64 = self
             .skipped_by_node
@@ -292,6 +343,7 @@ impl Collector {
                 max_us: sorted.last().map_or(0.0, |m| *m as f64 / 1e3),
             },
             motion,
+            gaze,
             dropped_frames: camera_drops + skipped,
             skipped_frames_by_node: self.skipped_by_node.clone(),
             undecodable_messages: self.undecodable,
@@ -330,6 +382,11 @@ pub fn collect(bus: &Bus, shared: &Shared) -> Result<Vec<Subscription>, BusError
             Err(_) => lock(&c).undecodable += 1,
         })?);
     }
+    let c = shared.clone();
+    subs.push(bus.subscribe(&names.gaze(), move |_, m| match m {
+        Ok(gaze) => lock(&c).on_gaze(gaze),
+        Err(_) => lock(&c).undecodable += 1,
+    })?);
     let c = shared.clone();
     subs.push(bus.subscribe(&names.motion(), move |_, m| match m {
         Ok(motion) => lock(&c).on_motion(motion),

@@ -49,6 +49,16 @@ fn frames_from_both_cameras_reach_the_gate() {
         "the demo gate never enabled: {s}"
     );
     assert!(s["node_exits"].as_array().unwrap().is_empty(), "{s}");
+    // Gaze samples from both cameras reached Zenoh with their uncertainty filled in.
+    let gaze = &s["gaze"];
+    assert!(gaze["solved"].as_u64().unwrap() > 500, "{gaze}");
+    for sigma in [
+        "optic_axis_sigma_deg_p50",
+        "tumour_displacement_sigma_mm_p50",
+    ] {
+        let value = gaze[sigma].as_f64().unwrap();
+        assert!(value > 0.0 && value < 0.5, "{sigma}: {gaze}");
+    }
 
     assert_nothing_left(&room);
 }
