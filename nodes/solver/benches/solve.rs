@@ -1,11 +1,12 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
-//! Solves per second on one core: the linear stereo solution alone, and a whole sample
-//! (linear solution, pose, first-order uncertainty by 2 x 12 more linear solves).
+//! Solves per second on one core: the linear stereo solution, the refined model, and whole
+//! samples (pose and uncertainty included) with and without the refined model.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 
 use messages::{CameraId, Features, FrameStamp, Glint, Missing, Pupil, TorsionSample};
 use rig::Rig;
+use solver::refine::{CameraEvidence, EyeOptics, refine};
 use solver::solve::{Settings, Solver};
 use solver::stereo::{RigGeometry, StereoObservation, solve_linear};
 
@@ -35,7 +36,11 @@ fn features(
             ellipse: Default::default(),
             centre_cov_px2: cov,
             undistorted_centre_px: lens.undistort_pixel(t.pupil_centre_image_px),
-            boundary_px: vec![],
+            boundary_px: t
+                .pupil_contour_px
+                .iter()
+                .map(|p| [p[0] as f32, p[1] as f32])
+                .collect(),
             confidence: 1.0,
         }),
         glints: t
@@ -82,10 +87,53 @@ fn bench(c: &mut Criterion) {
     c.bench_function("linear stereo solution", |b| {
         b.iter(|| solve_linear(&geometry, std::hint::black_box(&observation)).unwrap())
     });
-    let mut solver = Solver::new(&calibration, Settings::default());
-    c.bench_function("sample: linear + pose + uncertainty", |b| {
+    let linear = solve_linear(&geometry, &observation).unwrap();
+    let lenses = [&calibration.cameras.left, &calibration.cameras.right];
+    let evidence = [0, 1].map(|j| {
+        let cam = &truth.cameras[j];
+        CameraEvidence {
+            glints: observation.glints_px[j]
+                .iter()
+                .map(|(led, px)| (*led, *px, 0.005))
+                .collect(),
+            contour: cam
+                .pupil_contour_px
+                .iter()
+                .map(|p| lenses[j].undistort_pixel(*p))
+                .collect(),
+            pupil_centre: observation.pupil_px[j],
+            pupil_semi_major_px: cam.pupil_ellipse.as_ref().unwrap().semi_axes_px[0],
+        }
+    });
+    c.bench_function(
+        "refined model (LM on glints and 2 x 32 contour points)",
+        |b| {
+            b.iter(|| {
+                refine(
+                    &geometry,
+                    EyeOptics::default(),
+                    std::hint::black_box(&linear.cornea_centre),
+                    &evidence,
+                )
+                .unwrap()
+            })
+        },
+    );
+    let mut solver = Solver::new(
+        &calibration,
+        Settings {
+            refine: false,
+            ..Settings::default()
+        },
+    );
+    c.bench_function("sample, linear: solution + pose + uncertainty", |b| {
         b.iter(|| solver.solve(std::hint::black_box(&left), &right).unwrap())
     });
+    let mut solver = Solver::new(&calibration, Settings::default());
+    c.bench_function(
+        "sample, refined: linear start + refined model + pose + uncertainty",
+        |b| b.iter(|| solver.solve(std::hint::black_box(&left), &right).unwrap()),
+    );
 }
 
 criterion_group!(benches, bench);

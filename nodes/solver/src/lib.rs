@@ -4,5 +4,6 @@
 pub mod offline;
 pub mod pairing;
 pub mod pose;
+pub mod refine;
 pub mod solve;
 pub mod stereo;

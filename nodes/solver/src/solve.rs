@@ -1,5 +1,6 @@
-//! One stereo frame's features to a gaze sample: the linear solution, the pose, first-order
-//! uncertainty from the detectors' pixel covariances, and a reason whenever there is no pose.
+//! One stereo frame's features to a gaze sample: the linear solution, the refined model
+//! started from it, the pose, first-order uncertainty from the detectors' pixel covariances,
+//! and a reason whenever there is no pose.
 
 use nalgebra::{Matrix3, Rotation3, SMatrix, Unit};
 
@@ -14,6 +15,7 @@ use crate::pose::{
     EyeConstants, Pose, angle_difference_deg, fick_angles, head_frame, image_iris_rotation_deg,
     orientation, pose,
 };
+use crate::refine::{CONTOUR_POINTS, CameraEvidence, EyeOptics, Refined, refine, spread};
 use crate::stereo::{
     LinearFailure, LinearSolution, RigGeometry, StereoObservation, Vec3, solve_linear,
 };
@@ -26,9 +28,12 @@ pub struct Settings {
     pub eye: EyeConstants,
     /// The tumour in eye coordinates (pose.rs), from the treatment plan.
     pub tumour_eye_mm: Vec3,
-    /// Below this angle between the two optic-axis planes the sample is degenerate: the axis
-    /// would be the noise's.
+    /// Below this angle between the two optic-axis planes the linear method's axis would be
+    /// the noise's: without a refined solution the sample is refused as degenerate.
     pub min_plane_angle_deg: f64,
+    /// Fit the refined model (refine.rs) and publish it when it converges.
+    pub refine: bool,
+    pub optics: EyeOptics,
 }
 
 impl Default for Settings {
@@ -38,6 +43,8 @@ impl Default for Settings {
             // Near the posterior pole, off the axis, so that torsion moves it.
             tumour_eye_mm: Vec3::new(3.0, -2.0, -10.0),
             min_plane_angle_deg: 2.0,
+            refine: true,
+            optics: EyeOptics::default(),
         }
     }
 }
@@ -48,6 +55,8 @@ impl Default for Settings {
 struct Reference {
     head: Rotation3<f64>,
     tumour: Vec3,
+    /// The reference tumour position's own sigma: part of every displacement's.
+    tumour_sigma_mm: Option<f64>,
 }
 
 /// A measured pixel with its covariance (px²: xx, xy, yy).
@@ -68,15 +77,28 @@ struct Inputs {
 
 pub struct Solver {
     rig: RigGeometry,
+    /// The real lenses, for the pupil contour's points (the detector reports them distorted).
+    lenses: [calibration::CameraCalibration; 2],
     settings: Settings,
     calibration_id: CalibrationId,
     reference: Option<Reference>,
 }
 
+/// Which model gave the published pose.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    Linear,
+    Refined,
+}
+
 /// A solved sample before it becomes a message.
 #[derive(Clone, Copy, Debug)]
 pub struct Solution {
+    /// Always computed: its conditioning describes the geometry.
     pub linear: LinearSolution,
+    /// The refined model's fit, when it converged.
+    pub refined: Option<Refined>,
+    pub method: Method,
     pub pose: Pose,
     pub uncertainty: PoseUncertainty,
     pub tumour_displacement_mm: f64,
@@ -187,9 +209,22 @@ impl Solver {
             pupil_to_cornea_mm: e.pupil_to_cornea_centre_mm,
             ..settings.eye
         });
+        let optics = calibration.eye.map_or(settings.optics, |e| EyeOptics {
+            cornea_radius_mm: e.cornea_radius_mm,
+            pupil_to_cornea_mm: e.pupil_to_cornea_centre_mm,
+            refractive_index: e.refractive_index,
+        });
         Solver {
             rig: RigGeometry::new(calibration),
-            settings: Settings { eye, ..settings },
+            lenses: [
+                calibration.cameras.left.clone(),
+                calibration.cameras.right.clone(),
+            ],
+            settings: Settings {
+                eye,
+                optics,
+                ..settings
+            },
             calibration_id: calibration.id(),
             reference: None,
         }
@@ -263,27 +298,49 @@ impl Solver {
         let inputs = inputs(left, right)?;
         let linear = solve_linear(&self.rig, &observation(&inputs, None)).map_err(|f| match f {
             LinearFailure::TooFewGlints => glint_reason(left, right),
-            LinearFailure::DegenerateAxis => MissingReason::DegenerateGeometry,
         })?;
-        if linear.plane_angle_deg < self.settings.min_plane_angle_deg {
-            return Err(MissingReason::DegenerateGeometry);
-        }
+        let refined = if self.settings.refine {
+            refine(
+                &self.rig,
+                self.settings.optics,
+                &linear.cornea_centre,
+                &self.evidence(left, right, &inputs),
+            )
+            .ok()
+        } else {
+            None
+        };
+        let (method, chosen) = match &refined {
+            Some(r) => (
+                Method::Refined,
+                LinearSolution {
+                    cornea_centre: r.cornea_centre,
+                    optic_axis: r.optic_axis,
+                    ..linear
+                },
+            ),
+            None if linear.plane_angle_deg >= self.settings.min_plane_angle_deg => {
+                (Method::Linear, linear)
+            }
+            None => return Err(MissingReason::DegenerateGeometry),
+        };
         let reference = *self.reference.get_or_insert_with(|| {
-            let head = head_frame(&linear.optic_axis);
+            let head = head_frame(&chosen.optic_axis);
             let p = pose(
                 &self.settings.eye,
                 &head,
                 &self.settings.tumour_eye_mm,
-                &linear.cornea_centre,
-                &linear.optic_axis,
+                &chosen.cornea_centre,
+                &chosen.optic_axis,
                 0.0,
             );
             Reference {
                 head,
                 tumour: p.tumour,
+                tumour_sigma_mm: None,
             }
         });
-        let (torsion, torsion_sigma) = self.eye_torsion(&inputs, &linear, &reference.head);
+        let (torsion, torsion_sigma) = self.eye_torsion(&inputs, &chosen, &reference.head);
         let solve_pose = |linear: &LinearSolution, torsion: f64| {
             pose(
                 &self.settings.eye,
@@ -294,14 +351,26 @@ impl Solver {
                 torsion,
             )
         };
-        let pose_now = solve_pose(&linear, torsion);
-        let uncertainty = self.propagate(&inputs, &pose_now, torsion_sigma, &solve_pose);
+        let pose_now = solve_pose(&chosen, torsion);
+        let mut uncertainty = match &refined {
+            Some(r) => refined_uncertainty(r, &pose_now, torsion_sigma, &solve_pose),
+            None => self.propagate(&inputs, &pose_now, torsion_sigma, &solve_pose),
+        };
+        // So far the tumour position's sigma; the displacement's adds the reference's.
+        let position_sigma = uncertainty.tumour_displacement_sigma_mm;
+        let reference_sigma = match self.reference.as_mut() {
+            Some(r) => *r.tumour_sigma_mm.get_or_insert(position_sigma),
+            None => position_sigma,
+        };
+        uncertainty.tumour_displacement_sigma_mm = position_sigma.hypot(reference_sigma);
         let rotation_deg = (reference.head.inverse() * pose_now.orientation)
             .angle()
             .to_degrees();
         Ok((
             Solution {
                 linear,
+                refined,
+                method,
                 pose: pose_now,
                 uncertainty,
                 tumour_displacement_mm: (pose_now.tumour - reference.tumour).norm(),
@@ -309,6 +378,35 @@ impl Solver {
             },
             inputs.confidence,
         ))
+    }
+
+    /// The refined model's evidence: undistorted glints with their sigmas, the pupil contour
+    /// undistorted, the ellipse's centre and size for the start.
+    fn evidence(&self, left: &Features, right: &Features, inputs: &Inputs) -> [CameraEvidence; 2] {
+        [left, right].map(|f| {
+            let j = f.camera.index();
+            let lens = &self.lenses[j];
+            let (contour, semi_major) = match &f.pupil {
+                Missing::Found(p) => (
+                    // Only the points the fit uses: undistortion is iterative.
+                    spread(&p.boundary_px, CONTOUR_POINTS)
+                        .iter()
+                        .map(|b| lens.undistort_pixel([f64::from(b[0]), f64::from(b[1])]))
+                        .collect(),
+                    p.ellipse.semi_axes_px[0],
+                ),
+                Missing::Missing(_) => (Vec::new(), 0.0),
+            };
+            CameraEvidence {
+                glints: inputs.glints[j]
+                    .iter()
+                    .map(|(led, m)| (*led, m.px, ((m.cov[0] + m.cov[2]) / 2.0).sqrt().max(1e-3)))
+                    .collect(),
+                contour,
+                pupil_centre: inputs.pupils[j].px,
+                pupil_semi_major_px: semi_major,
+            }
+        })
     }
 
     /// The eye's torsion from the cameras' image-plane measurements: each camera sees the
@@ -412,6 +510,63 @@ impl Solver {
             torsion_sigma_deg: torsion_sigma,
             tumour_displacement_sigma_mm: tumour_cov.trace().max(0.0).sqrt(),
         }
+    }
+}
+
+/// A refined sample's uncertainty: c and the axis from the fit's covariance, the tumour
+/// through the pose's Jacobian in them, plus the torsion's share.
+fn refined_uncertainty(
+    refined: &Refined,
+    now: &Pose,
+    torsion_sigma: f64,
+    solve_pose: &dyn Fn(&LinearSolution, f64) -> Pose,
+) -> PoseUncertainty {
+    const H: f64 = 1e-6;
+    let at = |c: Vec3, s: Vec3, torsion: f64| {
+        solve_pose(
+            &LinearSolution {
+                cornea_centre: c,
+                optic_axis: Unit::new_normalize(s),
+                m2_condition: 0.0,
+                plane_angle_deg: 0.0,
+            },
+            torsion,
+        )
+        .tumour
+    };
+    let (c, s, torsion) = (
+        now.cornea_centre,
+        now.optic_axis.into_inner(),
+        now.torsion_deg,
+    );
+    let mut jacobian = SMatrix::<f64, 3, 6>::zeros();
+    for k in 0..6 {
+        let mut dc = Vec3::zeros();
+        let mut ds = Vec3::zeros();
+        if k < 3 {
+            dc[k] = H;
+        } else {
+            ds[k - 3] = H;
+        }
+        let column = (at(c + dc, s + ds, torsion) - at(c - dc, s - ds, torsion)) / (2.0 * H);
+        jacobian.set_column(k, &column);
+    }
+    let dt = (at(c, s, torsion + 1e-3) - at(c, s, torsion - 1e-3)) / 2e-3;
+    let tumour_cov = jacobian * refined.joint_cov * jacobian.transpose()
+        + dt * dt.transpose() * torsion_sigma.powi(2);
+    let cc = refined.cornea_cov;
+    PoseUncertainty {
+        cornea_centre_cov_mm2: [
+            cc[(0, 0)],
+            cc[(0, 1)],
+            cc[(0, 2)],
+            cc[(1, 1)],
+            cc[(1, 2)],
+            cc[(2, 2)],
+        ],
+        optic_axis_sigma_deg: refined.axis_cov.trace().max(0.0).sqrt().to_degrees(),
+        torsion_sigma_deg: torsion_sigma,
+        tumour_displacement_sigma_mm: tumour_cov.trace().max(0.0).sqrt(),
     }
 }
 

@@ -90,8 +90,6 @@ pub struct StereoObservation {
 pub enum LinearFailure {
     /// Fewer than three independent glint planes (e.g. one glint per camera).
     TooFewGlints,
-    /// The two optic-axis planes (nearly) coincide: the axis is not determined.
-    DegenerateAxis,
 }
 
 /// The linear solution with its conditioning (thesis ch. 5).
@@ -102,12 +100,10 @@ pub struct LinearSolution {
     pub optic_axis: Unit<Vec3>,
     /// Condition number of the stacked (unit-normal) plane matrix M2.
     pub m2_condition: f64,
-    /// Angle between the two planes (o_j, v_j, c), degrees.
+    /// Angle between the two planes (o_j, v_j, c), degrees; near 0 the axis is the noise's
+    /// (the caller decides: see `Settings::min_plane_angle_deg`).
     pub plane_angle_deg: f64,
 }
-
-/// Planes with a smaller angle than this leave the axis to the noise.
-pub const MIN_PLANE_ANGLE_DEG: f64 = 1e-6;
 
 pub fn solve_linear(
     rig: &RigGeometry,
@@ -154,11 +150,15 @@ pub fn solve_linear(
     let s = normals[0].cross(&normals[1]);
     let sin = s.norm();
     let plane_angle_deg = sin.min(1.0).asin().to_degrees();
-    if plane_angle_deg < MIN_PLANE_ANGLE_DEG {
-        return Err(LinearFailure::DegenerateAxis);
-    }
     let towards_cameras = (rig.cameras[0].centre + rig.cameras[1].centre) / 2.0 - c;
-    let s = if s.dot(&towards_cameras) < 0.0 { -s } else { s };
+    // Coinciding planes leave no axis: the caller refuses by the plane angle (0 here).
+    let s = if sin < 1e-15 {
+        towards_cameras
+    } else if s.dot(&towards_cameras) < 0.0 {
+        -s
+    } else {
+        s
+    };
     Ok(LinearSolution {
         cornea_centre: c,
         optic_axis: Unit::new_normalize(s),
