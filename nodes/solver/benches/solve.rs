@@ -7,7 +7,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use messages::{CameraId, Features, FrameStamp, Glint, Missing, Pupil, TorsionSample};
 use rig::Rig;
 use solver::refine::{CameraEvidence, EyeOptics, refine};
-use solver::solve::{Settings, Solver};
+use solver::solve::{Refine, Settings, Solver};
 use solver::stereo::{RigGeometry, StereoObservation, solve_linear};
 
 fn features(
@@ -122,14 +122,20 @@ fn bench(c: &mut Criterion) {
     let mut solver = Solver::new(
         &calibration,
         Settings {
-            refine: false,
+            refine: Refine::Never,
             ..Settings::default()
         },
     );
     c.bench_function("sample, linear: solution + pose + uncertainty", |b| {
         b.iter(|| solver.solve(std::hint::black_box(&left), &right).unwrap())
     });
-    let mut solver = Solver::new(&calibration, Settings::default());
+    let mut solver = Solver::new(
+        &calibration,
+        Settings {
+            refine: Refine::Always,
+            ..Settings::default()
+        },
+    );
     c.bench_function(
         "sample, refined: linear start + refined model + pose + uncertainty",
         |b| b.iter(|| solver.solve(std::hint::black_box(&left), &right).unwrap()),

@@ -20,6 +20,19 @@ use crate::stereo::{
     LinearFailure, LinearSolution, RigGeometry, StereoObservation, Vec3, solve_linear,
 };
 
+/// When the solver fits the refined model: it costs ~0.3 ms a sample against the linear
+/// method's 0.07 ms, on the gating path, and the linear method is as good as the bounds need
+/// where its two planes meet at a clear angle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Refine {
+    Never,
+    Always,
+    /// When the linear solution's planes meet at less than this angle.
+    Below {
+        plane_angle_deg: f64,
+    },
+}
+
 /// Share of the predicted false torsion taken as the model's uncertainty.
 const OBLIQUE_MODEL_SHARE: f64 = 0.1;
 
@@ -31,8 +44,8 @@ pub struct Settings {
     /// Below this angle between the two optic-axis planes the linear method's axis would be
     /// the noise's: without a refined solution the sample is refused as degenerate.
     pub min_plane_angle_deg: f64,
-    /// Fit the refined model (refine.rs) and publish it when it converges.
-    pub refine: bool,
+    /// When to fit the refined model (refine.rs), published when it converges.
+    pub refine: Refine,
     pub optics: EyeOptics,
 }
 
@@ -43,7 +56,9 @@ impl Default for Settings {
             // Near the posterior pole, off the axis, so that torsion moves it.
             tumour_eye_mm: Vec3::new(3.0, -2.0, -10.0),
             min_plane_angle_deg: 2.0,
-            refine: true,
+            refine: Refine::Below {
+                plane_angle_deg: 10.0,
+            },
             optics: EyeOptics::default(),
         }
     }
@@ -299,7 +314,12 @@ impl Solver {
         let linear = solve_linear(&self.rig, &observation(&inputs, None)).map_err(|f| match f {
             LinearFailure::TooFewGlints => glint_reason(left, right),
         })?;
-        let refined = if self.settings.refine {
+        let wanted = match self.settings.refine {
+            Refine::Never => false,
+            Refine::Always => true,
+            Refine::Below { plane_angle_deg } => linear.plane_angle_deg < plane_angle_deg,
+        };
+        let refined = if wanted {
             refine(
                 &self.rig,
                 self.settings.optics,

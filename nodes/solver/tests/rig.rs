@@ -11,7 +11,7 @@ use messages::{
 use nalgebra::{Rotation3, Vector3};
 use rig::{FrameTruth, Rig, Scenario, SensorSettings};
 use solver::pose::head_frame;
-use solver::solve::{Method, Settings, Solution, Solver};
+use solver::solve::{Method, Refine, Settings, Solution, Solver};
 
 const FPS: f64 = 224.0;
 const EXPOSURE_S: f64 = 0.002;
@@ -195,13 +195,17 @@ fn quantile(values: &[f64], q: f64) -> f64 {
 
 /// Errors of the published pose against the truth, the linear and refined axes side by
 /// side, and the share within the reported 2-sigma bounds; asserts the bounds.
-fn check_accuracy(layout: &str) {
+fn check_accuracy(layout: &str, refine: Refine) {
     let mut scenario = Scenario::load("treatment").unwrap();
     scenario.layout = layout.to_owned();
     let rig = Rig::new(scenario);
     // Fixation, the excursion (7° yaw), after the blink, the saccade's hold, the second
     // excursion (3° yaw, 6° pitch); 40 consecutive frames each.
-    let frames = run(&rig, &[1.0, 9.0, 20.0, 27.2, 51.0], 40, Settings::default());
+    let settings = Settings {
+        refine,
+        ..Settings::default()
+    };
+    let frames = run(&rig, &[1.0, 9.0, 20.0, 27.2, 51.0], 40, settings);
     let tumour_eye = Settings::default().tumour_eye_mm;
     // The first solved frame is the solver's reference; the truth's tumour is written
     // against the same reference pose.
@@ -258,7 +262,7 @@ fn check_accuracy(layout: &str) {
         }
     };
     eprintln!(
-        "{layout} layout, {n} of {} frames solved ({missing} without a pose, {refined_used} by the refined model): c median {:.4} / p99 {:.4} mm; axis median {:.4}° / p99 {:.4}° (linear alone {:.4}° / {:.4}°, refined alone {:.4}° / {:.4}°); tumour displacement median {:.4} / p99 {:.4} mm; within 2 sigma: c {:.3}, axis {:.3}, tumour {:.3}",
+        "{layout} layout, refine {refine:?}: {n} of {} frames solved ({missing} without a pose, {refined_used} by the refined model): c median {:.4} / p99 {:.4} mm; axis median {:.4}° / p99 {:.4}° (linear alone {:.4}° / {:.4}°, refined alone {:.4}° / {:.4}°); tumour displacement median {:.4} / p99 {:.4} mm; within 2 sigma: c {:.3}, axis {:.3}, tumour {:.3}",
         frames.len(),
         q(&c_err, 0.5),
         q(&c_err, 0.99),
@@ -302,12 +306,14 @@ fn check_accuracy(layout: &str) {
 
 #[test]
 fn detected_features_meet_the_accuracy_bounds_in_the_default_layout() {
-    check_accuracy("default");
+    check_accuracy("default", Settings::default().refine);
+    check_accuracy("default", Refine::Always);
 }
 
 #[test]
 fn detected_features_meet_the_accuracy_bounds_in_the_thesis_layout() {
-    check_accuracy("thesis");
+    check_accuracy("thesis", Settings::default().refine);
+    check_accuracy("thesis", Refine::Always);
 }
 
 #[test]
@@ -318,7 +324,7 @@ fn in_the_thesis_layout_degenerate_samples_are_refused_not_guessed() {
     let starts = [1.0, 9.0, 27.2, 51.0];
     // The linear method alone: the refined model would answer these samples.
     let linear = Settings {
-        refine: false,
+        refine: Refine::Never,
         ..Settings::default()
     };
     let open = Settings {
