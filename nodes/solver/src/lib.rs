@@ -5,5 +5,6 @@ pub mod offline;
 pub mod pairing;
 pub mod pose;
 pub mod refine;
+pub mod sensitivity;
 pub mod solve;
 pub mod stereo;
