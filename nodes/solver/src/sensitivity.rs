@@ -439,17 +439,22 @@ pub fn report(calibration: &Calibration, setup: &Setup) -> anyhow::Result<Report
     })
 }
 
-/// A log-log or lin-log plot panel in SVG.
-fn panel(
-    out: &mut String,
-    origin: (f64, f64),
-    size: (f64, f64),
-    title: &str,
-    x_label: &str,
-    y_label: &str,
-    series: &[Series],
+/// What a plot panel shows.
+struct Panel<'a> {
+    title: &'a str,
+    x_label: &'a str,
+    y_label: &'a str,
     log_x: bool,
-) {
+}
+
+/// A log-log or lin-log plot panel in SVG at `origin` of `size`.
+fn panel(out: &mut String, origin: (f64, f64), size: (f64, f64), p: &Panel, series: &[Series]) {
+    let Panel {
+        title,
+        x_label,
+        y_label,
+        log_x,
+    } = *p;
     const COLOURS: [&str; 9] = [
         "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
         "#17becf",
@@ -579,31 +584,37 @@ pub fn svg(report: &Report, title: &str) -> String {
         &mut out,
         (0.0, 40.0),
         (width, 300.0),
-        "σ(||c||) against the perturbation of one coordinate",
-        "perturbation σ, mm",
-        "σ(||c||), mm",
+        &Panel {
+            title: "σ(||c||) against the perturbation of one coordinate",
+            x_label: "perturbation σ, mm",
+            y_label: "σ(||c||), mm",
+            log_x: true,
+        },
         &report.c_sigma,
-        true,
     );
     panel(
         &mut out,
         (0.0, 340.0),
         (width, 300.0),
-        "Optic-axis error (linear) against the same perturbations",
-        "perturbation σ, mm",
-        "RMS axis error, deg",
+        &Panel {
+            title: "Optic-axis error (linear) against the same perturbations",
+            x_label: "perturbation σ, mm",
+            y_label: "RMS axis error, deg",
+            log_x: true,
+        },
         &report.axis_error,
-        true,
     );
     panel(
         &mut out,
         (0.0, 640.0),
         (width, 300.0),
-        "Optic-axis error against the gaze's elevation out of the baseline plane",
-        "elevation, deg",
-        "axis error, deg",
+        &Panel {
+            title: "Optic-axis error against the gaze's elevation out of the baseline plane",
+            x_label: "elevation, deg",
+            y_label: "axis error, deg",
+            log_x: false,
+        },
         &report.elevation,
-        false,
     );
     out.push_str("</svg>\n");
     out
