@@ -111,8 +111,10 @@ fn basis(s: &Vec3) -> (Vec3, Vec3) {
 struct Problem<'a> {
     rig: &'a RigGeometry,
     optics: EyeOptics,
-    evidence: [Vec<(usize, [f64; 2], f64)>; 2],
-    contours: [Vec<[f64; 2]>; 2],
+    /// (LED, the glint's ray, sigma px) per camera: rays do not change during the fit.
+    evidence: [Vec<(usize, Vec3, f64)>; 2],
+    /// The contour points' rays.
+    contours: [Vec<Vec3>; 2],
     /// The axis parameters are angles about this axis.
     s0: Vec3,
     e1: Vec3,
@@ -143,8 +145,8 @@ impl Problem<'_> {
         let pupil = c + s * k;
         let mut i = 0;
         for (camera, glints) in self.rig.cameras.iter().zip(&self.evidence) {
-            for &(led, pixel, sigma) in glints {
-                let value = self.glint_residual(camera, &c, r, led, pixel);
+            for &(led, ray, sigma) in glints {
+                let value = self.glint_residual(camera, &c, r, led, &ray);
                 for v in value {
                     out[i] = v / sigma;
                     i += 1;
@@ -152,9 +154,9 @@ impl Problem<'_> {
             }
         }
         for (camera, contour) in self.rig.cameras.iter().zip(&self.contours) {
-            for &pixel in contour {
+            for ray in contour {
                 out[i] =
-                    contour_residual(camera, &c, r, index, &pupil, &s, p[5], pixel) / contour_sigma;
+                    contour_residual(camera, &c, r, index, &pupil, &s, p[5], ray) / contour_sigma;
                 i += 1;
             }
         }
@@ -167,10 +169,10 @@ impl Problem<'_> {
         c: &Vec3,
         r: f64,
         led: usize,
-        pixel: [f64; 2],
+        d: &Vec3,
     ) -> [f64; 3] {
         let o = camera.centre;
-        let d = camera.ray(pixel);
+        let d = *d;
         let Some(q) = hit_sphere(&o, &d, c, r) else {
             // A miss: how far the ray passes outside the sphere, as a large residual.
             let miss = ((c - o) - d * d.dot(&(c - o))).norm() - r;
@@ -197,10 +199,10 @@ fn contour_residual(
     pupil: &Vec3,
     s: &Vec3,
     radius: f64,
-    pixel: [f64; 2],
+    d: &Vec3,
 ) -> f64 {
     let o = camera.centre;
-    let d = camera.ray(pixel);
+    let d = *d;
     let Some(entry) = hit_sphere(&o, &d, c, r) else {
         return 100.0;
     };
@@ -254,10 +256,15 @@ pub fn refine(
             .glints
             .iter()
             .filter(|(led, _, _)| *led < rig.leds.len())
-            .copied()
+            .map(|&(led, px, sigma)| (led, rig.cameras[j].ray(px), sigma))
             .collect::<Vec<_>>()
     });
-    let contours = [0, 1].map(|j| spread(&evidence[j].contour, CONTOUR_POINTS));
+    let contours = [0, 1].map(|j| {
+        spread(&evidence[j].contour, CONTOUR_POINTS)
+            .iter()
+            .map(|&px| rig.cameras[j].ray(px))
+            .collect::<Vec<_>>()
+    });
     if glints.iter().map(Vec::len).sum::<usize>() < 3 || contours.iter().any(|c| c.len() < 8) {
         return Err(RefineFailure::TooLittleEvidence);
     }

@@ -20,7 +20,7 @@ use crate::stereo::{
     LinearFailure, LinearSolution, RigGeometry, StereoObservation, Vec3, solve_linear,
 };
 
-/// When the solver fits the refined model: it costs ~0.3 ms a sample against the linear
+/// When the solver fits the refined model: a refined sample costs ~0.32 ms against the linear
 /// method's 0.07 ms, on the gating path, and the linear method is as good as the bounds need
 /// where its two planes meet at a clear angle.
 #[derive(Clone, Copy, Debug, PartialEq)]
