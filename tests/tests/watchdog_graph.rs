@@ -53,14 +53,13 @@ fn the_demos_blink_and_saccade_are_motion_events_on_zenoh() {
     assert_nothing_left(&room);
 }
 
-#[test]
-fn a_stalled_camera_is_reported_within_two_periods() {
+fn stall_and_watch(side: &str) {
     let _one = one_graph_at_a_time();
-    let room = unique_room("stall");
+    let room = unique_room(&format!("stall-{side}"));
     let file = sim_launch_file(&room, free_port(), |t| t);
     let summary = scratch_dir(&room).join("summary.json");
     let mut launch = Launch::start(&file, &["--summary", summary.to_str().unwrap()]);
-    let camera = launch.pid_of("camera-left");
+    let camera = launch.pid_of(&format!("camera-{side}"));
     launch.wait_for("beam on", Duration::from_secs(60), |l| {
         l.contains("[beamsim]") && l.contains("BEAM ON")
     });
@@ -68,12 +67,14 @@ fn a_stalled_camera_is_reported_within_two_periods() {
     let mark = launch.mark();
     kill(camera, libc::SIGSTOP);
     // "camera left stalled: no frame for 9.1 ms since frame N (limit ...)"
+    let stalled = format!("camera {side} stalled: no frame for ");
     let (line, _) = launch.wait_for_since(mark, "the stall", Duration::from_secs(10), |l| {
-        l.contains("camera left stalled: no frame for ")
+        l.contains(&stalled)
     });
     kill(camera, libc::SIGCONT);
+    let again = format!("camera {side} streams again");
     launch.wait_for_since(mark, "frames again", Duration::from_secs(10), |l| {
-        l.contains("camera left streams again")
+        l.contains(&again)
     });
     launch.signal(libc::SIGTERM);
     let status = launch.wait_exit(Duration::from_secs(30));
@@ -87,7 +88,7 @@ fn a_stalled_camera_is_reported_within_two_periods() {
         .expect("the stall's duration");
     let period_ms = 1000.0 / 224.0;
     println!(
-        "stall reported {silent_ms} ms after the last frame's publication (period {period_ms:.2} ms)"
+        "{side}: stall reported {silent_ms} ms after the last frame's publication (period {period_ms:.2} ms)"
     );
     // Not before two periods of silence (a false alarm), and as soon as the watchdog's
     // thread wakes after them.
@@ -98,8 +99,7 @@ fn a_stalled_camera_is_reported_within_two_periods() {
     // other camera may have stalled too: on two loaded cores a camera can miss its triggers
     // for tens of ms, and the watchdog says so.)
     let s = read_summary(&summary);
-    let left = &s["motion"]["left"];
-    let reported: Vec<f64> = left["stall_reported_after_ms"]
+    let reported: Vec<f64> = s["motion"][side]["stall_reported_after_ms"]
         .as_array()
         .unwrap()
         .iter()
@@ -110,4 +110,14 @@ fn a_stalled_camera_is_reported_within_two_periods() {
         "{silent_ms} ms not among {reported:?}"
     );
     assert_nothing_left(&room);
+}
+
+#[test]
+fn a_stalled_left_camera_is_reported_within_two_periods() {
+    stall_and_watch("left");
+}
+
+#[test]
+fn a_stalled_right_camera_is_reported_within_two_periods() {
+    stall_and_watch("right");
 }
