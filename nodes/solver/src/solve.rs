@@ -69,6 +69,8 @@ impl Default for Settings {
 #[derive(Clone, Copy, Debug)]
 struct Reference {
     head: Rotation3<f64>,
+    /// The eye's orientation at the reference (the head frame turned by its torsion).
+    orientation: Rotation3<f64>,
     tumour: Vec3,
     /// The reference tumour position's own sigma: part of every displacement's.
     tumour_sigma_mm: Option<f64>,
@@ -344,23 +346,28 @@ impl Solver {
             }
             None => return Err(MissingReason::DegenerateGeometry),
         };
+        let head = self
+            .reference
+            .map_or_else(|| head_frame(&chosen.optic_axis), |r| r.head);
+        let (torsion, torsion_sigma) = self.eye_torsion(&inputs, &chosen, &head);
+        // The reference pose is this sample's, torsion included (the detectors' torsion
+        // reference may predate it): its own displacement is zero.
         let reference = *self.reference.get_or_insert_with(|| {
-            let head = head_frame(&chosen.optic_axis);
             let p = pose(
                 &self.settings.eye,
                 &head,
                 &self.settings.tumour_eye_mm,
                 &chosen.cornea_centre,
                 &chosen.optic_axis,
-                0.0,
+                torsion,
             );
             Reference {
                 head,
+                orientation: p.orientation,
                 tumour: p.tumour,
                 tumour_sigma_mm: None,
             }
         });
-        let (torsion, torsion_sigma) = self.eye_torsion(&inputs, &chosen, &reference.head);
         let solve_pose = |linear: &LinearSolution, torsion: f64| {
             pose(
                 &self.settings.eye,
@@ -383,7 +390,7 @@ impl Solver {
             None => position_sigma,
         };
         uncertainty.tumour_displacement_sigma_mm = position_sigma.hypot(reference_sigma);
-        let rotation_deg = (reference.head.inverse() * pose_now.orientation)
+        let rotation_deg = (reference.orientation.inverse() * pose_now.orientation)
             .angle()
             .to_degrees();
         Ok((

@@ -147,10 +147,12 @@ struct Solved {
     result: Result<Solution, MissingReason>,
 }
 
-/// Renders bursts of consecutive frames, detects and solves them.
-fn run(rig: &Rig, starts: &[f64], burst: usize, settings: Settings) -> Vec<Solved> {
+/// One stereo frame's detections.
+type Detected = (u64, f64, [Detection; 2]);
+
+/// Renders bursts of consecutive frames and runs both cameras' detectors over them.
+fn detect(rig: &Rig, starts: &[f64], burst: usize) -> Vec<Detected> {
     let calibration = rig.layout.calibration();
-    let mut solver = Solver::new(&calibration, settings);
     let per_camera = |camera: usize| {
         let mut renderer = rig.renderer(camera, SensorSettings::default(), 5);
         let mut detector = Detector::new(Default::default(), Some(&calibration), camera);
@@ -172,9 +174,19 @@ fn run(rig: &Rig, starts: &[f64], burst: usize, settings: Settings) -> Vec<Solve
         let r = s.spawn(|| per_camera(1));
         (l.join().unwrap(), r.join().unwrap())
     });
-    left.iter()
-        .zip(&right)
-        .map(|((index, t, l), (_, _, r))| {
+    left.into_iter()
+        .zip(right)
+        .map(|((index, t, l), (_, _, r))| (index, t, [l, r]))
+        .collect()
+}
+
+/// Solves detected frames in the given order with a fresh solver (its reference is the first
+/// frame it solves).
+fn solve(rig: &Rig, frames: &[&Detected], settings: Settings) -> Vec<Solved> {
+    let mut solver = Solver::new(&rig.layout.calibration(), settings);
+    frames
+        .iter()
+        .map(|(index, t, [l, r])| {
             let result = solver
                 .solve(&features(0, *index, l), &features(1, *index, r))
                 .map(|(s, _)| s);
@@ -185,6 +197,12 @@ fn run(rig: &Rig, starts: &[f64], burst: usize, settings: Settings) -> Vec<Solve
             }
         })
         .collect()
+}
+
+/// Renders bursts of consecutive frames, detects and solves them in order.
+fn run(rig: &Rig, starts: &[f64], burst: usize, settings: Settings) -> Vec<Solved> {
+    let detected = detect(rig, starts, burst);
+    solve(rig, &detected.iter().collect::<Vec<_>>(), settings)
 }
 
 fn quantile(values: &[f64], q: f64) -> f64 {
@@ -205,55 +223,90 @@ fn check_accuracy(layout: &str, refine: Refine) {
         refine,
         ..Settings::default()
     };
-    let frames = run(&rig, &[1.0, 9.0, 20.0, 27.2, 51.0], 40, settings);
+    let starts = [1.0, 9.0, 20.0, 27.2, 51.0];
+    let burst = 40;
+    let detected = detect(&rig, &starts, burst);
     let tumour_eye = Settings::default().tumour_eye_mm;
-    // The first solved frame is the solver's reference; the truth's tumour is written
-    // against the same reference pose.
-    let first = frames.iter().position(|f| f.result.is_ok()).unwrap();
-    let reference = &frames[first];
-    let r = reference.result.as_ref().unwrap();
-    let head_true = head_frame(&v(reference.truth.optic_axis));
-    let d_ref = v(reference.truth.rotation_centre_mm);
-    let tumour_true = |f: &Solved| {
-        v(f.truth.rotation_centre_mm)
-            + f.orientation * reference.orientation.inverse() * (head_true * tumour_eye)
-    };
-    let tumour_true_ref = d_ref + head_true * tumour_eye;
-    let tumour_est_ref = r.pose.tumour;
-
     let (mut c_err, mut axis_err, mut tumour_err) = (vec![], vec![], vec![]);
     let (mut linear_err, mut refined_err) = (vec![], vec![]);
     let (mut within_c, mut within_axis, mut within_tumour, mut n) = (0, 0, 0, 0);
     let (mut missing, mut refined_used) = (0, 0);
-    for f in &frames {
-        let Ok(s) = &f.result else {
-            missing += 1;
+    let mut frames_solved = 0;
+    // Each burst is once the reference: the reference's own error is common to every
+    // displacement against it, so one reference alone would make the 2-sigma statistic one
+    // draw, not five. A reference is what SetReference makes it: the solver's first frame
+    // and the detectors' torsion reference at once (their torsion, measured against the
+    // first burst, is re-based on the reference frame's: image rotations add).
+    for first in 0..starts.len() {
+        let base = &detected[first * burst..(first + 1) * burst];
+        let zero = [0, 1].map(|cam| {
+            base.iter()
+                .find_map(|(_, _, d)| d[cam].torsion.found().map(|t| t.torsion_deg))
+        });
+        let rebased: Vec<Detected> = (0..starts.len())
+            .map(|k| (first + k) % starts.len())
+            .flat_map(|b| detected[b * burst..(b + 1) * burst].iter().cloned())
+            .map(|(i, t, mut d)| {
+                for cam in 0..2 {
+                    match (&mut d[cam].torsion, zero[cam]) {
+                        (Missing::Found(sample), Some(z)) => sample.torsion_deg -= z,
+                        (torsion, None) => *torsion = Missing::Missing(MissingReason::NoReference),
+                        _ => {}
+                    }
+                }
+                (i, t, d)
+            })
+            .collect();
+        let order: Vec<&Detected> = rebased.iter().collect();
+        let frames = solve(&rig, &order, settings);
+        frames_solved += frames.len();
+        let Some(reference) = frames.iter().find(|f| f.result.is_ok()) else {
             continue;
         };
-        let truth_axis = v(f.truth.optic_axis);
-        let c = (s.pose.cornea_centre - v(f.truth.cornea_centre_mm)).norm();
-        let a = angle_deg(&s.pose.optic_axis, &truth_axis);
-        linear_err.push(angle_deg(&s.linear.optic_axis, &truth_axis));
-        if let Some(refined) = &s.refined {
-            refined_err.push(angle_deg(&refined.optic_axis, &truth_axis));
-        }
-        refined_used += usize::from(s.method == Method::Refined);
-        let displacement_est = s.pose.tumour - tumour_est_ref;
-        let displacement_true = tumour_true(f) - tumour_true_ref;
-        let t = (displacement_est - displacement_true).norm();
-        c_err.push(c);
-        axis_err.push(a);
-        tumour_err.push(t);
-        let u = &s.uncertainty;
-        let c_sigma =
-            (u.cornea_centre_cov_mm2[0] + u.cornea_centre_cov_mm2[3] + u.cornea_centre_cov_mm2[5])
+        let r = reference.result.as_ref().unwrap();
+        // The solver's eye frame at the reference, from the true axis.
+        let eye_true = head_frame(&v(reference.truth.optic_axis));
+        let tumour_true = |f: &Solved| {
+            v(f.truth.rotation_centre_mm)
+                + f.orientation * reference.orientation.inverse() * (eye_true * tumour_eye)
+        };
+        let tumour_true_ref = tumour_true(reference);
+        let tumour_est_ref = r.pose.tumour;
+        for f in &frames {
+            let Ok(s) = &f.result else {
+                missing += 1;
+                continue;
+            };
+            let truth_axis = v(f.truth.optic_axis);
+            let c = (s.pose.cornea_centre - v(f.truth.cornea_centre_mm)).norm();
+            let a = angle_deg(&s.pose.optic_axis, &truth_axis);
+            let t = ((s.pose.tumour - tumour_est_ref) - (tumour_true(f) - tumour_true_ref)).norm();
+            let u = &s.uncertainty;
+            let c_sigma = (u.cornea_centre_cov_mm2[0]
+                + u.cornea_centre_cov_mm2[3]
+                + u.cornea_centre_cov_mm2[5])
                 .sqrt();
-        within_c += usize::from(c <= 2.0 * c_sigma);
-        within_axis += usize::from(a <= 2.0 * u.optic_axis_sigma_deg);
-        within_tumour += usize::from(t <= 2.0 * u.tumour_displacement_sigma_mm);
-        n += 1;
+            // Pose and axis do not depend on the reference: counted once.
+            if first == 0 {
+                linear_err.push(angle_deg(&s.linear.optic_axis, &truth_axis));
+                if let Some(refined) = &s.refined {
+                    refined_err.push(angle_deg(&refined.optic_axis, &truth_axis));
+                }
+                refined_used += usize::from(s.method == Method::Refined);
+                c_err.push(c);
+                axis_err.push(a);
+                within_c += usize::from(c <= 2.0 * c_sigma);
+                within_axis += usize::from(a <= 2.0 * u.optic_axis_sigma_deg);
+                n += 1;
+            }
+            tumour_err.push(t);
+            within_tumour += usize::from(t <= 2.0 * u.tumour_displacement_sigma_mm);
+        }
     }
+    let frames_len = frames_solved / starts.len();
+    let missing = missing / starts.len();
     let share = |k: usize| k as f64 / n as f64;
+    let tumour_share = within_tumour as f64 / tumour_err.len() as f64;
     let q = |v: &[f64], p: f64| {
         if v.is_empty() {
             f64::NAN
@@ -263,7 +316,7 @@ fn check_accuracy(layout: &str, refine: Refine) {
     };
     eprintln!(
         "{layout} layout, refine {refine:?}: {n} of {} frames solved ({missing} without a pose, {refined_used} by the refined model): c median {:.4} / p99 {:.4} mm; axis median {:.4}° / p99 {:.4}° (linear alone {:.4}° / {:.4}°, refined alone {:.4}° / {:.4}°); tumour displacement median {:.4} / p99 {:.4} mm; within 2 sigma: c {:.3}, axis {:.3}, tumour {:.3}",
-        frames.len(),
+        frames_len,
         q(&c_err, 0.5),
         q(&c_err, 0.99),
         q(&axis_err, 0.5),
@@ -276,30 +329,30 @@ fn check_accuracy(layout: &str, refine: Refine) {
         q(&tumour_err, 0.99),
         share(within_c),
         share(within_axis),
-        share(within_tumour),
+        tumour_share,
     );
     assert!(q(&axis_err, 0.5) <= 0.05, "{layout}");
     assert!(q(&axis_err, 0.99) <= 0.2, "{layout}");
     assert!(q(&c_err, 0.5) <= 0.02, "{layout}");
     assert!(q(&tumour_err, 0.5) <= 0.05, "{layout}");
-    for (what, k) in [
-        ("c", within_c),
-        ("axis", within_axis),
-        ("tumour", within_tumour),
+    for (what, share) in [
+        ("c", share(within_c)),
+        ("axis", share(within_axis)),
+        ("tumour", tumour_share),
     ] {
-        // Target: 90–99 % within 2 sigma. Reached except: c in the thesis layout (0.875:
-        // its sigma ~1.3x too small, a bias of the contour or glints not yet modelled), and
-        // the tumour in the default layout (0.995: the displacement's sigma includes the
-        // single reference sample's, whose error is common to every sample here).
+        // Target: 90–99 % within 2 sigma. Not reached: c in the thesis layout (0.87: its
+        // sigma ~1.3x too small, a bias of the contour or glints not yet modelled); the
+        // tumour in the default layout (up to 0.997: the displacement's sigma adds the
+        // reference's as if independent, but detector errors of nearby poses correlate, so
+        // it is a little conservative).
         let honest = match (layout, what) {
             ("thesis", "c") => 0.85..=0.99,
             ("default", "tumour") => 0.90..=1.0,
             _ => 0.90..=0.99,
         };
         assert!(
-            honest.contains(&share(k)),
-            "{layout}, {what}: {:.3} of samples within 2 sigma",
-            share(k)
+            honest.contains(&share),
+            "{layout}, {what}: {share:.3} of samples within 2 sigma"
         );
     }
 }
