@@ -92,24 +92,13 @@ pub enum CalibrationError {
 impl Calibration {
     /// Reads and checks a calibration file; errors name the file, the line and the field.
     pub fn load(path: &Path) -> Result<Calibration, CalibrationError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| CalibrationError::Read {
-            file: file.clone(),
-            source,
-        })?;
+        let (text, file) = read_text(path)?;
         Calibration::parse(&text, &file)
     }
 
     /// Parses the text of a calibration file; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<Calibration, CalibrationError> {
-        let calibration: Calibration = toml::from_str(text).map_err(|e| {
-            let (line, message) = toml_error_at(text, &e);
-            CalibrationError::Parse {
-                file: file.to_owned(),
-                line,
-                message,
-            }
-        })?;
+        let calibration: Calibration = parse_toml(text, file)?;
         calibration
             .check()
             .map_err(|message| CalibrationError::Invalid {
@@ -168,11 +157,41 @@ impl Calibration {
 
     /// The content hash: of the canonical text, so formatting does not change the id.
     pub fn id(&self) -> CalibrationId {
-        let digest = Sha256::digest(self.to_toml().as_bytes());
-        let mut first = [0u8; 8];
-        first.copy_from_slice(&digest[..8]);
-        CalibrationId(u64::from_be_bytes(first))
+        CalibrationId(content_hash(&self.to_toml()))
     }
+}
+
+/// A file's text and its name for errors.
+pub(crate) fn read_text(path: &Path) -> Result<(String, String), CalibrationError> {
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| CalibrationError::Read {
+        file: file.clone(),
+        source,
+    })?;
+    Ok((text, file))
+}
+
+/// Deserialises a project TOML file; errors name `file`, the line and the field.
+pub(crate) fn parse_toml<T: serde::de::DeserializeOwned>(
+    text: &str,
+    file: &str,
+) -> Result<T, CalibrationError> {
+    toml::from_str(text).map_err(|e| {
+        let (line, message) = toml_error_at(text, &e);
+        CalibrationError::Parse {
+            file: file.to_owned(),
+            line,
+            message,
+        }
+    })
+}
+
+/// The first 8 bytes of the SHA-256 of a file's canonical text: the ids of calibration and plan.
+pub(crate) fn content_hash(canonical: &str) -> u64 {
+    let digest = Sha256::digest(canonical.as_bytes());
+    let mut first = [0u8; 8];
+    first.copy_from_slice(&digest[..8]);
+    u64::from_be_bytes(first)
 }
 
 /// The line (1-based) a TOML error points at and its message on one line: how every TOML

@@ -14,11 +14,10 @@
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 
 pub use messages::PlanId;
 
-use crate::{CalibrationError, FORMAT, toml_error_at};
+use crate::{CalibrationError, FORMAT, content_hash, parse_toml, read_text};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -33,23 +32,12 @@ pub struct Plan {
 impl Plan {
     /// Reads and checks a plan file; errors name the file, the line and the field.
     pub fn load(path: &Path) -> Result<Plan, CalibrationError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| CalibrationError::Read {
-            file: file.clone(),
-            source,
-        })?;
+        let (text, file) = read_text(path)?;
         Plan::parse(&text, &file)
     }
 
     pub fn parse(text: &str, file: &str) -> Result<Plan, CalibrationError> {
-        let plan: Plan = toml::from_str(text).map_err(|e| {
-            let (line, message) = toml_error_at(text, &e);
-            CalibrationError::Parse {
-                file: file.to_owned(),
-                line,
-                message,
-            }
-        })?;
+        let plan: Plan = parse_toml(text, file)?;
         let invalid = |message: String| CalibrationError::Invalid {
             file: file.to_owned(),
             message,
@@ -81,10 +69,7 @@ impl Plan {
     }
 
     pub fn id(&self) -> PlanId {
-        let digest = Sha256::digest(self.to_toml().as_bytes());
-        let mut first = [0u8; 8];
-        first.copy_from_slice(&digest[..8]);
-        PlanId(u64::from_be_bytes(first))
+        PlanId(content_hash(&self.to_toml()))
     }
 }
 

@@ -404,26 +404,12 @@ pub fn report(calibration: &Calibration, setup: &Setup) -> anyhow::Result<Report
         "σ(||c||) in mm for a perturbation σ of one coordinate ({} trials each):",
         setup.trials
     );
-    for s in &c_sigma {
-        let row: Vec<String> = s
-            .points
-            .iter()
-            .map(|(x, y)| format!("{x} mm: {y:.4}"))
-            .collect();
-        let _ = writeln!(text, "  {:<12} {}", s.name, row.join(", "));
-    }
+    write_rows(&mut text, &c_sigma);
     let _ = writeln!(
         text,
         "optic-axis error (linear, RMS deg) for the same perturbations:"
     );
-    for s in &axis_error {
-        let row: Vec<String> = s
-            .points
-            .iter()
-            .map(|(x, y)| format!("{x} mm: {y:.4}"))
-            .collect();
-        let _ = writeln!(text, "  {:<12} {}", s.name, row.join(", "));
-    }
+    write_rows(&mut text, &axis_error);
     let _ = writeln!(
         text,
         "optic-axis error against the gaze's elevation out of the baseline plane ({} px noise):",
@@ -437,6 +423,18 @@ pub fn report(calibration: &Calibration, setup: &Setup) -> anyhow::Result<Report
         elevation,
         text,
     })
+}
+
+/// One line per series: "name  x mm: y, ...".
+fn write_rows(text: &mut String, series: &[Series]) {
+    for s in series {
+        let row: Vec<String> = s
+            .points
+            .iter()
+            .map(|(x, y)| format!("{x} mm: {y:.4}"))
+            .collect();
+        let _ = writeln!(text, "  {:<12} {}", s.name, row.join(", "));
+    }
 }
 
 /// What a plot panel shows.

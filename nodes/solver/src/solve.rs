@@ -596,8 +596,3 @@ fn refined_uncertainty(
         tumour_displacement_sigma_mm: tumour_cov.trace().max(0.0).sqrt(),
     }
 }
-
-/// The unit axis of a message, for comparisons.
-pub fn axis_of(pose: &EyePose) -> Unit<Vec3> {
-    Unit::new_normalize(Vec3::from(pose.optic_axis))
-}
