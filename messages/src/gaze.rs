@@ -12,13 +12,17 @@ pub enum GazeSource {
     Monocular(CameraId),
 }
 
-/// First-order uncertainty of a pose.
+/// First-order uncertainty of a pose. A scalar sigma of a 2-D or 3-D error is a distance's:
+/// the error's length is within 2σ with 95.45 % probability, as a single coordinate is
+/// within ±2σ, whatever the shape of its covariance.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PoseUncertainty {
     /// Covariance of the corneal centre: xx, xy, xz, yy, yz, zz (mm²).
     pub cornea_centre_cov_mm2: [f64; 6],
+    /// Of the angle between the measured and the true optic axis.
     pub optic_axis_sigma_deg: f64,
     pub torsion_sigma_deg: f64,
+    /// Of the distance between the measured and the true displacement from the reference.
     pub tumour_displacement_sigma_mm: f64,
 }
 

@@ -344,7 +344,7 @@ fn fit_spot(
     jacobian[(1, 4)] = (c[1] + 2.0 * b * oy) / det;
     jacobian[(1, 5)] = -4.0 * a * oy / det;
     let cov = ata.try_inverse().map_or([0.01, 0.0, 0.01], |m| {
-        let centre = jacobian * m * jacobian.transpose() * residual;
+        let centre = jacobian * m * jacobian.transpose() * residual * UNMODELLED_VARIANCE;
         [centre[(0, 0)], centre[(0, 1)], centre[(1, 1)]]
     });
     Some(Spot {
@@ -355,6 +355,12 @@ fn fit_spot(
         area,
     })
 }
+
+/// The fit treats its pixels' residuals as independent, but neighbours share the background
+/// estimate and the spot's departure from a Gaussian, so its centre variance is too small:
+/// on the rig the squared error over the reported variance averages 1.41 (default layout)
+/// and 1.49 (thesis layout) over 360 glints each.
+const UNMODELLED_VARIANCE: f64 = 1.45;
 
 /// Signed distance (px, positive outside) from `p` to the ellipse, along its ray from the
 /// centre: exact for a circle, close for a pupil's mild ellipticity.

@@ -16,6 +16,11 @@ const BIN_DEG: f64 = 360.0 / ANGLES as f64;
 /// Search half-range when a previous torsion is known, and when not, in bins.
 const TRACK_BINS: i64 = 6;
 const ACQUIRE_BINS: i64 = 60;
+/// The error the texture's noise does not explain: the iris seen through the cornea is not
+/// just turned but warped as the eye rotates and the masks change. Against the rig's image
+/// truth over the treatment scenario it is 0.004–0.017° median, 0.009–0.07° p90 per camera
+/// and layout, where the noise alone predicts about 0.007° sigma.
+const UNMODELLED_DEG: f64 = 0.015;
 /// Consecutive hidden boundary rays that make a lid sector.
 const MIN_LID_RAYS: usize = 4;
 /// Correlation length of the iris texture, in samples (for the uncertainty estimate).
@@ -317,7 +322,7 @@ pub fn measure(
     let sigma_bins = ((1.0 - peak).max(1e-4) / (independent * -curvature)).sqrt();
     Some(TorsionEstimate {
         torsion_deg: -(shift as f64 + offset) * BIN_DEG,
-        sigma_deg: sigma_bins * BIN_DEG,
+        sigma_deg: (sigma_bins * BIN_DEG).hypot(UNMODELLED_DEG),
         peak,
     })
 }

@@ -6,5 +6,6 @@ pub mod pairing;
 pub mod pose;
 pub mod refine;
 pub mod sensitivity;
+pub mod sigma;
 pub mod solve;
 pub mod stereo;

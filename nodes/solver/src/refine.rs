@@ -304,13 +304,18 @@ pub fn refine(
         rms = contour_rms(&problem, &params);
         contour_sigma = rms.max(0.005);
     }
-    let jacobian = jacobian(&problem, &params, contour_sigma);
+    let mut r = DVector::zeros(residual_count(&problem));
+    problem.residuals(&params, contour_sigma, &mut r);
+    // Neighbouring contour points err together (the edge's blur and the lids bend the
+    // contour over several points), so they carry less information than as many
+    // independent points: their sigma is widened by the correlation's (1 + ρ)/(1 - ρ).
+    let correlated = contour_correlation(&problem, &r).clamp(0.0, 0.6);
+    let information_sigma = contour_sigma * ((1.0 + correlated) / (1.0 - correlated)).sqrt();
+    let jacobian = jacobian(&problem, &params, information_sigma);
     let normal = jacobian.transpose() * &jacobian;
     let normal = SMatrix::<f64, 6, 6>::from_fn(|i, j| normal[(i, j)]);
     // Residuals larger than their sigmas (the model or a detector bias, not noise) widen
     // the covariance by the fit's reduced chi-square.
-    let mut r = DVector::zeros(residual_count(&problem));
-    problem.residuals(&params, contour_sigma, &mut r);
     let dof = r.len().saturating_sub(6).max(1) as f64;
     let chi2 = (r.norm_squared() / dof).max(1.0);
     let cov = normal.try_inverse().ok_or(RefineFailure::NotConverged)? * chi2;
@@ -335,6 +340,22 @@ pub fn refine(
         iterations,
         contour_rms_px: rms,
     })
+}
+
+/// Lag-one autocorrelation of the contour residuals, each camera's taken around its closed
+/// contour in order.
+fn contour_correlation(problem: &Problem, residuals: &DVector<f64>) -> f64 {
+    let mut start = 3 * problem.glint_count();
+    let (mut lagged, mut squares) = (0.0, 0.0);
+    for contour in &problem.contours {
+        let r = residuals.rows(start, contour.len());
+        for k in 0..r.len() {
+            lagged += r[k] * r[(k + 1) % r.len()];
+            squares += r[k] * r[k];
+        }
+        start += contour.len();
+    }
+    if squares > 0.0 { lagged / squares } else { 0.0 }
 }
 
 fn residual_count(problem: &Problem) -> usize {

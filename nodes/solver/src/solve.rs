@@ -16,6 +16,7 @@ use crate::pose::{
     orientation, pose,
 };
 use crate::refine::{CONTOUR_POINTS, CameraEvidence, EyeOptics, Refined, refine, spread};
+use crate::sigma::radial_sigma;
 use crate::stereo::{
     LinearFailure, LinearSolution, RigGeometry, StereoObservation, Vec3, solve_linear,
 };
@@ -72,8 +73,8 @@ struct Reference {
     /// The eye's orientation at the reference (the head frame turned by its torsion).
     orientation: Rotation3<f64>,
     tumour: Vec3,
-    /// The reference tumour position's own sigma: part of every displacement's.
-    tumour_sigma_mm: Option<f64>,
+    /// The reference tumour position's own covariance: part of every displacement's.
+    tumour_cov: Option<Matrix3<f64>>,
 }
 
 /// A measured pixel with its covariance (px²: xx, xy, yy).
@@ -365,7 +366,7 @@ impl Solver {
                 head,
                 orientation: p.orientation,
                 tumour: p.tumour,
-                tumour_sigma_mm: None,
+                tumour_cov: None,
             }
         });
         let solve_pose = |linear: &LinearSolution, torsion: f64| {
@@ -379,17 +380,16 @@ impl Solver {
             )
         };
         let pose_now = solve_pose(&chosen, torsion);
-        let mut uncertainty = match &refined {
-            Some(r) => refined_uncertainty(r, &pose_now, torsion_sigma, &solve_pose),
+        let covariances = match &refined {
+            Some(r) => refined_covariances(r, &pose_now, torsion_sigma, &solve_pose),
             None => self.propagate(&inputs, &pose_now, torsion_sigma, &solve_pose),
         };
-        // So far the tumour position's sigma; the displacement's adds the reference's.
-        let position_sigma = uncertainty.tumour_displacement_sigma_mm;
-        let reference_sigma = match self.reference.as_mut() {
-            Some(r) => *r.tumour_sigma_mm.get_or_insert(position_sigma),
-            None => position_sigma,
+        // The displacement's covariance adds the reference position's (taken as independent).
+        let reference_cov = match self.reference.as_mut() {
+            Some(r) => *r.tumour_cov.get_or_insert(covariances.tumour),
+            None => covariances.tumour,
         };
-        uncertainty.tumour_displacement_sigma_mm = position_sigma.hypot(reference_sigma);
+        let uncertainty = covariances.published(torsion_sigma, &reference_cov);
         let rotation_deg = (reference.orientation.inverse() * pose_now.orientation)
             .angle()
             .to_degrees();
@@ -476,7 +476,7 @@ impl Solver {
         now: &Pose,
         torsion_sigma: f64,
         solve_pose: &dyn Fn(&LinearSolution, f64) -> Pose,
-    ) -> PoseUncertainty {
+    ) -> Covariances {
         const H: f64 = 1e-3;
         let measured: Vec<&Measured> = inputs
             .pupils
@@ -519,35 +519,53 @@ impl Solver {
         let dt = (solve_pose(&linear_now, torsion + H).tumour
             - solve_pose(&linear_now, torsion - H).tumour)
             / (2.0 * H);
-        let c_cov: Matrix3<f64> = cov.fixed_view::<3, 3>(0, 0).into();
-        let axis_cov: Matrix3<f64> = cov.fixed_view::<3, 3>(3, 3).into();
-        let tumour_cov: Matrix3<f64> = Matrix3::from(cov.fixed_view::<3, 3>(6, 6))
-            + dt * dt.transpose() * torsion_sigma.powi(2);
+        Covariances {
+            cornea: cov.fixed_view::<3, 3>(0, 0).into(),
+            axis: cov.fixed_view::<3, 3>(3, 3).into(),
+            tumour: Matrix3::from(cov.fixed_view::<3, 3>(6, 6))
+                + dt * dt.transpose() * torsion_sigma.powi(2),
+        }
+    }
+}
+
+/// A sample's covariances before publication: c (mm²), the axis as a unit vector, the
+/// tumour's position (mm²).
+#[derive(Clone, Copy, Debug)]
+struct Covariances {
+    cornea: Matrix3<f64>,
+    axis: Matrix3<f64>,
+    tumour: Matrix3<f64>,
+}
+
+impl Covariances {
+    /// The wire's uncertainty; scalar sigmas are distances' (sigma.rs).
+    fn published(&self, torsion_sigma: f64, reference_tumour: &Matrix3<f64>) -> PoseUncertainty {
+        let c = &self.cornea;
         PoseUncertainty {
             cornea_centre_cov_mm2: [
-                c_cov[(0, 0)],
-                c_cov[(0, 1)],
-                c_cov[(0, 2)],
-                c_cov[(1, 1)],
-                c_cov[(1, 2)],
-                c_cov[(2, 2)],
+                c[(0, 0)],
+                c[(0, 1)],
+                c[(0, 2)],
+                c[(1, 1)],
+                c[(1, 2)],
+                c[(2, 2)],
             ],
             // The axis error is an angle: the perturbation of the unit vector, in degrees.
-            optic_axis_sigma_deg: axis_cov.trace().max(0.0).sqrt().to_degrees(),
+            optic_axis_sigma_deg: radial_sigma(&self.axis).to_degrees(),
             torsion_sigma_deg: torsion_sigma,
-            tumour_displacement_sigma_mm: tumour_cov.trace().max(0.0).sqrt(),
+            tumour_displacement_sigma_mm: radial_sigma(&(self.tumour + reference_tumour)),
         }
     }
 }
 
 /// A refined sample's uncertainty: c and the axis from the fit's covariance, the tumour
 /// through the pose's Jacobian in them, plus the torsion's share.
-fn refined_uncertainty(
+fn refined_covariances(
     refined: &Refined,
     now: &Pose,
     torsion_sigma: f64,
     solve_pose: &dyn Fn(&LinearSolution, f64) -> Pose,
-) -> PoseUncertainty {
+) -> Covariances {
     const H: f64 = 1e-6;
     let at = |c: Vec3, s: Vec3, torsion: f64| {
         solve_pose(
@@ -579,20 +597,10 @@ fn refined_uncertainty(
         jacobian.set_column(k, &column);
     }
     let dt = (at(c, s, torsion + 1e-3) - at(c, s, torsion - 1e-3)) / 2e-3;
-    let tumour_cov = jacobian * refined.joint_cov * jacobian.transpose()
-        + dt * dt.transpose() * torsion_sigma.powi(2);
-    let cc = refined.cornea_cov;
-    PoseUncertainty {
-        cornea_centre_cov_mm2: [
-            cc[(0, 0)],
-            cc[(0, 1)],
-            cc[(0, 2)],
-            cc[(1, 1)],
-            cc[(1, 2)],
-            cc[(2, 2)],
-        ],
-        optic_axis_sigma_deg: refined.axis_cov.trace().max(0.0).sqrt().to_degrees(),
-        torsion_sigma_deg: torsion_sigma,
-        tumour_displacement_sigma_mm: tumour_cov.trace().max(0.0).sqrt(),
+    Covariances {
+        cornea: refined.cornea_cov,
+        axis: refined.axis_cov,
+        tumour: jacobian * refined.joint_cov * jacobian.transpose()
+            + dt * dt.transpose() * torsion_sigma.powi(2),
     }
 }

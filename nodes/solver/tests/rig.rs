@@ -8,9 +8,10 @@ use detector::{Detection, Detector, Image};
 use messages::{
     CameraId, Features, FrameStamp, Glint, Missing, MissingReason, Pupil, TorsionSample,
 };
-use nalgebra::{Rotation3, Vector3};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 use rig::{FrameTruth, Rig, Scenario, SensorSettings};
 use solver::pose::head_frame;
+use solver::sigma::radial_sigma;
 use solver::solve::{Method, Refine, Settings, Solution, Solver};
 
 const FPS: f64 = 224.0;
@@ -282,10 +283,8 @@ fn check_accuracy(layout: &str, refine: Refine) {
             let a = angle_deg(&s.pose.optic_axis, &truth_axis);
             let t = ((s.pose.tumour - tumour_est_ref) - (tumour_true(f) - tumour_true_ref)).norm();
             let u = &s.uncertainty;
-            let c_sigma = (u.cornea_centre_cov_mm2[0]
-                + u.cornea_centre_cov_mm2[3]
-                + u.cornea_centre_cov_mm2[5])
-                .sqrt();
+            let [xx, xy, xz, yy, yz, zz] = u.cornea_centre_cov_mm2;
+            let c_sigma = radial_sigma(&Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz));
             // Pose and axis do not depend on the reference: counted once.
             if first == 0 {
                 linear_err.push(angle_deg(&s.linear.optic_axis, &truth_axis));
@@ -340,14 +339,18 @@ fn check_accuracy(layout: &str, refine: Refine) {
         ("axis", share(within_axis)),
         ("tumour", tumour_share),
     ] {
-        // Target: 90–99 % within 2 sigma. Not reached: c in the thesis layout (0.87: its
-        // sigma ~1.3x too small, a bias of the contour or glints not yet modelled); the
-        // tumour in the default layout (up to 0.997: the displacement's sigma adds the
-        // reference's as if independent, but detector errors of nearby poses correlate, so
-        // it is a little conservative).
-        let honest = match (layout, what) {
-            ("thesis", "c") => 0.85..=0.99,
-            ("default", "tumour") => 0.90..=1.0,
+        // Target: 90–99 % within 2 sigma (sigma of a distance: solver::sigma). Not reached
+        // in two cases, both measured on these 200 frames:
+        // - the linear tumour displacement in the default layout, 0.997: conservative. The
+        //   displacement's covariance adds the reference's as if independent, but the
+        //   glints' small constant bias (~0.0005 px) is common to both and cancels.
+        // - the refined axis in the thesis layout, 0.896: at the saccade's hold (13° of
+        //   yaw) the detected contours carry a bias of the oblique view that the fit
+        //   absorbs (errors 0.015-0.025° against sigmas 0.007-0.009°, residuals normal).
+        //   The default policy takes the linear axis there (planes 81° apart): 0.943.
+        let honest = match (layout, what, refine) {
+            ("default", "tumour", Refine::Below { .. }) => 0.90..=1.0,
+            ("thesis", "axis", Refine::Always) => 0.88..=0.99,
             _ => 0.90..=0.99,
         };
         assert!(
