@@ -42,9 +42,18 @@ pub struct Rig {
 impl Rig {
     pub fn new(scenario: Scenario) -> Rig {
         let layout = scenario.layout();
+        let adult = EyeModel::default();
         let model = EyeModel {
             cornea_asphericity: scenario.eye.cornea_asphericity,
-            ..EyeModel::default()
+            cornea_radius_mm: scenario
+                .eye
+                .cornea_radius_mm
+                .unwrap_or(adult.cornea_radius_mm),
+            pupil_to_cornea_centre_mm: scenario
+                .eye
+                .pupil_to_cornea_centre_mm
+                .unwrap_or(adult.pupil_to_cornea_centre_mm),
+            ..adult
         };
         Rig {
             scenario,

@@ -39,6 +39,9 @@ fn default_layout() -> String {
 pub struct EyeOptions {
     /// Conic constant of the cornea: 0 = sphere, about -0.26 for a real cornea.
     pub cornea_asphericity: f64,
+    /// A subject other than the adult model's 7.8 mm and 4.2 mm (R and K).
+    pub cornea_radius_mm: Option<f64>,
+    pub pupil_to_cornea_centre_mm: Option<f64>,
 }
 
 /// Fixational eye movements, always present.
@@ -212,6 +215,18 @@ impl Scenario {
             return Err(ScenarioError::Invalid {
                 file: file.to_owned(),
                 message: "duration_s must be positive".into(),
+            });
+        }
+        // The pupil must lie inside the cornea, the cornea be an eye's.
+        let r = scenario.eye.cornea_radius_mm.unwrap_or(7.8);
+        let k = scenario.eye.pupil_to_cornea_centre_mm.unwrap_or(4.2);
+        if !(6.5..=9.0).contains(&r) || !(3.0..=5.5).contains(&k) {
+            return Err(ScenarioError::Invalid {
+                file: file.to_owned(),
+                message: format!(
+                    "[eye] cornea_radius_mm {r} must be within 6.5..9.0 and \
+                     pupil_to_cornea_centre_mm {k} within 3.0..5.5"
+                ),
             });
         }
         if Layout::named(&scenario.layout).is_none() {

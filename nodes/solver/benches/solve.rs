@@ -6,7 +6,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 
 use messages::{CameraId, Features, FrameStamp, Glint, Missing, Pupil, TorsionSample};
 use rig::Rig;
-use solver::refine::{CameraEvidence, EyeOptics, refine};
+use solver::refine::{CameraEvidence, EyeOptics, estimate_optics, refine};
 use solver::solve::{Refine, Settings, Solver};
 use solver::stereo::{RigGeometry, StereoObservation, solve_linear};
 
@@ -119,10 +119,26 @@ fn bench(c: &mut Criterion) {
             })
         },
     );
+    c.bench_function(
+        "subject's optics on a favourable sample (LM with R and K free, off the gating path)",
+        |b| {
+            b.iter(|| {
+                estimate_optics(
+                    &geometry,
+                    EyeOptics::default(),
+                    std::hint::black_box(&linear.cornea_centre),
+                    &evidence,
+                )
+                .unwrap()
+            })
+        },
+    );
+    // Samples as the node solves them, learning aside (it runs after publication).
     let mut solver = Solver::new(
         &calibration,
         Settings {
             refine: Refine::Never,
+            estimate_optics: None,
             ..Settings::default()
         },
     );
@@ -133,6 +149,7 @@ fn bench(c: &mut Criterion) {
         &calibration,
         Settings {
             refine: Refine::Always,
+            estimate_optics: None,
             ..Settings::default()
         },
     );

@@ -16,7 +16,7 @@ use calibration::plan::Plan;
 use messages::{CameraId, Command, Features, HealthState};
 use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
 use solver::pairing::Pairing;
-use solver::solve::{Settings, Solver};
+use solver::solve::{OpticsSource, Settings, Solver};
 use solver::stereo::Vec3;
 
 #[derive(Parser, Debug)]
@@ -269,6 +269,20 @@ fn main() -> anyhow::Result<()> {
                     let gaze = solver.gaze(&outcome, realtime_ns());
                     publisher.put(&gaze)?;
                     health.handled(gaze.produced_ns - gaze.stamp.capture_ns);
+                    let before = solver.optics().1;
+                    solver.learn();
+                    let (optics, source) = solver.optics();
+                    // Said once, when the learnt optics first take over.
+                    if matches!(source, OpticsSource::Window(_))
+                        && !matches!(before, OpticsSource::Window(_))
+                    {
+                        eprintln!(
+                            "solver: the subject's optics learnt on {source:?} favourable samples: R {:.3} mm, K {:.3} mm (n {:.4} known)",
+                            optics.cornea_radius_mm,
+                            optics.pupil_to_cornea_mm,
+                            optics.refractive_index
+                        );
+                    }
                 }
             }
             Ok(Input::Garbage(what)) => {

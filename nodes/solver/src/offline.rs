@@ -126,6 +126,7 @@ pub fn write_frame(
     };
     serde_json::to_writer(&mut *out, &line)?;
     out.write_all(b"\n")?;
+    solver.learn();
     Ok(())
 }
 

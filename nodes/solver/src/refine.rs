@@ -121,12 +121,22 @@ struct Problem<'a> {
     e2: Vec3,
 }
 
-/// Parameters: c (3), two axis angles (rad), pupil radius (mm).
+/// Parameters: c (3), two axis angles (rad), pupil radius (mm); when the optics are
+/// estimated, R and K (mm) too.
 type Params = SVector<f64, 6>;
 
 impl Problem<'_> {
-    fn axis(&self, p: &Params) -> Vec3 {
+    fn axis(&self, p: &[f64]) -> Vec3 {
         (self.s0 + self.e1 * p[3] + self.e2 * p[4]).normalize()
+    }
+
+    /// R, K and n: the parameters' when they carry them, else the known optics.
+    fn optics_of(&self, p: &[f64]) -> (f64, f64, f64) {
+        let o = &self.optics;
+        match p {
+            [_, _, _, _, _, _, r, k] => (*r, *k, o.refractive_index),
+            _ => (o.cornea_radius_mm, o.pupil_to_cornea_mm, o.refractive_index),
+        }
     }
 
     fn glint_count(&self) -> usize {
@@ -134,14 +144,10 @@ impl Problem<'_> {
     }
 
     /// Residuals in pixels, glints (3 per glint) first; `contour_sigma` weights the contour.
-    fn residuals(&self, p: &Params, contour_sigma: f64, out: &mut DVector<f64>) {
+    fn residuals(&self, p: &[f64], contour_sigma: f64, out: &mut DVector<f64>) {
         let c = Vec3::new(p[0], p[1], p[2]);
         let s = self.axis(p);
-        let (r, k, index) = (
-            self.optics.cornea_radius_mm,
-            self.optics.pupil_to_cornea_mm,
-            self.optics.refractive_index,
-        );
+        let (r, k, index) = self.optics_of(p);
         let pupil = c + s * k;
         let mut i = 0;
         for (camera, glints) in self.rig.cameras.iter().zip(&self.evidence) {
@@ -251,6 +257,65 @@ pub fn refine(
     c0: &Vec3,
     evidence: &[CameraEvidence; 2],
 ) -> Result<Refined, RefineFailure> {
+    let (problem, start) = setup(rig, optics, c0, evidence)?;
+    let fit = fit::<6>(&problem, start)?;
+    let (joint_cov, axis) = joint(&problem, &fit);
+    Ok(Refined {
+        cornea_centre: Vec3::new(fit.params[0], fit.params[1], fit.params[2]),
+        optic_axis: Unit::new_normalize(axis),
+        pupil_radius_mm: fit.params[5],
+        cornea_cov: joint_cov.fixed_view::<3, 3>(0, 0).into(),
+        axis_cov: joint_cov.fixed_view::<3, 3>(3, 3).into(),
+        joint_cov,
+        iterations: fit.iterations,
+        contour_rms_px: fit.rms,
+    })
+}
+
+/// The subject's R and K measured on one frame, with their sigmas (mm).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OpticsFit {
+    pub cornea_radius_mm: f64,
+    pub pupil_to_cornea_mm: f64,
+    pub sigma_mm: [f64; 2],
+}
+
+/// Fits the model with R and K free as well (n stays known: R, K and n are not separable
+/// from one view). Only where the geometry is favourable: the axis must be fixed by the
+/// two cameras' planes, not by the optics being estimated.
+pub fn estimate_optics(
+    rig: &RigGeometry,
+    optics: EyeOptics,
+    c0: &Vec3,
+    evidence: &[CameraEvidence; 2],
+) -> Result<OpticsFit, RefineFailure> {
+    let (problem, start) = setup(rig, optics, c0, evidence)?;
+    let start = SVector::<f64, 8>::from_iterator(
+        start
+            .iter()
+            .copied()
+            .chain([optics.cornea_radius_mm, optics.pupil_to_cornea_mm]),
+    );
+    let fit = fit::<8>(&problem, start)?;
+    let (r, k) = (fit.params[6], fit.params[7]);
+    // An eye's cornea and pupil depth lie well inside these; outside, the fit slid away.
+    if !(6.0..=10.0).contains(&r) || !(2.5..=6.0).contains(&k) {
+        return Err(RefineFailure::NotConverged);
+    }
+    Ok(OpticsFit {
+        cornea_radius_mm: r,
+        pupil_to_cornea_mm: k,
+        sigma_mm: [fit.cov[(6, 6)].sqrt(), fit.cov[(7, 7)].sqrt()],
+    })
+}
+
+/// The problem's rays and the starting parameters from the linear solution's c.
+fn setup<'a>(
+    rig: &'a RigGeometry,
+    optics: EyeOptics,
+    c0: &Vec3,
+    evidence: &[CameraEvidence; 2],
+) -> Result<(Problem<'a>, Params), RefineFailure> {
     let glints = [0, 1].map(|j| {
         evidence[j]
             .glints
@@ -292,54 +357,72 @@ pub fn refine(
         e1,
         e2,
     };
-    let mut params = Params::from([c0.x, c0.y, c0.z, 0.0, 0.0, rho0.clamp(0.5, 5.0)]);
+    let start = Params::from([c0.x, c0.y, c0.z, 0.0, 0.0, rho0.clamp(0.5, 5.0)]);
+    Ok((problem, start))
+}
+
+/// A converged fit: the parameters, their covariance, the contour's RMS (px).
+struct Fit<const N: usize> {
+    params: SVector<f64, N>,
+    cov: SMatrix<f64, N, N>,
+    rms: f64,
+    iterations: u32,
+}
+
+fn fit<const N: usize>(problem: &Problem, start: SVector<f64, N>) -> Result<Fit<N>, RefineFailure> {
+    let mut params = start;
     // Twice: the contour's noise is not known beforehand; the first fit measures it.
     let mut contour_sigma = 0.1;
     let mut iterations = 0;
     let mut rms = f64::NAN;
     for _ in 0..2 {
-        let (fitted, n) = levenberg_marquardt(&problem, params, contour_sigma)?;
+        let (fitted, n) = levenberg_marquardt(problem, params, contour_sigma)?;
         params = fitted;
         iterations += n;
-        rms = contour_rms(&problem, &params);
+        rms = contour_rms(problem, params.as_slice());
         contour_sigma = rms.max(0.005);
     }
-    let mut r = DVector::zeros(residual_count(&problem));
-    problem.residuals(&params, contour_sigma, &mut r);
+    let mut r = DVector::zeros(residual_count(problem));
+    problem.residuals(params.as_slice(), contour_sigma, &mut r);
     // Neighbouring contour points err together (the edge's blur and the lids bend the
     // contour over several points), so they carry less information than as many
     // independent points: their sigma is widened by the correlation's (1 + ρ)/(1 - ρ).
-    let correlated = contour_correlation(&problem, &r).clamp(0.0, 0.6);
+    let correlated = contour_correlation(problem, &r).clamp(0.0, 0.6);
     let information_sigma = contour_sigma * ((1.0 + correlated) / (1.0 - correlated)).sqrt();
-    let jacobian = jacobian(&problem, &params, information_sigma);
+    let jacobian = jacobian(problem, &params, information_sigma);
     let normal = jacobian.transpose() * &jacobian;
-    let normal = SMatrix::<f64, 6, 6>::from_fn(|i, j| normal[(i, j)]);
+    let normal = SMatrix::<f64, N, N>::from_fn(|i, j| normal[(i, j)]);
     // Residuals larger than their sigmas (the model or a detector bias, not noise) widen
     // the covariance by the fit's reduced chi-square.
-    let dof = r.len().saturating_sub(6).max(1) as f64;
+    let dof = r.len().saturating_sub(N).max(1) as f64;
     let chi2 = (r.norm_squared() / dof).max(1.0);
     let cov = normal.try_inverse().ok_or(RefineFailure::NotConverged)? * chi2;
-    let s = problem.axis(&params);
+    Ok(Fit {
+        params,
+        cov,
+        rms,
+        iterations,
+    })
+}
+
+/// The covariance of (c, axis as a unit vector), 6x6, and the axis.
+fn joint<const N: usize>(problem: &Problem, fit: &Fit<N>) -> (SMatrix<f64, 6, 6>, Vec3) {
+    let p = &fit.params;
+    let s = problem.axis(p.as_slice());
     // The axis as a function of the two angles: ds/dθ = (I - s sᵀ) e / |s0 + ...|.
     let projector = SMatrix::<f64, 3, 3>::identity() - s * s.transpose();
-    let norm = (s0 + e1 * params[3] + e2 * params[4]).norm();
-    let ds = SMatrix::<f64, 3, 2>::from_columns(&[projector * e1 / norm, projector * e2 / norm]);
+    let norm = (problem.s0 + problem.e1 * p[3] + problem.e2 * p[4]).norm();
+    let ds = SMatrix::<f64, 3, 2>::from_columns(&[
+        projector * problem.e1 / norm,
+        projector * problem.e2 / norm,
+    ]);
     let mut to_joint = SMatrix::<f64, 6, 6>::zeros();
     to_joint
         .fixed_view_mut::<3, 3>(0, 0)
         .copy_from(&SMatrix::<f64, 3, 3>::identity());
     to_joint.fixed_view_mut::<3, 2>(3, 3).copy_from(&ds);
-    let joint_cov = to_joint * cov * to_joint.transpose();
-    Ok(Refined {
-        cornea_centre: Vec3::new(params[0], params[1], params[2]),
-        optic_axis: Unit::new_normalize(s),
-        pupil_radius_mm: params[5],
-        cornea_cov: joint_cov.fixed_view::<3, 3>(0, 0).into(),
-        axis_cov: joint_cov.fixed_view::<3, 3>(3, 3).into(),
-        joint_cov,
-        iterations,
-        contour_rms_px: rms,
-    })
+    let cov: SMatrix<f64, 6, 6> = fit.cov.fixed_view::<6, 6>(0, 0).into();
+    (to_joint * cov * to_joint.transpose(), s)
 }
 
 /// Lag-one autocorrelation of the contour residuals, each camera's taken around its closed
@@ -362,7 +445,7 @@ fn residual_count(problem: &Problem) -> usize {
     3 * problem.glint_count() + problem.contours.iter().map(Vec::len).sum::<usize>()
 }
 
-fn contour_rms(problem: &Problem, params: &Params) -> f64 {
+fn contour_rms(problem: &Problem, params: &[f64]) -> f64 {
     let mut r = DVector::zeros(residual_count(problem));
     problem.residuals(params, 1.0, &mut r);
     let skip = 3 * problem.glint_count();
@@ -370,32 +453,36 @@ fn contour_rms(problem: &Problem, params: &Params) -> f64 {
     (contour.norm_squared() / contour.len().max(1) as f64).sqrt()
 }
 
-fn jacobian(problem: &Problem, params: &Params, contour_sigma: f64) -> DMatrix<f64> {
+fn jacobian<const N: usize>(
+    problem: &Problem,
+    params: &SVector<f64, N>,
+    contour_sigma: f64,
+) -> DMatrix<f64> {
     let m = residual_count(problem);
     let mut base = DVector::zeros(m);
-    problem.residuals(params, contour_sigma, &mut base);
-    let mut j = DMatrix::zeros(m, 6);
+    problem.residuals(params.as_slice(), contour_sigma, &mut base);
+    let mut j = DMatrix::zeros(m, N);
     let mut shifted = DVector::zeros(m);
-    // Steps: 1 µm for c and ρ, 1 µrad for the angles.
-    for k in 0..6 {
+    // Steps: 1 µm for c, ρ, R and K, 1 µrad for the angles.
+    for k in 0..N {
         let h = if k == 3 || k == 4 { 1e-6 } else { 1e-3 };
         let mut p = *params;
         p[k] += h;
-        problem.residuals(&p, contour_sigma, &mut shifted);
+        problem.residuals(p.as_slice(), contour_sigma, &mut shifted);
         j.set_column(k, &((&shifted - &base) / h));
     }
     j
 }
 
-fn levenberg_marquardt(
+fn levenberg_marquardt<const N: usize>(
     problem: &Problem,
-    start: Params,
+    start: SVector<f64, N>,
     contour_sigma: f64,
-) -> Result<(Params, u32), RefineFailure> {
+) -> Result<(SVector<f64, N>, u32), RefineFailure> {
     let m = residual_count(problem);
     let mut params = start;
     let mut r = DVector::zeros(m);
-    problem.residuals(&params, contour_sigma, &mut r);
+    problem.residuals(params.as_slice(), contour_sigma, &mut r);
     let mut cost = r.norm_squared();
     let mut lambda = 1e-3;
     let mut trial = DVector::zeros(m);
@@ -407,15 +494,15 @@ fn levenberg_marquardt(
         let mut improved = false;
         for _ in 0..10 {
             let mut damped = normal.clone();
-            for k in 0..6 {
+            for k in 0..N {
                 damped[(k, k)] *= 1.0 + lambda;
             }
             let Some(step) = damped.lu().solve(&(-&gradient)) else {
                 lambda *= 10.0;
                 continue;
             };
-            let candidate = params + Params::from_iterator(step.iter().copied());
-            problem.residuals(&candidate, contour_sigma, &mut trial);
+            let candidate = params + SVector::<f64, N>::from_iterator(step.iter().copied());
+            problem.residuals(candidate.as_slice(), contour_sigma, &mut trial);
             let trial_cost = trial.norm_squared();
             if trial_cost.is_finite() && trial_cost < cost {
                 // Steps of 1e-8 (mm, rad) are far below any sigma.

@@ -15,7 +15,9 @@ use crate::pose::{
     EyeConstants, Pose, angle_difference_deg, fick_angles, head_frame, image_iris_rotation_deg,
     orientation, pose,
 };
-use crate::refine::{CONTOUR_POINTS, CameraEvidence, EyeOptics, Refined, refine, spread};
+use crate::refine::{
+    CONTOUR_POINTS, CameraEvidence, EyeOptics, Refined, estimate_optics, refine, spread,
+};
 use crate::sigma::radial_sigma;
 use crate::stereo::{
     LinearFailure, LinearSolution, RigGeometry, StereoObservation, Vec3, solve_linear,
@@ -48,6 +50,46 @@ pub struct Settings {
     /// When to fit the refined model (refine.rs), published when it converges.
     pub refine: Refine,
     pub optics: EyeOptics,
+    /// Estimate R and K over favourable samples when the calibration has no subject's.
+    pub estimate_optics: Option<OpticsWindow>,
+}
+
+/// The subject's R and K measured where the two cameras' planes fix the axis, for the
+/// refined model where they do not (DESIGN §1: the thesis layout's fixation).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OpticsWindow {
+    /// Favourable: the linear planes meet at least at this angle.
+    pub min_plane_angle_deg: f64,
+    /// One favourable sample in this many is fitted (a fit costs about 0.25 ms).
+    pub every: u32,
+    /// The median of the last `len` estimates is used once `min` are in.
+    pub len: usize,
+    pub min: usize,
+    /// An estimate is kept when both its sigmas are below this (mm).
+    pub max_sigma_mm: f64,
+}
+
+impl Default for OpticsWindow {
+    fn default() -> Self {
+        OpticsWindow {
+            min_plane_angle_deg: 20.0,
+            every: 4,
+            len: 256,
+            min: 16,
+            max_sigma_mm: 0.2,
+        }
+    }
+}
+
+/// Where the refined model's R, K and n come from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum OpticsSource {
+    /// The calibration's `[eye]` (a subject calibration).
+    Calibration,
+    /// The adult defaults: no subject calibration, too few favourable samples yet.
+    Defaults,
+    /// The median of this many estimates on favourable samples.
+    Window(usize),
 }
 
 impl Default for Settings {
@@ -61,6 +103,7 @@ impl Default for Settings {
                 plane_angle_deg: 10.0,
             },
             optics: EyeOptics::default(),
+            estimate_optics: Some(OpticsWindow::default()),
         }
     }
 }
@@ -100,6 +143,12 @@ pub struct Solver {
     settings: Settings,
     calibration_id: CalibrationId,
     reference: Option<Reference>,
+    optics_source: OpticsSource,
+    /// Estimates of (R, K) on favourable samples, newest last.
+    optics_estimates: std::collections::VecDeque<[f64; 2]>,
+    favourable: u32,
+    /// A favourable sample's evidence, for [`Solver::learn`] after it is published.
+    pending: Option<(LinearSolution, [CameraEvidence; 2])>,
 }
 
 /// Which model gave the published pose.
@@ -241,11 +290,81 @@ impl Solver {
             settings: Settings {
                 eye,
                 optics,
+                estimate_optics: settings
+                    .estimate_optics
+                    .filter(|_| calibration.eye.is_none()),
                 ..settings
             },
             calibration_id: calibration.id(),
             reference: None,
+            optics_source: if calibration.eye.is_some() {
+                OpticsSource::Calibration
+            } else {
+                OpticsSource::Defaults
+            },
+            optics_estimates: Default::default(),
+            favourable: 0,
+            pending: None,
         }
+    }
+
+    /// The R, K and n the refined model uses now, and where they come from.
+    pub fn optics(&self) -> (EyeOptics, OpticsSource) {
+        (self.settings.optics, self.optics_source)
+    }
+
+    /// Whether this sample is one to learn the optics from: every `every`-th favourable one.
+    fn wants_optics(&mut self, linear: &LinearSolution) -> bool {
+        let Some(window) = self.settings.estimate_optics else {
+            return false;
+        };
+        if linear.plane_angle_deg < window.min_plane_angle_deg {
+            return false;
+        }
+        self.favourable = self.favourable.wrapping_add(1);
+        self.favourable % window.every.max(1) == 0
+    }
+
+    /// Fits R and K on the last favourable sample [`Solver::solve`] kept, if any; once
+    /// enough estimates are in, their median replaces the optics in use. Off the gating
+    /// path: a fit with the optics free costs about 0.25 ms, so the node calls it after
+    /// publishing the sample.
+    pub fn learn(&mut self) {
+        let Some((linear, evidence)) = self.pending.take() else {
+            return;
+        };
+        let Some(window) = self.settings.estimate_optics else {
+            return;
+        };
+        let Ok(fit) = estimate_optics(
+            &self.rig,
+            self.settings.optics,
+            &linear.cornea_centre,
+            &evidence,
+        ) else {
+            return;
+        };
+        if fit.sigma_mm.iter().any(|s| !(*s < window.max_sigma_mm)) {
+            return;
+        }
+        if self.optics_estimates.len() == window.len {
+            self.optics_estimates.pop_front();
+        }
+        self.optics_estimates
+            .push_back([fit.cornea_radius_mm, fit.pupil_to_cornea_mm]);
+        let n = self.optics_estimates.len();
+        if n < window.min {
+            return;
+        }
+        let median = |k: usize| {
+            let mut v: Vec<f64> = self.optics_estimates.iter().map(|e| e[k]).collect();
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        self.settings.optics.cornea_radius_mm = median(0);
+        self.settings.optics.pupil_to_cornea_mm = median(1);
+        self.settings.eye.pupil_to_cornea_mm = self.settings.optics.pupil_to_cornea_mm;
+        self.optics_source = OpticsSource::Window(n);
     }
 
     /// The next valid sample becomes the reference (the operator's SetReference).
@@ -322,16 +441,20 @@ impl Solver {
             Refine::Always => true,
             Refine::Below { plane_angle_deg } => linear.plane_angle_deg < plane_angle_deg,
         };
-        let refined = if wanted {
-            refine(
+        let learning = self.wants_optics(&linear);
+        let evidence = (wanted || learning).then(|| self.evidence(left, right, &inputs));
+        if learning {
+            self.pending = evidence.clone().map(|e| (linear, e));
+        }
+        let refined = match evidence.as_ref().filter(|_| wanted) {
+            Some(evidence) => refine(
                 &self.rig,
                 self.settings.optics,
                 &linear.cornea_centre,
-                &self.evidence(left, right, &inputs),
+                evidence,
             )
-            .ok()
-        } else {
-            None
+            .ok(),
+            None => None,
         };
         let (method, chosen) = match &refined {
             Some(r) => (

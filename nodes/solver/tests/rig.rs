@@ -12,7 +12,7 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 use rig::{FrameTruth, Rig, Scenario, SensorSettings};
 use solver::pose::head_frame;
 use solver::sigma::radial_sigma;
-use solver::solve::{Method, Refine, Settings, Solution, Solver};
+use solver::solve::{Method, OpticsSource, Refine, Settings, Solution, Solver};
 
 const FPS: f64 = 224.0;
 const EXPOSURE_S: f64 = 0.002;
@@ -191,6 +191,7 @@ fn solve(rig: &Rig, frames: &[&Detected], settings: Settings) -> Vec<Solved> {
             let result = solver
                 .solve(&features(0, *index, l), &features(1, *index, r))
                 .map(|(s, _)| s);
+            solver.learn();
             Solved {
                 truth: rig.truth(*index, *t),
                 orientation: rig.state_at(*t).0.orientation,
@@ -464,4 +465,122 @@ fn the_refined_model_is_exact_on_exact_evidence_in_both_layouts() {
         assert!(worst_c < 1e-6, "{layout}: c off by {worst_c} mm");
         assert!(worst_axis < 1e-6, "{layout}: axis off by {worst_axis}°");
     }
+}
+
+/// A subject unlike the adult model: the rig's eye with R = 7.5 mm and K = 4.0 mm.
+fn other_subject(layout: &str) -> Rig {
+    let mut scenario = Scenario::load("treatment").unwrap();
+    scenario.layout = layout.to_owned();
+    scenario.eye.cornea_radius_mm = Some(7.5);
+    scenario.eye.pupil_to_cornea_centre_mm = Some(4.0);
+    Rig::new(scenario)
+}
+
+/// On exact evidence the fit with R and K free finds the subject's (the model is exact).
+#[test]
+fn the_subjects_optics_are_recovered_exactly_from_exact_evidence() {
+    use solver::refine::{CameraEvidence, EyeOptics, estimate_optics};
+    use solver::stereo::RigGeometry;
+    let rig = other_subject("thesis");
+    let calibration = rig.layout.calibration();
+    let geometry = RigGeometry::new(&calibration);
+    let lenses = [&calibration.cameras.left, &calibration.cameras.right];
+    for t in [9.5, 27.3, 51.0] {
+        let truth = rig.truth(0, t);
+        let evidence = [0, 1].map(|j| {
+            let cam = &truth.cameras[j];
+            CameraEvidence {
+                glints: cam
+                    .glints
+                    .iter()
+                    .filter(|g| g.visible)
+                    .map(|g| (g.led, lenses[j].undistort_pixel(g.image_px), 0.01))
+                    .collect(),
+                contour: cam
+                    .pupil_contour_px
+                    .iter()
+                    .map(|p| lenses[j].undistort_pixel(*p))
+                    .collect(),
+                pupil_centre: lenses[j].undistort_pixel(cam.pupil_centre_image_px),
+                pupil_semi_major_px: cam.pupil_ellipse.as_ref().unwrap().semi_axes_px[0],
+            }
+        });
+        let start = v(truth.cornea_centre_mm) + Vector3::new(0.03, -0.02, 0.05);
+        // Started from the adult model's optics.
+        let fit = estimate_optics(&geometry, EyeOptics::default(), &start, &evidence).unwrap();
+        eprintln!("t {t}: {fit:?}");
+        assert!((fit.cornea_radius_mm - 7.5).abs() < 1e-6, "{fit:?}");
+        assert!((fit.pupil_to_cornea_mm - 4.0).abs() < 1e-6, "{fit:?}");
+    }
+}
+
+/// The thesis layout's degenerate fixation for a subject unlike the adult model: R and K
+/// learnt on the favourable samples (the excursions) keep the refined axis within the
+/// bounds there; the adult defaults are reported beside them.
+#[test]
+fn optics_learnt_on_favourable_samples_serve_the_degenerate_fixation() {
+    let rig = other_subject("thesis");
+    // Favourable first (the excursion, the saccade's hold, the second excursion), then the
+    // fixation and the post-blink fixation, where the planes nearly coincide.
+    let favourable = [9.0, 27.2, 51.0];
+    let degenerate = [1.0, 20.0];
+    let burst = 40;
+    let starts: Vec<f64> = favourable.iter().chain(&degenerate).copied().collect();
+    let detected = detect(&rig, &starts, burst);
+    let learnt_from = favourable.len() * burst;
+    let axis_errors = |settings: Settings| {
+        let mut solver = Solver::new(&rig.layout.calibration(), settings);
+        let mut errors = Vec::new();
+        let mut planes = Vec::new();
+        for (k, (index, t, [l, r])) in detected.iter().enumerate() {
+            let solved = solver.solve(&features(0, *index, l), &features(1, *index, r));
+            solver.learn();
+            if k < learnt_from {
+                continue;
+            }
+            if let Ok((s, _)) = solved {
+                let truth = rig.truth(*index, *t);
+                errors.push(angle_deg(&s.pose.optic_axis, &v(truth.optic_axis)));
+                planes.push(s.linear.plane_angle_deg);
+            }
+        }
+        (errors, planes, solver.optics())
+    };
+    let fixed = Settings {
+        refine: Refine::Always,
+        estimate_optics: None,
+        ..Settings::default()
+    };
+    let learning = Settings {
+        estimate_optics: Some(Default::default()),
+        ..fixed
+    };
+    let (adult, planes, _) = axis_errors(fixed);
+    let (learnt, _, (optics, source)) = axis_errors(learning);
+    eprintln!(
+        "thesis layout, subject R 7.5 / K 4.0 mm, {} fixation frames (planes median {:.2}°): adult optics axis median {:.4}° p99 {:.4}°; learnt {source:?} R {:.3} K {:.3} mm: axis median {:.4}° p99 {:.4}°",
+        learnt.len(),
+        quantile(&planes, 0.5),
+        quantile(&adult, 0.5),
+        quantile(&adult, 0.99),
+        optics.cornea_radius_mm,
+        optics.pupil_to_cornea_mm,
+        quantile(&learnt, 0.5),
+        quantile(&learnt, 0.99),
+    );
+    assert!(
+        matches!(source, OpticsSource::Window(n) if n >= 16),
+        "{source:?}"
+    );
+    assert!((optics.cornea_radius_mm - 7.5).abs() < 0.05, "{optics:?}");
+    assert!((optics.pupil_to_cornea_mm - 4.0).abs() < 0.1, "{optics:?}");
+    assert!(
+        learnt.len() >= 70,
+        "{} fixation frames solved",
+        learnt.len()
+    );
+    assert!(quantile(&learnt, 0.5) <= 0.05);
+    assert!(quantile(&learnt, 0.99) <= 0.2);
+    // Why the window exists: the adult model's optics miss this subject's axis.
+    assert!(quantile(&adult, 0.5) > 2.0 * quantile(&learnt, 0.5));
 }
