@@ -26,6 +26,13 @@ pub enum EventKind {
     CommandAccepted {
         operator: String,
     },
+    /// The arbiter's reference: the mean tumour position of `samples` consecutive good
+    /// samples, the largest distance of one from it.
+    ReferenceSet {
+        tumour_mm: [f64; 3],
+        samples: u32,
+        spread_mm: f64,
+    },
     CommandRejected {
         why: String,
     },

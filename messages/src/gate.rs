@@ -47,10 +47,15 @@ pub enum Reason {
     NoGaze = 19,
     /// A camera stalled or reported a fault; clears when its frames flow again.
     CameraFault = 20,
+    /// An input that does not decode or does not authenticate (a garbage payload, a forged
+    /// or replayed command); clears after the settle time.
+    BadInput = 21,
+    /// A required node reported itself failed.
+    NodeFailed = 22,
 }
 
 impl Reason {
-    pub const ALL: [Reason; 21] = [
+    pub const ALL: [Reason; 23] = [
         Reason::NotArmed,
         Reason::NoReference,
         Reason::TumourDisplacement,
@@ -72,6 +77,8 @@ impl Reason {
         Reason::LatchedFault,
         Reason::NoGaze,
         Reason::CameraFault,
+        Reason::BadInput,
+        Reason::NodeFailed,
     ];
 
     /// Stable snake_case name, used in logs, summaries and the monitor.
@@ -98,6 +105,8 @@ impl Reason {
             Reason::LatchedFault => "latched_fault",
             Reason::NoGaze => "no_gaze",
             Reason::CameraFault => "camera_fault",
+            Reason::BadInput => "bad_input",
+            Reason::NodeFailed => "node_failed",
         }
     }
 
@@ -106,6 +115,7 @@ impl Reason {
         matches!(
             self,
             Reason::NodeLost
+                | Reason::NodeFailed
                 | Reason::FramesDropped
                 | Reason::CalibrationMismatch
                 | Reason::PlanMismatch
@@ -197,6 +207,8 @@ pub struct Gate {
     pub stamp: Option<FrameStamp>,
     pub calibration_id: CalibrationId,
     pub plan_id: PlanId,
+    /// HMAC-SHA256 under the gate key (auth.rs): a consumer acts on no gate without it.
+    pub mac: [u8; 32],
 }
 
 impl Gate {

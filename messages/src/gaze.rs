@@ -2,7 +2,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::features::MissingReason;
 use crate::frame::CameraId;
-use crate::ids::{CalibrationId, FrameStamp};
+use crate::ids::{CalibrationId, FrameStamp, PlanId};
 use crate::wire::wire_message;
 
 /// How a gaze sample was obtained; a monocular fallback is never passed off as stereo.
@@ -60,6 +60,8 @@ pub struct Gaze {
     pub stamp: FrameStamp,
     pub produced_ns: i64,
     pub calibration_id: CalibrationId,
+    /// The plan whose tumour position the pose maps; the arbiter refuses another.
+    pub plan_id: PlanId,
     pub source: GazeSource,
     pub pose: Result<EyePose, MissingReason>,
     pub confidence: f32,

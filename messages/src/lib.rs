@@ -5,6 +5,7 @@
 //! Nodes never call postcard themselves: they call [`encode`] and [`decode`], which add and
 //! check [`WIRE_VERSION`] and reject trailing bytes.
 
+mod auth;
 mod camera;
 mod command;
 mod event;
@@ -19,6 +20,7 @@ mod names;
 mod preview;
 mod wire;
 
+pub use auth::{AuthKey, KeyError};
 pub use camera::{CameraState, CameraStatus};
 pub use command::{Command, OperatorCommand};
 pub use event::{Event, EventKind};

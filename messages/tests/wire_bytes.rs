@@ -11,21 +11,43 @@ fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
+/// `EYEGATE_REPIN=1` rewrites the pins instead (after a deliberate change).
 fn pin<M: Message + PartialEq + std::fmt::Debug>(message: M, expected_hex: &str) {
     let bytes = encode(&message);
+    if std::env::var_os("EYEGATE_REPIN").is_some() {
+        let file = format!(
+            "{}/tests/pins/{}.hex",
+            env!("CARGO_MANIFEST_DIR"),
+            snake(M::NAME)
+        );
+        std::fs::write(&file, format!("{}\n", hex(&bytes))).unwrap();
+        return;
+    }
     assert_eq!(
         hex(&bytes),
         expected_hex,
-        "{} changed on the wire; if deliberate, bump WIRE_VERSION and re-pin",
+        "{} changed on the wire; if deliberate, bump WIRE_VERSION and re-pin (EYEGATE_REPIN=1)",
         M::NAME
     );
     let back: M = decode(&bytes).unwrap();
     assert_eq!(back, message);
 }
 
+fn snake(name: &str) -> String {
+    let mut out = String::new();
+    for (i, c) in name.chars().enumerate() {
+        if c.is_uppercase() && i > 0 {
+            out.push('_');
+        }
+        out.push(c.to_ascii_lowercase());
+    }
+    // The operator's command is pinned as `command`.
+    out.replace("operator_command", "command")
+}
+
 #[test]
 fn wire_version_is_pinned() {
-    assert_eq!(WIRE_VERSION, 1);
+    assert_eq!(WIRE_VERSION, 2);
 }
 
 #[test]
@@ -107,10 +129,10 @@ fn wrong_version_trailing_bytes_and_truncation_are_errors() {
         Err(WireError::TrailingBytes { extra: 1, .. })
     ));
     bytes.pop();
-    bytes[0] = 2;
+    bytes[0] = 1;
     assert!(matches!(
         decode::<Gate>(&bytes),
-        Err(WireError::WrongVersion { found: 2 })
+        Err(WireError::WrongVersion { found: 1 })
     ));
     assert!(matches!(
         decode::<Gate>(&[1]),

@@ -9,6 +9,9 @@
 //! tolerance_mm = 1.0        # tumour displacement from its reference position
 //! tolerance_deg = 3.0       # eye rotation from the reference orientation
 //! settle_ms = 200           # all conditions hold this long before the beam may return
+//! # Nodes whose loss inhibits and latches (default: the cameras, detectors, solver and
+//! # watchdog of `launch/sim.toml`).
+//! required_nodes = ["camera-left", "camera-right", "detector-left", "detector-right", "solver", "watchdog"]
 //! ```
 
 use std::path::Path;
@@ -27,6 +30,21 @@ pub struct Plan {
     pub tolerance_mm: f64,
     pub tolerance_deg: f64,
     pub settle_ms: u32,
+    #[serde(default = "default_required_nodes")]
+    pub required_nodes: Vec<String>,
+}
+
+fn default_required_nodes() -> Vec<String> {
+    [
+        "camera-left",
+        "camera-right",
+        "detector-left",
+        "detector-right",
+        "solver",
+        "watchdog",
+    ]
+    .map(String::from)
+    .to_vec()
 }
 
 impl Plan {
@@ -60,6 +78,15 @@ impl Plan {
             return Err(invalid(
                 "tolerance_mm and tolerance_deg must be positive".to_owned(),
             ));
+        }
+        if let Some(bad) = plan
+            .required_nodes
+            .iter()
+            .find(|n| messages::NodeName::new(n).is_err())
+        {
+            return Err(invalid(format!(
+                "required_nodes: {bad:?} is not a node name"
+            )));
         }
         Ok(plan)
     }

@@ -2,6 +2,7 @@ use anyhow::Context;
 use clap::Args;
 
 use calibration::Calibration;
+use calibration::plan::Plan;
 use messages::{Names, NodeName, Room};
 use transport::{AliveToken, Bus, BusConfig, ZenohMode};
 
@@ -32,6 +33,12 @@ pub struct NodeArgs {
     /// The rig's calibration file (DESIGN §5); its id is checked against every input.
     #[arg(long, value_name = "FILE")]
     pub calibration: Option<std::path::PathBuf>,
+    /// The treatment plan file (DESIGN §5): tumour position, tolerances, settle time.
+    #[arg(long, value_name = "FILE")]
+    pub plan: Option<std::path::PathBuf>,
+    /// Directory of the authentication keys (`operator.key`, `gate.key`; messages' auth).
+    #[arg(long, value_name = "DIR")]
+    pub keys: Option<std::path::PathBuf>,
     /// Parse and check the arguments, print nothing on success, and exit (used by the
     /// launcher to refuse a bad launch file before starting anything).
     #[arg(long, hide = true)]
@@ -66,6 +73,9 @@ pub struct NodeContext {
     pub name: NodeName,
     /// The calibration named by `--calibration`, if any.
     pub calibration: Option<Calibration>,
+    /// The plan named by `--plan`, if any.
+    pub plan: Option<Plan>,
+    keys: Option<std::path::PathBuf>,
     pub names: Names,
     pub bus: Bus,
     _alive: AliveToken,
@@ -81,6 +91,10 @@ impl NodeContext {
             ),
             None => None,
         };
+        let plan = match &args.plan {
+            Some(path) => Some(Plan::load(path).with_context(|| format!("node {name}: --plan"))?),
+            None => None,
+        };
         let names = Names::new(args.room()?);
         let bus = Bus::open(&args.bus_config(), names.clone())
             .with_context(|| format!("node {name}: zenoh session"))?;
@@ -90,6 +104,8 @@ impl NodeContext {
         Ok(NodeContext {
             name,
             calibration,
+            plan,
+            keys: args.keys.clone(),
             names,
             bus,
             _alive: alive,
@@ -102,6 +118,24 @@ impl NodeContext {
             .as_ref()
             .map(Calibration::id)
             .unwrap_or_default()
+    }
+
+    /// The id of the plan in force: the plan file's, or the id 0 of no plan.
+    pub fn plan_id(&self) -> messages::PlanId {
+        self.plan.as_ref().map(Plan::id).unwrap_or_default()
+    }
+
+    /// A key from `--keys DIR` (`operator` or `gate`): a node that needs one does not run
+    /// without it.
+    pub fn key(&self, role: &str) -> anyhow::Result<messages::AuthKey> {
+        let dir = self.keys.as_ref().with_context(|| {
+            format!(
+                "node {}: needs --keys DIR (the launch file's `keys`) for {role}.key",
+                self.name
+            )
+        })?;
+        messages::AuthKey::load(&dir.join(format!("{role}.key")))
+            .with_context(|| format!("node {}", self.name))
     }
 
     /// The iceoryx2 node of this process, under the room's shared-memory prefix.

@@ -78,6 +78,7 @@ pub fn gaze() -> Gaze {
         stamp: stamp(),
         produced_ns: 1_700_000_000_124_800_000,
         calibration_id: CalibrationId(7),
+        plan_id: PlanId(9),
         source: GazeSource::Stereo,
         pose: Ok(EyePose {
             cornea_centre_mm: [1.0, -2.0, 400.0],
@@ -118,6 +119,7 @@ pub fn gate() -> Gate {
         stamp: Some(stamp()),
         calibration_id: CalibrationId(7),
         plan_id: PlanId(9),
+        mac: [0xa5; 32],
     }
 }
 

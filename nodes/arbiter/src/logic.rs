@@ -1,11 +1,17 @@
 //! The gate's decision, sample by sample (DESIGN §6). No I/O and no clock of its own: every
-//! call gets the arbiter's monotonic time (deadlines) and realtime (message validity).
+//! call gets the arbiter's monotonic time (deadlines) and realtime (message validity, the
+//! producers' clocks).
+//!
+//! Every entry point that can only make things worse (a motion flag, a lost node, a bad
+//! input, an expired deadline) answers with a gate message at once when the gate is
+//! enabled: inhibit is immediate. Enabling waits for a gaze sample and the settle time.
 
 use std::collections::BTreeMap;
 
 use messages::{
-    ArbiterMode, CalibrationId, CameraId, Gate, GateState, Gaze, Motion, MotionFlags, NodeName,
-    PlanId, Reason, ReasonSet,
+    ArbiterMode, CalibrationId, CameraId, CameraState, CameraStatus, Command, Gate, GateState,
+    Gaze, GazeSource, Health, HealthState, MissingReason, Motion, MotionFlags, NodeName, PlanId,
+    Reason, ReasonSet,
 };
 
 #[derive(Clone, Debug)]
@@ -14,31 +20,55 @@ pub struct Settings {
     pub gaze_deadline_ns: i64,
     /// A camera's watchdog verdict older than this inhibits.
     pub motion_deadline_ns: i64,
+    /// Capture to arrival: a sample older than this is stale however fresh its delivery.
+    pub max_latency_ns: i64,
     /// How long one gate message stays valid.
     pub validity_ns: i64,
     /// All conditions must hold this long before ENABLE.
     pub settle_ns: i64,
     pub tolerance_mm: f64,
+    pub tolerance_deg: f64,
+    /// Sigmas of the measurement's own uncertainty added to a displacement or rotation
+    /// before it is compared with its tolerance.
+    pub sigmas: f64,
     pub min_confidence: f32,
     /// Gaze samples averaged into the reference.
     pub reference_samples: usize,
     pub required_nodes: Vec<NodeName>,
     /// More frames missing at once than this is a system fault.
     pub frame_drop_limit: u32,
-    /// Largest accepted difference between a producer's clock and ours.
+    /// Largest accepted difference between a producer's clock and ours, and the largest
+    /// jump of our own realtime clock against our monotonic one.
     pub clock_skew_limit_ns: i64,
     pub calibration_id: CalibrationId,
     pub plan_id: PlanId,
 }
 
-/// A change of the gate's state, for `events`.
+/// A change of the gate's state or mode, for `events`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Transition {
     pub from: GateState,
     pub to: GateState,
+    pub from_mode: ArbiterMode,
     pub mode: ArbiterMode,
     pub reasons: ReasonSet,
 }
+
+/// Something the arbiter concluded that is not a gate message, for `events` and the log.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Notice {
+    /// A system fault latched: the reason and what caused it.
+    Latched(Reason, String),
+    ReferenceSet {
+        tumour_mm: [f64; 3],
+        samples: usize,
+        /// Largest distance of a sample's tumour from the mean, mm.
+        spread_mm: f64,
+    },
+    CommandAccepted(String, Command),
+}
+
+pub type Decision = (Gate, Option<Transition>);
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Presence {
@@ -47,20 +77,57 @@ enum Presence {
     Lost,
 }
 
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Reference {
+    tumour_mm: [f64; 3],
+    axis: [f64; 3],
+    torsion_deg: f64,
+}
+
+/// Reference capture in progress: sums over consecutive good samples.
+#[derive(Clone, Debug, Default)]
+struct Capture {
+    /// Samples produced before this (realtime) predate the request.
+    after_ns: i64,
+    tumours: Vec<[f64; 3]>,
+    axis: [f64; 3],
+    torsion_deg: f64,
+}
+
 pub struct GateLogic {
     settings: Settings,
     armed: bool,
-    reference_sum: [f64; 3],
-    reference_count: usize,
-    reference_mm: Option<[f64; 3]>,
+    reference: Option<Reference>,
+    capture: Option<Capture>,
     gaze: Option<(Gaze, i64)>,
     motion: [Option<(Motion, i64)>; 2],
+    cameras: [Option<CameraStatus>; 2],
     presence: BTreeMap<NodeName, Presence>,
     latched: ReasonSet,
+    /// Set by a bad input, cleared by the next decision: it inhibits and restarts settling.
+    bad_input: bool,
     clear_since_ns: Option<i64>,
     state: GateState,
+    mode: ArbiterMode,
     seq: u64,
     last_published_ns: i64,
+    /// realtime - monotonic at the last call: a jump of our own clock.
+    clock_offset_ns: Option<i64>,
+    notices: Vec<Notice>,
+}
+
+fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+fn angle_deg(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    let dot: f64 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+    let norms = distance(a, &[0.0; 3]) * distance(b, &[0.0; 3]);
+    (dot / norms).clamp(-1.0, 1.0).acos().to_degrees()
 }
 
 impl GateLogic {
@@ -68,137 +135,338 @@ impl GateLogic {
         GateLogic {
             settings,
             armed: false,
-            reference_sum: [0.0; 3],
-            reference_count: 0,
-            reference_mm: None,
+            reference: None,
+            capture: None,
             gaze: None,
             motion: [None, None],
+            cameras: [None, None],
             presence: BTreeMap::new(),
             latched: ReasonSet::EMPTY,
+            bad_input: false,
             clear_since_ns: None,
             state: GateState::Inhibit,
+            mode: ArbiterMode::Disarmed,
             seq: 0,
-            last_published_ns: i64::MIN,
+            last_published_ns: i64::MIN / 2,
+            clock_offset_ns: None,
+            notices: Vec::new(),
         }
     }
 
+    /// What happened since the last call, oldest first.
+    pub fn take_notices(&mut self) -> Vec<Notice> {
+        std::mem::take(&mut self.notices)
+    }
+
+    fn latch(&mut self, reason: Reason, why: String) {
+        if !self.latched.contains(reason) {
+            self.latched.insert(reason);
+            self.notices.push(Notice::Latched(reason, why));
+        }
+    }
+
+    /// An authenticated operator command (commands.rs checked it).
+    pub fn on_command(
+        &mut self,
+        operator: &str,
+        command: Command,
+        mono_ns: i64,
+        real_ns: i64,
+    ) -> Decision {
+        self.clock(mono_ns, real_ns);
+        match command {
+            Command::Arm => self.armed = true,
+            Command::Disarm => self.armed = false,
+            Command::SetReference => self.set_reference(real_ns),
+            Command::ResetLatch => self.latched = ReasonSet::EMPTY,
+        }
+        self.notices
+            .push(Notice::CommandAccepted(operator.to_owned(), command));
+        self.decide(mono_ns, real_ns)
+    }
+
+    /// Starts a reference capture from the samples produced from now on.
+    pub fn set_reference(&mut self, real_ns: i64) {
+        self.reference = None;
+        self.capture = Some(Capture {
+            after_ns: real_ns,
+            ..Capture::default()
+        });
+    }
+
+    /// Arms without a command: the synthetic demo only (`--auto-arm`).
     pub fn arm(&mut self) {
         self.armed = true;
     }
 
-    pub fn reference_mm(&self) -> Option<[f64; 3]> {
-        self.reference_mm
-    }
-
-    pub fn on_alive(&mut self, node: NodeName, alive: bool) {
-        let presence = if alive {
-            Presence::Alive
-        } else {
-            Presence::Lost
-        };
-        let known = self.presence.contains_key(&node);
-        if alive || known {
-            self.presence.insert(node.clone(), presence);
-        }
-        if !alive && known && self.settings.required_nodes.contains(&node) {
-            self.latched.insert(Reason::NodeLost);
-        }
-    }
-
-    pub fn on_motion(&mut self, motion: Motion, mono_ns: i64, real_ns: i64) {
-        if motion.frames_dropped > self.settings.frame_drop_limit {
-            self.latched.insert(Reason::FramesDropped);
-        }
-        self.check_ids_and_clock(motion.calibration_id, motion.produced_ns, real_ns);
-        let slot = motion.camera.index();
-        self.motion[slot] = Some((motion, mono_ns));
-    }
-
-    /// A gaze sample: always answered with a gate message.
-    pub fn on_gaze(
-        &mut self,
-        gaze: Gaze,
-        mono_ns: i64,
-        real_ns: i64,
-    ) -> (Gate, Option<Transition>) {
-        self.check_ids_and_clock(gaze.calibration_id, gaze.produced_ns, real_ns);
-        self.gaze = Some((gaze, mono_ns));
-        self.accumulate_reference(mono_ns);
+    /// An input that did not decode or authenticate.
+    pub fn on_bad_input(&mut self, mono_ns: i64, real_ns: i64) -> Decision {
+        self.clock(mono_ns, real_ns);
+        self.bad_input = true;
         self.decide(mono_ns, real_ns)
     }
 
-    /// Between gaze samples: a gate message when the last one is `heartbeat_ns` old.
-    pub fn on_tick(
+    pub fn on_alive(
         &mut self,
+        node: NodeName,
+        alive: bool,
         mono_ns: i64,
         real_ns: i64,
-        heartbeat_ns: i64,
-    ) -> Option<(Gate, Option<Transition>)> {
-        (mono_ns.saturating_sub(self.last_published_ns) >= heartbeat_ns)
+    ) -> Option<Decision> {
+        self.clock(mono_ns, real_ns);
+        let known = self.presence.contains_key(&node);
+        if alive {
+            self.presence.insert(node, Presence::Alive);
+        } else if known {
+            if self.settings.required_nodes.contains(&node) {
+                self.latch(Reason::NodeLost, format!("node {node} lost its liveliness"));
+            }
+            self.presence.insert(node, Presence::Lost);
+        }
+        self.worsened(mono_ns, real_ns)
+    }
+
+    pub fn on_health(&mut self, health: &Health, mono_ns: i64, real_ns: i64) -> Option<Decision> {
+        self.clock(mono_ns, real_ns);
+        let required = self
+            .settings
+            .required_nodes
+            .iter()
+            .any(|n| n.as_str() == health.node);
+        if required && health.state == HealthState::Failed {
+            self.latch(
+                Reason::NodeFailed,
+                format!("node {} reports failure: {}", health.node, health.detail),
+            );
+        }
+        self.worsened(mono_ns, real_ns)
+    }
+
+    pub fn on_camera(
+        &mut self,
+        camera: &CameraState,
+        mono_ns: i64,
+        real_ns: i64,
+    ) -> Option<Decision> {
+        self.clock(mono_ns, real_ns);
+        self.check_ids_and_clock(
+            "camera state",
+            camera.calibration_id,
+            None,
+            camera.produced_ns,
+            real_ns,
+        );
+        self.cameras[camera.camera.index()] = Some(camera.status);
+        self.worsened(mono_ns, real_ns)
+    }
+
+    pub fn on_motion(&mut self, motion: Motion, mono_ns: i64, real_ns: i64) -> Option<Decision> {
+        self.clock(mono_ns, real_ns);
+        if motion.frames_dropped > self.settings.frame_drop_limit {
+            self.latch(
+                Reason::FramesDropped,
+                format!(
+                    "camera {:?}: {} frames missing at once (limit {})",
+                    motion.camera, motion.frames_dropped, self.settings.frame_drop_limit
+                ),
+            );
+        }
+        self.check_ids_and_clock(
+            "motion",
+            motion.calibration_id,
+            None,
+            motion.produced_ns,
+            real_ns,
+        );
+        let slot = motion.camera.index();
+        self.motion[slot] = Some((motion, mono_ns));
+        self.worsened(mono_ns, real_ns)
+    }
+
+    /// A gaze sample: always answered with a gate message.
+    pub fn on_gaze(&mut self, gaze: Gaze, mono_ns: i64, real_ns: i64) -> Decision {
+        self.clock(mono_ns, real_ns);
+        self.check_ids_and_clock(
+            "gaze",
+            gaze.calibration_id,
+            Some(gaze.plan_id),
+            gaze.produced_ns,
+            real_ns,
+        );
+        self.gaze = Some((gaze, mono_ns));
+        self.accumulate_reference(mono_ns, real_ns);
+        self.decide(mono_ns, real_ns)
+    }
+
+    /// Between inputs: a gate message when the last one is `heartbeat_ns` old, or at once
+    /// when a deadline has just passed with the gate enabled.
+    pub fn on_tick(&mut self, mono_ns: i64, real_ns: i64, heartbeat_ns: i64) -> Option<Decision> {
+        self.clock(mono_ns, real_ns);
+        if mono_ns.saturating_sub(self.last_published_ns) >= heartbeat_ns {
+            return Some(self.decide(mono_ns, real_ns));
+        }
+        self.worsened(mono_ns, real_ns)
+    }
+
+    /// A decision now if the gate is enabled and something forbids it.
+    fn worsened(&mut self, mono_ns: i64, real_ns: i64) -> Option<Decision> {
+        (self.state == GateState::Enable && !self.eye_reasons(mono_ns, real_ns).is_empty())
             .then(|| self.decide(mono_ns, real_ns))
     }
 
-    fn check_ids_and_clock(&mut self, calibration: CalibrationId, produced_ns: i64, real_ns: i64) {
-        if calibration != self.settings.calibration_id {
-            self.latched.insert(Reason::CalibrationMismatch);
+    /// Our own realtime clock against our monotonic one: a step is a clock jump.
+    fn clock(&mut self, mono_ns: i64, real_ns: i64) {
+        let offset = real_ns - mono_ns;
+        if let Some(previous) = self.clock_offset_ns
+            && (offset - previous).abs() > self.settings.clock_skew_limit_ns
+        {
+            self.latch(
+                Reason::ClockSkew,
+                format!(
+                    "the arbiter's realtime clock jumped by {:.1} ms",
+                    (offset - previous) as f64 / 1e6
+                ),
+            );
         }
-        if (real_ns - produced_ns).abs() > self.settings.clock_skew_limit_ns {
-            self.latched.insert(Reason::ClockSkew);
+        self.clock_offset_ns = Some(offset);
+    }
+
+    fn check_ids_and_clock(
+        &mut self,
+        what: &str,
+        calibration: CalibrationId,
+        plan: Option<PlanId>,
+        produced_ns: i64,
+        real_ns: i64,
+    ) {
+        if calibration != self.settings.calibration_id {
+            self.latch(
+                Reason::CalibrationMismatch,
+                format!(
+                    "{what} made with calibration {calibration}, the arbiter holds {}",
+                    self.settings.calibration_id
+                ),
+            );
+        }
+        if let Some(plan) = plan
+            && plan != self.settings.plan_id
+        {
+            self.latch(
+                Reason::PlanMismatch,
+                format!(
+                    "{what} made with plan {plan}, the arbiter holds {}",
+                    self.settings.plan_id
+                ),
+            );
+        }
+        let skew = real_ns - produced_ns;
+        if skew.abs() > self.settings.clock_skew_limit_ns {
+            self.latch(
+                Reason::ClockSkew,
+                format!(
+                    "{what} produced {:.1} ms from the arbiter's clock",
+                    -skew as f64 / 1e6
+                ),
+            );
         }
     }
 
-    fn accumulate_reference(&mut self, mono_ns: i64) {
-        if !self.armed || self.reference_mm.is_some() {
+    fn accumulate_reference(&mut self, mono_ns: i64, real_ns: i64) {
+        if self.capture.is_none() {
             return;
         }
         // Only samples that would otherwise enable count toward the reference.
-        let reasons = self.eye_reasons(mono_ns);
-        let tumour = self
-            .fresh_gaze(mono_ns)
+        let reasons = self.eye_reasons(mono_ns, real_ns);
+        let sample = self
+            .fresh_gaze(mono_ns, real_ns)
+            .filter(|g| g.produced_ns > self.capture.as_ref().map_or(i64::MAX, |c| c.after_ns))
             .and_then(|g| g.pose.as_ref().ok())
-            .map(|p| p.tumour_mm);
-        match tumour {
-            Some(t) if reasons.is_empty() => {
-                for (sum, v) in self.reference_sum.iter_mut().zip(t) {
+            .map(|p| (p.tumour_mm, p.optic_axis, p.torsion_deg));
+        let needed = self.settings.reference_samples;
+        let Some(capture) = self.capture.as_mut() else {
+            return;
+        };
+        match sample {
+            Some((tumour, axis, torsion)) if reasons.is_empty() => {
+                capture.tumours.push(tumour);
+                for (sum, v) in capture.axis.iter_mut().zip(axis) {
                     *sum += v;
                 }
-                self.reference_count += 1;
-                if self.reference_count >= self.settings.reference_samples {
-                    let n = self.reference_count as f64;
-                    self.reference_mm = Some(self.reference_sum.map(|s| s / n));
+                capture.torsion_deg += torsion;
+                if capture.tumours.len() >= needed {
+                    let n = capture.tumours.len() as f64;
+                    let mut mean = [0.0; 3];
+                    for t in &capture.tumours {
+                        for (m, v) in mean.iter_mut().zip(t) {
+                            *m += v / n;
+                        }
+                    }
+                    let spread = capture
+                        .tumours
+                        .iter()
+                        .map(|t| distance(t, &mean))
+                        .fold(0.0, f64::max);
+                    self.reference = Some(Reference {
+                        tumour_mm: mean,
+                        axis: capture.axis,
+                        torsion_deg: capture.torsion_deg / n,
+                    });
+                    self.notices.push(Notice::ReferenceSet {
+                        tumour_mm: mean,
+                        samples: capture.tumours.len(),
+                        spread_mm: spread,
+                    });
+                    self.capture = None;
                 }
             }
+            // Consecutive samples only: anything that breaks the run starts it again.
             _ => {
-                self.reference_sum = [0.0; 3];
-                self.reference_count = 0;
+                let after_ns = capture.after_ns;
+                *capture = Capture {
+                    after_ns,
+                    ..Capture::default()
+                };
             }
         }
     }
 
-    fn fresh_gaze(&self, mono_ns: i64) -> Option<&Gaze> {
+    fn fresh_gaze(&self, mono_ns: i64, real_ns: i64) -> Option<&Gaze> {
         self.gaze
             .as_ref()
-            .filter(|(_, at)| mono_ns - at <= self.settings.gaze_deadline_ns)
+            .filter(|(g, at)| {
+                mono_ns - at <= self.settings.gaze_deadline_ns
+                    && real_ns - g.stamp.capture_ns <= self.settings.max_latency_ns
+            })
             .map(|(g, _)| g)
     }
 
     /// Everything but arming, reference, tolerance and settling.
-    fn eye_reasons(&self, mono_ns: i64) -> ReasonSet {
+    fn eye_reasons(&self, mono_ns: i64, real_ns: i64) -> ReasonSet {
         let mut reasons = self.latched;
         if !self.latched.is_empty() {
             reasons.insert(Reason::LatchedFault);
+        }
+        if self.bad_input {
+            reasons.insert(Reason::BadInput);
         }
         for node in &self.settings.required_nodes {
             if self.presence.get(node) != Some(&Presence::Alive) {
                 reasons.insert(Reason::NodeLost);
             }
         }
-        match self.fresh_gaze(mono_ns) {
+        match self.fresh_gaze(mono_ns, real_ns) {
             None => reasons.insert(Reason::StaleGaze),
             Some(gaze) => match &gaze.pose {
+                Err(MissingReason::DegenerateGeometry) => {
+                    reasons.insert(Reason::DegenerateGeometry)
+                }
                 Err(_) => reasons.insert(Reason::NoGaze),
                 Ok(pose) => {
-                    if gaze.confidence < self.settings.min_confidence {
+                    if gaze.source != GazeSource::Stereo {
+                        // The plan format has no monocular allowance: stereo only.
+                        reasons.insert(Reason::NoGaze);
+                    }
+                    if !(gaze.confidence >= self.settings.min_confidence) {
                         reasons.insert(Reason::LowConfidence);
                     }
                     if pose.conditioning.degenerate {
@@ -208,6 +476,12 @@ impl GateLogic {
             },
         }
         for camera in CameraId::BOTH {
+            if matches!(
+                self.cameras[camera.index()],
+                Some(CameraStatus::Stalled | CameraStatus::Disconnected)
+            ) {
+                reasons.insert(Reason::CameraFault);
+            }
             match &self.motion[camera.index()] {
                 Some((motion, at)) if mono_ns - at <= self.settings.motion_deadline_ns => {
                     let flags = motion.flags;
@@ -216,6 +490,8 @@ impl GateLogic {
                         (MotionFlags::SACCADE, Reason::Saccade),
                         (MotionFlags::LID_OCCLUSION, Reason::LidOcclusion),
                         (MotionFlags::BLUR, Reason::Blur),
+                        (MotionFlags::UNDEREXPOSED, Reason::LowConfidence),
+                        (MotionFlags::OVEREXPOSED, Reason::LowConfidence),
                         (MotionFlags::CAMERA_STALLED, Reason::CameraFault),
                     ];
                     for (flag, reason) in map {
@@ -230,27 +506,44 @@ impl GateLogic {
         reasons
     }
 
-    fn decide(&mut self, mono_ns: i64, real_ns: i64) -> (Gate, Option<Transition>) {
-        let mut reasons = self.eye_reasons(mono_ns);
+    /// Tolerance reasons against the reference, from the freshest sample.
+    fn pose_reasons(&self, mono_ns: i64, real_ns: i64) -> ReasonSet {
+        let mut reasons = ReasonSet::EMPTY;
+        let Some(reference) = self.reference else {
+            reasons.insert(Reason::NoReference);
+            return reasons;
+        };
+        let Some(pose) = self
+            .fresh_gaze(mono_ns, real_ns)
+            .and_then(|g| g.pose.as_ref().ok())
+        else {
+            // The eye reasons already say why there is no pose.
+            return reasons;
+        };
+        let u = &pose.uncertainty;
+        let s = self.settings.sigmas;
+        let displacement = distance(&pose.tumour_mm, &reference.tumour_mm);
+        // NaN compares false: a non-finite value inhibits too.
+        if !(displacement + s * u.tumour_displacement_sigma_mm <= self.settings.tolerance_mm) {
+            reasons.insert(Reason::TumourDisplacement);
+        }
+        // Small rotations: the axis's turn and the torsion's add as a vector.
+        let rotation = angle_deg(&pose.optic_axis, &reference.axis)
+            .hypot(pose.torsion_deg - reference.torsion_deg);
+        let sigma = u.optic_axis_sigma_deg.hypot(u.torsion_sigma_deg);
+        if !(rotation + s * sigma <= self.settings.tolerance_deg) {
+            reasons.insert(Reason::Rotation);
+        }
+        reasons
+    }
+
+    fn decide(&mut self, mono_ns: i64, real_ns: i64) -> Decision {
+        let mut reasons = self.eye_reasons(mono_ns, real_ns);
+        self.bad_input = false;
         if !self.armed {
             reasons.insert(Reason::NotArmed);
         }
-        match self.reference_mm {
-            None => reasons.insert(Reason::NoReference),
-            Some(reference) => {
-                let tumour = self
-                    .fresh_gaze(mono_ns)
-                    .and_then(|g| g.pose.as_ref().ok())
-                    .map(|p| p.tumour_mm);
-                if let Some(t) = tumour {
-                    let d2: f64 = t.iter().zip(reference).map(|(a, b)| (a - b).powi(2)).sum();
-                    // NaN compares false: make a non-finite displacement an inhibit too.
-                    if !(d2.sqrt() <= self.settings.tolerance_mm) {
-                        reasons.insert(Reason::TumourDisplacement);
-                    }
-                }
-            }
-        }
+        reasons = reasons.union(self.pose_reasons(mono_ns, real_ns));
         if reasons.is_empty() {
             let since = *self.clear_since_ns.get_or_insert(mono_ns);
             if mono_ns - since < self.settings.settle_ns {
@@ -273,13 +566,15 @@ impl GateLogic {
         } else {
             ArbiterMode::ArmedInhibit
         };
-        let transition = (state != self.state).then_some(Transition {
+        let transition = (state != self.state || mode != self.mode).then_some(Transition {
             from: self.state,
             to: state,
+            from_mode: self.mode,
             mode,
             reasons,
         });
         self.state = state;
+        self.mode = mode;
         self.seq += 1;
         self.last_published_ns = mono_ns;
         let gate = Gate {
@@ -292,6 +587,7 @@ impl GateLogic {
             stamp: self.gaze.as_ref().map(|(g, _)| g.stamp),
             calibration_id: self.settings.calibration_id,
             plan_id: self.settings.plan_id,
+            mac: [0; 32],
         };
         (gate, transition)
     }

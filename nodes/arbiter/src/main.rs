@@ -1,5 +1,6 @@
 //! `arbiter`: decides, sample by sample, whether the beam may be on (DESIGN §6).
 
+mod commands;
 mod logic;
 
 use std::sync::mpsc;
@@ -9,34 +10,39 @@ use anyhow::Context;
 use clap::Parser;
 
 use messages::{
-    Event, EventKind, GateState, Gaze, HealthState, Motion, NodeName, PlanId, ReasonSet,
+    CameraId, CameraState, Event, EventKind, GateState, Gaze, Health, HealthState, Motion,
+    NodeName, OperatorCommand, ReasonSet,
 };
 use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, monotonic_ns, realtime_ns};
 
+use logic::Notice;
+
 #[derive(Parser, Debug)]
-#[command(version, about = "eyegate gate arbiter: the fail-safe beam gate")]
+#[command(
+    version,
+    about = "eyegate gate arbiter: the fail-safe beam gate",
+    long_about = "eyegate gate arbiter: the fail-safe beam gate (DESIGN §6).\n\n\
+        Reads the treatment plan (--plan: tumour, tolerances, settle time, required nodes) and \
+        the keys (--keys DIR: operator.key authenticates commands, gate.key signs every gate \
+        message). Publishes `gate` on every gaze sample and at least every 5 ms; inhibits at \
+        once on any violated condition and enables only after the plan's settle time."
+)]
 struct Cli {
     #[command(flatten)]
     node: NodeArgs,
     /// Camera frame period in ms; the gaze deadline defaults to two of them.
     #[arg(long, default_value_t = 1000.0 / 224.0)]
     frame_period_ms: f64,
-    /// Gaze older than this inhibits (default two frame periods; at most 15 ms).
+    /// Gaze (and each camera's watchdog verdict) older than this inhibits, on the arbiter's
+    /// own clock (default two frame periods; at most 15 ms).
     #[arg(long, value_parser = parse_deadline)]
     deadline_ms: Option<f64>,
-    /// Allowed tumour displacement from the reference, mm.
-    #[arg(long, default_value_t = 1.0)]
-    tolerance_mm: f64,
-    /// Conditions must hold this long before the gate enables, ms.
-    #[arg(long, default_value_t = 200.0)]
-    settle_ms: f64,
-    /// Nodes whose liveliness is required (comma-separated names).
-    #[arg(
-        long,
-        value_delimiter = ',',
-        default_value = "camera-left,camera-right,detector-left,detector-right,solver,watchdog"
-    )]
-    require: Vec<String>,
+    /// A sample captured longer ago than this is stale however fresh its delivery.
+    #[arg(long, default_value_t = 15.0, value_parser = parse_deadline)]
+    max_latency_ms: f64,
+    /// Samples averaged into a reference.
+    #[arg(long, default_value_t = 50)]
+    reference_samples: usize,
     /// Arm at start and take the reference from the first stable samples. For the synthetic
     /// rig's demo only: in the clinic, operators arm through authenticated commands.
     #[arg(long)]
@@ -61,6 +67,9 @@ enum Input {
     Gaze(Gaze),
     Motion(Motion),
     Alive(NodeName, bool),
+    Health(Health),
+    Camera(CameraState),
+    Command(OperatorCommand),
     Garbage(String),
 }
 
@@ -70,16 +79,25 @@ const TICK: Duration = Duration::from_millis(1);
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    let required = cli
-        .require
-        .iter()
-        .map(|n| NodeName::new(n).with_context(|| format!("--require {n:?}")))
-        .collect::<anyhow::Result<Vec<_>>>()?;
+    if cli.node.plan.is_none() {
+        anyhow::bail!("the arbiter needs --plan (the launch file's `plan`)");
+    }
+    if cli.node.keys.is_none() {
+        anyhow::bail!("the arbiter needs --keys DIR (the launch file's `keys`)");
+    }
     if cli.node.check_args {
         return Ok(());
     }
     let shutdown = Shutdown::install();
     let context = NodeContext::open(&cli.node, "arbiter")?;
+    let plan = context.plan.clone().context("--plan")?;
+    let operator_key = context.key("operator")?;
+    let gate_key = context.key("gate")?;
+    let required = plan
+        .required_nodes
+        .iter()
+        .map(|n| NodeName::new(n).with_context(|| format!("plan: required node {n:?}")))
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let frame_period_ns = (cli.frame_period_ms * 1e6) as i64;
     let deadline_ns = cli
         .deadline_ms
@@ -88,41 +106,58 @@ fn main() -> anyhow::Result<()> {
     let mut logic = logic::GateLogic::new(logic::Settings {
         gaze_deadline_ns: deadline_ns,
         motion_deadline_ns: deadline_ns,
+        max_latency_ns: (cli.max_latency_ms * 1e6) as i64,
         validity_ns: 2 * HEARTBEAT_NS,
-        settle_ns: (cli.settle_ms * 1e6) as i64,
-        tolerance_mm: cli.tolerance_mm,
+        settle_ns: i64::from(plan.settle_ms) * 1_000_000,
+        tolerance_mm: plan.tolerance_mm,
+        tolerance_deg: plan.tolerance_deg,
+        sigmas: 2.0,
         min_confidence: 0.3,
-        reference_samples: 50,
+        reference_samples: cli.reference_samples.max(1),
         required_nodes: required,
         frame_drop_limit: 10,
         clock_skew_limit_ns: 50_000_000,
         calibration_id: context.calibration_id(),
-        plan_id: PlanId::default(),
+        plan_id: context.plan_id(),
     });
+    eprintln!(
+        "arbiter: plan {} (tolerance {} mm, {}°, settle {} ms), calibration {}, gaze deadline {:.2} ms",
+        context.plan_id(),
+        plan.tolerance_mm,
+        plan.tolerance_deg,
+        plan.settle_ms,
+        context.calibration_id(),
+        deadline_ns as f64 / 1e6
+    );
     if cli.auto_arm {
         logic.arm();
+        logic.set_reference(realtime_ns());
     }
+    let mut authenticator =
+        commands::Authenticator::new(operator_key, context.names.room().clone());
 
     let (tx, rx) = mpsc::sync_channel::<Input>(1024);
     let names = &context.names;
-    let _gaze = context.bus.subscribe(&names.gaze(), {
-        let tx = tx.clone();
-        move |key, m| {
-            let _ = tx.try_send(
-                m.map(Input::Gaze)
-                    .unwrap_or_else(|e| Input::Garbage(format!("{key}: {e}"))),
-            );
-        }
-    })?;
-    let _motion = context.bus.subscribe(&names.motion(), {
-        let tx = tx.clone();
-        move |key, m| {
-            let _ = tx.try_send(
-                m.map(Input::Motion)
-                    .unwrap_or_else(|e| Input::Garbage(format!("{key}: {e}"))),
-            );
-        }
-    })?;
+    // Every input topic: decoded values in, anything else as garbage (it inhibits).
+    macro_rules! feed {
+        ($topic:expr, $variant:ident) => {{
+            let tx = tx.clone();
+            context.bus.subscribe(&$topic, move |key, m| {
+                let _ = tx.try_send(
+                    m.map(Input::$variant)
+                        .unwrap_or_else(|e| Input::Garbage(format!("{key}: {e}"))),
+                );
+            })?
+        }};
+    }
+    let _subscriptions = vec![
+        feed!(names.gaze(), Gaze),
+        feed!(names.motion(), Motion),
+        feed!(names.health_all(), Health),
+        feed!(names.camera_state(CameraId::Left), Camera),
+        feed!(names.camera_state(CameraId::Right), Camera),
+        feed!(names.command(), Command),
+    ];
     let _alive = context.bus.watch_alive({
         let tx = tx.clone();
         move |node, alive| {
@@ -133,8 +168,14 @@ fn main() -> anyhow::Result<()> {
     let gate_publisher = context.bus.publisher(&names.gate())?;
     let events = context.bus.publisher(&names.events())?;
     let mut health = HealthReporter::new(&context.bus, &context.name)?;
-    let mut garbage = 0u64;
+    let (mut garbage, mut refused) = (0u64, 0u64);
     let mut last_logged = (ReasonSet::EMPTY, i64::MIN / 2);
+    let event = |kind: EventKind, text: String| Event {
+        node: context.name.to_string(),
+        produced_ns: realtime_ns(),
+        kind,
+        text,
+    };
 
     while !shutdown.requested() {
         let input = match rx.recv_timeout(TICK) {
@@ -145,38 +186,37 @@ fn main() -> anyhow::Result<()> {
         let (mono, real) = (monotonic_ns(), realtime_ns());
         let decided = match input {
             Some(Input::Gaze(gaze)) => {
-                let latency = real - gaze.stamp.capture_ns;
-                let had_reference = logic.reference_mm().is_some();
-                let decided = logic.on_gaze(gaze, mono, real);
-                if let (false, Some(r)) = (had_reference, logic.reference_mm()) {
-                    eprintln!(
-                        "arbiter: reference tumour position [{:.3}, {:.3}, {:.3}] mm",
-                        r[0], r[1], r[2]
-                    );
-                }
-                health.handled(latency);
-                Some(decided)
+                health.handled(real - gaze.stamp.capture_ns);
+                Some(logic.on_gaze(gaze, mono, real))
             }
-            Some(Input::Motion(motion)) => {
-                logic.on_motion(motion, mono, real);
-                None
-            }
+            Some(Input::Motion(motion)) => logic.on_motion(motion, mono, real),
+            Some(Input::Health(h)) => logic.on_health(&h, mono, real),
+            Some(Input::Camera(c)) => logic.on_camera(&c, mono, real),
             Some(Input::Alive(node, alive)) => {
                 if !alive {
                     eprintln!("arbiter: node {node} lost");
                 }
-                logic.on_alive(node, alive);
-                None
+                logic.on_alive(node, alive, mono, real)
             }
+            Some(Input::Command(command)) => match authenticator.check(&command, real) {
+                Ok(()) => Some(logic.on_command(&command.operator, command.command, mono, real)),
+                Err(why) => {
+                    refused += 1;
+                    eprintln!("arbiter: refused a command: {why}");
+                    events.put(&event(EventKind::CommandRejected { why: why.clone() }, why))?;
+                    Some(logic.on_bad_input(mono, real))
+                }
+            },
             Some(Input::Garbage(what)) => {
                 garbage += 1;
                 eprintln!("arbiter: refused an undecodable message {what}");
-                None
+                Some(logic.on_bad_input(mono, real))
             }
             None => None,
         };
         let decided = decided.or_else(|| logic.on_tick(mono, real, HEARTBEAT_NS));
-        if let Some((gate, transition)) = decided {
+        if let Some((mut gate, transition)) = decided {
+            gate.sign(&gate_key, context.names.room());
             gate_publisher.put(&gate)?;
             // While inhibited, say why now and then: the first thing anyone asks.
             if gate.state == GateState::Inhibit
@@ -187,27 +227,63 @@ fn main() -> anyhow::Result<()> {
                 last_logged = (gate.reasons, mono);
             }
             if let Some(t) = transition {
-                let text = format!("gate {:?} -> {:?} ({})", t.from, t.to, t.reasons);
+                let text = format!(
+                    "gate {:?} -> {:?}, {:?} -> {:?} ({})",
+                    t.from, t.to, t.from_mode, t.mode, t.reasons
+                );
                 eprintln!("arbiter: {text}");
-                events.put(&Event {
-                    node: context.name.to_string(),
-                    produced_ns: real,
-                    kind: EventKind::GateTransition {
+                events.put(&event(
+                    EventKind::GateTransition {
                         from: t.from,
                         to: t.to,
                         mode: t.mode,
                         reasons: t.reasons,
                     },
                     text,
-                })?;
+                ))?;
             }
         }
-        let state = if garbage > 0 {
+        for notice in logic.take_notices() {
+            let (kind, text) = match notice {
+                Notice::Latched(reason, why) => (
+                    EventKind::Fault {
+                        what: reason.to_string(),
+                    },
+                    format!("latched {reason}: {why}"),
+                ),
+                Notice::ReferenceSet {
+                    tumour_mm: t,
+                    samples,
+                    spread_mm,
+                } => (
+                    EventKind::ReferenceSet {
+                        tumour_mm: t,
+                        samples: samples as u32,
+                        spread_mm,
+                    },
+                    format!(
+                        "reference set from {samples} samples: tumour [{:.3}, {:.3}, {:.3}] mm, spread {spread_mm:.4} mm",
+                        t[0], t[1], t[2]
+                    ),
+                ),
+                Notice::CommandAccepted(operator, command) => (
+                    EventKind::CommandAccepted {
+                        operator: operator.clone(),
+                    },
+                    format!("{command:?} from {operator}"),
+                ),
+            };
+            eprintln!("arbiter: {text}");
+            events.put(&event(kind, text))?;
+        }
+        let state = if garbage + refused > 0 {
             HealthState::Degraded
         } else {
             HealthState::Ok
         };
-        health.maybe_report(real, state, || format!("{garbage} undecodable inputs"))?;
+        health.maybe_report(real, state, || {
+            format!("{garbage} undecodable inputs, {refused} refused commands")
+        })?;
     }
     Ok(())
 }

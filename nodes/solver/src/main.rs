@@ -30,10 +30,6 @@ struct Cli {
     command: Option<Offline>,
     #[command(flatten)]
     node: NodeArgs,
-    /// The treatment plan (tumour position in eye coordinates); without it, the demo's tumour
-    /// at [3, -2, -10] mm.
-    #[arg(long, value_name = "FILE")]
-    plan: Option<PathBuf>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -91,6 +87,7 @@ fn settings(plan: Option<&PathBuf>) -> anyhow::Result<Settings> {
     if let Some(path) = plan {
         let plan = Plan::load(path)?;
         settings.tumour_eye_mm = Vec3::from(plan.tumour_eye_mm);
+        settings.plan_id = plan.id();
     }
     Ok(settings)
 }
@@ -215,7 +212,7 @@ fn main() -> anyhow::Result<()> {
     if let Some(command) = cli.command {
         return offline(command);
     }
-    let settings = settings(cli.plan.as_ref())?;
+    let settings = settings(cli.node.plan.as_ref())?;
     if cli.node.check_args {
         if cli.node.calibration.is_none() {
             anyhow::bail!("the solver needs --calibration (the launch file's `calibration`)");

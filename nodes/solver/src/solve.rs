@@ -7,7 +7,7 @@ use nalgebra::{Matrix3, Rotation3, SMatrix, Unit};
 use calibration::Calibration;
 use messages::{
     CalibrationId, Conditioning, EyePose, Features, Gaze, GazeSource, Missing, MissingReason,
-    PoseUncertainty, TorsionSample,
+    PlanId, PoseUncertainty, TorsionSample,
 };
 
 use crate::pairing::Paired;
@@ -52,6 +52,8 @@ pub struct Settings {
     pub optics: EyeOptics,
     /// Estimate R and K over favourable samples when the calibration has no subject's.
     pub estimate_optics: Option<OpticsWindow>,
+    /// The plan `tumour_eye_mm` came from, carried by every sample.
+    pub plan_id: PlanId,
 }
 
 /// The subject's R and K measured where the two cameras' planes fix the axis, for the
@@ -104,6 +106,7 @@ impl Default for Settings {
             },
             optics: EyeOptics::default(),
             estimate_optics: Some(OpticsWindow::default()),
+            plan_id: PlanId::default(),
         }
     }
 }
@@ -400,6 +403,7 @@ impl Solver {
             } else {
                 features_id
             },
+            plan_id: self.settings.plan_id,
             source: GazeSource::Stereo,
             pose,
             confidence,

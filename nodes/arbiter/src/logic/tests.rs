@@ -1,6 +1,7 @@
 use super::*;
 use messages::{
     CalibrationId, Conditioning, EyePose, EyeState, FrameStamp, GazeSource, MissingReason,
+    PoseUncertainty,
 };
 
 const MS: i64 = 1_000_000;
@@ -9,9 +10,12 @@ fn settings() -> Settings {
     Settings {
         gaze_deadline_ns: 10 * MS,
         motion_deadline_ns: 10 * MS,
+        max_latency_ns: 15 * MS,
         validity_ns: 8 * MS,
         settle_ns: 20 * MS,
         tolerance_mm: 1.0,
+        tolerance_deg: 2.0,
+        sigmas: 2.0,
         min_confidence: 0.3,
         reference_samples: 3,
         required_nodes: vec![NodeName::new("solver").unwrap()],
@@ -31,9 +35,17 @@ fn gaze(t: i64, tumour_x: f64) -> Gaze {
         },
         produced_ns: t,
         calibration_id: CalibrationId(7),
+        plan_id: PlanId(1),
         source: GazeSource::Stereo,
         pose: Ok(EyePose {
             tumour_mm: [tumour_x, 0.0, 420.0],
+            optic_axis: [0.0, 0.0, -1.0],
+            uncertainty: PoseUncertainty {
+                tumour_displacement_sigma_mm: 0.01,
+                optic_axis_sigma_deg: 0.01,
+                torsion_sigma_deg: 0.01,
+                ..PoseUncertainty::default()
+            },
             conditioning: Conditioning::default(),
             ..EyePose::default()
         }),
@@ -56,6 +68,10 @@ fn motion(camera: CameraId, t: i64, flags: u32) -> Motion {
     }
 }
 
+fn solver() -> NodeName {
+    NodeName::new("solver").unwrap()
+}
+
 /// Runs a steady, healthy eye at 1 kHz from `from` for `ms`, returning the last gate.
 fn steady(logic: &mut GateLogic, from: i64, ms: i64) -> Gate {
     let mut last = None;
@@ -71,36 +87,101 @@ fn steady(logic: &mut GateLogic, from: i64, ms: i64) -> Gate {
 
 fn enabled_logic() -> (GateLogic, i64) {
     let mut logic = GateLogic::new(settings());
-    logic.on_alive(NodeName::new("solver").unwrap(), true);
+    logic.on_alive(solver(), true, 0, 0);
     logic.arm();
+    logic.set_reference(-1);
     let gate = steady(&mut logic, 0, 40);
     assert_eq!(gate.state, GateState::Enable, "{}", gate.reasons);
     (logic, 40 * MS)
 }
 
+fn reasons(list: &[Reason]) -> ReasonSet {
+    list.iter().copied().collect()
+}
+
 #[test]
 fn nothing_enables_before_arming() {
     let mut logic = GateLogic::new(settings());
-    logic.on_alive(NodeName::new("solver").unwrap(), true);
+    logic.on_alive(solver(), true, 0, 0);
+    logic.set_reference(-1);
     let gate = steady(&mut logic, 0, 100);
     assert_eq!(gate.state, GateState::Inhibit);
-    assert!(gate.reasons.contains(Reason::NotArmed));
+    assert_eq!(gate.reasons, reasons(&[Reason::NotArmed]));
     assert_eq!(gate.mode, ArbiterMode::Disarmed);
 }
 
 #[test]
 fn enable_waits_for_reference_and_settle_time() {
     let mut logic = GateLogic::new(settings());
-    logic.on_alive(NodeName::new("solver").unwrap(), true);
+    logic.on_alive(solver(), true, 0, 0);
     logic.arm();
-    let gate = steady(&mut logic, 0, 2);
+    let gate = steady(&mut logic, 0, 5);
+    assert_eq!(
+        gate.reasons,
+        reasons(&[Reason::NoReference]),
+        "no capture asked for"
+    );
+    logic.set_reference(5 * MS - 1);
+    let gate = steady(&mut logic, 5 * MS, 2);
     assert!(gate.reasons.contains(Reason::NoReference));
-    let gate = steady(&mut logic, 2 * MS, 10);
-    assert!(logic.reference_mm().is_some());
-    assert_eq!(gate.reasons, [Reason::Settling].into_iter().collect());
-    let gate = steady(&mut logic, 12 * MS, 25);
+    let gate = steady(&mut logic, 7 * MS, 10);
+    let notices = logic.take_notices();
+    assert!(
+        notices
+            .iter()
+            .any(|n| matches!(n, Notice::ReferenceSet { samples: 3, .. })),
+        "{notices:?}"
+    );
+    assert_eq!(gate.reasons, reasons(&[Reason::Settling]));
+    let gate = steady(&mut logic, 17 * MS, 25);
     assert_eq!(gate.state, GateState::Enable);
     assert_eq!(gate.valid_until_ns, gate.produced_ns + 8 * MS);
+}
+
+#[test]
+fn reference_capture_takes_consecutive_good_samples_made_after_the_request() {
+    let mut logic = GateLogic::new(settings());
+    logic.on_alive(solver(), true, 0, 0);
+    logic.arm();
+    logic.set_reference(10 * MS);
+    // Produced before the request: not counted, whatever they say.
+    for i in 0..5 {
+        let t = 10 * MS + i * MS;
+        for camera in CameraId::BOTH {
+            logic.on_motion(motion(camera, t, 0), t, t);
+        }
+        let mut g = gaze(t, 5.0);
+        g.produced_ns = 10 * MS - 1;
+        logic.on_gaze(g, t, t);
+    }
+    // Two good samples, then a blink breaks the run, then three good ones at x = 0.3.
+    let mut t = 20 * MS;
+    for (x, flags) in [
+        (9.0, 0),
+        (9.0, 0),
+        (0.3, MotionFlags::BLINK),
+        (0.3, 0),
+        (0.3, 0),
+        (0.3, 0),
+    ] {
+        for camera in CameraId::BOTH {
+            logic.on_motion(motion(camera, t, flags), t, t);
+        }
+        logic.on_gaze(gaze(t, x), t, t);
+        t += MS;
+    }
+    let set = logic
+        .take_notices()
+        .into_iter()
+        .find_map(|n| match n {
+            Notice::ReferenceSet {
+                tumour_mm, samples, ..
+            } => Some((tumour_mm, samples)),
+            _ => None,
+        })
+        .expect("a reference");
+    assert_eq!(set.1, 3);
+    assert!((set.0[0] - 0.3).abs() < 1e-12, "{set:?}");
 }
 
 #[test]
@@ -111,30 +192,65 @@ fn a_displacement_beyond_tolerance_inhibits_at_once_and_clears_after_settling() 
     }
     let (gate, transition) = logic.on_gaze(gaze(t, 1.5), t, t);
     assert_eq!(gate.state, GateState::Inhibit);
-    assert!(gate.reasons.contains(Reason::TumourDisplacement));
+    assert_eq!(gate.reasons, reasons(&[Reason::TumourDisplacement]));
     assert_eq!(transition.unwrap().to, GateState::Inhibit);
     let gate = steady(&mut logic, t + MS, 10);
-    assert_eq!(gate.reasons, [Reason::Settling].into_iter().collect());
+    assert_eq!(gate.reasons, reasons(&[Reason::Settling]));
     let gate = steady(&mut logic, t + 11 * MS, 20);
     assert_eq!(gate.state, GateState::Enable);
 }
 
 #[test]
-fn blink_and_saccade_inhibit_and_clear_by_themselves() {
+fn the_measurements_uncertainty_counts_against_the_tolerance() {
+    let (mut logic, t) = enabled_logic();
+    for camera in CameraId::BOTH {
+        logic.on_motion(motion(camera, t, 0), t, t);
+    }
+    // 0.95 mm is inside 1 mm, but not by two sigmas of 0.05 mm.
+    let mut g = gaze(t, 0.95);
+    if let Ok(p) = &mut g.pose {
+        p.uncertainty.tumour_displacement_sigma_mm = 0.05;
+    }
+    let (gate, _) = logic.on_gaze(g, t, t);
+    assert_eq!(gate.reasons, reasons(&[Reason::TumourDisplacement]));
+}
+
+#[test]
+fn a_rotation_beyond_tolerance_inhibits() {
+    // Torsion alone (the tumour unmoved) and the optic axis alone.
+    for turn in [(2.5, [0.0, 0.0, -1.0]), (0.0, [0.05, 0.0, -1.0])] {
+        let (mut logic, t) = enabled_logic();
+        for camera in CameraId::BOTH {
+            logic.on_motion(motion(camera, t, 0), t, t);
+        }
+        let mut g = gaze(t, 0.0);
+        if let Ok(p) = &mut g.pose {
+            p.torsion_deg = turn.0;
+            p.optic_axis = turn.1;
+        }
+        let (gate, _) = logic.on_gaze(g, t, t);
+        assert_eq!(gate.reasons, reasons(&[Reason::Rotation]), "{turn:?}");
+    }
+}
+
+#[test]
+fn eye_motion_inhibits_on_the_watchdogs_message_and_clears_by_itself() {
     for (flag, reason) in [
         (MotionFlags::BLINK, Reason::Blink),
         (MotionFlags::SACCADE, Reason::Saccade),
         (MotionFlags::LID_OCCLUSION, Reason::LidOcclusion),
         (MotionFlags::BLUR, Reason::Blur),
+        (MotionFlags::UNDEREXPOSED, Reason::LowConfidence),
         // A stalled camera inhibits; when its frames flow again the gate may enable.
         (MotionFlags::CAMERA_STALLED, Reason::CameraFault),
     ] {
         let (mut logic, t) = enabled_logic();
-        logic.on_motion(motion(CameraId::Right, t, flag), t, t);
-        logic.on_motion(motion(CameraId::Left, t, 0), t, t);
-        let (gate, _) = logic.on_gaze(gaze(t, 0.0), t, t);
-        assert!(gate.reasons.contains(reason), "{reason}");
-        assert_eq!(gate.state, GateState::Inhibit);
+        // Immediate: the motion message itself is answered, no gaze sample needed.
+        let (gate, transition) = logic
+            .on_motion(motion(CameraId::Right, t, flag), t, t)
+            .expect("an immediate inhibit");
+        assert_eq!(gate.reasons, reasons(&[reason]), "{reason}");
+        assert_eq!(transition.unwrap().to, GateState::Inhibit);
         let gate = steady(&mut logic, t + MS, 40);
         assert_eq!(
             gate.state,
@@ -145,13 +261,33 @@ fn blink_and_saccade_inhibit_and_clear_by_themselves() {
 }
 
 #[test]
-fn silence_from_the_solver_inhibits_on_the_next_tick_past_the_deadline() {
+fn silence_from_the_solver_inhibits_on_the_first_tick_past_the_deadline() {
     let (mut logic, t) = enabled_logic();
-    let (gate, _) = logic.on_tick(t + 5 * MS, t + 5 * MS, 4 * MS).unwrap();
+    // The last gate went out at t - 1 ms: no heartbeat due yet, nothing worse.
+    assert!(logic.on_tick(t + 2 * MS, t + 2 * MS, 4 * MS).is_none());
+    for camera in CameraId::BOTH {
+        logic.on_motion(motion(camera, t + 5 * MS, 0), t + 5 * MS, t + 5 * MS);
+    }
+    // The last sample arrived at t - 1 ms: fresh for 10 ms. The heartbeat at t + 8 ms
+    // still enables; the tick past the deadline inhibits before the next heartbeat.
+    let (gate, _) = logic.on_tick(t + 8 * MS, t + 8 * MS, 4 * MS).unwrap();
     assert_eq!(gate.state, GateState::Enable);
-    let (gate, _) = logic.on_tick(t + 11 * MS, t + 11 * MS, 4 * MS).unwrap();
+    assert!(logic.on_tick(t + 9 * MS, t + 9 * MS, 4 * MS).is_none());
+    let (gate, _) = logic.on_tick(t + 10 * MS, t + 10 * MS, 4 * MS).unwrap();
     assert_eq!(gate.state, GateState::Inhibit);
-    assert!(gate.reasons.contains(Reason::StaleGaze));
+    assert_eq!(gate.reasons, reasons(&[Reason::StaleGaze]));
+}
+
+#[test]
+fn a_sample_delivered_late_is_stale_however_fresh_its_arrival() {
+    let (mut logic, t) = enabled_logic();
+    let mut g = gaze(t, 0.0);
+    g.stamp.capture_ns = t - 16 * MS;
+    for camera in CameraId::BOTH {
+        logic.on_motion(motion(camera, t, 0), t, t);
+    }
+    let (gate, _) = logic.on_gaze(g, t, t);
+    assert_eq!(gate.reasons, reasons(&[Reason::StaleGaze]));
 }
 
 #[test]
@@ -163,99 +299,191 @@ fn silence_from_the_watchdog_inhibits() {
         logic.on_motion(motion(CameraId::Left, now, 0), now, now);
         gate = Some(logic.on_gaze(gaze(now, 0.0), now, now).0);
     }
-    let gate = gate.unwrap();
-    assert!(gate.reasons.contains(Reason::StaleMotion));
+    assert_eq!(gate.unwrap().reasons, reasons(&[Reason::StaleMotion]));
 }
 
 #[test]
-fn a_lost_node_latches_even_after_it_returns() {
+fn a_lost_node_latches_until_an_operator_reset() {
     let (mut logic, t) = enabled_logic();
-    let solver = NodeName::new("solver").unwrap();
-    logic.on_alive(solver.clone(), false);
-    let (gate, _) = logic.on_gaze(gaze(t, 0.0), t, t);
+    let (gate, _) = logic.on_alive(solver(), false, t, t).expect("immediate");
     assert!(gate.reasons.contains(Reason::NodeLost));
-    logic.on_alive(solver, true);
+    logic.on_alive(solver(), true, t, t);
     let gate = steady(&mut logic, t + MS, 100);
     assert_eq!(gate.mode, ArbiterMode::LatchedFault);
-    assert!(gate.reasons.contains(Reason::LatchedFault));
+    assert_eq!(
+        gate.reasons,
+        reasons(&[Reason::NodeLost, Reason::LatchedFault])
+    );
+    let latched: Vec<Notice> = logic
+        .take_notices()
+        .into_iter()
+        .filter(|n| matches!(n, Notice::Latched(..)))
+        .collect();
+    assert!(
+        matches!(latched.as_slice(), [Notice::Latched(Reason::NodeLost, _)]),
+        "{latched:?}"
+    );
+    let t = t + 101 * MS;
+    logic.on_command("physicist", Command::ResetLatch, t, t);
+    let gate = steady(&mut logic, t, 40);
+    assert_eq!(gate.state, GateState::Enable);
 }
 
 #[test]
 fn a_required_node_never_seen_inhibits_without_latching() {
     let mut logic = GateLogic::new(settings());
     logic.arm();
+    logic.set_reference(-1);
     let gate = steady(&mut logic, 0, 50);
     assert!(gate.reasons.contains(Reason::NodeLost));
     assert_ne!(gate.mode, ArbiterMode::LatchedFault);
-    logic.on_alive(NodeName::new("solver").unwrap(), true);
+    logic.on_alive(solver(), true, 50 * MS, 50 * MS);
     let gate = steady(&mut logic, 50 * MS, 40);
     assert_eq!(gate.state, GateState::Enable);
 }
 
 #[test]
-fn calibration_mismatch_clock_skew_and_drops_latch() {
+fn a_failed_node_latches_and_a_stalled_camera_inhibits() {
     let (mut logic, t) = enabled_logic();
-    let mut g = gaze(t, 0.0);
-    g.calibration_id = CalibrationId(8);
-    let (gate, _) = logic.on_gaze(g, t, t);
-    assert!(gate.reasons.contains(Reason::CalibrationMismatch));
+    let health = Health {
+        node: "solver".into(),
+        produced_ns: t,
+        state: HealthState::Failed,
+        rate_hz: 0.0,
+        skipped_frames: 0,
+        latency_p50_ns: 0,
+        latency_max_ns: 0,
+        detail: "out of memory".into(),
+    };
+    let (gate, _) = logic.on_health(&health, t, t).expect("immediate");
+    assert!(gate.reasons.contains(Reason::NodeFailed));
+    assert_eq!(gate.mode, ArbiterMode::LatchedFault);
 
     let (mut logic, t) = enabled_logic();
-    let mut g = gaze(t, 0.0);
-    g.produced_ns = t - 100 * MS;
-    let (gate, _) = logic.on_gaze(g, t, t);
-    assert!(gate.reasons.contains(Reason::ClockSkew));
+    let mut camera = CameraState {
+        camera: CameraId::Left,
+        status: CameraStatus::Disconnected,
+        backend: "sim".into(),
+        produced_ns: t,
+        calibration_id: CalibrationId(7),
+        last_frame_id: 0,
+        frames_published: 0,
+        frames_dropped: 0,
+        configured_fps: 224.0,
+        measured_fps: 0.0,
+        width_px: 1280,
+        height_px: 1024,
+        exposure_us: 3000,
+    };
+    let (gate, _) = logic.on_camera(&camera, t, t).expect("immediate");
+    assert_eq!(gate.reasons, reasons(&[Reason::CameraFault]));
+    camera.status = CameraStatus::Streaming;
+    logic.on_camera(&camera, t, t);
+    assert_eq!(steady(&mut logic, t, 40).state, GateState::Enable);
+}
+
+#[test]
+fn mismatched_ids_clock_skew_and_drops_latch() {
+    let cases: [(fn(&mut Gaze), Reason); 3] = [
+        (
+            |g| g.calibration_id = CalibrationId(8),
+            Reason::CalibrationMismatch,
+        ),
+        (|g| g.plan_id = PlanId(2), Reason::PlanMismatch),
+        (|g| g.produced_ns -= 100 * MS, Reason::ClockSkew),
+    ];
+    for (spoil, reason) in cases {
+        let (mut logic, t) = enabled_logic();
+        let mut g = gaze(t, 0.0);
+        spoil(&mut g);
+        let (gate, _) = logic.on_gaze(g, t, t);
+        assert!(gate.reasons.contains(reason), "{reason}");
+        let gate = steady(&mut logic, t + MS, 50);
+        assert_eq!(gate.mode, ArbiterMode::LatchedFault, "{reason} latches");
+    }
 
     let (mut logic, t) = enabled_logic();
     let mut m = motion(CameraId::Left, t, MotionFlags::FRAMES_DROPPED);
     m.frames_dropped = 5;
-    logic.on_motion(m, t, t);
+    logic.on_motion(m, t, t).expect("immediate");
     let gate = steady(&mut logic, t, 50);
     assert!(gate.reasons.contains(Reason::FramesDropped));
     assert_eq!(gate.mode, ArbiterMode::LatchedFault);
 }
 
 #[test]
-fn missing_pose_low_confidence_and_degenerate_geometry_inhibit() {
+fn a_jump_of_the_arbiters_own_clock_latches() {
     let (mut logic, t) = enabled_logic();
-    let mut g = gaze(t, 0.0);
-    g.pose = Err(MissingReason::NoStereo);
-    assert!(logic.on_gaze(g, t, t).0.reasons.contains(Reason::NoGaze));
+    // The realtime clock steps 1 s ahead of the monotonic one.
+    let decided = logic.on_tick(t + MS, t + MS + 1_000_000_000, 4 * MS);
+    let (gate, _) = decided.expect("immediate");
+    assert!(gate.reasons.contains(Reason::ClockSkew));
+}
 
-    let (mut logic, t) = enabled_logic();
-    let mut g = gaze(t, 0.0);
-    g.confidence = 0.1;
-    assert!(
-        logic
-            .on_gaze(g, t, t)
-            .0
-            .reasons
-            .contains(Reason::LowConfidence)
-    );
-
-    let (mut logic, t) = enabled_logic();
-    let mut g = gaze(t, 0.0);
-    if let Ok(pose) = &mut g.pose {
-        pose.conditioning.degenerate = true;
+#[test]
+fn missing_pose_low_confidence_degenerate_geometry_and_monocular_inhibit() {
+    let cases: [(fn(&mut Gaze), Reason); 6] = [
+        (|g| g.pose = Err(MissingReason::NoStereo), Reason::NoGaze),
+        (
+            |g| g.pose = Err(MissingReason::DegenerateGeometry),
+            Reason::DegenerateGeometry,
+        ),
+        (|g| g.confidence = 0.1, Reason::LowConfidence),
+        (|g| g.confidence = f32::NAN, Reason::LowConfidence),
+        (
+            |g| {
+                if let Ok(p) = &mut g.pose {
+                    p.conditioning.degenerate = true;
+                }
+            },
+            Reason::DegenerateGeometry,
+        ),
+        (
+            |g| g.source = GazeSource::Monocular(CameraId::Left),
+            Reason::NoGaze,
+        ),
+    ];
+    for (spoil, reason) in cases {
+        let (mut logic, t) = enabled_logic();
+        let mut g = gaze(t, 0.0);
+        spoil(&mut g);
+        let (gate, _) = logic.on_gaze(g, t, t);
+        assert!(gate.reasons.contains(reason), "{reason}: {}", gate.reasons);
+        assert_eq!(gate.state, GateState::Inhibit);
     }
-    assert!(
-        logic
-            .on_gaze(g, t, t)
-            .0
-            .reasons
-            .contains(Reason::DegenerateGeometry)
-    );
-
     let (mut logic, t) = enabled_logic();
     let mut g = gaze(t, 0.0);
     if let Ok(pose) = &mut g.pose {
         pose.tumour_mm[0] = f64::NAN;
     }
-    assert!(
-        logic
-            .on_gaze(g, t, t)
-            .0
-            .reasons
-            .contains(Reason::TumourDisplacement)
+    let (gate, _) = logic.on_gaze(g, t, t);
+    assert!(gate.reasons.contains(Reason::TumourDisplacement));
+}
+
+#[test]
+fn a_bad_input_inhibits_at_once_and_restarts_settling() {
+    let (mut logic, t) = enabled_logic();
+    let (gate, _) = logic.on_bad_input(t, t);
+    assert_eq!(gate.reasons, reasons(&[Reason::BadInput]));
+    let gate = steady(&mut logic, t + MS, 10);
+    assert_eq!(gate.reasons, reasons(&[Reason::Settling]));
+    assert_eq!(steady(&mut logic, t + 11 * MS, 20).state, GateState::Enable);
+}
+
+#[test]
+fn disarming_inhibits_and_every_mode_change_is_a_transition() {
+    let (mut logic, t) = enabled_logic();
+    let (gate, transition) = logic.on_command("therapist", Command::Disarm, t, t);
+    assert_eq!(gate.mode, ArbiterMode::Disarmed);
+    let transition = transition.unwrap();
+    assert_eq!(
+        (transition.from_mode, transition.mode),
+        (ArbiterMode::Enabled, ArbiterMode::Disarmed)
     );
+    // Armed again: inhibited (settling) is a mode change without a gate change.
+    let (_, transition) = logic.on_command("therapist", Command::Arm, t + MS, t + MS);
+    let transition = transition.unwrap();
+    assert_eq!(transition.from, GateState::Inhibit);
+    assert_eq!(transition.to, GateState::Inhibit);
+    assert_eq!(transition.mode, ArbiterMode::ArmedInhibit);
 }
