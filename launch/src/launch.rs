@@ -171,6 +171,28 @@ fn prepare(file: &Path, host: Option<&str>) -> anyhow::Result<Prepared> {
             })?;
             args.extend(["--calibration".to_owned(), path.display().to_string()]);
         }
+        for (flag, entry) in [
+            ("--plan", &checked.file.plan),
+            ("--keys", &checked.file.keys),
+        ] {
+            let Some(entry) = entry else { continue };
+            let base = checked.source.path.parent().unwrap_or(Path::new("."));
+            let path = base.join(entry.get_ref());
+            // Keys may be created at launch (generate_keys): the directory's absolute path
+            // is enough.
+            let path = if flag == "--keys" {
+                std::path::absolute(&path)?
+            } else {
+                path.canonicalize().map_err(|e| {
+                    checked.source.error_at(
+                        entry.span().start,
+                        Some(&flag[2..]),
+                        format!("{}: {e}", path.display()),
+                    )
+                })?
+            };
+            args.extend([flag.to_owned(), path.display().to_string()]);
+        }
         for (_, words) in launchfile::node_arguments(node) {
             args.extend(words);
         }
@@ -185,6 +207,32 @@ fn prepare(file: &Path, host: Option<&str>) -> anyhow::Result<Prepared> {
     }
     if plans.is_empty() {
         anyhow::bail!("{}: no node to run on this host", file.display());
+    }
+    if let Some(entry) = &checked.file.keys
+        && !checked.file.generate_keys
+    {
+        let dir = checked
+            .source
+            .path
+            .parent()
+            .unwrap_or(Path::new("."))
+            .join(entry.get_ref());
+        for role in crate::keys::ROLES {
+            let key = dir.join(format!("{role}.key"));
+            if let Err(e) = messages::AuthKey::load(&key) {
+                return Err(checked
+                    .source
+                    .error_at(
+                        entry.span().start,
+                        Some("keys"),
+                        format!(
+                            "{e} (make keys with `eyegate keys generate {}`)",
+                            dir.display()
+                        ),
+                    )
+                    .into());
+            }
+        }
     }
     Ok(Prepared {
         checked,
@@ -226,6 +274,26 @@ pub fn check(file: &Path, host: Option<&str>) -> anyhow::Result<()> {
 
 pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
     let prepared = prepare(&args.file, args.host.as_deref())?;
+    if let (Some(entry), true) = (
+        &prepared.checked.file.keys,
+        prepared.checked.file.generate_keys,
+    ) {
+        let dir = prepared
+            .checked
+            .source
+            .path
+            .parent()
+            .unwrap_or(Path::new("."))
+            .join(entry.get_ref());
+        let made = crate::keys::ensure(&dir)?;
+        if !made.is_empty() {
+            eprintln!(
+                "eyegate: generated {} in {} (generate_keys = true: a demo's keys)",
+                made.join(" and "),
+                dir.display()
+            );
+        }
+    }
     let shutdown = Shutdown::install();
     let mut router_realtime_refused = false;
     if let Some(priority) = prepared.zenoh.realtime {
@@ -399,4 +467,19 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::from(1)
     })
+}
+
+/// The room, this host's router endpoints and the keys directory of a launch file, for a
+/// console that joins the room (`eyegate command`).
+pub fn room_endpoints_keys(
+    file: &Path,
+) -> anyhow::Result<(messages::Room, Vec<String>, Option<std::path::PathBuf>)> {
+    let checked = launchfile::load(file)?;
+    let mut listen = checked.file.zenoh.listen.clone();
+    if listen.is_empty() {
+        listen.push(DEFAULT_LISTEN.to_owned());
+    }
+    let base = checked.source.path.parent().unwrap_or(Path::new("."));
+    let keys = checked.file.keys.as_ref().map(|k| base.join(k.get_ref()));
+    Ok((checked.room, listen, keys))
 }

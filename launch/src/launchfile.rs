@@ -18,6 +18,13 @@ pub struct LaunchFile {
     pub calibration: Option<Spanned<String>>,
     /// Treatment plan file, relative to the launch file.
     pub plan: Option<Spanned<String>>,
+    /// Directory of the authentication keys (`operator.key`, `gate.key`), relative to the
+    /// launch file.
+    pub keys: Option<Spanned<String>>,
+    /// Create missing keys at launch (the synthetic demo; in the clinic keys are made once
+    /// with `eyegate keys generate` and handed out).
+    #[serde(default)]
+    pub generate_keys: bool,
     #[serde(default)]
     pub zenoh: ZenohSection,
     /// Per-host Zenoh endpoints, overriding `[zenoh]` on that host.

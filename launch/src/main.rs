@@ -1,8 +1,10 @@
 //! `eyegate`: the one user-facing command. `eyegate launch <file>` runs the launch file's nodes
 //! of this host, supervises them and stops them cleanly.
 
+mod keys;
 mod launch;
 mod launchfile;
+mod operator;
 mod rig_cmd;
 mod shm;
 mod status;
@@ -41,6 +43,18 @@ enum Command {
     /// The synthetic eye rig.
     #[command(subcommand)]
     Rig(RigCommand),
+    /// An operator's command to the arbiter (arm, disarm, set-reference, reset), signed with
+    /// the operator key; prints the arbiter's answer, exits non-zero on a refusal.
+    Command(operator::CommandArgs),
+    /// Authentication keys.
+    #[command(subcommand)]
+    Keys(KeysCommand),
+}
+
+#[derive(Subcommand, Debug)]
+enum KeysCommand {
+    /// Create operator.key and gate.key (mode 600) in a new directory.
+    Generate { dir: PathBuf },
 }
 
 #[derive(Subcommand, Debug)]
@@ -119,6 +133,10 @@ fn main() -> ExitCode {
         Command::Rig(RigCommand::Mirror(args)) => rig_cmd::mirror(&args).map(|_| ExitCode::SUCCESS),
         Command::Rig(RigCommand::Calibration { layout }) => {
             rig_cmd::calibration(&layout).map(|_| ExitCode::SUCCESS)
+        }
+        Command::Command(args) => operator::run(&args),
+        Command::Keys(KeysCommand::Generate { dir }) => {
+            keys::generate(&dir).map(|_| ExitCode::SUCCESS)
         }
         Command::Check { file, host } => launch::check(&file, host.as_deref()).map(|_| {
             println!("{}: ok", file.display());

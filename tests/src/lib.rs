@@ -66,8 +66,9 @@ pub fn scratch_dir(room: &str) -> PathBuf {
     dir
 }
 
-/// The loop of `launch/sim.toml`'s cameras: a blink and a saccade of the treatment scenario.
-pub const DEMO_LOOP: &str = "loop_s = 1.0, loop_start_s = [13.8, 26.8]";
+/// The loop of `launch/sim.toml`'s cameras: a blink, a saccade and an excursion of the
+/// treatment scenario.
+pub const DEMO_LOOP: &str = "loop_s = 0.8, loop_start_s = [13.9, 26.9, 8.5]";
 
 /// `launch/sim.toml` moved to its own room and port, its cameras on a short loop of steady
 /// fixation (pre-rendering the demo's blink and saccade takes too long for every test), with
@@ -88,6 +89,10 @@ pub fn demo_launch_file(room: &str, port: u16, edit: impl FnOnce(String) -> Stri
         .replace(
             "calibration = \"rig/",
             &format!("calibration = \"{}/launch/rig/", workspace().display()),
+        )
+        .replace(
+            "plan = \"plans/",
+            &format!("plan = \"{}/launch/plans/", workspace().display()),
         );
     let path = scratch_dir(room).join("sim.toml");
     std::fs::write(&path, edit(text)).unwrap();

@@ -29,7 +29,7 @@ fn the_demos_blink_and_saccade_are_motion_events_on_zenoh() {
     let file = demo_launch_file(&room, free_port(), |t| t);
     let summary = scratch_dir(&room).join("summary.json");
     let mut launch = Launch::start(&file, &["--status", "--summary", summary.to_str().unwrap()]);
-    // Pre-rendering 2 x 224 frames (the saccade's motion-blurred ones cost most) comes first.
+    // Pre-rendering 3 x 179 frames (the saccade's motion-blurred ones cost most) comes first.
     launch.wait_for(
         "a status line with blinks and saccades of both cameras",
         Duration::from_secs(180),

@@ -244,10 +244,23 @@ fn main() -> anyhow::Result<()> {
     // detectors re-take their torsion reference.
     let reference_wanted = Arc::new(AtomicBool::new(false));
     let wanted = reference_wanted.clone();
+    // Only an authentic command counts (the arbiter refuses replays; one replayed here
+    // would move the tumour's frame, which the arbiter sees as a displacement: inhibit).
+    let operator_key = match &cli.node.keys {
+        Some(_) => Some(context.key("operator")?),
+        None => {
+            eprintln!("solver: no --keys: operator commands are ignored");
+            None
+        }
+    };
+    let room = context.names.room().clone();
     let _commands = context
         .bus
         .subscribe(&context.names.command(), move |_key, command| {
-            if command.is_ok_and(|c| c.command == Command::SetReference) {
+            let authentic = |c: &messages::OperatorCommand| {
+                operator_key.as_ref().is_some_and(|k| c.verify(k, &room))
+            };
+            if command.is_ok_and(|c| c.command == Command::SetReference && authentic(&c)) {
                 wanted.store(true, Ordering::Relaxed);
             }
         })?;

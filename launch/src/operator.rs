@@ -1,0 +1,131 @@
+//! `eyegate command`: an operator's command to the arbiter, signed with the operator key
+//! (messages' auth), and the arbiter's answer from `events`.
+
+use std::path::PathBuf;
+use std::sync::mpsc;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::{Args, ValueEnum};
+
+use messages::{AuthKey, Command, EventKind, Names, OperatorCommand, Room};
+use transport::{Bus, BusConfig, ZenohMode};
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum Action {
+    Arm,
+    Disarm,
+    SetReference,
+    /// Clear latched system faults (they latch again if still present).
+    Reset,
+}
+
+#[derive(Args, Debug)]
+pub struct CommandArgs {
+    pub action: Action,
+    /// Take the room, the router's endpoint and the keys from this launch file.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["room", "connect"])]
+    pub launch: Option<PathBuf>,
+    #[arg(long)]
+    pub room: Option<String>,
+    /// The room's Zenoh router, e.g. tcp/127.0.0.1:7447.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Directory holding operator.key (default: the launch file's `keys`).
+    #[arg(long, value_name = "DIR")]
+    pub keys: Option<PathBuf>,
+    /// Who gives the command (recorded with it); default: the login name ($USER).
+    #[arg(long)]
+    pub operator: Option<String>,
+    /// How long to wait for the arbiter's answer.
+    #[arg(long, default_value_t = 3.0)]
+    pub wait_s: f64,
+}
+
+pub fn run(args: &CommandArgs) -> anyhow::Result<std::process::ExitCode> {
+    let (room, connect, keys) = match &args.launch {
+        Some(file) => {
+            let (room, listen, keys) = crate::launch::room_endpoints_keys(file)?;
+            (room, listen, args.keys.clone().or(keys))
+        }
+        None => (
+            Room::new(args.room.as_deref().context("--room or --launch")?)?,
+            args.connect.clone(),
+            args.keys.clone(),
+        ),
+    };
+    anyhow::ensure!(
+        !connect.is_empty(),
+        "--connect or --launch: where is the room's router?"
+    );
+    let keys = keys.context("--keys DIR or a launch file with `keys`")?;
+    let key = AuthKey::load(&keys.join("operator.key"))?;
+    let command = match args.action {
+        Action::Arm => Command::Arm,
+        Action::Disarm => Command::Disarm,
+        Action::SetReference => Command::SetReference,
+        Action::Reset => Command::ResetLatch,
+    };
+    let bus = Bus::open(
+        &BusConfig {
+            mode: ZenohMode::Client,
+            listen: Vec::new(),
+            connect,
+            low_latency: true,
+        },
+        Names::new(room.clone()),
+    )
+    .context("zenoh session")?;
+    let (tx, rx) = mpsc::channel();
+    let _events = bus.subscribe(&bus.names().events(), move |_, event| {
+        if let Ok(event) = event
+            && matches!(
+                event.kind,
+                EventKind::CommandAccepted { .. } | EventKind::CommandRejected { .. }
+            )
+        {
+            let _ = tx.send(event);
+        }
+    })?;
+    let publisher = bus.publisher(&bus.names().command())?;
+    // Zenoh declares the routes of a new session asynchronously: let them settle before the
+    // one put (a command is never repeated: a repeat would be a replay).
+    std::thread::sleep(Duration::from_millis(300));
+    let operator = args
+        .operator
+        .clone()
+        .or_else(|| std::env::var("USER").ok())
+        .unwrap_or_else(|| "operator".to_owned());
+    let mut message = OperatorCommand {
+        operator,
+        command,
+        issued_ns: nodekit::realtime_ns(),
+        nonce: random_nonce()?,
+        mac: [0; 32],
+    };
+    message.sign(&key, &room);
+    publisher.put(&message)?;
+    match rx.recv_timeout(Duration::from_secs_f64(args.wait_s.max(0.1))) {
+        Ok(event) => {
+            println!("{}", event.text);
+            Ok(match event.kind {
+                EventKind::CommandAccepted { .. } => std::process::ExitCode::SUCCESS,
+                _ => std::process::ExitCode::from(1),
+            })
+        }
+        Err(_) => {
+            eprintln!(
+                "eyegate: no answer from the arbiter of room {room} within {} s",
+                args.wait_s
+            );
+            Ok(std::process::ExitCode::from(1))
+        }
+    }
+}
+
+fn random_nonce() -> anyhow::Result<u64> {
+    use std::io::Read;
+    let mut bytes = [0u8; 8];
+    std::fs::File::open("/dev/urandom")?.read_exact(&mut bytes)?;
+    Ok(u64::from_le_bytes(bytes))
+}
