@@ -66,10 +66,15 @@ pub fn describe(status: ExitStatus) -> String {
     }
 }
 
-fn spawn(plan: &Plan, logs: &Sender<LogLine>) -> std::io::Result<Child> {
+/// Set for a node the launcher restarts after a failure: how many times it has (a node
+/// that must not resume by itself, the arbiter, starts latched).
+pub const RESTARTS_ENV: &str = "EYEGATE_RESTARTS";
+
+fn spawn(plan: &Plan, restarts: u32, logs: &Sender<LogLine>) -> std::io::Result<Child> {
     let mut command = Command::new(&plan.binary);
     command
         .args(&plan.args)
+        .env(RESTARTS_ENV, restarts.to_string())
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -157,7 +162,7 @@ impl Supervised {
     }
 
     pub fn start(&mut self, logs: &Sender<LogLine>) -> std::io::Result<Happening> {
-        let child = spawn(&self.plan, logs)?;
+        let child = spawn(&self.plan, self.restarts, logs)?;
         let pid = child.id();
         let realtime_refused = self.plan.realtime.is_some() && !runs_realtime(pid);
         self.child = Some(child);

@@ -23,6 +23,8 @@ pub enum MissingReason {
     NoStereo,
     /// The geometry does not determine the value (e.g. optic axis in the baseline plane).
     DegenerateGeometry,
+    /// An input did not decode: what it would have said is unknown.
+    BadInput,
 }
 
 /// A measured value, or the reason it is missing.

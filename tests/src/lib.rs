@@ -147,6 +147,13 @@ impl Launch {
         }
     }
 
+    /// Moves every line read so far into `seen` without waiting.
+    pub fn drain(&mut self) {
+        while let Ok(line) = self.lines.try_recv() {
+            self.seen.push(line);
+        }
+    }
+
     /// A mark in the output: [`Launch::wait_for_since`] also looks at the lines read after it.
     pub fn mark(&self) -> usize {
         self.seen.len()

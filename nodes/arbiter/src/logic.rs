@@ -194,6 +194,14 @@ impl GateLogic {
         });
     }
 
+    /// The arbiter was restarted after a failure: nothing enables until an operator reset.
+    pub fn latch_restart(&mut self, restarts: u32) {
+        self.latch(
+            Reason::NodeFailed,
+            format!("the arbiter was restarted after a failure ({restarts} so far)"),
+        );
+    }
+
     /// Arms without a command: the synthetic demo only (`--auto-arm`).
     pub fn arm(&mut self) {
         self.armed = true;
@@ -460,6 +468,7 @@ impl GateLogic {
                 Err(MissingReason::DegenerateGeometry) => {
                     reasons.insert(Reason::DegenerateGeometry)
                 }
+                Err(MissingReason::BadInput) => reasons.insert(Reason::BadInput),
                 Err(_) => reasons.insert(Reason::NoGaze),
                 Ok(pose) => {
                     if gaze.source != GazeSource::Stereo {

@@ -129,6 +129,15 @@ fn main() -> anyhow::Result<()> {
         context.calibration_id(),
         deadline_ns as f64 / 1e6
     );
+    // Restarted by the launcher after a failure: what the arbiter knew died with it (a
+    // latch, the operator's arming). It never resumes by itself: latched until a reset.
+    let restarts = std::env::var("EYEGATE_RESTARTS")
+        .ok()
+        .and_then(|n| n.parse::<u32>().ok())
+        .unwrap_or(0);
+    if restarts > 0 {
+        logic.latch_restart(restarts);
+    }
     if cli.auto_arm {
         logic.arm();
         logic.set_reference(realtime_ns());

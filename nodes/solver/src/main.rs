@@ -298,6 +298,21 @@ fn main() -> anyhow::Result<()> {
             Ok(Input::Garbage(what)) => {
                 garbage += 1;
                 eprintln!("solver: dropped undecodable features {what}");
+                // What the features would have said is unknown: say so, so the gate
+                // inhibits now rather than on the next sample.
+                let now = realtime_ns();
+                publisher.put(&messages::Gaze {
+                    stamp: messages::FrameStamp {
+                        capture_ns: now,
+                        ..Default::default()
+                    },
+                    produced_ns: now,
+                    calibration_id: context.calibration_id(),
+                    plan_id: context.plan_id(),
+                    source: messages::GazeSource::Stereo,
+                    pose: Err(messages::MissingReason::BadInput),
+                    confidence: 0.0,
+                })?;
             }
             Err(mpsc::RecvTimeoutError::Timeout) => {}
             Err(mpsc::RecvTimeoutError::Disconnected) => break,

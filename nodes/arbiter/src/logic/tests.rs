@@ -487,3 +487,17 @@ fn disarming_inhibits_and_every_mode_change_is_a_transition() {
     assert_eq!(transition.to, GateState::Inhibit);
     assert_eq!(transition.mode, ArbiterMode::ArmedInhibit);
 }
+
+#[test]
+fn a_restarted_arbiter_waits_for_an_operator_reset() {
+    let mut logic = GateLogic::new(settings());
+    logic.latch_restart(1);
+    logic.on_alive(solver(), true, 0, 0);
+    logic.arm();
+    logic.set_reference(-1);
+    let gate = steady(&mut logic, 0, 100);
+    assert_eq!(gate.mode, ArbiterMode::LatchedFault);
+    assert!(gate.reasons.contains(Reason::NodeFailed));
+    logic.on_command("physicist", Command::ResetLatch, 100 * MS, 100 * MS);
+    assert_eq!(steady(&mut logic, 100 * MS, 40).state, GateState::Enable);
+}
