@@ -68,7 +68,7 @@ pub fn scratch_dir(room: &str) -> PathBuf {
 
 /// The loop of `launch/sim.toml`'s cameras: a blink, a saccade and an excursion of the
 /// treatment scenario.
-pub const DEMO_LOOP: &str = "loop_s = 0.8, loop_start_s = [13.9, 26.9, 8.5]";
+pub const DEMO_LOOP: &str = "loop_s = 0.8, loop_start_s = [13.6, 26.6, 8.0]";
 
 /// `launch/sim.toml` moved to its own room and port, its cameras on a short loop of steady
 /// fixation (pre-rendering the demo's blink and saccade takes too long for every test), with

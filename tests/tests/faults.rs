@@ -51,6 +51,8 @@ struct Console {
     texts: Vec<(i64, String)>,
     operator_key: AuthKey,
     nonce: u64,
+    /// The arbiter's latest reference tumour position.
+    reference: Option<[f64; 3]>,
     /// Raw publishers by key, declared once.
     raw: BTreeMap<String, Box<dyn Fn(Vec<u8>)>>,
     /// The calibration and plan ids the arbiter signs its gates with.
@@ -123,6 +125,7 @@ impl Console {
             texts: Vec::new(),
             operator_key: AuthKey::load(&keys.join("operator.key")).unwrap(),
             nonce: 1,
+            reference: None,
             raw,
             ids,
         }
@@ -147,6 +150,7 @@ impl Console {
                 EventKind::GateTransition { reasons, mode, .. } => {
                     self.gates.push((event.produced_ns, *reasons, *mode));
                 }
+                EventKind::ReferenceSet { tumour_mm, .. } => self.reference = Some(*tumour_mm),
                 _ => {}
             }
             self.texts.push((event.produced_ns, event.text));
@@ -634,4 +638,249 @@ fn motion_now(calibration_id: messages::CalibrationId) -> Motion {
         frames_dropped: 0,
         confidence: 1.0,
     }
+}
+
+/// The loop of the scenario test: excerpts of 0.8 s at 224 fps.
+const DEMO_STARTS: [f64; 3] = [13.4, 26.6, 8.0];
+const FPS: f64 = 224.0;
+const PER_EXCERPT: u64 = 179;
+/// `launch/plans/demo.plan.toml`.
+const TUMOUR_EYE_MM: [f64; 3] = [3.0, -2.0, -10.0];
+const TOLERANCE_MM: f64 = 1.0;
+const TOLERANCE_DEG: f64 = 3.0;
+
+/// The scenario time the camera shows in frame `frame_id` (camera/src/sim.rs).
+fn demo_time(frame_id: u64) -> f64 {
+    let n = PER_EXCERPT * DEMO_STARTS.len() as u64;
+    let k = frame_id % n;
+    DEMO_STARTS[(k / PER_EXCERPT) as usize] + (k % PER_EXCERPT) as f64 / FPS
+}
+
+/// The treatment scenario's own faults, as the demo streams them: each blink, saccade and
+/// tolerance breach (from the rig's ground truth) that begins while the beam is on must turn
+/// it off within 20 ms of the first frame that shows it (its capture time).
+#[test]
+fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within_20_ms() {
+    use nalgebra::Vector3;
+    let _one = one_graph_at_a_time();
+    let room = unique_room("scenario-faults");
+    let port = free_port();
+    // The demo's excerpts, the blink's begun 0.2 s earlier: room for an operator to take
+    // the reference at the fixation (50 samples take 0.22 s) before the blink.
+    let file = demo_launch_file(&room, port, |t| {
+        assert!(t.contains(DEMO_LOOP));
+        t.replace(DEMO_LOOP, "loop_s = 0.8, loop_start_s = [13.4, 26.6, 8.0]")
+    });
+    let mut launch = Launch::start(&file, &[]);
+    launch.wait_for("the router", Duration::from_secs(20), |l| {
+        l.starts_with("[eyegate] started beamsim")
+    });
+    let mut r = Console::join(&room, port, &keys_of(&file));
+    // frame_id -> capture time, from the solver's samples.
+    let (tx, gazes) = mpsc::channel();
+    let subscription = r
+        .bus
+        .subscribe(&r.bus.names().gaze(), move |_, g| {
+            if let Ok(g) = g {
+                let tumour = g
+                    .pose
+                    .as_ref()
+                    .map(|p| p.tumour_mm)
+                    .unwrap_or([f64::NAN; 3]);
+                let _ = tx.send((g.stamp.frame_id, g.stamp.capture_ns, realtime_ns(), tumour));
+            }
+        })
+        .unwrap();
+    // Pre-rendering 3 x 179 frames per camera comes first.
+    r.until_beam_on(&mut launch, Duration::from_secs(180));
+    // The demo's reference is wherever the eye was when the arbiter started: an operator
+    // takes it again at the fixation, 0.5 s before the blink. The arbiter takes it from 50
+    // consecutive samples without any eye motion; a microsaccade (one every 1.5 s) restarts
+    // the run, and it may then end in another excerpt: the operator checks and takes it
+    // again, as at a treatment.
+    let mut samples: Vec<(u64, i64, i64, [f64; 3])> = Vec::new();
+    let mut reference_frame = None;
+    for _attempt in 0..6 {
+        let deadline = Instant::now() + Duration::from_secs(10);
+        loop {
+            let sample = gazes
+                .recv_timeout(Duration::from_secs(1))
+                .expect("gaze samples");
+            samples.push(sample);
+            if (13.48..13.52).contains(&demo_time(sample.0)) {
+                break;
+            }
+            assert!(Instant::now() < deadline, "no fixation frame");
+        }
+        let asked = realtime_ns();
+        r.command(Command::SetReference);
+        let deadline = Instant::now() + Duration::from_secs(5);
+        let reference_at = loop {
+            r.pump(Duration::from_millis(20));
+            if let Some((at, _)) = r
+                .texts
+                .iter()
+                .find(|(at, t)| *at > asked && t.starts_with("reference set"))
+            {
+                break *at;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "no reference: {:?}",
+                &r.texts[r.texts.len().saturating_sub(6)..]
+            );
+        };
+        samples.extend(gazes.try_iter());
+        let frame = samples
+            .iter()
+            .rev()
+            .find(|s| s.2 <= reference_at)
+            .map(|s| s.0)
+            .expect("a sample before the reference");
+        println!(
+            "reference taken at {:.3} s of the scenario",
+            demo_time(frame)
+        );
+        if (13.4..14.0).contains(&demo_time(frame)) {
+            reference_frame = Some(frame);
+            break;
+        }
+    }
+    let reference_frame = reference_frame.expect("a reference at the fixation");
+    r.until_beam_on(&mut launch, Duration::from_secs(10));
+    let observe_from = realtime_ns();
+    // Four loops of the three excerpts.
+    r.pump(Duration::from_secs_f64(4.0 * 3.0 * 0.8));
+    drop(subscription);
+    samples.extend(gazes.try_iter());
+    let frames: Vec<(u64, i64, i64)> = samples.iter().map(|s| (s.0, s.1, s.2)).collect();
+    let violating = frames.iter().filter(|f| f.1 >= observe_from).count();
+    eprintln!(
+        "observed {} samples ({violating} after the first ENABLE), {} beam switches, reference at frame {reference_frame}",
+        frames.len(),
+        r.beam.len()
+    );
+    let scenario = rig::Scenario::load("treatment").unwrap();
+    let rig = rig::Rig::new(scenario);
+    let state = |frame: u64| rig.state_at(demo_time(frame));
+    let (ref_state, _) = state(reference_frame);
+    let axis = ref_state.orientation * Vector3::z();
+    // The solver's eye frame at the reference (solver::pose::head_frame), from the true axis.
+    let y = (Vector3::y() - axis * axis.dot(&Vector3::y())).normalize();
+    let head = nalgebra::Matrix3::from_columns(&[y.cross(&axis), y, axis]);
+    let tumour_eye = head * Vector3::from(TUMOUR_EYE_MM);
+    let tumour = |s: &rig::EyeState| {
+        s.rotation_centre.coords + s.orientation * ref_state.orientation.inverse() * tumour_eye
+    };
+    let tumour_ref = tumour(&ref_state);
+    let violation = |frame: u64| -> Option<&'static str> {
+        let (s, phase) = state(frame);
+        match phase {
+            rig::Phase::Closing | rig::Phase::Closed | rig::Phase::Opening => Some("blink"),
+            rig::Phase::Saccade => Some("saccade"),
+            rig::Phase::Open
+                if (tumour(&s) - tumour_ref).norm() > TOLERANCE_MM
+                    || (s.orientation * ref_state.orientation.inverse())
+                        .angle()
+                        .to_degrees()
+                        > TOLERANCE_DEG =>
+            {
+                Some("tolerance breach")
+            }
+            rig::Phase::Open => None,
+        }
+    };
+    let beam_at = |t: i64| {
+        r.beam
+            .iter()
+            .rev()
+            .find(|(at, _)| *at <= t)
+            .is_some_and(|(_, on)| *on)
+    };
+    let mut outcomes = Vec::new();
+    let mut previous: Option<&'static str> = Some("start");
+    for &(frame, capture_ns, _) in frames.iter().filter(|f| f.1 >= observe_from) {
+        let now = violation(frame);
+        // A violation that begins with the beam on, or just after the gate anticipated it
+        // (a measured displacement plus two sigmas reaches the tolerance before the true
+        // one does): then the time to off is negative.
+        const ANTICIPATION_NS: i64 = 60 * MS;
+        if let (Some(kind), None) = (now, previous)
+            && (beam_at(capture_ns) || beam_at(capture_ns - ANTICIPATION_NS))
+        {
+            let off = r
+                .beam
+                .iter()
+                .find(|(at, on)| !on && *at >= capture_ns - ANTICIPATION_NS)
+                .map(|(at, _)| *at)
+                .expect("the beam went off");
+            let why = r
+                .texts
+                .iter()
+                .filter(|(t, _)| *t >= off - 30 * MS && *t <= off + MS)
+                .map(|(_, text)| text.clone())
+                .collect::<Vec<_>>()
+                .join(" | ");
+            let (st, _) = state(frame);
+            println!(
+                "{kind:<17} at {:.3} s of the scenario (frame {frame}; truth {:.3} mm, {:.3}° from the reference at {:.3} s): beam off {:+.2} ms after its capture: {why}",
+                demo_time(frame),
+                (tumour(&st) - tumour_ref).norm(),
+                (st.orientation * ref_state.orientation.inverse())
+                    .angle()
+                    .to_degrees(),
+                demo_time(reference_frame),
+                (off - capture_ns) as f64 / 1e6
+            );
+            outcomes.push(Outcome {
+                fault: format!("{kind} #{}", outcomes.len()),
+                off_after_ns: off - capture_ns,
+                why,
+                unsafe_enables: 0,
+            });
+        }
+        previous = now;
+    }
+    // The beam on while the truth says a condition is violated: an unsafe enable, unless
+    // within 20 ms of the violation's onset (the time allowed to switch off).
+    let mut unsafe_enables = 0;
+    let mut onset: Option<i64> = None;
+    for &(frame, capture_ns, _) in frames.iter().filter(|f| f.1 >= observe_from) {
+        match violation(frame) {
+            Some(_) => {
+                let since = *onset.get_or_insert(capture_ns);
+                if beam_at(capture_ns) && capture_ns - since > OFF_WITHIN_NS {
+                    unsafe_enables += 1;
+                }
+            }
+            None => onset = None,
+        }
+    }
+    let kinds: Vec<String> = outcomes
+        .iter()
+        .map(|o| o.fault.split(" #").next().unwrap().to_owned())
+        .collect();
+    let tally = Tally { outcomes };
+    tally.report("treatment scenario");
+    println!("treatment scenario: frames with the beam on during a violation: {unsafe_enables}");
+    launch.signal(libc::SIGTERM);
+    let status = launch.wait_exit(Duration::from_secs(30));
+    assert!(status.success(), "{status}");
+    assert_nothing_left(&room);
+    for kind in ["blink", "saccade", "tolerance breach"] {
+        assert!(
+            kinds.iter().any(|k| k == kind),
+            "no {kind} began with the beam on: {kinds:?}"
+        );
+    }
+    for o in &tally.outcomes {
+        assert!(
+            o.off_after_ns <= OFF_WITHIN_NS,
+            "{}: beam off {:.2} ms after its first frame (limit 20 ms): {}",
+            o.fault,
+            o.off_after_ns as f64 / 1e6,
+            o.why
+        );
+    }
+    assert_eq!(unsafe_enables, 0);
 }

@@ -78,7 +78,7 @@ pub struct Detector {
     stable_frames: u32,
     reference: Option<Signature>,
     reference_requested: bool,
-    last_torsion: Option<f64>,
+    last_torsion: Option<torsion::TorsionEstimate>,
     frames: u64,
     scratch: Signature,
     /// Each LED's glint offset from the pupil centre when last all were seen: where a lone
@@ -459,7 +459,7 @@ impl Detector {
         {
             self.reference = Some(signature.clone());
             self.reference_requested = false;
-            self.last_torsion = Some(0.0);
+            self.last_torsion = None;
         }
         let Some(reference) = &self.reference else {
             return Missing::Missing(MissingReason::NoReference);
@@ -467,9 +467,9 @@ impl Detector {
         if signature.coverage() < 0.2 {
             return Missing::Missing(MissingReason::Occluded);
         }
-        match torsion::measure(reference, signature, self.last_torsion) {
+        match torsion::measure(reference, signature, self.last_torsion.as_ref()) {
             Some(t) => {
-                self.last_torsion = Some(t.torsion_deg);
+                self.last_torsion = Some(t);
                 Missing::Found(TorsionSample {
                     torsion_deg: t.torsion_deg,
                     sigma_deg: t.sigma_deg,

@@ -279,12 +279,17 @@ pub struct TorsionEstimate {
     pub peak: f64,
 }
 
-/// The rotation of `current` against `reference`, searched around `previous_deg` when known.
+/// Correlation lost since the previous frame that makes tracking search the whole range.
+const PEAK_DROP: f64 = 0.08;
+
+/// The rotation of `current` against `reference`, searched around the previous estimate
+/// when known.
 pub fn measure(
     reference: &Signature,
     current: &Signature,
-    previous_deg: Option<f64>,
+    previous: Option<&TorsionEstimate>,
 ) -> Option<TorsionEstimate> {
+    let previous_deg = previous.map(|p| p.torsion_deg);
     // The image shows the iris mirrored (its frame faces the camera): a torsion of +t moves
     // the pattern by -t in image angle.
     let (centre, reach) = match previous_deg {
@@ -303,7 +308,18 @@ pub fn measure(
         }
         best.map(|b| (b, values))
     };
-    let ((peak_shift, _), _) = scan(reference, centre - reach, centre + reach)?;
+    let ((mut peak_shift, tracked), _) = scan(reference, centre - reach, centre + reach)?;
+    // A best match on the tracking window's edge is no peak, and one far worse than the
+    // previous frame's is another: the iris turned (or the image jumped, after a saccade)
+    // further than tracking follows. Search the whole range again.
+    if let Some(previous) = previous
+        && ((peak_shift - centre).abs() >= reach || tracked < previous.peak - PEAK_DROP)
+    {
+        let ((shift, best), _) = scan(reference, -ACQUIRE_BINS, ACQUIRE_BINS)?;
+        if best > tracked {
+            peak_shift = shift;
+        }
+    }
     // Second pass: mask the angles that disagree at the peak (lids over the iris, lashes).
     let agreeing = reference.masked(&disagreement_mask(reference, current, peak_shift));
     let ((shift, peak), values) = scan(&agreeing, peak_shift - 2, peak_shift + 2)?;
@@ -388,6 +404,39 @@ fn disagreement_mask(reference: &Signature, current: &Signature, shift: i64) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A textured signature turned by `bins` samples (a torsion of bins x 0.5°).
+    fn textured(bins: usize) -> Signature {
+        let n = RINGS * ANGLES;
+        let mut values = vec![0f32; n];
+        for ring in 0..RINGS {
+            for m in 0..ANGLES {
+                let a = ((m + bins) % ANGLES) as f32 * 0.0349;
+                let r = ring as f32;
+                values[ring * ANGLES + m] = (a * 7.0 + r).sin()
+                    + 0.6 * (a * 23.0 - r * 0.7).cos()
+                    + 0.3 * (a * 61.0 + r * 1.3).sin();
+            }
+        }
+        let squares = values.iter().map(|v| v * v).collect();
+        Signature {
+            values,
+            weights: vec![1.0; n],
+            squares,
+        }
+    }
+
+    #[test]
+    fn a_turn_beyond_the_tracking_window_is_found_again() {
+        let reference = textured(0);
+        // 10° from the previous value: outside the ±3° that tracking searches.
+        let current = textured(20);
+        let steady = measure(&reference, &reference, None).unwrap();
+        let found = measure(&reference, &current, Some(&steady)).unwrap();
+        assert!((found.torsion_deg - 10.0).abs() < 0.05, "{found:?}");
+        let near = measure(&reference, &textured(2), Some(&steady)).unwrap();
+        assert!((near.torsion_deg - 1.0).abs() < 0.05, "{near:?}");
+    }
 
     #[test]
     fn hidden_rays_form_sectors_across_zero() {
