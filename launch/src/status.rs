@@ -90,8 +90,30 @@ pub fn report(summary: &Summary) -> String {
         summary.beam_on_fraction * 100.0,
         summary.inhibit_episodes
     ));
+    let t = &summary.timeline;
+    out.push_str(&format!(
+        "  beam (the beam interface's switches): on {:.1}% of the time, {} switches\n",
+        t.beam_on_fraction * 100.0,
+        t.beam_switches
+    ));
     for (reason, n) in &summary.inhibit_samples_by_reason {
-        out.push_str(&format!("    inhibit samples with {reason}: {n}\n"));
+        let ms = t.inhibit_ms_by_reason.get(reason).copied().unwrap_or(0.0);
+        out.push_str(&format!(
+            "    inhibited with {reason}: {:.2} s ({n} gate messages)\n",
+            ms / 1e3
+        ));
+    }
+    let mut by_kind: std::collections::BTreeMap<&str, Vec<f64>> = Default::default();
+    for b in &t.breaches {
+        by_kind.entry(b.what).or_default().push(b.to_beam_off_ms);
+    }
+    for (what, ms) in &by_kind {
+        let worst = ms.iter().copied().fold(f64::MIN, f64::max);
+        let mean = ms.iter().sum::<f64>() / ms.len() as f64;
+        out.push_str(&format!(
+            "    {what} with the beam on: {} times, capture to beam off mean {mean:.2} ms, worst {worst:.2} ms\n",
+            ms.len()
+        ));
     }
     let l = &summary.frame_to_gate_latency;
     out.push_str(&format!(

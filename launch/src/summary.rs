@@ -7,7 +7,8 @@ use std::sync::{Arc, Mutex, PoisonError};
 use serde::Serialize;
 
 use messages::{
-    CameraId, CameraState, Features, Gate, GateState, Gaze, Health, Motion, MotionFlags,
+    CameraId, CameraState, Event, EventKind, Features, Gate, GateState, Gaze, Health, Motion,
+    MotionFlags, Reason,
 };
 use transport::{Bus, BusError, Subscription};
 
@@ -53,6 +54,14 @@ pub struct Collector {
     enabled_ns: i64,
     inhibit_samples_by_reason: BTreeMap<&'static str, u64>,
     inhibit_episodes: u64,
+    /// Time inhibited, attributed to every reason of each gate message, ns.
+    inhibit_ns_by_reason: BTreeMap<&'static str, i64>,
+    /// Breaches not yet answered: (what, capture of the first frame that shows it).
+    pending_breaches: Vec<(&'static str, i64)>,
+    /// (what, breach capture -> beam off, ns) of every breach that began with the beam on.
+    breaches: Vec<(&'static str, i64)>,
+    /// The beam interface's switches: (its realtime, on).
+    beam_switches: Vec<(i64, bool)>,
     /// Gate produced - frame published, for gates issued on a new gaze sample.
     latencies_ns: Vec<i64>,
     undecodable: u64,
@@ -115,6 +124,7 @@ pub struct Summary {
     pub beam_on_fraction: f64,
     pub inhibit_episodes: u64,
     pub inhibit_samples_by_reason: BTreeMap<&'static str, u64>,
+    pub timeline: Timeline,
     pub frame_to_gate_latency: LatencySummary,
     /// The watchdog's verdicts and events per camera.
     pub motion: BTreeMap<String, MotionSummary>,
@@ -125,6 +135,28 @@ pub struct Summary {
     pub undecodable_messages: u64,
     pub node_exits: Vec<NodeExit>,
     pub health: BTreeMap<String, String>,
+}
+
+/// The gate over the run (from the gate messages and the beam interface's events).
+#[derive(Debug, Serialize)]
+pub struct Timeline {
+    /// From the beam interface's own switches.
+    pub beam_on_fraction: f64,
+    pub beam_switches: usize,
+    /// Time inhibited with each reason (a message's interval counts for each of its
+    /// reasons), ms.
+    pub inhibit_ms_by_reason: BTreeMap<&'static str, f64>,
+    /// Eye-motion onsets (the watchdog's blink, saccade, lid occlusion, blur) and tolerance
+    /// breaches (the first gate with a displacement or rotation beyond tolerance) that began
+    /// with the beam on: from the capture of the frame that shows them to the beam off.
+    pub breaches: Vec<Breach>,
+    pub worst_breach_to_off_ms: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Breach {
+    pub what: &'static str,
+    pub to_beam_off_ms: f64,
 }
 
 /// A live view for the status line.
@@ -162,6 +194,25 @@ impl Collector {
             }
         }
         if let Some(previous) = &self.last_gate {
+            if previous.state == GateState::Inhibit {
+                let span = gate.produced_ns - previous.produced_ns;
+                for reason in previous.reasons.iter() {
+                    *self
+                        .inhibit_ns_by_reason
+                        .entry(reason.as_str())
+                        .or_default() += span;
+                }
+            }
+            let breached = |g: &Gate| {
+                g.reasons.contains(Reason::TumourDisplacement)
+                    || g.reasons.contains(Reason::Rotation)
+            };
+            if previous.state == GateState::Enable
+                && breached(&gate)
+                && let Some(stamp) = gate.stamp
+            {
+                self.pending_breaches.push(("tolerance", stamp.capture_ns));
+            }
             if previous.state == GateState::Enable {
                 let end = gate.produced_ns.min(previous.valid_until_ns);
                 self.enabled_ns += (end - previous.produced_ns).max(0);
@@ -222,6 +273,24 @@ impl Collector {
         for name in onsets.names() {
             *m.events.entry(name).or_default() += 1;
         }
+        let enabled = self
+            .last_gate
+            .as_ref()
+            .is_some_and(|g| g.state == GateState::Enable);
+        for (flag, what) in [
+            (MotionFlags::BLINK, "blink"),
+            (MotionFlags::SACCADE, "saccade"),
+            (MotionFlags::LID_OCCLUSION, "lid_occlusion"),
+            (MotionFlags::BLUR, "blur"),
+        ] {
+            // Both cameras see one blink: the first onset while enabled counts.
+            if enabled
+                && onsets.contains(flag)
+                && !self.pending_breaches.iter().any(|(w, _)| *w == what)
+            {
+                self.pending_breaches.push((what, motion.stamp.capture_ns));
+            }
+        }
         if onsets.contains(MotionFlags::CAMERA_STALLED) {
             m.stall_reported_after_ns
                 .push(motion.produced_ns - motion.stamp.frame_published_ns);
@@ -233,6 +302,60 @@ impl Collector {
         self.skipped_by_node
             .insert(health.node.clone(), health.skipped_frames);
         self.health_detail.insert(health.node, health.detail);
+    }
+
+    fn on_event(&mut self, event: Event) {
+        if let EventKind::BeamTransition { beam_on, .. } = event.kind {
+            self.beam_switches.push((event.produced_ns, beam_on));
+            if !beam_on {
+                for (what, capture) in self.pending_breaches.drain(..) {
+                    self.breaches.push((what, event.produced_ns - capture));
+                }
+            }
+        }
+    }
+
+    fn timeline(&self) -> Timeline {
+        let (mut on_ns, mut since) = (0i64, None);
+        for (at, on) in &self.beam_switches {
+            match (on, since) {
+                (true, None) => since = Some(*at),
+                (false, Some(from)) => {
+                    on_ns += at - from;
+                    since = None;
+                }
+                _ => {}
+            }
+        }
+        let span = match (self.first_gate_ns, &self.last_gate) {
+            (Some(first), Some(last)) => (last.produced_ns - first).max(1),
+            _ => 1,
+        };
+        if let (Some(from), Some(last)) = (since, &self.last_gate) {
+            on_ns += (last.produced_ns - from).max(0);
+        }
+        let breaches: Vec<Breach> = self
+            .breaches
+            .iter()
+            .map(|(what, ns)| Breach {
+                what,
+                to_beam_off_ms: *ns as f64 / 1e6,
+            })
+            .collect();
+        Timeline {
+            beam_on_fraction: on_ns as f64 / span as f64,
+            beam_switches: self.beam_switches.len(),
+            inhibit_ms_by_reason: self
+                .inhibit_ns_by_reason
+                .iter()
+                .map(|(r, ns)| (*r, *ns as f64 / 1e6))
+                .collect(),
+            worst_breach_to_off_ms: breaches
+                .iter()
+                .map(|b| b.to_beam_off_ms)
+                .fold(0.0, f64::max),
+            breaches,
+        }
     }
 
     pub fn node_exited(&mut self, exit: NodeExit) {
@@ -336,6 +459,7 @@ impl Collector {
             beam_on_fraction: self.beam_on_fraction(),
             inhibit_episodes: self.inhibit_episodes,
             inhibit_samples_by_reason: self.inhibit_samples_by_reason.clone(),
+            timeline: self.timeline(),
             frame_to_gate_latency: LatencySummary {
                 samples: sorted.len(),
                 p50_us: percentile(&sorted, 50.0),
@@ -390,6 +514,11 @@ pub fn collect(bus: &Bus, shared: &Shared) -> Result<Vec<Subscription>, BusError
     let c = shared.clone();
     subs.push(bus.subscribe(&names.motion(), move |_, m| match m {
         Ok(motion) => lock(&c).on_motion(motion),
+        Err(_) => lock(&c).undecodable += 1,
+    })?);
+    let c = shared.clone();
+    subs.push(bus.subscribe(&names.events(), move |_, m| match m {
+        Ok(event) => lock(&c).on_event(event),
         Err(_) => lock(&c).undecodable += 1,
     })?);
     let c = shared.clone();
