@@ -336,7 +336,7 @@ impl Tally {
         let mut by_fault: BTreeMap<String, (usize, i64)> = BTreeMap::new();
         for o in &self.outcomes {
             let kind = o.fault.split(" #").next().unwrap().to_owned();
-            let e = by_fault.entry(kind).or_default();
+            let e = by_fault.entry(kind).or_insert((0, i64::MIN));
             e.0 += 1;
             e.1 = e.1.max(o.off_after_ns);
         }
