@@ -45,7 +45,8 @@ enum Command {
     Rig(RigCommand),
     /// An operator's command to the arbiter (arm, disarm, set-reference, reset), signed with
     /// the operator key; prints the arbiter's answer, exits non-zero on a refusal.
-    Command(operator::CommandArgs),
+    #[command(name = "command")]
+    Operator(operator::CommandArgs),
     /// Authentication keys.
     #[command(subcommand)]
     Keys(KeysCommand),
@@ -134,7 +135,7 @@ fn main() -> ExitCode {
         Command::Rig(RigCommand::Calibration { layout }) => {
             rig_cmd::calibration(&layout).map(|_| ExitCode::SUCCESS)
         }
-        Command::Command(args) => operator::run(&args),
+        Command::Operator(args) => operator::run(&args),
         Command::Keys(KeysCommand::Generate { dir }) => {
             keys::generate(&dir).map(|_| ExitCode::SUCCESS)
         }

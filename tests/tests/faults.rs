@@ -54,15 +54,18 @@ struct Console {
     /// The arbiter's latest reference tumour position.
     reference: Option<[f64; 3]>,
     /// Raw publishers by key, declared once.
-    raw: BTreeMap<String, Box<dyn Fn(Vec<u8>)>>,
+    raw: BTreeMap<String, RawPut>,
     /// The calibration and plan ids the arbiter signs its gates with.
     ids: std::sync::Arc<std::sync::Mutex<Option<(messages::CalibrationId, messages::PlanId)>>>,
 }
 
+/// Puts raw bytes on one key.
+type RawPut = Box<dyn Fn(Vec<u8>)>;
+
 fn raw_publisher<M: messages::Message + 'static>(
     bus: &Bus,
     topic: &messages::Topic<M>,
-) -> (String, Box<dyn Fn(Vec<u8>)>) {
+) -> (String, RawPut) {
     let publisher = bus.publisher(topic).unwrap();
     (
         topic.key().to_owned(),

@@ -75,8 +75,31 @@ fn demo() -> Result<(), String> {
 
 fn test() -> Result<(), String> {
     build()?;
-    // The multi-process tests run the release binaries just built.
-    cargo(&["test", "--release", "--workspace"])
+    // The multi-process tests run the release binaries just built. The fault-injection
+    // suite runs last with its report shown: every fault, the worst time to beam off and
+    // the unsafe enables.
+    cargo(&[
+        "test",
+        "--release",
+        "--workspace",
+        "--",
+        "--skip",
+        "injected_faults_",
+        "--skip",
+        "the_treatment_scenarios_",
+    ])?;
+    cargo(&[
+        "test",
+        "--release",
+        "-p",
+        "tests",
+        "--test",
+        "faults",
+        "--",
+        "--nocapture",
+        "--test-threads",
+        "1",
+    ])
 }
 
 fn bench() -> Result<(), String> {

@@ -159,7 +159,7 @@ fn main() -> anyhow::Result<()> {
             })?
         }};
     }
-    let _subscriptions = vec![
+    let _subscriptions = [
         feed!(names.gaze(), Gaze),
         feed!(names.motion(), Motion),
         feed!(names.health_all(), Health),

@@ -325,7 +325,7 @@ impl Solver {
             return false;
         }
         self.favourable = self.favourable.wrapping_add(1);
-        self.favourable % window.every.max(1) == 0
+        self.favourable.is_multiple_of(window.every.max(1))
     }
 
     /// Fits R and K on the last favourable sample [`Solver::solve`] kept, if any; once

@@ -6,6 +6,9 @@ use messages::{
 
 const MS: i64 = 1_000_000;
 
+/// Spoils a good gaze sample one way.
+type Spoil = fn(&mut Gaze);
+
 fn settings() -> Settings {
     Settings {
         gaze_deadline_ns: 10 * MS,
@@ -384,7 +387,7 @@ fn a_failed_node_latches_and_a_stalled_camera_inhibits() {
 
 #[test]
 fn mismatched_ids_clock_skew_and_drops_latch() {
-    let cases: [(fn(&mut Gaze), Reason); 3] = [
+    let cases: [(Spoil, Reason); 3] = [
         (
             |g| g.calibration_id = CalibrationId(8),
             Reason::CalibrationMismatch,
@@ -422,7 +425,7 @@ fn a_jump_of_the_arbiters_own_clock_latches() {
 
 #[test]
 fn missing_pose_low_confidence_degenerate_geometry_and_monocular_inhibit() {
-    let cases: [(fn(&mut Gaze), Reason); 6] = [
+    let cases: [(Spoil, Reason); 6] = [
         (|g| g.pose = Err(MissingReason::NoStereo), Reason::NoGaze),
         (
             |g| g.pose = Err(MissingReason::DegenerateGeometry),
