@@ -34,6 +34,8 @@ pub struct Settings {
     pub min_confidence: f32,
     /// Gaze samples averaged into the reference.
     pub reference_samples: usize,
+    /// Largest distance of one of them from their mean, mm.
+    pub reference_spread_mm: f64,
     pub required_nodes: Vec<NodeName>,
     /// More frames missing at once than this is a system fault.
     pub frame_drop_limit: u32,
@@ -84,14 +86,12 @@ struct Reference {
     torsion_deg: f64,
 }
 
-/// Reference capture in progress: sums over consecutive good samples.
+/// Reference capture in progress: the last consecutive good samples (tumour, axis, torsion).
 #[derive(Clone, Debug, Default)]
 struct Capture {
     /// Samples produced before this (realtime) predate the request.
     after_ns: i64,
-    tumours: Vec<[f64; 3]>,
-    axis: [f64; 3],
-    torsion_deg: f64,
+    samples: std::collections::VecDeque<([f64; 3], [f64; 3], f64)>,
 }
 
 pub struct GateLogic {
@@ -395,46 +395,49 @@ impl GateLogic {
             return;
         };
         match sample {
-            Some((tumour, axis, torsion)) if reasons.is_empty() => {
-                capture.tumours.push(tumour);
-                for (sum, v) in capture.axis.iter_mut().zip(axis) {
-                    *sum += v;
+            Some(sample) if reasons.is_empty() => {
+                capture.samples.push_back(sample);
+                if capture.samples.len() > needed {
+                    capture.samples.pop_front();
                 }
-                capture.torsion_deg += torsion;
-                if capture.tumours.len() >= needed {
-                    let n = capture.tumours.len() as f64;
-                    let mut mean = [0.0; 3];
-                    for t in &capture.tumours {
-                        for (m, v) in mean.iter_mut().zip(t) {
-                            *m += v / n;
-                        }
+                if capture.samples.len() < needed {
+                    return;
+                }
+                let n = capture.samples.len() as f64;
+                let mut mean = [0.0; 3];
+                let mut axis = [0.0; 3];
+                let mut torsion = 0.0;
+                for (t, a, r) in &capture.samples {
+                    for k in 0..3 {
+                        mean[k] += t[k] / n;
+                        axis[k] += a[k] / n;
                     }
-                    let spread = capture
-                        .tumours
-                        .iter()
-                        .map(|t| distance(t, &mean))
-                        .fold(0.0, f64::max);
-                    self.reference = Some(Reference {
-                        tumour_mm: mean,
-                        axis: capture.axis,
-                        torsion_deg: capture.torsion_deg / n,
-                    });
-                    self.notices.push(Notice::ReferenceSet {
-                        tumour_mm: mean,
-                        samples: capture.tumours.len(),
-                        spread_mm: spread,
-                    });
-                    self.capture = None;
+                    torsion += r / n;
                 }
+                let spread = capture
+                    .samples
+                    .iter()
+                    .map(|(t, _, _)| distance(t, &mean))
+                    .fold(0.0, f64::max);
+                // Stable samples only: an eye that drifts or turns slowly (no saccade for
+                // the watchdog) is no reference. The window slides until it holds still.
+                if !(spread <= self.settings.reference_spread_mm) {
+                    return;
+                }
+                self.reference = Some(Reference {
+                    tumour_mm: mean,
+                    axis,
+                    torsion_deg: torsion,
+                });
+                self.notices.push(Notice::ReferenceSet {
+                    tumour_mm: mean,
+                    samples: capture.samples.len(),
+                    spread_mm: spread,
+                });
+                self.capture = None;
             }
             // Consecutive samples only: anything that breaks the run starts it again.
-            _ => {
-                let after_ns = capture.after_ns;
-                *capture = Capture {
-                    after_ns,
-                    ..Capture::default()
-                };
-            }
+            _ => capture.samples.clear(),
         }
     }
 

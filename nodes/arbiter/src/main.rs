@@ -43,6 +43,10 @@ struct Cli {
     /// Samples averaged into a reference.
     #[arg(long, default_value_t = 50)]
     reference_samples: usize,
+    /// A reference is taken only when none of its samples' tumour positions lies further
+    /// than this from their mean (mm): the eye must hold still.
+    #[arg(long, default_value_t = 0.05)]
+    reference_spread_mm: f64,
     /// Arm at start and take the reference from the first stable samples. For the synthetic
     /// rig's demo only: in the clinic, operators arm through authenticated commands.
     #[arg(long)]
@@ -114,6 +118,7 @@ fn main() -> anyhow::Result<()> {
         sigmas: 2.0,
         min_confidence: 0.3,
         reference_samples: cli.reference_samples.max(1),
+        reference_spread_mm: cli.reference_spread_mm,
         required_nodes: required,
         frame_drop_limit: 10,
         clock_skew_limit_ns: 50_000_000,

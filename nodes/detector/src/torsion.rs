@@ -279,8 +279,10 @@ pub struct TorsionEstimate {
     pub peak: f64,
 }
 
-/// Correlation lost since the previous frame that makes tracking search the whole range.
-const PEAK_DROP: f64 = 0.08;
+/// Correlation lost since the previous frame that makes tracking search the whole range: a
+/// wrong local peak of the iris texture matches far worse than the true one (noise and blur
+/// cost a few hundredths from frame to frame).
+const PEAK_DROP: f64 = 0.2;
 
 /// The rotation of `current` against `reference`, searched around the previous estimate
 /// when known.
@@ -405,17 +407,22 @@ fn disagreement_mask(reference: &Signature, current: &Signature, shift: i64) -> 
 mod tests {
     use super::*;
 
-    /// A textured signature turned by `bins` samples (a torsion of bins x 0.5°).
+    /// A textured signature turned by `bins` samples (a torsion of bins x 0.5°): smoothed
+    /// pseudo-random values, as an iris's texture, correlated over a few samples.
     fn textured(bins: usize) -> Signature {
         let n = RINGS * ANGLES;
+        let noise = |i: usize| {
+            let mut x = (i as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ 0x5bd1_e995;
+            x ^= x >> 29;
+            x = x.wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            x ^= x >> 32;
+            (x % 2001) as f32 / 1000.0 - 1.0
+        };
         let mut values = vec![0f32; n];
         for ring in 0..RINGS {
             for m in 0..ANGLES {
-                let a = ((m + bins) % ANGLES) as f32 * 0.0349;
-                let r = ring as f32;
-                values[ring * ANGLES + m] = (a * 7.0 + r).sin()
-                    + 0.6 * (a * 23.0 - r * 0.7).cos()
-                    + 0.3 * (a * 61.0 + r * 1.3).sin();
+                let at = |k: usize| noise(ring * ANGLES + (m + bins + k) % ANGLES);
+                values[ring * ANGLES + m] = (at(0) + 2.0 * at(1) + at(2)) / 4.0;
             }
         }
         let squares = values.iter().map(|v| v * v).collect();

@@ -21,6 +21,7 @@ fn settings() -> Settings {
         sigmas: 2.0,
         min_confidence: 0.3,
         reference_samples: 3,
+        reference_spread_mm: 0.05,
         required_nodes: vec![NodeName::new("solver").unwrap()],
         frame_drop_limit: 4,
         clock_skew_limit_ns: 50 * MS,
@@ -503,4 +504,46 @@ fn a_restarted_arbiter_waits_for_an_operator_reset() {
     assert!(gate.reasons.contains(Reason::NodeFailed));
     logic.on_command("physicist", Command::ResetLatch, 100 * MS, 100 * MS);
     assert_eq!(steady(&mut logic, 100 * MS, 40).state, GateState::Enable);
+}
+
+#[test]
+fn an_eye_that_drifts_gives_no_reference_until_it_holds_still() {
+    let mut logic = GateLogic::new(settings());
+    logic.on_alive(solver(), true, 0, 0);
+    logic.arm();
+    logic.set_reference(-1);
+    // A slow turn (no saccade for the watchdog): 0.1 mm per sample.
+    for i in 0..20 {
+        let t = i * MS;
+        for camera in CameraId::BOTH {
+            logic.on_motion(motion(camera, t, 0), t, t);
+        }
+        logic.on_gaze(gaze(t, 0.1 * i as f64), t, t);
+    }
+    assert!(
+        !logic
+            .take_notices()
+            .iter()
+            .any(|n| matches!(n, Notice::ReferenceSet { .. }))
+    );
+    // Then still, at 2.0 mm: three samples make the reference there.
+    let gate = steady_at(&mut logic, 20 * MS, 3, 2.0);
+    assert!(gate.reasons.contains(Reason::Settling) || gate.reasons.is_empty());
+    let set = logic.take_notices().into_iter().find_map(|n| match n {
+        Notice::ReferenceSet { tumour_mm, .. } => Some(tumour_mm),
+        _ => None,
+    });
+    assert_eq!(set.map(|t| t[0]), Some(2.0));
+}
+
+fn steady_at(logic: &mut GateLogic, from: i64, ms: i64, x: f64) -> Gate {
+    let mut last = None;
+    for i in 0..ms {
+        let t = from + i * MS;
+        for camera in CameraId::BOTH {
+            logic.on_motion(motion(camera, t, 0), t, t);
+        }
+        last = Some(logic.on_gaze(gaze(t, x), t, t).0);
+    }
+    last.unwrap()
 }
