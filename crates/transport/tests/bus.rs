@@ -80,7 +80,10 @@ fn typed_messages_and_garbage_cross_between_sessions() {
     assert_eq!(key, topic.key());
     assert_eq!(message.unwrap().node, "n");
 
-    publisher.put_bytes(vec![1, 0, 0xff, 0xff, 0xff]).unwrap();
+    // This wire version, then bytes that are no Health.
+    let mut garbage = messages::WIRE_VERSION.to_le_bytes().to_vec();
+    garbage.extend([0xff, 0xff, 0xff]);
+    publisher.put_bytes(garbage).unwrap();
     let garbage = loop {
         let (_, message) = rx
             .recv_timeout(Duration::from_secs(5))
