@@ -128,46 +128,53 @@ impl AuthKey {
     }
 }
 
-/// The signed bytes: the message with its MAC zeroed, encoded as on the wire.
-fn body<M: crate::wire::Message>(message: &M) -> Vec<u8> {
-    crate::wire::encode(message)
+/// A message that carries its own MAC: signed over its wire bytes with the MAC zeroed.
+trait Signed: crate::wire::Message + Clone {
+    const DOMAIN: &'static str;
+    fn mac_mut(&mut self) -> &mut [u8; 32];
+
+    fn mac_over(&self, key: &AuthKey, room: &Room) -> Hmac<Sha256> {
+        let mut unsigned = self.clone();
+        *unsigned.mac_mut() = [0; 32];
+        key.mac(Self::DOMAIN, room, &crate::wire::encode(&unsigned))
+    }
+}
+
+impl Signed for Gate {
+    const DOMAIN: &'static str = "eyegate/gate/v1";
+    fn mac_mut(&mut self) -> &mut [u8; 32] {
+        &mut self.mac
+    }
+}
+
+impl Signed for OperatorCommand {
+    const DOMAIN: &'static str = "eyegate/command/v1";
+    fn mac_mut(&mut self) -> &mut [u8; 32] {
+        &mut self.mac
+    }
 }
 
 impl Gate {
-    const DOMAIN: &'static str = "eyegate/gate/v1";
-
     /// Sets the MAC for `room` under the gate key.
     pub fn sign(&mut self, key: &AuthKey, room: &Room) {
-        self.mac = [0; 32];
-        let mac = key.mac(Self::DOMAIN, room, &body(self)).finalize();
-        self.mac = mac.into_bytes().into();
+        self.mac = self.mac_over(key, room).finalize().into_bytes().into();
     }
 
     /// Whether the MAC is the gate key's for `room` (in constant time).
     pub fn verify(&self, key: &AuthKey, room: &Room) -> bool {
-        let mut unsigned = self.clone();
-        unsigned.mac = [0; 32];
-        key.mac(Self::DOMAIN, room, &body(&unsigned))
-            .verify_slice(&self.mac)
-            .is_ok()
+        self.mac_over(key, room).verify_slice(&self.mac).is_ok()
     }
 }
 
 impl OperatorCommand {
-    const DOMAIN: &'static str = "eyegate/command/v1";
-
+    /// Sets the MAC for `room` under the operator key.
     pub fn sign(&mut self, key: &AuthKey, room: &Room) {
-        self.mac = [0; 32];
-        let mac = key.mac(Self::DOMAIN, room, &body(self)).finalize();
-        self.mac = mac.into_bytes().into();
+        self.mac = self.mac_over(key, room).finalize().into_bytes().into();
     }
 
+    /// Whether the MAC is the operator key's for `room` (in constant time).
     pub fn verify(&self, key: &AuthKey, room: &Room) -> bool {
-        let mut unsigned = self.clone();
-        unsigned.mac = [0; 32];
-        key.mac(Self::DOMAIN, room, &body(&unsigned))
-            .verify_slice(&self.mac)
-            .is_ok()
+        self.mac_over(key, room).verify_slice(&self.mac).is_ok()
     }
 }
 

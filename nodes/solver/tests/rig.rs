@@ -415,11 +415,38 @@ fn in_the_thesis_layout_degenerate_samples_are_refused_not_guessed() {
     assert!(checked.iter().all(|e| *e <= 0.2), "{checked:?}");
 }
 
+/// The refined model's evidence from the rig's exact glints and imaged pupil contours,
+/// undistorted as the solver does.
+fn exact_evidence(
+    truth: &FrameTruth,
+    calibration: &Calibration,
+) -> [solver::refine::CameraEvidence; 2] {
+    let lenses = [&calibration.cameras.left, &calibration.cameras.right];
+    [0, 1].map(|j| {
+        let cam = &truth.cameras[j];
+        solver::refine::CameraEvidence {
+            glints: cam
+                .glints
+                .iter()
+                .filter(|g| g.visible)
+                .map(|g| (g.led, lenses[j].undistort_pixel(g.image_px), 0.01))
+                .collect(),
+            contour: cam
+                .pupil_contour_px
+                .iter()
+                .map(|p| lenses[j].undistort_pixel(*p))
+                .collect(),
+            pupil_centre: lenses[j].undistort_pixel(cam.pupil_centre_image_px),
+            pupil_semi_major_px: cam.pupil_ellipse.as_ref().unwrap().semi_axes_px[0],
+        }
+    })
+}
+
 /// The refined model on the rig's exact glints and imaged pupil contours: it is the rig's own
 /// model (spherical cornea, refraction, a pupil disc), so it lands on the truth.
 #[test]
 fn the_refined_model_is_exact_on_exact_evidence_in_both_layouts() {
-    use solver::refine::{CameraEvidence, EyeOptics, refine};
+    use solver::refine::{EyeOptics, refine};
     use solver::stereo::RigGeometry;
     for layout in ["default", "thesis"] {
         let mut scenario = Scenario::load("treatment").unwrap();
@@ -427,28 +454,10 @@ fn the_refined_model_is_exact_on_exact_evidence_in_both_layouts() {
         let rig = Rig::new(scenario);
         let calibration = rig.layout.calibration();
         let geometry = RigGeometry::new(&calibration);
-        let lenses = [&calibration.cameras.left, &calibration.cameras.right];
         let (mut worst_c, mut worst_axis) = (0f64, 0f64);
         for t in [1.0, 8.5, 9.5, 20.0, 27.3, 51.0] {
             let truth = rig.truth(0, t);
-            let evidence = [0, 1].map(|j| {
-                let cam = &truth.cameras[j];
-                CameraEvidence {
-                    glints: cam
-                        .glints
-                        .iter()
-                        .filter(|g| g.visible)
-                        .map(|g| (g.led, lenses[j].undistort_pixel(g.image_px), 0.01))
-                        .collect(),
-                    contour: cam
-                        .pupil_contour_px
-                        .iter()
-                        .map(|p| lenses[j].undistort_pixel(*p))
-                        .collect(),
-                    pupil_centre: lenses[j].undistort_pixel(cam.pupil_centre_image_px),
-                    pupil_semi_major_px: cam.pupil_ellipse.as_ref().unwrap().semi_axes_px[0],
-                }
-            });
+            let evidence = exact_evidence(&truth, &calibration);
             // Started 0.05 mm off, as a linear solution on noisy glints would be.
             let start = v(truth.cornea_centre_mm) + Vector3::new(0.03, -0.02, 0.05);
             let r = refine(&geometry, EyeOptics::default(), &start, &evidence).unwrap();
@@ -479,32 +488,14 @@ fn other_subject(layout: &str) -> Rig {
 /// On exact evidence the fit with R and K free finds the subject's (the model is exact).
 #[test]
 fn the_subjects_optics_are_recovered_exactly_from_exact_evidence() {
-    use solver::refine::{CameraEvidence, EyeOptics, estimate_optics};
+    use solver::refine::{EyeOptics, estimate_optics};
     use solver::stereo::RigGeometry;
     let rig = other_subject("thesis");
     let calibration = rig.layout.calibration();
     let geometry = RigGeometry::new(&calibration);
-    let lenses = [&calibration.cameras.left, &calibration.cameras.right];
     for t in [9.5, 27.3, 51.0] {
         let truth = rig.truth(0, t);
-        let evidence = [0, 1].map(|j| {
-            let cam = &truth.cameras[j];
-            CameraEvidence {
-                glints: cam
-                    .glints
-                    .iter()
-                    .filter(|g| g.visible)
-                    .map(|g| (g.led, lenses[j].undistort_pixel(g.image_px), 0.01))
-                    .collect(),
-                contour: cam
-                    .pupil_contour_px
-                    .iter()
-                    .map(|p| lenses[j].undistort_pixel(*p))
-                    .collect(),
-                pupil_centre: lenses[j].undistort_pixel(cam.pupil_centre_image_px),
-                pupil_semi_major_px: cam.pupil_ellipse.as_ref().unwrap().semi_axes_px[0],
-            }
-        });
+        let evidence = exact_evidence(&truth, &calibration);
         let start = v(truth.cornea_centre_mm) + Vector3::new(0.03, -0.02, 0.05);
         // Started from the adult model's optics.
         let fit = estimate_optics(&geometry, EyeOptics::default(), &start, &evidence).unwrap();
