@@ -1,0 +1,23 @@
+//! The calibration procedures behind `eyegate calibrate` (issue: cameras, LEDs, subject,
+//! check). Each takes images or frames and returns numbers with their uncertainty; the
+//! command-line front end lives in the launcher.
+
+pub mod board;
+pub mod cameras;
+pub mod geometry;
+pub mod image;
+pub mod leds;
+mod noise;
+
+/// What went wrong, in the words a physicist at the rig needs.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibrateError {
+    #[error("{file}: {why}")]
+    Image { file: String, why: String },
+    #[error("{0}")]
+    Input(String),
+    #[error("degenerate poses: {0}")]
+    Degenerate(String),
+    #[error("{0}")]
+    Failed(String),
+}
