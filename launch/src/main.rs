@@ -1,6 +1,8 @@
 //! `eyegate`: the one user-facing command. `eyegate launch <file>` runs the launch file's nodes
 //! of this host, supervises them and stops them cleanly.
 
+mod calibrate_cmd;
+mod check_cmd;
 mod keys;
 mod launch;
 mod launchfile;
@@ -50,6 +52,9 @@ enum Command {
     /// Authentication keys.
     #[command(subcommand)]
     Keys(KeysCommand),
+    /// Calibrate the rig: cameras, LEDs, and the check before treatment.
+    #[command(subcommand)]
+    Calibrate(calibrate_cmd::CalibrateCommand),
 }
 
 #[derive(Subcommand, Debug)]
@@ -136,6 +141,7 @@ fn main() -> ExitCode {
             rig_cmd::calibration(&layout).map(|_| ExitCode::SUCCESS)
         }
         Command::Operator(args) => operator::run(&args),
+        Command::Calibrate(command) => calibrate_cmd::run(&command),
         Command::Keys(KeysCommand::Generate { dir }) => {
             keys::generate(&dir).map(|_| ExitCode::SUCCESS)
         }

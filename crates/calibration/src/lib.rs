@@ -98,9 +98,9 @@ impl Calibration {
 
     /// Parses the text of a calibration file; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<Calibration, CalibrationError> {
-        let calibration: Calibration = parse_toml(text, file)?;
+        let calibration = Calibration::parse_cameras(text, file)?;
         calibration
-            .check()
+            .check_leds()
             .map_err(|message| CalibrationError::Invalid {
                 file: file.to_owned(),
                 message,
@@ -108,7 +108,36 @@ impl Calibration {
         Ok(calibration)
     }
 
-    fn check(&self) -> Result<(), String> {
+    /// Reads a calibration whose LEDs may still be missing: the cameras' step of a
+    /// calibration writes one, the LEDs' step completes it.
+    pub fn load_cameras(path: &Path) -> Result<Calibration, CalibrationError> {
+        let (text, file) = read_text(path)?;
+        Calibration::parse_cameras(&text, &file)
+    }
+
+    pub fn parse_cameras(text: &str, file: &str) -> Result<Calibration, CalibrationError> {
+        let calibration: Calibration = parse_toml(text, file)?;
+        calibration
+            .check_cameras()
+            .map_err(|message| CalibrationError::Invalid {
+                file: file.to_owned(),
+                message,
+            })?;
+        Ok(calibration)
+    }
+
+    fn check_leds(&self) -> Result<(), String> {
+        if self.leds.len() < 2 {
+            return Err(format!(
+                "leds: the gaze model needs at least 2 LEDs, the file has {} (run `eyegate \
+                 calibrate leds`)",
+                self.leds.len()
+            ));
+        }
+        Ok(())
+    }
+
+    fn check_cameras(&self) -> Result<(), String> {
         if self.format != FORMAT {
             return Err(format!(
                 "format = {} but this build reads format {FORMAT}",
@@ -139,12 +168,6 @@ impl Calibration {
                     }
                 }
             }
-        }
-        if self.leds.len() < 2 {
-            return Err(format!(
-                "leds: the gaze model needs at least 2 LEDs, the file has {}",
-                self.leds.len()
-            ));
         }
         Ok(())
     }

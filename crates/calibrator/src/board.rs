@@ -71,8 +71,14 @@ fn detect(image: &Gray, board: &BoardSpec) -> opencv::Result<Option<Vec<[f64; 2]
     let mat = Mat::new_rows_cols_with_data(image.height as i32, image.width as i32, &image.pixels)?;
     let size = Size::new(board.inner_corners[0] as i32, board.inner_corners[1] as i32);
     let mut corners = Vector::<Point2f>::new();
-    let flags = calib3d::CALIB_CB_ADAPTIVE_THRESH | calib3d::CALIB_CB_NORMALIZE_IMAGE;
-    if !calib3d::find_chessboard_corners(&mat, size, &mut corners, flags)? {
+    // The sector-based detector: the classic one spends minutes on an image whose board has
+    // more corners than asked for, this one a fraction of a second either way.
+    if !calib3d::find_chessboard_corners_sb(
+        &mat,
+        size,
+        &mut corners,
+        calib3d::CALIB_CB_NORMALIZE_IMAGE,
+    )? {
         return Ok(None);
     }
     // The refinement window: most of a square, clear of the neighbouring corners.

@@ -141,7 +141,7 @@ fn mat3(m: &Mat) -> Result<Matrix3<f64>, CalibrateError> {
 fn vec_of(m: &Mat) -> Result<Vec<f64>, CalibrateError> {
     let n = m.total();
     (0..n)
-        .map(|i| m.at::<f64>(i as i32).map(|v| *v).map_err(cv))
+        .map(|i| m.at::<f64>(i as i32).copied().map_err(cv))
         .collect()
 }
 

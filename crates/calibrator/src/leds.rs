@@ -24,12 +24,16 @@ pub struct BoardPose {
 }
 
 impl BoardPose {
-    fn to_world(&self, p: [f64; 3]) -> Point3<f64> {
+    fn world(&self, p: [f64; 3]) -> Point3<f64> {
         let r = self.rotation;
         let t = self.origin_mm;
         Point3::from([0, 1, 2].map(|i| r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2] + t[i]))
     }
 }
+
+/// A mirror fit worse than this means a wrong board, pose or calibration, not noise (the
+/// rig's fits leave about 0.01 mm).
+pub const MAX_MIRROR_FIT_MM: f64 = 0.1;
 
 /// One mirror pose: the image pair that shows an LED and the housing board.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -113,7 +117,22 @@ pub struct LedResult {
 /// brightness above the surroundings.
 pub fn find_led(image: &Gray) -> Option<[f64; 2]> {
     let max = *image.pixels.iter().max()?;
-    if max < 120 {
+    // A lit LED outshines any diffuse surface in the scene (white paper included): its peak
+    // stands well above the image's brightest percent.
+    let mut histogram = [0usize; 256];
+    for &p in &image.pixels {
+        histogram[usize::from(p)] += 1;
+    }
+    let mut above = 0;
+    let mut p99 = 255u8;
+    for v in (0..256).rev() {
+        above += histogram[v];
+        if above * 100 >= image.pixels.len() {
+            p99 = v as u8;
+            break;
+        }
+    }
+    if f64::from(max) < 1.25 * f64::from(p99).max(40.0) {
         return None;
     }
     let threshold = (f64::from(max) * 0.9) as u8;
@@ -163,7 +182,9 @@ pub fn find_led(image: &Gray) -> Option<[f64; 2]> {
         }
     }
     let (count, bbox) = best?;
-    if count < 4 {
+    // A round spot fills about π/4 of its box; a streak or a lit edge does not.
+    let box_area = (bbox[2] - bbox[0] + 1) * (bbox[3] - bbox[1] + 1);
+    if count < 4 || (count as f64) < 0.5 * box_area as f64 || count * 50 > w * h {
         return None;
     }
     // A window around the spot with its blurred rim; the background is the window's border.
@@ -293,16 +314,19 @@ fn triangulate_all(
         .collect()
 }
 
+/// The LED reflected, the mirror, and the housing board's real and virtual corners.
+type Solved = (Point3<f64>, Plane, Vec<Point3<f64>>, Vec<Point3<f64>>);
+
 /// The virtual rig's points and the LED reflected, for one set of measurements.
 fn solve_view(
     cameras: &Cameras,
     spec: &MirrorViewSpec,
     corners: &[Vec<[f64; 2]>; 2],
     led_px: &[[f64; 2]; 2],
-) -> Result<(Point3<f64>, Plane, Vec<Point3<f64>>, Vec<Point3<f64>>), CalibrateError> {
+) -> Result<Solved, CalibrateError> {
     let virt = triangulate_all(cameras, &corners[0], &corners[1])?;
     let real: Vec<Point3<f64>> = (0..spec.board.count())
-        .map(|k| spec.board_pose.to_world(spec.board.object_point(k)))
+        .map(|k| spec.board_pose.world(spec.board.object_point(k)))
         .collect();
     let plane = fit_plane(&real, &virt).ok_or_else(|| {
         CalibrateError::Failed(format!("{}: the mirror plane cannot be fitted", spec.image))
@@ -324,6 +348,14 @@ pub fn locate(
         .iter()
         .zip(&virt)
         .map(|(r, v)| (plane.reflect(r) - v).norm()));
+    if !(fit_rms_mm <= MAX_MIRROR_FIT_MM) {
+        return Err(CalibrateError::Failed(format!(
+            "{}: no flat mirror carries the housing board onto what the cameras saw ({fit_rms_mm:.3} \
+             mm RMS, limit {MAX_MIRROR_FIT_MM} mm): is the board found really the housing board, \
+             its pose in the scene file right, and the camera calibration the rig's?",
+            m.spec.image
+        )));
+    }
     // Held out: fit on every other corner, predict the rest.
     let (even, odd): (Vec<usize>, Vec<usize>) = (0..real.len()).partition(|k| k % 2 == 0);
     let pick = |ix: &[usize], v: &[Point3<f64>]| ix.iter().map(|&k| v[k]).collect::<Vec<_>>();

@@ -4,6 +4,7 @@
 
 pub mod board;
 pub mod cameras;
+pub mod check;
 pub mod geometry;
 pub mod image;
 pub mod leds;

@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests: a failed setup is a failure.
 //! Calibration accuracy against the synthetic rig's true calibration: rendered checkerboard
 //! and mirror views with the rig's sensor noise, fixed seeds (issue 5, item 6).
 
@@ -163,7 +164,7 @@ fn eighteen_noisy_views_give_the_rig_true_cameras() {
 
     // What the gaze model uses: 3-D points near the eye, triangulated through the estimated
     // cameras, keep their shape (distances) to a few micrometres.
-    let shape = shape_error_mm(&c, &truth.cameras);
+    let shape = shape_error_mm(c, &truth.cameras);
     eprintln!("triangulated 20 mm cube at the eye: worst distance error {shape:.4} mm");
     assert!(shape <= 0.01, "distances near the eye off by {shape} mm");
 }
@@ -225,8 +226,8 @@ fn mirror_measurements(layout: &Layout) -> Vec<(MirrorMeasurement, [f64; 3])> {
                     )
                 })
             });
-            for camera in 0..2 {
-                for (a, b) in corners[camera].iter().zip(&view.corners_px[camera]) {
+            for (camera, found) in corners.iter().enumerate() {
+                for (a, b) in found.iter().zip(&view.corners_px[camera]) {
                     let e = (a[0] - b[0]).hypot(a[1] - b[1]);
                     assert!(
                         e < 0.5,

@@ -1,0 +1,352 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests: a failed setup is a failure.
+//! `eyegate calibrate` end to end, as a physicist runs it on the rig's images: cameras, then
+//! LEDs, then the check, and the clear refusals of bad input (issue 5). Accuracy against the
+//! rig's truth is asserted in `crates/calibrator/tests/rig.rs`; here the commands.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+use calibration::Calibration;
+use tests::*;
+
+fn eyegate(args: &[&str]) -> Output {
+    Command::new(bin_dir().join("eyegate"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+fn ok(args: &[&str]) -> String {
+    let o = eyegate(args);
+    assert!(o.status.success(), "eyegate {args:?}: {}", text(&o));
+    text(&o)
+}
+
+/// Rendered once for the whole file: 8 checkerboard views, the mirror scene, 40 eye frames.
+fn scenes() -> &'static PathBuf {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = scratch_dir(&unique_room("calibrate"));
+        let s = |p: &str| dir.join(p).to_str().unwrap().to_owned();
+        ok(&["rig", "checkerboard", "--views", "8", "--out", &s("board")]);
+        ok(&["rig", "mirror", "--out", &s("mirror")]);
+        ok(&[
+            "rig",
+            "render",
+            "--frames",
+            "40",
+            "--fps",
+            "2",
+            "--out",
+            &s("eye"),
+        ]);
+        dir
+    })
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+#[test]
+fn cameras_then_leds_then_check_make_a_calibration_that_fits() {
+    let dir = scenes();
+    let out = dir.join("made.calibration.toml");
+    let report = ok(&[
+        "calibrate",
+        "cameras",
+        "--images",
+        p(&dir.join("board")),
+        "--out",
+        p(&out),
+    ]);
+    eprintln!("{report}");
+    assert!(
+        report.contains("8/8"),
+        "a progress bar over the views: {report}"
+    );
+    assert!(
+        report.contains("overall RMS reprojection error"),
+        "{report}"
+    );
+    assert!(report.contains("view_07.pgm"), "RMS per view: {report}");
+    // Not yet a calibration the nodes accept: no LEDs.
+    let e = Calibration::load(&out).unwrap_err().to_string();
+    assert!(e.contains("eyegate calibrate leds"), "{e}");
+
+    let report = ok(&[
+        "calibrate",
+        "leds",
+        "--calibration",
+        p(&out),
+        "--images",
+        p(&dir.join("mirror")),
+    ]);
+    eprintln!("{report}");
+    assert!(report.contains("held-out corners"), "{report}");
+    let made = Calibration::load(&out).unwrap();
+    let truth = Calibration::load(&dir.join("mirror/calibration.toml")).unwrap();
+    for (m, t) in made.leds.iter().zip(&truth.leds) {
+        assert_eq!(m.name, t.name);
+        let e: f64 = (0..3)
+            .map(|i| (m.position_mm[i] - t.position_mm[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!(e < 0.05, "{} off by {e} mm", m.name);
+    }
+    // The file names its id, and the id is the content's.
+    let written = std::fs::read_to_string(&out).unwrap();
+    assert!(
+        written.contains(&format!("# id {}", made.id())),
+        "{written}"
+    );
+
+    let report = ok(&[
+        "calibrate",
+        "check",
+        "--calibration",
+        p(&out),
+        "--images",
+        p(&dir.join("eye")),
+    ]);
+    eprintln!("{report}");
+    assert!(report.contains("FITS"), "{report}");
+}
+
+#[test]
+fn a_bumped_camera_fails_the_check() {
+    let dir = scenes();
+    let truth = Calibration::load(&dir.join("eye/calibration.toml")).unwrap();
+    // The right camera turned by 0.02 degrees about its own vertical axis.
+    let mut bumped = truth.clone();
+    let a = 0.02f64.to_radians();
+    let r = bumped.cameras.right.world_from_camera.rotation;
+    let turn = [
+        [a.cos(), 0.0, a.sin()],
+        [0.0, 1.0, 0.0],
+        [-a.sin(), 0.0, a.cos()],
+    ];
+    bumped.cameras.right.world_from_camera.rotation =
+        [0, 1, 2].map(|i| [0, 1, 2].map(|j| (0..3).map(|k| r[i][k] * turn[k][j]).sum()));
+    let path = dir.join("bumped.calibration.toml");
+    std::fs::write(&path, bumped.to_toml()).unwrap();
+    let o = eyegate(&[
+        "calibrate",
+        "check",
+        "--calibration",
+        p(&path),
+        "--images",
+        p(&dir.join("eye")),
+    ]);
+    let report = text(&o);
+    eprintln!("{report}");
+    assert_eq!(o.status.code(), Some(1), "{report}");
+    assert!(
+        report.contains("DOES NOT FIT") && report.contains("epipolar"),
+        "{report}"
+    );
+    // And the true calibration passes on the same frames.
+    let report = ok(&[
+        "calibrate",
+        "check",
+        "--calibration",
+        p(&dir.join("eye/calibration.toml")),
+        "--images",
+        p(&dir.join("eye")),
+    ]);
+    assert!(report.contains("FITS"), "{report}");
+}
+
+/// A copy of the board views with `edit` applied, for the refusals.
+fn board_copy(name: &str, edit: impl Fn(&Path)) -> PathBuf {
+    let src = scenes().join("board");
+    let dst = scenes().join(name);
+    for camera in ["left", "right"] {
+        std::fs::create_dir_all(dst.join(camera)).unwrap();
+        for e in std::fs::read_dir(src.join(camera)).unwrap() {
+            let e = e.unwrap();
+            std::fs::copy(e.path(), dst.join(camera).join(e.file_name())).unwrap();
+        }
+    }
+    edit(&dst);
+    dst
+}
+
+fn refused(args: &[&str]) -> String {
+    let o = eyegate(args);
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "eyegate {args:?} should refuse: {}",
+        text(&o)
+    );
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn bad_input_is_refused_with_what_and_where() {
+    let out = scenes().join("refused.toml");
+    let o = p(&out).to_owned();
+    // An unreadable image: which file.
+    let dir = board_copy("unreadable", |d| {
+        std::fs::write(d.join("left/view_03.pgm"), b"P5 nonsense").unwrap()
+    });
+    let e = refused(&["calibrate", "cameras", "--images", p(&dir), "--out", &o]);
+    assert!(
+        e.contains("left/view_03.pgm") && e.contains("not an 8-bit binary PGM"),
+        "{e}"
+    );
+    // An image without its partner.
+    let dir = board_copy("unpaired", |d| {
+        std::fs::remove_file(d.join("right/view_05.pgm")).unwrap()
+    });
+    let e = refused(&["calibrate", "cameras", "--images", p(&dir), "--out", &o]);
+    assert!(
+        e.contains("left/view_05.pgm") && e.contains("without a partner"),
+        "{e}"
+    );
+    // The board found in no view (the wrong board given).
+    let e = refused(&[
+        "calibrate",
+        "cameras",
+        "--images",
+        p(&scenes().join("board")),
+        "--board",
+        "7x6",
+        "--out",
+        &o,
+    ]);
+    assert!(e.contains("found in none of the 8 views"), "{e}");
+    // A board whose numbering would be ambiguous.
+    let e = refused(&[
+        "calibrate",
+        "cameras",
+        "--images",
+        p(&scenes().join("board")),
+        "--board",
+        "8x6",
+        "--out",
+        &o,
+    ]);
+    assert!(e.contains("one odd and one even"), "{e}");
+    // Too few views.
+    let dir = board_copy("few", |d| {
+        for i in 3..8 {
+            for c in ["left", "right"] {
+                std::fs::remove_file(d.join(c).join(format!("view_{i:02}.pgm"))).unwrap();
+            }
+        }
+    });
+    let e = refused(&["calibrate", "cameras", "--images", p(&dir), "--out", &o]);
+    assert!(
+        e.contains("3 usable views") && e.contains("at least 6"),
+        "{e}"
+    );
+    // Degenerate poses: the same view over and over.
+    let dir = board_copy("same", |d| {
+        for i in 1..8 {
+            for c in ["left", "right"] {
+                std::fs::copy(
+                    d.join(c).join("view_00.pgm"),
+                    d.join(c).join(format!("view_{i:02}.pgm")),
+                )
+                .unwrap();
+            }
+        }
+    });
+    let e = refused(&["calibrate", "cameras", "--images", p(&dir), "--out", &o]);
+    assert!(e.contains("degenerate poses"), "{e}");
+    assert!(!out.exists(), "nothing is written on a refusal");
+    // A calibration file with a missing field: which field, which line.
+    let text = std::fs::read_to_string(scenes().join("eye/calibration.toml")).unwrap();
+    let broken = scenes().join("broken.toml");
+    std::fs::write(&broken, text.replacen("pixel_size_mm = 0.0048\n", "", 1)).unwrap();
+    let e = refused(&[
+        "calibrate",
+        "check",
+        "--calibration",
+        p(&broken),
+        "--images",
+        p(&scenes().join("eye")),
+    ]);
+    assert!(
+        e.contains("broken.toml:") && e.contains("missing field `pixel_size_mm`"),
+        "{e}"
+    );
+    // A mirror view without its LED lit.
+    let dir = scenes().join("dark-mirror");
+    for c in ["left", "right"] {
+        std::fs::create_dir_all(dir.join(c)).unwrap();
+        for led in ["led1", "led2"] {
+            std::fs::copy(
+                scenes().join("board").join(c).join("view_00.pgm"),
+                dir.join(c).join(format!("{led}.pgm")),
+            )
+            .unwrap();
+        }
+    }
+    std::fs::copy(scenes().join("mirror/mirror.toml"), dir.join("mirror.toml")).unwrap();
+    let e = refused(&[
+        "calibrate",
+        "leds",
+        "--calibration",
+        p(&scenes().join("eye/calibration.toml")),
+        "--images",
+        p(&dir),
+        "--out",
+        &o,
+    ]);
+    assert!(
+        e.contains("led1.pgm") && (e.contains("no lit LED") || e.contains("no flat mirror")),
+        "{e}"
+    );
+}
+
+#[test]
+fn leds_typed_in_complete_a_calibration() {
+    let dir = scenes();
+    let out = dir.join("typed.calibration.toml");
+    let cameras = Calibration::load(&dir.join("eye/calibration.toml")).unwrap();
+    let mut no_leds = cameras.clone();
+    no_leds.leds.clear();
+    let cams_only = dir.join("cameras-only.toml");
+    std::fs::write(&cams_only, no_leds.to_toml()).unwrap();
+    let report = ok(&[
+        "calibrate",
+        "leds",
+        "--calibration",
+        p(&cams_only),
+        "--led",
+        "led1=-5.737,28.442,0",
+        "--led",
+        "led2=105.737,-38.442,0",
+        "--typed-sigma-mm",
+        "0.02",
+        "--out",
+        p(&out),
+    ]);
+    assert!(report.contains("± (0.0200, 0.0200, 0.0200)"), "{report}");
+    let typed = Calibration::load(&out).unwrap();
+    assert_eq!(typed.leds.len(), 2);
+    assert_eq!(typed.leds[1].position_mm, [105.737, -38.442, 0.0]);
+    let e = refused(&[
+        "calibrate",
+        "leds",
+        "--calibration",
+        p(&cams_only),
+        "--led",
+        "led1=1,2",
+        "--out",
+        p(&out),
+    ]);
+    assert!(e.contains("three"), "{e}");
+}
