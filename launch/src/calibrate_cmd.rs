@@ -22,6 +22,10 @@ pub enum CalibrateCommand {
     /// The LED positions, by the mirror method from stereo images of the rig in a flat
     /// mirror, or typed in (--led) for machined holders; completes a calibration file.
     Leds(LedsArgs),
+    /// The subject's visual axis (alpha, beta) from fixations on known targets, and with
+    /// --optics the corneal radius R and pupil distance K; for the point of gaze, never
+    /// needed for gating.
+    Subject(crate::subject_cmd::SubjectArgs),
     /// Whether a calibration still fits the rig: epipolar error of the pupil and glints
     /// matched in stereo frames and the LED planes' agreement. Exits 1 when it does not fit.
     Check(crate::check_cmd::CheckArgs),
@@ -135,6 +139,7 @@ pub fn run(command: &CalibrateCommand) -> anyhow::Result<ExitCode> {
     match command {
         CalibrateCommand::Cameras(args) => cameras(args).map(|_| ExitCode::SUCCESS),
         CalibrateCommand::Leds(args) => leds(args).map(|_| ExitCode::SUCCESS),
+        CalibrateCommand::Subject(args) => crate::subject_cmd::run(args).map(|_| ExitCode::SUCCESS),
         CalibrateCommand::Check(args) => crate::check_cmd::run(args),
     }
 }
@@ -270,6 +275,7 @@ fn cameras(args: &CamerasArgs) -> anyhow::Result<()> {
         cameras: result.cameras.clone(),
         leds,
         eye: None,
+        subject: None,
     };
     let header = format!(
         "# eyegate calibrate cameras: {} views of a {}x{} board ({} mm squares), RMS {:.3} px,\n\

@@ -10,6 +10,7 @@ mod operator;
 mod rig_cmd;
 mod shm;
 mod status;
+mod subject_cmd;
 mod summary;
 mod supervise;
 
@@ -73,6 +74,9 @@ enum RigCommand {
     Checkerboard(rig_cmd::SceneArgs),
     /// The mirror scene for LED calibration, one view per LED, with its ground truth.
     Mirror(rig_cmd::SceneArgs),
+    /// The 9-point fixation scene for the subject calibration: images of the eye fixating
+    /// nine known targets, the targets file and the subject's truth.
+    Subject(rig_cmd::SubjectArgs),
     /// Print the true calibration file of a rig layout (default, thesis).
     Calibration {
         #[arg(long, default_value = "default")]
@@ -137,6 +141,9 @@ fn main() -> ExitCode {
             rig_cmd::checkerboard(&args).map(|_| ExitCode::SUCCESS)
         }
         Command::Rig(RigCommand::Mirror(args)) => rig_cmd::mirror(&args).map(|_| ExitCode::SUCCESS),
+        Command::Rig(RigCommand::Subject(args)) => {
+            rig_cmd::subject(&args).map(|_| ExitCode::SUCCESS)
+        }
         Command::Rig(RigCommand::Calibration { layout }) => {
             rig_cmd::calibration(&layout).map(|_| ExitCode::SUCCESS)
         }

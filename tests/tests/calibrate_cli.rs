@@ -350,3 +350,69 @@ fn leds_typed_in_complete_a_calibration() {
     ]);
     assert!(e.contains("three"), "{e}");
 }
+
+#[test]
+fn the_nine_point_fixations_give_the_subject_visual_axis_and_optics() {
+    let dir = scenes().join("subject");
+    ok(&[
+        "rig",
+        "subject",
+        "--alpha-deg",
+        "5",
+        "--beta-deg",
+        "-1.5",
+        "--cornea-radius-mm",
+        "7.5",
+        "--pupil-to-cornea-centre-mm",
+        "4.0",
+        "--out",
+        p(&dir),
+    ]);
+    let made = scenes().join("subject.calibration.toml");
+    std::fs::copy(dir.join("calibration.toml"), &made).unwrap();
+    let report = ok(&[
+        "calibrate",
+        "subject",
+        "--calibration",
+        p(&made),
+        "--images",
+        p(&dir),
+        "--optics",
+    ]);
+    eprintln!("{report}");
+    let c = Calibration::load(&made).unwrap();
+    let [alpha, beta] = c.subject.unwrap().offset_deg;
+    let eye = c.eye.unwrap();
+    assert!(
+        (alpha - 5.0).abs() < 0.02 && (beta + 1.5).abs() < 0.02,
+        "alpha {alpha}, beta {beta}"
+    );
+    assert!(
+        (eye.cornea_radius_mm - 7.5).abs() < 0.02,
+        "R {}",
+        eye.cornea_radius_mm
+    );
+    assert!(
+        (eye.pupil_to_cornea_centre_mm - 4.0).abs() < 0.02,
+        "K {}",
+        eye.pupil_to_cornea_centre_mm
+    );
+    // A broken targets file: which line, which field.
+    let text = std::fs::read_to_string(dir.join("targets.toml")).unwrap();
+    let broken = scenes().join("broken-targets.toml");
+    std::fs::write(&broken, text.replacen("position_mm", "positon_mm", 1)).unwrap();
+    let e = refused(&[
+        "calibrate",
+        "subject",
+        "--calibration",
+        p(&made),
+        "--images",
+        p(&dir),
+        "--targets",
+        p(&broken),
+    ]);
+    assert!(
+        e.contains("broken-targets.toml:") && e.contains("positon_mm"),
+        "{e}"
+    );
+}

@@ -7,6 +7,7 @@
 
 pub mod lens;
 pub mod plan;
+pub mod subject;
 
 use std::path::Path;
 
@@ -27,6 +28,9 @@ pub struct Calibration {
     /// Subject parameters, when a subject calibration provided them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub eye: Option<EyeParameters>,
+    /// The subject's visual axis, for the point of gaze (never used for gating).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub subject: Option<subject::VisualAxis>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

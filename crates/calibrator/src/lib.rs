@@ -9,6 +9,7 @@ pub mod geometry;
 pub mod image;
 pub mod leds;
 mod noise;
+pub mod subject;
 
 /// What went wrong, in the words a physicist at the rig needs.
 #[derive(Debug, thiserror::Error)]

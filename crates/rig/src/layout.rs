@@ -96,6 +96,7 @@ impl Layout {
                 })
                 .collect(),
             eye: None,
+            subject: None,
         }
     }
 

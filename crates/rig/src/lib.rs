@@ -16,6 +16,7 @@ pub mod render;
 pub mod scenario;
 pub mod scenes;
 pub mod sensor;
+pub mod subject;
 pub mod truth;
 
 pub use camera::Camera;

@@ -211,15 +211,21 @@ impl Scenario {
                 message,
             }
         })?;
-        if !(scenario.duration_s > 0.0) {
+        scenario.check(file)?;
+        Ok(scenario)
+    }
+
+    /// The checks of a parsed scenario, for one built in code too; `file` names it.
+    pub fn check(&self, file: &str) -> Result<(), ScenarioError> {
+        if !(self.duration_s > 0.0) {
             return Err(ScenarioError::Invalid {
                 file: file.to_owned(),
                 message: "duration_s must be positive".into(),
             });
         }
         // The pupil must lie inside the cornea, the cornea be an eye's.
-        let r = scenario.eye.cornea_radius_mm.unwrap_or(7.8);
-        let k = scenario.eye.pupil_to_cornea_centre_mm.unwrap_or(4.2);
+        let r = self.eye.cornea_radius_mm.unwrap_or(7.8);
+        let k = self.eye.pupil_to_cornea_centre_mm.unwrap_or(4.2);
         if !(6.5..=9.0).contains(&r) || !(3.0..=5.5).contains(&k) {
             return Err(ScenarioError::Invalid {
                 file: file.to_owned(),
@@ -229,17 +235,13 @@ impl Scenario {
                 ),
             });
         }
-        if Layout::named(&scenario.layout).is_none() {
+        if Layout::named(&self.layout).is_none() {
             return Err(ScenarioError::Invalid {
                 file: file.to_owned(),
-                message: format!(
-                    "layout {:?} is not one of {:?}",
-                    scenario.layout,
-                    Layout::NAMES
-                ),
+                message: format!("layout {:?} is not one of {:?}", self.layout, Layout::NAMES),
             });
         }
-        Ok(scenario)
+        Ok(())
     }
 
     pub fn layout(&self) -> Layout {

@@ -84,9 +84,16 @@ struct PoseLine {
     m2_condition: f64,
     plane_angle_deg: f64,
     confidence: f32,
+    /// With a subject calibration: the line of sight (unit, world) through the cornea's centre.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    visual_axis: Option<[f64; 3]>,
 }
 
-fn pose_line(s: &Solution, confidence: f32) -> PoseLine {
+fn pose_line(
+    s: &Solution,
+    confidence: f32,
+    visual: Option<calibration::subject::VisualAxis>,
+) -> PoseLine {
     let arr = |v: &nalgebra::Vector3<f64>| [v.x, v.y, v.z];
     PoseLine {
         cornea_centre_mm: arr(&s.pose.cornea_centre),
@@ -101,6 +108,7 @@ fn pose_line(s: &Solution, confidence: f32) -> PoseLine {
         m2_condition: s.linear.m2_condition,
         plane_angle_deg: s.linear.plane_angle_deg,
         confidence,
+        visual_axis: visual.map(|v| v.direction(arr(&s.pose.optic_axis))),
     }
 }
 
@@ -115,7 +123,11 @@ pub fn write_frame(
     let l = left.features(CameraId::Left, frame);
     let r = right.features(CameraId::Right, frame);
     let result = match solver.solve(&l, &r) {
-        Ok((solution, confidence)) => GazeResult::Pose(Box::new(pose_line(&solution, confidence))),
+        Ok((solution, confidence)) => GazeResult::Pose(Box::new(pose_line(
+            &solution,
+            confidence,
+            solver.visual_axis(),
+        ))),
         Err(reason) => GazeResult::Missing(reason),
     };
     let line = GazeLine {

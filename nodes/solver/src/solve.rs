@@ -152,6 +152,8 @@ pub struct Solver {
     favourable: u32,
     /// A favourable sample's evidence, for [`Solver::learn`] after it is published.
     pending: Option<(LinearSolution, [CameraEvidence; 2])>,
+    /// The subject's visual axis, when a subject calibration gave it (point of gaze only).
+    visual_axis: Option<calibration::subject::VisualAxis>,
 }
 
 /// Which model gave the published pose.
@@ -308,7 +310,13 @@ impl Solver {
             optics_estimates: Default::default(),
             favourable: 0,
             pending: None,
+            visual_axis: calibration.subject,
         }
+    }
+
+    /// The subject's visual axis offset, if the calibration has one.
+    pub fn visual_axis(&self) -> Option<calibration::subject::VisualAxis> {
+        self.visual_axis
     }
 
     /// The R, K and n the refined model uses now, and where they come from.

@@ -1,0 +1,118 @@
+//! `eyegate calibrate subject`: the visual axis's offset (alpha, beta) from fixations on
+//! known targets (the thesis's 9-point grid), by Guestrin and Eizenman's angles: at each
+//! fixation the line from the cornea's centre to the target is the visual axis, and its
+//! angles minus the optic axis's are the offset.
+
+use calibration::subject::{VisualAxis, angles};
+
+use crate::CalibrateError;
+
+/// The solved samples of the eye on one target: cornea centre and optic axis (world, mm).
+#[derive(Clone, Debug)]
+pub struct Fixation {
+    pub target: String,
+    pub target_mm: [f64; 3],
+    pub samples: Vec<([f64; 3], [f64; 3])>,
+}
+
+#[derive(Clone, Debug)]
+pub struct TargetFit {
+    pub target: String,
+    pub samples: usize,
+    /// This target's own (alpha, beta), degrees.
+    pub offset_deg: [f64; 2],
+    /// With the fitted offset: the point of gaze's distance from the target (mm) and the
+    /// angle it makes at the eye (degrees).
+    pub error_mm: f64,
+    pub error_deg: f64,
+}
+
+#[derive(Clone, Debug)]
+pub struct SubjectResult {
+    pub axis: VisualAxis,
+    /// Standard error of alpha and beta over the targets, degrees.
+    pub sigma_deg: [f64; 2],
+    pub targets: Vec<TargetFit>,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        f64::NAN
+    } else if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+fn norm(a: [f64; 3]) -> f64 {
+    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
+}
+
+/// The visual axis from fixations on two or more targets.
+pub fn estimate(fixations: &[Fixation]) -> Result<SubjectResult, CalibrateError> {
+    let used: Vec<&Fixation> = fixations.iter().filter(|f| !f.samples.is_empty()).collect();
+    if used.len() < 2 {
+        return Err(CalibrateError::Input(format!(
+            "the eye was solved on {} target(s); a visual axis needs 2 or more (9 recommended): \
+             are the images of the eye, and the calibration the rig's?",
+            used.len()
+        )));
+    }
+    let per_target: Vec<[f64; 2]> = used
+        .iter()
+        .map(|f| {
+            let (mut a, mut b) = (Vec::new(), Vec::new());
+            for (c, optic) in &f.samples {
+                let (tv, pv) = angles(sub(f.target_mm, *c));
+                let (to, po) = angles(*optic);
+                a.push((tv - to).to_degrees());
+                b.push((pv - po).to_degrees());
+            }
+            [median(a), median(b)]
+        })
+        .collect();
+    let offset = [0, 1].map(|i| median(per_target.iter().map(|o| o[i]).collect()));
+    let n = per_target.len() as f64;
+    let sigma_deg = [0, 1].map(|i| {
+        let ss: f64 = per_target.iter().map(|o| (o[i] - offset[i]).powi(2)).sum();
+        (ss / (n - 1.0)).sqrt() / n.sqrt()
+    });
+    let axis = VisualAxis { offset_deg: offset };
+    let targets = used
+        .iter()
+        .zip(&per_target)
+        .map(|(f, own)| {
+            let errors: Vec<(f64, f64)> = f
+                .samples
+                .iter()
+                .filter_map(|(c, optic)| {
+                    let g = axis.point_of_gaze(*c, *optic, f.target_mm[2])?;
+                    let miss = norm(sub(g, f.target_mm));
+                    Some((
+                        miss,
+                        (miss / norm(sub(f.target_mm, *c))).atan().to_degrees(),
+                    ))
+                })
+                .collect();
+            TargetFit {
+                target: f.target.clone(),
+                samples: f.samples.len(),
+                offset_deg: *own,
+                error_mm: median(errors.iter().map(|e| e.0).collect()),
+                error_deg: median(errors.iter().map(|e| e.1).collect()),
+            }
+        })
+        .collect();
+    Ok(SubjectResult {
+        axis,
+        sigma_deg,
+        targets,
+    })
+}
