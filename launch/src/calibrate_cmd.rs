@@ -213,7 +213,11 @@ fn cameras(args: &CamerasArgs) -> anyhow::Result<()> {
         );
     }
     let resolution = resolution.unwrap_or([0, 0]);
-    eprintln!("calibrating from {} views ...", views.len());
+    eprintln!(
+        "calibrating from {} views, then {} leave-one-out refits for the uncertainty ...",
+        views.len(),
+        views.len()
+    );
     let options = cameras::Options {
         distortion: match args.distortion {
             DistortionArg::K1 => Distortion::K1,

@@ -18,7 +18,14 @@ pub struct CheckArgs {
     pub calibration: PathBuf,
     #[command(flatten)]
     pub folders: crate::calibrate_cmd::StereoFolders,
-    /// Frames to use, spread evenly over the folder's pairs.
+    /// Take live frames from the running graph of this launch file (its room's shared
+    /// memory) instead of images.
+    #[arg(long, conflicts_with_all = ["images", "left", "right"])]
+    pub launch: Option<PathBuf>,
+    /// The cameras' area of interest (as the camera nodes' --aoi), for --launch.
+    #[arg(long, default_value = "1280x1024")]
+    pub aoi: transport::Aoi,
+    /// Frames to use: spread evenly over the folder's pairs, or one live pair in ten.
     #[arg(long, default_value_t = 40)]
     pub frames: usize,
     /// Largest median epipolar error of pupil centres and glints, px.
@@ -40,11 +47,11 @@ fn features(d: &detector::Detection) -> EyeFeatures {
     }
 }
 
-pub fn run(args: &CheckArgs) -> anyhow::Result<ExitCode> {
-    if args.frames == 0 {
-        bail!("--frames must be at least 1");
-    }
-    let calibration = Calibration::load(&args.calibration)?;
+/// Features of both cameras for pairs of images spread over the folders.
+fn folder_frames(
+    args: &CheckArgs,
+    calibration: &Calibration,
+) -> anyhow::Result<Vec<[EyeFeatures; 2]>> {
     let (left, right) = args.folders.dirs()?;
     let pairs = pair_folders(&left, &right)?;
     let step = (pairs.len() as f64 / args.frames as f64).max(1.0);
@@ -52,7 +59,7 @@ pub fn run(args: &CheckArgs) -> anyhow::Result<ExitCode> {
         .map(|i| &pairs[((i as f64 * step) as usize).min(pairs.len() - 1)])
         .collect();
     let mut detectors = [0, 1].map(|camera| {
-        detector::Detector::new(detector::Settings::default(), Some(&calibration), camera)
+        detector::Detector::new(detector::Settings::default(), Some(calibration), camera)
     });
     let mut frames = Vec::with_capacity(chosen.len());
     for (i, pair) in chosen.iter().enumerate() {
@@ -69,6 +76,100 @@ pub fn run(args: &CheckArgs) -> anyhow::Result<ExitCode> {
         frames.push(both);
     }
     crate::calibrate_cmd::progress(chosen.len(), chosen.len(), "frames detected");
+    Ok(frames)
+}
+
+/// Features of both cameras for live stereo pairs from the running graph's shared memory.
+fn live_frames(
+    args: &CheckArgs,
+    launch_file: &std::path::Path,
+    calibration: &Calibration,
+) -> anyhow::Result<Vec<[EyeFeatures; 2]>> {
+    use messages::Names;
+    use std::collections::HashMap;
+    use std::time::{Duration, Instant};
+    use transport::{FrameSubscriber, FrameWait};
+
+    let (room, _, _) = crate::launch::room_endpoints_keys(launch_file)?;
+    let names = Names::new(room);
+    let mut subscribers = Vec::new();
+    for camera in [messages::CameraId::Left, messages::CameraId::Right] {
+        let node = transport::open_ipc_node("eyegate-calibrate-check", Some(&names.shm_prefix()))?;
+        subscribers.push(FrameSubscriber::open(
+            node,
+            &names,
+            camera,
+            args.aoi.geometry(),
+        )?);
+    }
+    let mut detectors = [0, 1].map(|camera| {
+        detector::Detector::new(detector::Settings::default(), Some(calibration), camera)
+    });
+    // Frames wait here for their partner from the other camera, by frame id.
+    let mut waiting: [HashMap<u64, EyeFeatures>; 2] = [HashMap::new(), HashMap::new()];
+    let mut frames = Vec::new();
+    let mut seen = 0u64;
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while frames.len() < args.frames {
+        if Instant::now() > deadline {
+            bail!(
+                "only {} stereo pairs in 20 s from room {}: is the graph running with --aoi {:?}?",
+                frames.len(),
+                names.room(),
+                args.aoi
+            );
+        }
+        for camera in 0..2 {
+            let frame = match subscribers[camera].wait_newest(Duration::from_secs(2))? {
+                FrameWait::Frame { frame, .. } => frame,
+                FrameWait::Timeout => bail!(
+                    "no frame from the {} camera for 2 s in room {}: is the graph running?",
+                    if camera == 0 { "left" } else { "right" },
+                    names.room()
+                ),
+                FrameWait::Interrupted => bail!("interrupted"),
+            };
+            let h = *frame.header();
+            seen += 1;
+            // One pair in ten, so the frames span a little of the eye's movement.
+            if h.frame_id % 10 != 0 {
+                continue;
+            }
+            let view =
+                detector::Image::new(frame.pixels(), h.width_px as usize, h.height_px as usize)
+                    .ok_or_else(|| {
+                        anyhow::anyhow!("a frame of {}x{} px", h.width_px, h.height_px)
+                    })?;
+            detectors[camera].lose_track();
+            let d = detectors[camera]
+                .detect(&view, [f64::from(h.offset_x_px), f64::from(h.offset_y_px)]);
+            waiting[camera].insert(h.frame_id, features(&d));
+            if let Some(other) = waiting[1 - camera].remove(&h.frame_id) {
+                let mine = waiting[camera].remove(&h.frame_id).unwrap_or_default();
+                frames.push(if camera == 0 {
+                    [mine, other]
+                } else {
+                    [other, mine]
+                });
+                crate::calibrate_cmd::progress(frames.len(), args.frames, "live stereo pairs");
+            }
+            // Forget frames whose partner can no longer come.
+            waiting[camera].retain(|id, _| id + 100 > h.frame_id);
+        }
+    }
+    eprintln!("({seen} frames seen)");
+    Ok(frames)
+}
+
+pub fn run(args: &CheckArgs) -> anyhow::Result<ExitCode> {
+    if args.frames == 0 {
+        bail!("--frames must be at least 1");
+    }
+    let calibration = Calibration::load(&args.calibration)?;
+    let frames = match &args.launch {
+        Some(file) => live_frames(args, file, &calibration)?,
+        None => folder_frames(args, &calibration)?,
+    };
     let limits = Limits {
         epipolar_px: args.max_epipolar_px,
         gap_mm: args.max_gap_mm,

@@ -83,6 +83,9 @@ pub struct Spread {
 #[derive(Clone, Debug)]
 pub struct CamerasResult {
     pub cameras: Cameras,
+    /// Each camera's fx, fy, cx, cy standard deviation from its own Zhang fit (OpenCV's,
+    /// from the fit's Jacobian and residuals), px.
+    pub mono_sigma_px: [[f64; 4]; 2],
     pub views: Vec<ViewReport>,
     pub rms_px: f64,
     pub baseline_mm: f64,
@@ -151,6 +154,8 @@ struct Mono {
     d: Mat,
     normals: Vec<Vector3<f64>>,
     rel_sigma_f: f64,
+    /// OpenCV's standard deviations of fx, fy, cx, cy (px).
+    sigma: [f64; 4],
 }
 
 fn mono(
@@ -191,11 +196,13 @@ fn mono(
     let kk = mat3(&k)?;
     let sd = vec_of(&sd_int)?;
     let rel_sigma_f = sd.first().copied().unwrap_or(f64::INFINITY) / kk[(0, 0)];
+    let sigma = [0, 1, 2, 3].map(|i| sd.get(i).copied().unwrap_or(f64::NAN));
     Ok(Mono {
         k,
         d,
         normals,
         rel_sigma_f,
+        sigma,
     })
 }
 
@@ -319,6 +326,19 @@ pub fn calibrate(
     }
 
     let spread = jackknife(board, views, size, &full, flags)?;
+    let pp = spread
+        .principal_px
+        .iter()
+        .flatten()
+        .fold(0.0f64, |a, &b| a.max(b));
+    if pp > 2.0 {
+        warnings.push(format!(
+            "the principal points are uncertain by up to ±{pp:.1} px: with a narrow lens they \
+             trade against the lens decentring and the cameras' rotation, which keeps the rays \
+             (and triangulation) right; more views, tilted further and nearer the image edges, \
+             pin them down"
+        ));
+    }
     let reports = views
         .iter()
         .zip(&full.per_view)
@@ -331,6 +351,7 @@ pub fn calibrate(
         .collect();
     Ok(CamerasResult {
         cameras,
+        mono_sigma_px: [left.sigma, right.sigma],
         views: reports,
         rms_px: full.rms,
         baseline_mm: full.t.norm(),
@@ -432,7 +453,7 @@ fn coverage(views: &[ViewCorners], resolution_px: [u32; 2]) -> Vec<String> {
     out
 }
 
-/// Leave-one-out spread of the stereo result (starting each fit from the full one).
+/// Leave-one-out (jackknife) standard deviation of the stereo result.
 fn jackknife(
     board: &BoardSpec,
     views: &[ViewCorners],
@@ -440,20 +461,6 @@ fn jackknife(
     full: &Stereo,
     flags: i32,
 ) -> Result<Spread, CalibrateError> {
-    let to_mat = |k: &Matrix3<f64>| -> Result<Mat, CalibrateError> {
-        Mat::from_slice_2d(&rows(k)).map_err(cv)
-    };
-    let k = [to_mat(&full.k[0])?, to_mat(&full.k[1])?];
-    let d = [
-        Mat::from_slice(&full.d[0])
-            .map_err(cv)?
-            .try_clone()
-            .map_err(cv)?,
-        Mat::from_slice(&full.d[1])
-            .map_err(cv)?
-            .try_clone()
-            .map_err(cv)?,
-    ];
     let n = views.len();
     let mut samples: Vec<[f64; 10]> = Vec::with_capacity(n);
     for leave in 0..n {
@@ -463,13 +470,11 @@ fn jackknife(
             .filter(|(i, _)| *i != leave)
             .map(|(_, v)| v.clone())
             .collect();
-        let s = stereo(
-            board,
-            &subset,
-            size,
-            [(&k[0], &d[0]), (&k[1], &d[1])],
-            flags,
-        )?;
+        // The whole procedure again, from scratch: started from the full fit, the optimiser
+        // barely moves along the weakly determined directions and the spread would flatter.
+        let l = mono(board, &subset, 0, size, flags)?;
+        let r = mono(board, &subset, 1, size, flags)?;
+        let s = stereo(board, &subset, size, [(&l.k, &l.d), (&r.k, &r.d)], flags)?;
         let angle = Rotation3::from_matrix_unchecked(s.r * full.r.transpose()).angle();
         samples.push([
             s.k[0][(0, 0)],

@@ -145,10 +145,11 @@ fn eighteen_noisy_views_give_the_rig_true_cameras() {
     let true_baseline = norm(truth.cameras.right.world_from_camera.translation_mm);
     eprintln!(
         "RMS {:.3} px; baseline {baseline:.4} mm (true {true_baseline:.4}, {:+.4}); \
-         jackknife spread {:?}",
+         jackknife spread {:?}, OpenCV sigma {:?}",
         result.rms_px,
         baseline - true_baseline,
-        result.spread
+        result.spread,
+        result.mono_sigma_px
     );
     assert!(
         (baseline - true_baseline).abs() <= 0.05,
