@@ -45,13 +45,14 @@ pub enum DistortionArg {
 
 #[derive(Args, Debug)]
 pub struct StereoFolders {
-    /// A folder with left/ and right/ subfolders of .pgm images paired by name (what
-    /// `eyegate rig checkerboard|mirror` and the capture command write).
+    /// A folder with left/ and right/ subfolders of 8-bit PGM images paired by file name (as
+    /// `eyegate rig checkerboard|mirror|render|subject` write them).
     #[arg(long, conflicts_with_all = ["left", "right"])]
     pub images: Option<PathBuf>,
     /// The left camera's images (with --right).
     #[arg(long, requires = "right")]
     pub left: Option<PathBuf>,
+    /// The right camera's images (with --left).
     #[arg(long, requires = "left")]
     pub right: Option<PathBuf>,
 }
@@ -78,6 +79,7 @@ pub struct CamerasArgs {
     /// The side of one square, mm (measure the print).
     #[arg(long, default_value_t = 3.5)]
     pub square_mm: f64,
+    /// Which distortion coefficients to fit (the others stay 0).
     #[arg(long, value_enum, default_value = "k1k2p")]
     pub distortion: DistortionArg,
     /// The sensor's pixel pitch, mm (0.0048 for the thesis's camera); images cannot tell it.

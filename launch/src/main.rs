@@ -53,7 +53,8 @@ enum Command {
     /// Authentication keys.
     #[command(subcommand)]
     Keys(KeysCommand),
-    /// Calibrate the rig: cameras, LEDs, and the check before treatment.
+    /// Calibrate the rig (cameras, LEDs), the subject (visual axis), and check a calibration
+    /// before treatment.
     #[command(subcommand)]
     Calibrate(calibrate_cmd::CalibrateCommand),
 }
