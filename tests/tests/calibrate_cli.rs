@@ -31,11 +31,23 @@ fn ok(args: &[&str]) -> String {
     text(&o)
 }
 
+static DIR: OnceLock<PathBuf> = OnceLock::new();
+
+/// The rendered images are a few hundred MB: removed when the test process exits.
+extern "C" fn remove_scenes() {
+    if let Some(dir) = DIR.get() {
+        let _ = std::fs::remove_dir_all(dir);
+    }
+}
+
 /// Rendered once for the whole file: 8 checkerboard views, the mirror scene, 40 eye frames.
 fn scenes() -> &'static PathBuf {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
         let dir = scratch_dir(&unique_room("calibrate"));
+        // SAFETY: registers a plain function with no arguments, run once at exit.
+        unsafe {
+            libc::atexit(remove_scenes);
+        }
         let s = |p: &str| dir.join(p).to_str().unwrap().to_owned();
         ok(&["rig", "checkerboard", "--views", "8", "--out", &s("board")]);
         ok(&["rig", "mirror", "--out", &s("mirror")]);
