@@ -173,3 +173,22 @@ fn canonical(
     }
     None
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn board_sizes_parse_and_ambiguous_ones_are_refused() {
+        assert_eq!(BoardSpec::parse_corners("9x6"), Ok([9, 6]));
+        assert_eq!(BoardSpec::parse_corners(" 4 x 3 "), Ok([4, 3]));
+        for bad in ["9", "9x", "ax6", "1x6", "8x6", "9x7"] {
+            assert!(BoardSpec::parse_corners(bad).is_err(), "{bad}");
+        }
+        let b = BoardSpec {
+            inner_corners: [9, 6],
+            square_mm: 3.5,
+        };
+        assert_eq!(b.object_point(10), [3.5, 3.5, 0.0]);
+    }
+}

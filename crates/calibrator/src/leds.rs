@@ -420,3 +420,81 @@ pub fn locate(
         pixel_sigma_px,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_fitted_mirror_is_the_one_that_made_the_images() {
+        let normal = Vector3::new(0.1, -0.2, 1.0).normalize();
+        let mirror = Plane {
+            normal,
+            offset_mm: 400.0,
+        };
+        let real: Vec<Point3<f64>> = (0..12)
+            .map(|k| {
+                Point3::new(
+                    -5.0 + (k % 4) as f64 * 2.0,
+                    10.0 + (k / 4) as f64 * 2.0,
+                    2.0,
+                )
+            })
+            .collect();
+        let virt: Vec<Point3<f64>> = real.iter().map(|p| mirror.reflect(p)).collect();
+        let fitted = fit_plane(&real, &virt).unwrap_or_else(|| panic!("no plane"));
+        // (n, d) and (-n, -d) are the same plane.
+        let sign = fitted.normal.dot(&normal).signum();
+        assert!(
+            (fitted.normal * sign - normal).norm() < 1e-9,
+            "{:?}",
+            fitted.normal
+        );
+        assert!(
+            (fitted.offset_mm * sign - 400.0).abs() < 1e-9,
+            "{}",
+            fitted.offset_mm
+        );
+        // Reflecting a virtual LED gives back the real one.
+        let led = Point3::new(-5.7, 28.4, 0.0);
+        assert!((fitted.reflect(&mirror.reflect(&led)) - led).norm() < 1e-9);
+    }
+
+    #[test]
+    fn the_led_spot_is_found_at_its_centre_and_paper_is_not_an_led() {
+        let (w, h) = (200, 150);
+        let mut pixels = vec![30u8; w * h];
+        // A bright disc of radius 6 at (120.3, 70.6) and a large white (not saturated) square.
+        for y in 0..h {
+            for x in 0..w {
+                let r = ((x as f64 - 120.3).powi(2) + (y as f64 - 70.6).powi(2)).sqrt();
+                if r < 6.0 {
+                    pixels[y * w + x] = 255;
+                }
+                if (10..60).contains(&x) && (10..60).contains(&y) {
+                    pixels[y * w + x] = 180;
+                }
+            }
+        }
+        let image = Gray {
+            width: w,
+            height: h,
+            pixels: pixels.clone(),
+        };
+        let spot = find_led(&image).unwrap_or_else(|| panic!("no spot"));
+        assert!(
+            (spot[0] - 120.3).abs() < 0.2 && (spot[1] - 70.6).abs() < 0.2,
+            "{spot:?}"
+        );
+        // Without the LED the white square alone is no LED.
+        let paper = Gray {
+            width: w,
+            height: h,
+            pixels: pixels
+                .iter()
+                .map(|&p| if p == 255 { 30 } else { p })
+                .collect(),
+        };
+        assert_eq!(find_led(&paper), None);
+    }
+}

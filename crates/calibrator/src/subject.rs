@@ -116,3 +116,38 @@ pub fn estimate(fixations: &[Fixation]) -> Result<SubjectResult, CalibrateError>
         targets,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exact_fixations_give_the_offset_back() {
+        let truth = VisualAxis {
+            offset_deg: [5.0, -1.5],
+        };
+        let mut fixations = Vec::new();
+        for (k, (yaw, pitch)) in [(-4.0f64, -4.0f64), (0.0, 0.0), (4.0, 2.0), (2.0, -3.0)]
+            .iter()
+            .enumerate()
+        {
+            let c = [1.0 + k as f64, -2.0, 408.0];
+            let optic = calibration::subject::direction(yaw.to_radians(), pitch.to_radians());
+            let target = truth.point_of_gaze(c, optic, 0.0).unwrap_or([f64::NAN; 3]);
+            fixations.push(Fixation {
+                target: format!("t{k}"),
+                target_mm: target,
+                samples: vec![(c, optic); 3],
+            });
+        }
+        let r = estimate(&fixations).unwrap_or_else(|e| panic!("{e}"));
+        assert!(
+            (r.axis.offset_deg[0] - 5.0).abs() < 1e-9 && (r.axis.offset_deg[1] + 1.5).abs() < 1e-9
+        );
+        for t in &r.targets {
+            assert!(t.error_mm < 1e-6, "{t:?}");
+        }
+        // One target is not enough.
+        assert!(estimate(&fixations[..1]).is_err());
+    }
+}
