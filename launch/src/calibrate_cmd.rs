@@ -322,6 +322,22 @@ fn read_pair(pair: &PairPaths, resolution: &mut Option<[u32; 2]>) -> anyhow::Res
     Ok(images)
 }
 
+/// The comment lines above a calibration file's data that a new step keeps: all but the id
+/// and the lines starting with one of `replaced` (that step's own earlier notes).
+pub fn earlier_notes(path: &Path, replaced: &[&str]) -> String {
+    let previous = std::fs::read_to_string(path).unwrap_or_default();
+    previous
+        .lines()
+        .take_while(|l| l.starts_with('#'))
+        .filter(|l| {
+            !l.starts_with("# id ")
+                && !l.starts_with("# No LEDs yet")
+                && !replaced.iter().any(|r| l.starts_with(r))
+        })
+        .map(|l| format!("{l}\n"))
+        .collect()
+}
+
 pub fn write_calibration(
     path: &Path,
     header: &str,
@@ -408,14 +424,7 @@ fn leds(args: &LedsArgs) -> anyhow::Result<()> {
         println!("{l}");
     }
     // The cameras' step's notes stay; an earlier LED step's are replaced.
-    let previous = std::fs::read_to_string(&args.calibration).unwrap_or_default();
-    let mut header: String = previous
-        .lines()
-        .take_while(|l| l.starts_with('#'))
-        .take_while(|l| !l.starts_with("# eyegate calibrate leds"))
-        .filter(|l| !l.starts_with("# id ") && !l.starts_with("# No LEDs yet"))
-        .map(|l| format!("{l}\n"))
-        .collect();
+    let mut header = earlier_notes(&args.calibration, &["# eyegate calibrate leds", "#   "]);
     header.push_str("# eyegate calibrate leds (1 sigma per axis, mm):\n");
     for (name, p, s) in &found {
         let line = format!(

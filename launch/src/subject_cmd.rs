@@ -11,7 +11,7 @@ use calibration::subject::Targets;
 use calibration::{Calibration, EyeParameters};
 use calibrator::image::Gray;
 use calibrator::subject::{self, Fixation};
-use messages::{CameraId, Features, FrameStamp};
+use messages::CameraId;
 use solver::solve::{OpticsSource, OpticsWindow, Settings, Solver};
 
 #[derive(Args, Debug)]
@@ -33,23 +33,6 @@ pub struct SubjectArgs {
     /// The calibration file to write (default: update --calibration in place).
     #[arg(long)]
     pub out: Option<PathBuf>,
-}
-
-fn features(camera: CameraId, frame_id: u64, d: detector::Detection) -> Features {
-    Features {
-        camera,
-        stamp: FrameStamp {
-            frame_id,
-            ..FrameStamp::default()
-        },
-        produced_ns: 0,
-        processing_ns: 0,
-        calibration_id: Default::default(),
-        pupil: d.pupil,
-        glints: d.glints,
-        glints_missing: d.glints_missing,
-        torsion: d.torsion,
-    }
 }
 
 pub fn run(args: &SubjectArgs) -> anyhow::Result<()> {
@@ -97,11 +80,11 @@ pub fn run(args: &SubjectArgs) -> anyhow::Result<()> {
                 let view = detector::Image::new(&gray.pixels, gray.width, gray.height)
                     .ok_or_else(|| anyhow::anyhow!("{}: image too small", path.display()))?;
                 let index = usize::from(camera == CameraId::Right);
-                both.push(features(
-                    camera,
-                    frame_id,
-                    detectors[index].detect(&view, [0.0, 0.0]),
-                ));
+                both.push(
+                    detectors[index]
+                        .detect(&view, [0.0, 0.0])
+                        .offline_features(camera, frame_id),
+                );
             }
             match solver.solve(&both[0], &both[1]) {
                 Ok((s, _)) => samples.push((
@@ -168,17 +151,10 @@ pub fn run(args: &SubjectArgs) -> anyhow::Result<()> {
             refractive_index: optics.refractive_index,
         });
     }
-    let previous = std::fs::read_to_string(&args.calibration).unwrap_or_default();
-    let kept: String = previous
-        .lines()
-        .take_while(|l| l.starts_with('#'))
-        .filter(|l| {
-            !l.starts_with("# id ")
-                && !l.starts_with("# eyegate calibrate subject")
-                && !l.starts_with("# subject optics")
-        })
-        .map(|l| format!("{l}\n"))
-        .collect();
+    let kept = crate::calibrate_cmd::earlier_notes(
+        &args.calibration,
+        &["# eyegate calibrate subject", "# subject optics"],
+    );
     let out = args.out.clone().unwrap_or_else(|| args.calibration.clone());
     crate::calibrate_cmd::write_calibration(&out, &format!("{kept}{header}"), &calibration)
 }

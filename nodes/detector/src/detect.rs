@@ -60,6 +60,31 @@ pub struct Detection {
     pub mode: Mode,
 }
 
+impl Detection {
+    /// The message of this detection for offline use (tools and tests that feed a solver
+    /// without the graph): no timing and no calibration id, only the frame id.
+    pub fn offline_features(
+        &self,
+        camera: messages::CameraId,
+        frame_id: u64,
+    ) -> messages::Features {
+        messages::Features {
+            camera,
+            stamp: messages::FrameStamp {
+                frame_id,
+                ..messages::FrameStamp::default()
+            },
+            produced_ns: 0,
+            processing_ns: 0,
+            calibration_id: Default::default(),
+            pupil: self.pupil.clone(),
+            glints: self.glints.clone(),
+            glints_missing: self.glints_missing,
+            torsion: self.torsion.clone(),
+        }
+    }
+}
+
 struct Track {
     ellipse: fit::EllipseParams,
     glints: Vec<([f64; 2], u8)>,

@@ -121,24 +121,12 @@ fn exact_features_give_the_exact_cornea_and_axis_in_both_layouts() {
 }
 
 fn features(camera: usize, frame: u64, d: &Detection) -> Features {
-    Features {
-        camera: if camera == 0 {
-            CameraId::Left
-        } else {
-            CameraId::Right
-        },
-        stamp: FrameStamp {
-            frame_id: frame,
-            ..FrameStamp::default()
-        },
-        produced_ns: 0,
-        processing_ns: 0,
-        calibration_id: Default::default(),
-        pupil: d.pupil.clone(),
-        glints: d.glints.clone(),
-        glints_missing: d.glints_missing,
-        torsion: d.torsion.clone(),
-    }
+    let camera = if camera == 0 {
+        CameraId::Left
+    } else {
+        CameraId::Right
+    };
+    d.offline_features(camera, frame)
 }
 
 /// One solved frame with its truth.
