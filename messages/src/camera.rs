@@ -4,7 +4,7 @@ use crate::frame::CameraId;
 use crate::ids::CalibrationId;
 use crate::wire::wire_message;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub enum CameraStatus {
     Starting,
     Streaming,
@@ -14,7 +14,7 @@ pub enum CameraStatus {
 }
 
 /// A camera node's report of itself, published about twice a second on `camera/<cam>`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct CameraState {
     pub camera: CameraId,
     pub status: CameraStatus,

@@ -2,7 +2,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::wire::wire_message;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub enum Command {
     Arm,
     Disarm,
@@ -12,7 +12,7 @@ pub enum Command {
 
 /// An operator's command to the arbiter on `command`, authenticated by an HMAC over the
 /// other fields so a forged or replayed command is refused.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct OperatorCommand {
     pub operator: String,
     pub command: Command,

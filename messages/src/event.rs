@@ -3,7 +3,7 @@ use serde::{Deserialize, Serialize};
 use crate::gate::{ArbiterMode, GateState, ReasonSet};
 use crate::wire::wire_message;
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub enum EventKind {
     GateTransition {
         from: GateState,
@@ -42,7 +42,7 @@ pub enum EventKind {
 }
 
 /// Something that happened, published on `events` and recorded.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Event {
     pub node: String,
     pub produced_ns: i64,

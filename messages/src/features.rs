@@ -5,7 +5,7 @@ use crate::ids::{CalibrationId, FrameStamp};
 use crate::wire::wire_message;
 
 /// Why a feature is absent. A missing feature is reported, never replaced by a guess.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub enum MissingReason {
     NoPupil,
     EyeClosed,
@@ -28,7 +28,7 @@ pub enum MissingReason {
 }
 
 /// A measured value, or the reason it is missing.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub enum Missing<T> {
     Found(T),
     Missing(MissingReason),
@@ -44,7 +44,7 @@ impl<T> Missing<T> {
 }
 
 /// An ellipse in image coordinates (pixels, origin at the centre of the top-left pixel).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Ellipse {
     pub centre_px: [f64; 2],
     /// Semi-major, semi-minor.
@@ -53,7 +53,7 @@ pub struct Ellipse {
     pub angle_deg: f64,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Pupil {
     pub ellipse: Ellipse,
     /// Covariance of the ellipse centre: xx, xy, yy (px²).
@@ -66,7 +66,7 @@ pub struct Pupil {
 }
 
 /// A corneal reflection of one LED.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Glint {
     /// Index into the calibration's LED list.
     pub led: u8,
@@ -77,7 +77,7 @@ pub struct Glint {
     pub confidence: f32,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct TorsionSample {
     /// Iris rotation about the optic axis against the reference signature.
     pub torsion_deg: f64,
@@ -86,7 +86,7 @@ pub struct TorsionSample {
 }
 
 /// One camera's features of one frame, published on `features/<cam>`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Features {
     pub camera: CameraId,
     pub stamp: FrameStamp,

@@ -6,14 +6,14 @@ use std::fmt;
 use crate::ids::{CalibrationId, FrameStamp, PlanId};
 use crate::wire::wire_message;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub enum GateState {
     Inhibit,
     Enable,
 }
 
 /// The arbiter's mode; `LatchedFault` holds until an operator reset.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub enum ArbiterMode {
     Disarmed,
     ArmedInhibit,
@@ -131,7 +131,7 @@ impl fmt::Display for Reason {
 }
 
 /// A set of [`Reason`]s as a bit mask.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(transparent)]
 pub struct ReasonSet(pub u32);
 
@@ -193,7 +193,7 @@ impl fmt::Display for ReasonSet {
 
 /// The arbiter's verdict, published on `gate` on every gaze sample and at least every 5 ms.
 /// A consumer without an unexpired ENABLE treats the beam as inhibited.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Gate {
     /// Increments by one per gate message of one arbiter run.
     pub seq: u64,

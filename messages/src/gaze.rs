@@ -6,7 +6,7 @@ use crate::ids::{CalibrationId, FrameStamp, PlanId};
 use crate::wire::wire_message;
 
 /// How a gaze sample was obtained; a monocular fallback is never passed off as stereo.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub enum GazeSource {
     Stereo,
     Monocular(CameraId),
@@ -15,7 +15,7 @@ pub enum GazeSource {
 /// First-order uncertainty of a pose. A scalar sigma of a 2-D or 3-D error is a distance's:
 /// the error's length is within 2σ with 95.45 % probability, as a single coordinate is
 /// within ±2σ, whatever the shape of its covariance.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct PoseUncertainty {
     /// Covariance of the corneal centre: xx, xy, xz, yy, yz, zz (mm²).
     pub cornea_centre_cov_mm2: [f64; 6],
@@ -27,7 +27,7 @@ pub struct PoseUncertainty {
 }
 
 /// How well the geometry constrains the solution (thesis chapter 5).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Conditioning {
     /// Condition number of the stacked plane system M2.
     pub m2_condition: f64,
@@ -37,7 +37,7 @@ pub struct Conditioning {
 }
 
 /// The eye's pose in the world (left camera) frame, mm.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct EyePose {
     pub cornea_centre_mm: [f64; 3],
     pub pupil_centre_mm: [f64; 3],
@@ -55,7 +55,7 @@ pub struct EyePose {
 }
 
 /// The solver's output for one stereo frame, published on `gaze`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Gaze {
     pub stamp: FrameStamp,
     pub produced_ns: i64,

@@ -2,7 +2,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::wire::wire_message;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub enum HealthState {
     Ok,
     Degraded,
@@ -10,7 +10,7 @@ pub enum HealthState {
 }
 
 /// A node's periodic report of itself, published on `health/<node>` about once a second.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Health {
     pub node: String,
     pub produced_ns: i64,

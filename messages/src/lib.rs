@@ -31,6 +31,6 @@ pub use gaze::{Conditioning, EyePose, Gaze, GazeSource, PoseUncertainty};
 pub use health::{Health, HealthState};
 pub use ids::{CalibrationId, FrameStamp, PlanId};
 pub use motion::{EyeState, Motion, MotionFlags};
-pub use names::{NameError, Names, NodeName, Room, Topic};
+pub use names::{NameError, Names, NodeName, Room, Topic, TopicKind};
 pub use preview::{Preview, PreviewEncoding};
 pub use wire::{Message, WIRE_VERSION, WireError, decode, encode};

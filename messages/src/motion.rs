@@ -4,7 +4,7 @@ use crate::frame::CameraId;
 use crate::ids::{CalibrationId, FrameStamp};
 use crate::wire::wire_message;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub enum EyeState {
     Open,
     Closing,
@@ -14,7 +14,7 @@ pub enum EyeState {
 }
 
 /// Bit flags of what the watchdog saw in a frame.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct MotionFlags(pub u32);
 
 impl MotionFlags {
@@ -61,7 +61,7 @@ impl MotionFlags {
 }
 
 /// The watchdog's verdict on one camera's frame, published on `motion`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Motion {
     pub camera: CameraId,
     pub stamp: FrameStamp,

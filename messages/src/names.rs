@@ -218,6 +218,87 @@ impl Names {
     }
 }
 
+/// What travels on a key of the room: the message type, and the camera or node it names.
+#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum TopicKind {
+    CameraState(CameraId),
+    Features(CameraId),
+    Motion,
+    Gaze,
+    Gate,
+    Health(NodeName),
+    Preview(CameraId),
+    Events,
+    Command,
+}
+
+impl TopicKind {
+    /// The wire type's name ([`crate::Message::NAME`]).
+    pub fn message_name(&self) -> &'static str {
+        match self {
+            TopicKind::CameraState(_) => "CameraState",
+            TopicKind::Features(_) => "Features",
+            TopicKind::Motion => "Motion",
+            TopicKind::Gaze => "Gaze",
+            TopicKind::Gate => "Gate",
+            TopicKind::Health(_) => "Health",
+            TopicKind::Preview(_) => "Preview",
+            TopicKind::Events => "Event",
+            TopicKind::Command => "OperatorCommand",
+        }
+    }
+}
+
+impl Names {
+    /// What a key of this room carries; `None` for another room's key or an unknown topic.
+    pub fn classify(&self, key: &str) -> Option<TopicKind> {
+        let rest = key.strip_prefix(&self.key(""))?;
+        let (topic, tail) = match rest.split_once('/') {
+            Some((topic, tail)) => (topic, Some(tail)),
+            None => (rest, None),
+        };
+        let camera = |tail: Option<&str>| tail.and_then(|t| t.parse::<CameraId>().ok());
+        Some(match (topic, tail) {
+            ("camera", t) => TopicKind::CameraState(camera(t)?),
+            ("features", t) => TopicKind::Features(camera(t)?),
+            ("preview", t) => TopicKind::Preview(camera(t)?),
+            ("health", Some(node)) => TopicKind::Health(NodeName::new(node).ok()?),
+            ("motion", None) => TopicKind::Motion,
+            ("gaze", None) => TopicKind::Gaze,
+            ("gate", None) => TopicKind::Gate,
+            ("events", None) => TopicKind::Events,
+            ("command", None) => TopicKind::Command,
+            _ => return None,
+        })
+    }
+
+    /// The key of `kind` in this room: [`Names::classify`] backwards, so a recording of one
+    /// room can be played into another.
+    pub fn key_of(&self, kind: &TopicKind) -> String {
+        match kind {
+            TopicKind::CameraState(camera) => self.camera_state(*camera).key,
+            TopicKind::Features(camera) => self.features(*camera).key,
+            TopicKind::Motion => self.motion().key,
+            TopicKind::Gaze => self.gaze().key,
+            TopicKind::Gate => self.gate().key,
+            TopicKind::Health(node) => self.health(node).key,
+            TopicKind::Preview(camera) => self.preview(*camera).key,
+            TopicKind::Events => self.events().key,
+            TopicKind::Command => self.command().key,
+        }
+    }
+
+    /// The launch file's text, served by the launcher for the recorder.
+    pub fn launch_file(&self) -> String {
+        self.key("launch")
+    }
+
+    /// Key prefix of the recorder's own channels in a recording (never on the bus).
+    pub fn recording_prefix(&self) -> String {
+        self.key("")
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -262,6 +343,32 @@ mod tests {
         );
         assert_eq!(n.everything(), "eyegate/room1/**");
         assert_eq!(n.shm_prefix(), "eg_room1_");
+    }
+
+    #[test]
+    fn every_key_classifies_back() {
+        let n = names();
+        let other = Names::new(Room::new("room2").unwrap());
+        let arbiter = NodeName::new("arbiter").unwrap();
+        for kind in [
+            TopicKind::CameraState(CameraId::Left),
+            TopicKind::Features(CameraId::Right),
+            TopicKind::Preview(CameraId::Left),
+            TopicKind::Health(arbiter),
+            TopicKind::Motion,
+            TopicKind::Gaze,
+            TopicKind::Gate,
+            TopicKind::Events,
+            TopicKind::Command,
+        ] {
+            let key = n.key_of(&kind);
+            assert_eq!(n.classify(&key), Some(kind.clone()), "{key}");
+            assert_eq!(other.classify(&key), None, "{key}");
+            assert_eq!(other.classify(&other.key_of(&kind)), Some(kind));
+        }
+        assert_eq!(n.classify("eyegate/room1/features/middle"), None);
+        assert_eq!(n.classify("eyegate/room1/gaze/left"), None);
+        assert_eq!(n.classify("eyegate/room1/calibration"), None);
     }
 
     #[test]

@@ -4,7 +4,7 @@ use crate::frame::CameraId;
 use crate::ids::FrameStamp;
 use crate::wire::wire_message;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub enum PreviewEncoding {
     Mono8,
     Png,
@@ -12,7 +12,7 @@ pub enum PreviewEncoding {
 }
 
 /// A small, low-rate picture of a camera for the control room, published on `preview/<cam>`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Preview {
     pub camera: CameraId,
     pub stamp: FrameStamp,

@@ -1,0 +1,13 @@
+//! eyegate's recordings (DESIGN §8): the MCAP layout, the writer the recorder uses, a reader
+//! that survives a killed recorder and reports damage by offset, `info` and `recover`.
+
+pub mod image;
+mod inspect;
+pub mod layout;
+mod read;
+mod write;
+
+pub use inspect::{Info, RecoverError, Recovered, TopicInfo, info, recover};
+pub use layout::{FrameKind, FrameRecord, RecorderStats};
+pub use read::{ChannelInfo, Damage, Entries, Entry, OpenError, Recording};
+pub use write::{Compressor, RecordingWriter, Session, WriteError, WriterOptions};

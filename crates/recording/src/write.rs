@@ -1,0 +1,346 @@
+//! Writing one recording file: chunked, compressed, flushed on a timer so a killed recorder
+//! loses at most the open chunk.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use mcap::records::{MessageHeader, Metadata};
+use mcap::{Attachment, Compression, WriteOptions};
+
+use messages::Names;
+
+use crate::image::{self, RawImage};
+use crate::layout::{
+    self, Channels, FrameRecord, JSON, JSON_SCHEMA, PROFILE, RecorderStats, Undecodable,
+};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Compressor {
+    Zstd,
+    Lz4,
+    None,
+}
+
+impl std::str::FromStr for Compressor {
+    type Err = String;
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        match text {
+            "zstd" => Ok(Compressor::Zstd),
+            "lz4" => Ok(Compressor::Lz4),
+            "none" => Ok(Compressor::None),
+            other => Err(format!(
+                "unknown compression {other:?}; expected zstd, lz4 or none"
+            )),
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct WriterOptions {
+    pub compression: Compressor,
+    /// Uncompressed bytes per chunk: what a crash may lose at most, besides the last second.
+    pub chunk_bytes: u64,
+}
+
+impl Default for WriterOptions {
+    fn default() -> Self {
+        WriterOptions {
+            compression: Compressor::Zstd,
+            chunk_bytes: 4 << 20,
+        }
+    }
+}
+
+/// What the session ran with, written at the start of every file.
+#[derive(Clone, Debug, Default)]
+pub struct Session {
+    pub software_version: String,
+    pub started_ns: i64,
+    pub calibration: Option<Vec<u8>>,
+    pub plan: Option<Vec<u8>>,
+    pub launch: Option<Vec<u8>>,
+    /// More metadata entries (the recorder's settings).
+    pub extra: Vec<(String, String)>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum WriteError {
+    #[error("{path}: {detail}")]
+    Io { path: PathBuf, detail: String },
+}
+
+/// One open MCAP file of a room's recording.
+pub struct RecordingWriter {
+    mcap: mcap::Writer<BufWriter<File>>,
+    path: PathBuf,
+    names: Names,
+    channels: HashMap<String, u16>,
+    schemas: HashMap<String, u16>,
+    sequences: HashMap<u16, u32>,
+    image_schema: u16,
+    /// Payload bytes handed to the writer (before compression).
+    payload_bytes: u64,
+}
+
+impl RecordingWriter {
+    pub fn create(
+        path: &Path,
+        names: &Names,
+        options: &WriterOptions,
+        session: &Session,
+    ) -> Result<RecordingWriter, WriteError> {
+        let io = |detail: String| WriteError::Io {
+            path: path.to_owned(),
+            detail,
+        };
+        let file = File::create(path).map_err(|e| io(e.to_string()))?;
+        let compression = match options.compression {
+            Compressor::Zstd => Some(Compression::Zstd),
+            Compressor::Lz4 => Some(Compression::Lz4),
+            Compressor::None => None,
+        };
+        let mut mcap = WriteOptions::new()
+            .profile(PROFILE)
+            .library(format!("eyegate {}", session.software_version))
+            .compression(compression)
+            // zstd's fastest level: frames are sensor noise, and level 3 costs twice the CPU
+            // for a few percent (BENCHMARKS.md).
+            .compression_level(1)
+            .chunk_size(Some(options.chunk_bytes))
+            .create(BufWriter::with_capacity(1 << 20, file))
+            .map_err(|e| io(e.to_string()))?;
+        let mut metadata: BTreeMap<String, String> =
+            layout::session_metadata(names, &session.software_version, session.started_ns)
+                .into_iter()
+                .collect();
+        metadata.extend(session.extra.iter().cloned());
+        mcap.write_metadata(&Metadata {
+            name: layout::SESSION_METADATA.into(),
+            metadata,
+        })
+        .map_err(|e| io(e.to_string()))?;
+        for (name, media_type, data) in [
+            (
+                layout::CALIBRATION_ATTACHMENT,
+                "application/toml",
+                &session.calibration,
+            ),
+            (layout::PLAN_ATTACHMENT, "application/toml", &session.plan),
+            (layout::LAUNCH_ATTACHMENT, "application/toml", &session.launch),
+        ] {
+            let Some(data) = data else { continue };
+            mcap.attach(&Attachment {
+                log_time: session.started_ns.max(0) as u64,
+                create_time: session.started_ns.max(0) as u64,
+                name: name.into(),
+                media_type: media_type.into(),
+                data: std::borrow::Cow::Borrowed(data),
+            })
+            .map_err(|e| io(e.to_string()))?;
+        }
+        let image_schema = mcap
+            .add_schema(
+                image::SCHEMA_NAME,
+                image::SCHEMA_ENCODING,
+                &image::schema_descriptor(),
+            )
+            .map_err(|e| io(e.to_string()))?;
+        let mut writer = RecordingWriter {
+            mcap,
+            path: path.to_owned(),
+            names: names.clone(),
+            channels: HashMap::new(),
+            schemas: HashMap::new(),
+            sequences: HashMap::new(),
+            image_schema,
+            payload_bytes: 0,
+        };
+        // The file's first chunk holds the session: readable even if the recorder dies now.
+        writer.flush()?;
+        Ok(writer)
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Payload bytes written so far (before compression): what rotation by size counts.
+    pub fn payload_bytes(&self) -> u64 {
+        self.payload_bytes
+    }
+
+    fn io(&self, error: impl std::fmt::Display) -> WriteError {
+        WriteError::Io {
+            path: self.path.clone(),
+            detail: error.to_string(),
+        }
+    }
+
+    fn json_channel(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        schema: impl FnOnce() -> Vec<u8>,
+    ) -> Result<u16, WriteError> {
+        if let Some(id) = self.channels.get(topic) {
+            return Ok(*id);
+        }
+        let schema_id = match self.schemas.get(schema_name) {
+            Some(id) => *id,
+            None => {
+                let id = self
+                    .mcap
+                    .add_schema(schema_name, JSON_SCHEMA, &schema())
+                    .map_err(|e| self.io(e))?;
+                self.schemas.insert(schema_name.to_owned(), id);
+                id
+            }
+        };
+        let id = self
+            .mcap
+            .add_channel(schema_id, topic, JSON, &BTreeMap::new())
+            .map_err(|e| self.io(e))?;
+        self.channels.insert(topic.to_owned(), id);
+        Ok(id)
+    }
+
+    fn image_channel(&mut self, topic: &str) -> Result<u16, WriteError> {
+        if let Some(id) = self.channels.get(topic) {
+            return Ok(*id);
+        }
+        let id = self
+            .mcap
+            .add_channel(
+                self.image_schema,
+                topic,
+                image::MESSAGE_ENCODING,
+                &BTreeMap::new(),
+            )
+            .map_err(|e| self.io(e))?;
+        self.channels.insert(topic.to_owned(), id);
+        Ok(id)
+    }
+
+    fn put(
+        &mut self,
+        channel_id: u16,
+        log_ns: i64,
+        publish_ns: i64,
+        data: &[u8],
+    ) -> Result<(), WriteError> {
+        let sequence = self.sequences.entry(channel_id).or_insert(0);
+        *sequence = sequence.wrapping_add(1);
+        let header = MessageHeader {
+            channel_id,
+            sequence: *sequence,
+            log_time: log_ns.max(0) as u64,
+            publish_time: publish_ns.max(0) as u64,
+        };
+        self.payload_bytes += data.len() as u64;
+        self.mcap
+            .write_to_known_channel(&header, data)
+            .map_err(|e| self.io(e))
+    }
+
+    /// A bus message: `received_ns` on the recorder's clock, its own production time as the
+    /// publish time. Undecodable payloads are kept on their own channel.
+    pub fn write_bus(&mut self, key: &str, bytes: &[u8], received_ns: i64) -> Result<bool, WriteError> {
+        let decoded = self
+            .names
+            .classify(key)
+            .ok_or_else(|| "not a topic of this room".to_owned())
+            .and_then(|kind| {
+                layout::wire_to_json(&kind, bytes)
+                    .map(|t| (kind, t))
+                    .map_err(|e| e.to_string())
+            });
+        match decoded {
+            Ok((kind, transcoded)) => {
+                let name = layout::schema_name(&kind);
+                let id = self.json_channel(key, &name, || layout::schema_of(&kind))?;
+                let published = transcoded.produced_ns.unwrap_or(received_ns);
+                self.put(id, received_ns, published, &transcoded.json)?;
+                Ok(true)
+            }
+            Err(error) => {
+                let record = Undecodable {
+                    key: key.to_owned(),
+                    error,
+                    hex: bytes.iter().map(|b| format!("{b:02x}")).collect(),
+                };
+                let topic = Channels::new(&self.names).undecodable();
+                let id = self.json_channel(&topic, "eyegate.Undecodable", || {
+                    layout::json_schema::<Undecodable>()
+                })?;
+                let json = serde_json::to_vec(&record).map_err(|e| self.io(e))?;
+                self.put(id, received_ns, received_ns, &json)?;
+                Ok(false)
+            }
+        }
+    }
+
+    /// A frame's header and image (a crop or a whole frame).
+    pub fn write_frame(
+        &mut self,
+        record: &FrameRecord,
+        pixels: &[u8],
+        received_ns: i64,
+    ) -> Result<(), WriteError> {
+        let channels = Channels::new(&self.names);
+        let header_topic = channels.frame_header(record.camera);
+        let image_topic = channels.frame_image(record.camera, record.kind);
+        let header_id = self.json_channel(&header_topic, "eyegate.FrameRecord", || {
+            layout::json_schema::<FrameRecord>()
+        })?;
+        let image_id = self.image_channel(&image_topic)?;
+        let json = serde_json::to_vec(record).map_err(|e| self.io(e))?;
+        self.put(header_id, received_ns, record.published_ns, &json)?;
+        let [_, _, width, height] = record.window_px;
+        let image = RawImage {
+            timestamp_ns: record.capture_ns,
+            frame_id: record.camera.as_str(),
+            width,
+            height,
+            encoding: image::MONO8,
+            step: width,
+            data: pixels,
+        };
+        self.put(image_id, received_ns, record.published_ns, &image.encode())
+    }
+
+    /// The recorder's counts.
+    pub fn write_stats(&mut self, stats: &RecorderStats) -> Result<(), WriteError> {
+        let topic = Channels::new(&self.names).stats();
+        let id = self.json_channel(&topic, "eyegate.RecorderStats", || {
+            layout::json_schema::<RecorderStats>()
+        })?;
+        let json = serde_json::to_vec(stats).map_err(|e| self.io(e))?;
+        self.put(id, stats.produced_ns, stats.produced_ns, &json)
+    }
+
+    /// Closes the open chunk and hands everything to the kernel.
+    pub fn flush(&mut self) -> Result<(), WriteError> {
+        self.mcap.flush().map_err(|e| self.io(e))
+    }
+
+    /// Writes the final counts, the summary and the footer.
+    pub fn finish(mut self, stats: &RecorderStats) -> Result<PathBuf, WriteError> {
+        let metadata = serde_json::to_value(stats)
+            .ok()
+            .and_then(|v| v.as_object().cloned())
+            .unwrap_or_default()
+            .into_iter()
+            .map(|(k, v)| (k, v.to_string()))
+            .collect();
+        self.mcap
+            .write_metadata(&Metadata {
+                name: layout::FINAL_METADATA.into(),
+                metadata,
+            })
+            .map_err(|e| self.io(e))?;
+        self.mcap.finish().map_err(|e| self.io(e))?;
+        Ok(self.path.clone())
+    }
+}
