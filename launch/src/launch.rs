@@ -265,6 +265,11 @@ fn serve_files(bus: &Bus, checked: &Checked) -> anyhow::Result<Vec<transport::Qu
         })?;
         served.push(bus.serve(&key, text)?);
     }
+    // The recorder attaches the launch file itself to every recording.
+    served.push(bus.serve(
+        &bus.names().launch_file(),
+        checked.source.text.clone().into_bytes(),
+    )?);
     Ok(served)
 }
 

@@ -7,6 +7,9 @@ mod keys;
 mod launch;
 mod launchfile;
 mod operator;
+mod play_cmd;
+mod recording_cmd;
+mod reprocess;
 mod rig_cmd;
 mod shm;
 mod status;
@@ -57,6 +60,12 @@ enum Command {
     /// before treatment.
     #[command(subcommand)]
     Calibrate(calibrate_cmd::CalibrateCommand),
+    /// Inspect or recover an MCAP recording.
+    #[command(subcommand)]
+    Recording(recording_cmd::RecordingCommand),
+    /// Play a recording into a live graph (frames to shared memory, results to Zenoh), or
+    /// re-process it through today's nodes and report the differences.
+    Play(play_cmd::PlayArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -150,6 +159,8 @@ fn main() -> ExitCode {
         }
         Command::Operator(args) => operator::run(&args),
         Command::Calibrate(command) => calibrate_cmd::run(&command),
+        Command::Recording(command) => recording_cmd::run(&command),
+        Command::Play(args) => play_cmd::run(&args),
         Command::Keys(KeysCommand::Generate { dir }) => {
             keys::generate(&dir).map(|_| ExitCode::SUCCESS)
         }

@@ -252,10 +252,10 @@ pub fn json_to_wire(kind: &TopicKind, json: &[u8]) -> Result<Vec<u8>, TranscodeE
     each_kind!(kind, M => go::<M>(json))
 }
 
-/// Recorded JSON of `kind` as a typed message.
-pub fn json_to<M: Message>(json: &[u8]) -> Result<M, TranscodeError> {
+/// A recorded JSON message as its type.
+pub fn json_to<M: serde::de::DeserializeOwned>(json: &[u8]) -> Result<M, TranscodeError> {
     serde_json::from_slice(json).map_err(|source| TranscodeError::Json {
-        message: M::NAME,
+        message: std::any::type_name::<M>().rsplit("::").next().unwrap_or("message"),
         source,
     })
 }

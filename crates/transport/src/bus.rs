@@ -158,6 +158,27 @@ impl Bus {
         })
     }
 
+    /// A publisher of raw payloads on any key: for the player, which replays recorded bytes.
+    pub fn raw_publisher(&self, key: &str) -> Result<Publisher<RawPayload>, BusError> {
+        let publisher = self
+            .session
+            .declare_publisher(key.to_owned())
+            .express(true)
+            // The player replays recordings: a replayed message is never worth dropping.
+            .congestion_control(CongestionControl::Block)
+            .wait()
+            .map_err(|e| BusError::Declare {
+                what: "publisher",
+                key: key.to_owned(),
+                detail: e.to_string(),
+            })?;
+        Ok(Publisher {
+            publisher,
+            key: key.to_owned(),
+            message: PhantomData,
+        })
+    }
+
     /// Calls `on_message` from Zenoh's thread for every sample on `topic` (a key expression,
     /// wildcards allowed) with the sample's key and the decoded message or why it did not
     /// decode. `on_message` must not block: hand the message to the node's event loop.
@@ -300,6 +321,9 @@ impl Bus {
     }
 }
 
+/// The payload type of [`Bus::raw_publisher`]: bytes already encoded (use `put_bytes`).
+pub enum RawPayload {}
+
 /// Publishes one message type on one key.
 pub struct Publisher<M> {
     publisher: zenoh::pubsub::Publisher<'static>,
@@ -317,7 +341,9 @@ impl<M: Message> Publisher<M> {
                 detail: e.to_string(),
             })
     }
+}
 
+impl<M> Publisher<M> {
     /// Puts raw bytes: for the player and for tests that inject garbage.
     pub fn put_bytes(&self, bytes: Vec<u8>) -> Result<(), BusError> {
         self.publisher.put(bytes).wait().map_err(|e| BusError::Put {

@@ -6,7 +6,8 @@ mod frames;
 mod geometry;
 
 pub use bus::{
-    AliveToken, Bus, BusConfig, BusError, Publisher, Queryable, Subscription, ZenohMode,
+    AliveToken, Bus, BusConfig, BusError, Publisher, Queryable, RawPayload, Subscription,
+    ZenohMode,
 };
 pub use frames::{
     Frame, FrameError, FramePublisher, FrameSubscriber, FrameWait, IpcNode, open_ipc_node,

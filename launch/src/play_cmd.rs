@@ -1,0 +1,414 @@
+//! `eyegate play`: a recording back into a live graph (frames to shared memory, results to
+//! Zenoh) at its pace, faster, or a frame at a time; and `--reprocess`, which feeds only the
+//! frames and the operator commands through today's nodes and reports every difference from
+//! what was recorded.
+
+use std::collections::{BTreeMap, HashMap};
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::Args;
+
+use messages::{CameraId, FrameHeader, FrameFlags, Names, Room, TopicKind};
+use recording::image::RawImage;
+use recording::layout::{self, FrameRecord};
+use recording::{Entry, Recording};
+use transport::{Bus, BusConfig, FrameGeometry, FramePublisher, Publisher, RawPayload, ZenohMode};
+
+use crate::reprocess;
+
+#[derive(Args, Debug)]
+pub struct PlayArgs {
+    /// The recording (.mcap).
+    pub file: PathBuf,
+    /// The graph to play into: its room and this host's router (default: the recorded room on
+    /// tcp/127.0.0.1:7447).
+    #[arg(long, value_name = "FILE", conflicts_with = "reprocess")]
+    pub launch: Option<PathBuf>,
+    /// Room to play into (instead of --launch).
+    #[arg(long, conflicts_with_all = ["launch", "reprocess"])]
+    pub room: Option<String>,
+    /// Router endpoint to connect to (instead of --launch; repeatable).
+    #[arg(long = "connect", value_name = "ENDPOINT", conflicts_with_all = ["launch", "reprocess"])]
+    pub connect: Vec<String>,
+    /// Play N times faster than recorded (0.5 = half speed).
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// One frame pair at a time: Enter for the next, q to stop.
+    #[arg(long, conflicts_with = "reprocess")]
+    pub step: bool,
+    /// Publish only the frames and operator commands through today's detector, watchdog,
+    /// solver and arbiter (a graph of their own, built from the recorded launch file) and
+    /// report every difference from the recorded results.
+    #[arg(long)]
+    pub reprocess: bool,
+    /// Largest numeric difference that is not a difference (re-processing).
+    #[arg(long, default_value_t = 1e-9)]
+    pub tolerance: f64,
+    /// A gate verdict may differ within this many frames of a recorded gate transition: the
+    /// arbiter's settle time runs on its own clock (re-processing).
+    #[arg(long, default_value_t = 2)]
+    pub gate_frames: u64,
+    /// Write the re-processed results as JSON lines here (re-processing).
+    #[arg(long, value_name = "FILE")]
+    pub outputs: Option<PathBuf>,
+}
+
+pub fn run(args: &PlayArgs) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(
+        args.speed.is_finite() && args.speed > 0.0,
+        "--speed must be a positive number"
+    );
+    let recording = Recording::open(&args.file)?;
+    if args.reprocess {
+        return reprocess::run(&recording, args);
+    }
+    let (room, connect) = match &args.launch {
+        Some(file) => {
+            let (room, listen, _) = crate::launch::room_endpoints_keys(file)?;
+            (room, listen)
+        }
+        None => (
+            match &args.room {
+                Some(room) => Room::new(room)?,
+                None => recording.names().room().clone(),
+            },
+            if args.connect.is_empty() {
+                vec!["tcp/127.0.0.1:7447".to_owned()]
+            } else {
+                args.connect.clone()
+            },
+        ),
+    };
+    let names = Names::new(room);
+    let bus = open_bus(&names, connect)?;
+    let mut out = Output::new(&bus, &names, "eyegate-player")?;
+    let mut pace = Pace::new(args.speed);
+    let mut progress = Progress::new(recording.len());
+    let stdin = std::io::stdin();
+    let mut played = 0u64;
+    let mut damage = Vec::new();
+    let mut entries = recording.entries();
+    while let Some(entry) = entries.next() {
+        let entry = match entry {
+            Ok(entry) => entry,
+            Err(d) => {
+                progress.clear();
+                eprintln!("{}: {d} (playing on with what is valid)", args.file.display());
+                damage.push(d);
+                continue;
+            }
+        };
+        let Entry::Message {
+            channel,
+            log_ns,
+            data,
+            ..
+        } = entry
+        else {
+            continue;
+        };
+        pace.wait(log_ns);
+        match out.replay(&channel.topic, channel.kind.as_ref(), &data, recording.names())? {
+            Replayed::Frame(camera, frame_id) if args.step && camera == CameraId::Right => {
+                progress.clear();
+                eprint!("frame {frame_id} — Enter for the next, q to stop: ");
+                let mut line = String::new();
+                if stdin.lock().read_line(&mut line)? == 0 || line.trim() == "q" {
+                    break;
+                }
+                pace.restart(log_ns);
+            }
+            _ => {}
+        }
+        played += 1;
+        progress.show(entries.offset(), played);
+    }
+    progress.clear();
+    println!(
+        "played {played} messages of {} into room {}",
+        args.file.display(),
+        names.room()
+    );
+    Ok(if damage.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}
+
+pub fn open_bus(names: &Names, connect: Vec<String>) -> anyhow::Result<Bus> {
+    Bus::open(
+        &BusConfig {
+            mode: ZenohMode::Client,
+            listen: Vec::new(),
+            connect,
+            low_latency: true,
+        },
+        names.clone(),
+    )
+    .context("zenoh session of the player")
+}
+
+/// Sleeps so that recorded times pass `speed` times faster than they did.
+pub struct Pace {
+    speed: f64,
+    origin: Option<(i64, Instant)>,
+}
+
+impl Pace {
+    pub fn new(speed: f64) -> Pace {
+        Pace {
+            speed,
+            origin: None,
+        }
+    }
+
+    pub fn wait(&mut self, recorded_ns: i64) {
+        let (t0, start) = *self.origin.get_or_insert((recorded_ns, Instant::now()));
+        let due = Duration::from_secs_f64(((recorded_ns - t0).max(0) as f64 / 1e9) / self.speed);
+        let elapsed = start.elapsed();
+        if due > elapsed {
+            std::thread::sleep(due - elapsed);
+        }
+    }
+
+    /// After a pause (stepping), recorded time continues from here.
+    pub fn restart(&mut self, recorded_ns: i64) {
+        self.origin = Some((recorded_ns, Instant::now()));
+    }
+}
+
+/// A progress bar on stderr: bytes of the file read.
+pub struct Progress {
+    total: u64,
+    shown: Instant,
+    visible: bool,
+}
+
+impl Progress {
+    pub fn new(total: u64) -> Progress {
+        Progress {
+            total: total.max(1),
+            shown: Instant::now(),
+            visible: false,
+        }
+    }
+
+    pub fn show(&mut self, at: u64, messages: u64) {
+        if self.shown.elapsed() < Duration::from_millis(200) {
+            return;
+        }
+        self.shown = Instant::now();
+        let fraction = at as f64 / self.total as f64;
+        let filled = (fraction * 30.0) as usize;
+        eprint!(
+            "\r[{}{}] {:5.1} %  {messages} messages",
+            "#".repeat(filled.min(30)),
+            " ".repeat(30 - filled.min(30)),
+            fraction * 100.0
+        );
+        self.visible = true;
+    }
+
+    pub fn clear(&mut self) {
+        if self.visible {
+            eprint!("\r{}\r", " ".repeat(60));
+            self.visible = false;
+        }
+    }
+}
+
+/// What one recorded message became.
+pub enum Replayed {
+    Bus,
+    Frame(CameraId, u64),
+    Nothing,
+}
+
+/// The frames of one camera as the player rebuilds them: the newest whole frame, with each
+/// eye crop laid over it.
+struct Canvas {
+    pixels: Vec<u8>,
+    width: u32,
+    height: u32,
+    last_frame_id: Option<u64>,
+}
+
+/// The player's side of the graph: Zenoh publishers per key and a frame publisher per camera.
+pub struct Output<'a> {
+    bus: &'a Bus,
+    names: Names,
+    ipc: transport::IpcNode,
+    publishers: HashMap<String, Publisher<RawPayload>>,
+    frames: [Option<FramePublisher>; 2],
+    canvases: [Option<Canvas>; 2],
+    headers: [Option<FrameRecord>; 2],
+    /// Added to every frame's capture time (re-processing runs on today's clock).
+    pub time_shift_ns: i64,
+}
+
+impl<'a> Output<'a> {
+    pub fn new(bus: &'a Bus, names: &Names, node: &str) -> anyhow::Result<Output<'a>> {
+        let ipc = transport::open_ipc_node(node, Some(&names.shm_prefix()))?;
+        Ok(Output {
+            bus,
+            names: names.clone(),
+            ipc,
+            publishers: HashMap::new(),
+            frames: [None, None],
+            canvases: [None, None],
+            headers: [None, None],
+            time_shift_ns: 0,
+        })
+    }
+
+    /// Publishes wire bytes on `kind`'s key of the target room.
+    pub fn publish(&mut self, kind: &TopicKind, wire: Vec<u8>) -> anyhow::Result<()> {
+        let key = self.names.key_of(kind);
+        if !self.publishers.contains_key(&key) {
+            let publisher = self.bus.raw_publisher(&key)?;
+            self.publishers.insert(key.clone(), publisher);
+        }
+        if let Some(publisher) = self.publishers.get(&key) {
+            publisher.put_bytes(wire)?;
+        }
+        Ok(())
+    }
+
+    /// Replays one recorded message: bus messages as they were, frame headers and images
+    /// into shared memory.
+    pub fn replay(
+        &mut self,
+        topic: &str,
+        kind: Option<&TopicKind>,
+        data: &[u8],
+        recorded: &Names,
+    ) -> anyhow::Result<Replayed> {
+        if let Some(kind) = kind {
+            let wire = layout::json_to_wire(kind, data)
+                .with_context(|| format!("recorded message on {topic}"))?;
+            self.publish(kind, wire)?;
+            return Ok(Replayed::Bus);
+        }
+        self.frame(topic, data, recorded)
+    }
+
+    /// Frame headers and images; other recorder channels are skipped.
+    pub fn frame(&mut self, topic: &str, data: &[u8], recorded: &Names) -> anyhow::Result<Replayed> {
+        let channels = layout::Channels::new(recorded);
+        for camera in CameraId::BOTH {
+            let i = camera.index();
+            if topic == channels.frame_header(camera) {
+                let record: FrameRecord = layout::json_to(data)
+                    .map_err(|e| anyhow::anyhow!("{topic}: {e}"))?;
+                self.headers[i] = Some(record);
+                return Ok(Replayed::Nothing);
+            }
+            let full = topic == channels.frame_image(camera, layout::FrameKind::Full);
+            let crop = topic == channels.frame_image(camera, layout::FrameKind::Crop);
+            if !(full || crop) {
+                continue;
+            }
+            let Some(record) = self.headers[i].take() else {
+                return Ok(Replayed::Nothing);
+            };
+            let image = RawImage::decode(data).with_context(|| format!("image on {topic}"))?;
+            return self.publish_frame(camera, &record, &image);
+        }
+        Ok(Replayed::Nothing)
+    }
+
+    fn publish_frame(
+        &mut self,
+        camera: CameraId,
+        record: &FrameRecord,
+        image: &RawImage<'_>,
+    ) -> anyhow::Result<Replayed> {
+        let i = camera.index();
+        let (width, height) = (record.frame_width_px, record.frame_height_px);
+        let canvas = self.canvases[i].get_or_insert_with(|| Canvas {
+            // Mid grey until the first whole frame: the recorder writes one first.
+            pixels: vec![128; width as usize * height as usize],
+            width,
+            height,
+            last_frame_id: None,
+        });
+        anyhow::ensure!(
+            canvas.width == width && canvas.height == height,
+            "camera {camera}: frame size changed within the recording"
+        );
+        let [x, y, w, h] = record.window_px.map(|v| v as usize);
+        anyhow::ensure!(
+            x + w <= width as usize && y + h <= height as usize && image.width as usize == w,
+            "camera {camera}: frame {} window {:?} outside its {width}x{height} frame",
+            record.frame_id,
+            record.window_px
+        );
+        for row in 0..h {
+            let src = &image.data[row * image.step as usize..][..w];
+            let start = (y + row) * width as usize + x;
+            canvas.pixels[start..start + w].copy_from_slice(src);
+        }
+        // A whole frame and the crop of the same frame are one frame.
+        if canvas.last_frame_id == Some(record.frame_id) {
+            return Ok(Replayed::Nothing);
+        }
+        canvas.last_frame_id = Some(record.frame_id);
+        if self.frames[i].is_none() {
+            let geometry = FrameGeometry {
+                width_px: width,
+                height_px: height,
+            };
+            self.frames[i] = Some(FramePublisher::create(
+                &self.ipc,
+                &self.names,
+                camera,
+                geometry,
+            )?);
+        }
+        let header = FrameHeader {
+            frame_id: record.frame_id,
+            capture_ns: record.capture_ns + self.time_shift_ns,
+            published_ns: 0,
+            calibration_id: record.calibration_id,
+            exposure_us: record.exposure_us,
+            gain_cdb: record.gain_cdb,
+            flags: record.flags | FrameFlags::REPLAYED,
+            offset_x_px: record.offset_x_px,
+            offset_y_px: record.offset_y_px,
+            ..FrameHeader::default()
+        };
+        if let Some(publisher) = &self.frames[i] {
+            let pixels = &canvas.pixels;
+            publisher.publish(header, nodekit::realtime_ns, |out| {
+                out.copy_from_slice(pixels)
+            })?;
+        }
+        Ok(Replayed::Frame(camera, record.frame_id))
+    }
+}
+
+/// The attachments of a recording, by name.
+pub fn attachments(recording: &Recording) -> BTreeMap<String, Vec<u8>> {
+    let mut found = BTreeMap::new();
+    for entry in recording.entries().take(64).flatten() {
+        if let Entry::Attachment { name, data, .. } = entry {
+            found.insert(name, data.into_owned());
+        }
+    }
+    found
+}
+
+/// The file names of the attachments that re-processing needs, for its error messages.
+pub fn need(found: &BTreeMap<String, Vec<u8>>, name: &str, file: &Path) -> anyhow::Result<Vec<u8>> {
+    found.get(name).cloned().with_context(|| {
+        format!(
+            "{}: no {name} attached (recorded without a launcher?): cannot rebuild its graph",
+            file.display()
+        )
+    })
+}

@@ -1,0 +1,121 @@
+//! `eyegate recording info | recover`: what a recording holds, and a complete copy of one
+//! whose recorder was killed.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Subcommand;
+
+use recording::Recording;
+
+#[derive(Subcommand, Debug)]
+pub enum RecordingCommand {
+    /// Topics, message counts, duration, drops, attachments and any damage of a recording
+    /// (exit 1 if it is damaged or was not closed cleanly).
+    Info {
+        file: PathBuf,
+    },
+    /// Write a complete, indexed copy of every readable message of a recording whose recorder
+    /// died (or of a damaged file), with a summary.
+    Recover {
+        file: PathBuf,
+        /// The new file (default: FILE with `.recovered.mcap`).
+        #[arg(long, short)]
+        output: Option<PathBuf>,
+    },
+}
+
+pub fn run(command: &RecordingCommand) -> anyhow::Result<ExitCode> {
+    match command {
+        RecordingCommand::Info { file } => info(file),
+        RecordingCommand::Recover { file, output } => {
+            let recording = Recording::open(file)?;
+            let output = output
+                .clone()
+                .unwrap_or_else(|| file.with_extension("recovered.mcap"));
+            let recovered = recording::recover(&recording, &output)?;
+            for damage in &recovered.damage {
+                eprintln!("{}: {damage}", file.display());
+            }
+            println!(
+                "{}: {} messages and {} attachments kept; summary written",
+                recovered.output.display(),
+                recovered.messages,
+                recovered.attachments
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn info(file: &std::path::Path) -> anyhow::Result<ExitCode> {
+    let recording = Recording::open(file)?;
+    let info = recording::info(&recording);
+    let session = &info.session;
+    let get = |key: &str| session.get(key).map(String::as_str).unwrap_or("?");
+    println!(
+        "{}: {:.1} MB, {}",
+        file.display(),
+        info.bytes as f64 / 1e6,
+        if info.finished {
+            "closed cleanly"
+        } else {
+            "NOT closed cleanly (recorder killed or file damaged; `eyegate recording recover` it)"
+        }
+    );
+    println!(
+        "room {}, eyegate {}, wire version {}, host {}, crop {}, full frames {} Hz, {}",
+        get("room"),
+        get("software_version"),
+        get("wire_version"),
+        get("host"),
+        get("crop_px"),
+        get("full_hz"),
+        get("compression")
+    );
+    println!(
+        "{} messages over {:.3} s",
+        info.messages(),
+        info.duration_s()
+    );
+    let width = info.topics.keys().map(String::len).max().unwrap_or(0);
+    for (topic, t) in &info.topics {
+        println!(
+            "  {topic:<width$}  {:<22} {:>8} msgs {:>9.2} MB",
+            t.schema,
+            t.messages,
+            t.bytes as f64 / 1e6
+        );
+    }
+    match &info.stats {
+        Some(stats) => println!(
+            "drops: frames left {}, right {}; results {}; undecodable bus payloads {} \
+             (the recorder's counts, {} crops and {} full frames written)",
+            stats.frames_dropped[0],
+            stats.frames_dropped[1],
+            stats.results_dropped,
+            stats.undecodable,
+            stats.crops_written,
+            stats.full_frames_written
+        ),
+        None => println!("drops: no counts in the file (recorder died in its first second)"),
+    }
+    if info.attachments.is_empty() {
+        println!("attachments: none");
+    } else {
+        let list: Vec<String> = info
+            .attachments
+            .iter()
+            .map(|(name, len)| format!("{name} ({len} B)"))
+            .collect();
+        println!("attachments: {}", list.join(", "));
+    }
+    for damage in &info.damage {
+        eprintln!("{}: {damage}", file.display());
+    }
+    Ok(if info.finished && info.damage.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}

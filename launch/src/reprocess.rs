@@ -1,0 +1,613 @@
+//! `eyegate play --reprocess`: the recorded frames and operator commands through today's
+//! detector, watchdog, solver and arbiter, in a graph of their own built from the recorded
+//! launch file, and every difference from the recorded results.
+//!
+//! Frames go one at a time per camera: the next frame of a camera is published only when its
+//! features and motion for the previous one have arrived, and a new pair only when the gaze
+//! of the previous pair has. No node skips a frame for being late, so the same file gives
+//! the same detector, watchdog and solver outputs every time. The arbiter's deadlines and
+//! settle time run on its own clock (DESIGN §6), so its verdict may move by a frame around a
+//! transition: `--gate-frames` says how far.
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::io::Write;
+use std::path::Path;
+use std::process::{Child, Command as Process, ExitCode, Stdio};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use serde_json::Value;
+
+use messages::{AuthKey, CameraId, CameraState, NodeName, Names, OperatorCommand, Room, TopicKind};
+use recording::layout::{self, CALIBRATION_ATTACHMENT, LAUNCH_ATTACHMENT, PLAN_ATTACHMENT};
+use recording::{Entry, Recording};
+
+use crate::play_cmd::{self, Output, Pace, PlayArgs, Progress, Replayed};
+
+/// The nodes whose results are re-made; everything else of the recorded graph stays out.
+const REPROCESSED: [&str; 4] = ["detector", "watchdog", "solver", "arbiter"];
+/// How long one frame's results may take before they count as missing.
+const RESULT_WAIT: Duration = Duration::from_millis(500);
+
+/// The newest frame each result stream has reached.
+#[derive(Default)]
+struct Reached {
+    features: [Option<u64>; 2],
+    motion: [Option<u64>; 2],
+    gaze: Option<u64>,
+}
+
+struct Collected {
+    reached: Mutex<Reached>,
+    changed: Condvar,
+    outputs: Mutex<Vec<(TopicKind, Value)>>,
+}
+
+fn frame_of(value: &Value) -> Option<u64> {
+    value.get("stamp")?.get("frame_id")?.as_u64()
+}
+
+fn camera_index(value: &Value) -> Option<usize> {
+    match value.get("camera")?.as_str()? {
+        "Left" => Some(0),
+        "Right" => Some(1),
+        _ => None,
+    }
+}
+
+/// A graph of today's nodes, started by `eyegate launch` from a rewritten launch file.
+struct Graph {
+    child: Child,
+    dir: std::path::PathBuf,
+}
+
+impl Drop for Graph {
+    fn drop(&mut self) {
+        // SAFETY: plain syscall on our child.
+        unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM) };
+        let deadline = Instant::now() + Duration::from_secs(15);
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                let _ = std::fs::remove_dir_all(&self.dir);
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+fn free_port() -> anyhow::Result<u16> {
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port())
+}
+
+/// The recorded launch file with its room, endpoints, files and keys replaced and only the
+/// re-processed nodes kept. Returns the file's text, the room, the endpoint and the names of
+/// the recorded graph's cameras (the player stands in for them).
+fn rewrite_launch(
+    text: &str,
+    room: &str,
+    endpoint: &str,
+    has: (bool, bool),
+) -> anyhow::Result<(String, Vec<String>, Vec<String>)> {
+    let mut doc: toml::Table = text.parse().context("the recorded launch file")?;
+    doc.insert("room".into(), room.into());
+    for (key, present, file) in [
+        ("calibration", has.0, CALIBRATION_ATTACHMENT),
+        ("plan", has.1, PLAN_ATTACHMENT),
+    ] {
+        if present {
+            doc.insert(key.into(), file.into());
+        } else {
+            doc.remove(key);
+        }
+    }
+    doc.insert("keys".into(), "keys".into());
+    doc.insert("generate_keys".into(), true.into());
+    doc.remove("hosts");
+    let mut zenoh = doc
+        .get("zenoh")
+        .and_then(|z| z.as_table())
+        .cloned()
+        .unwrap_or_default();
+    zenoh.insert(
+        "listen".into(),
+        toml::Value::Array(vec![endpoint.into()]),
+    );
+    zenoh.remove("connect");
+    doc.insert("zenoh".into(), zenoh.into());
+    let nodes = doc
+        .get("node")
+        .and_then(|n| n.as_array())
+        .cloned()
+        .unwrap_or_default();
+    let mut kept = Vec::new();
+    let mut cameras = Vec::new();
+    let mut names = Vec::new();
+    for node in nodes {
+        let Some(table) = node.as_table() else { continue };
+        let run = table.get("run").and_then(|r| r.as_str()).unwrap_or("");
+        let name = table.get("name").and_then(|r| r.as_str()).unwrap_or("");
+        if run == "camera" {
+            cameras.push(name.to_owned());
+        }
+        if REPROCESSED.contains(&run) {
+            let mut table = table.clone();
+            table.remove("host");
+            names.push(name.to_owned());
+            kept.push(toml::Value::Table(table));
+        }
+    }
+    anyhow::ensure!(
+        !kept.is_empty(),
+        "the recorded launch file runs none of {REPROCESSED:?}"
+    );
+    doc.insert("node".into(), toml::Value::Array(kept));
+    Ok((toml::to_string(&doc)?, names, cameras))
+}
+
+pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
+    let file = recording.path();
+    let found = play_cmd::attachments(recording);
+    let launch_text = String::from_utf8(play_cmd::need(&found, LAUNCH_ATTACHMENT, file)?)
+        .context("the recorded launch file is not UTF-8")?;
+    let dir = std::env::temp_dir().join(format!("eyegate-reprocess-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    for name in [CALIBRATION_ATTACHMENT, PLAN_ATTACHMENT] {
+        if let Some(data) = found.get(name) {
+            std::fs::write(dir.join(name), data)?;
+        }
+    }
+    let room = Room::new(&format!("reprocess-{}", std::process::id()))?;
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+    let (text, nodes, cameras) = rewrite_launch(
+        &launch_text,
+        room.as_str(),
+        &endpoint,
+        (
+            found.contains_key(CALIBRATION_ATTACHMENT),
+            found.contains_key(PLAN_ATTACHMENT),
+        ),
+    )?;
+    let launch_file = dir.join("launch.toml");
+    std::fs::write(&launch_file, text)?;
+    let log = std::fs::File::create(dir.join("launch.log"))?;
+    eprintln!(
+        "reprocess: starting {} in room {room} (log {})",
+        nodes.join(", "),
+        dir.join("launch.log").display()
+    );
+    let child = Process::new(std::env::current_exe()?)
+        .arg("launch")
+        .arg(&launch_file)
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .spawn()
+        .context("starting the re-processing graph")?;
+    let graph = Graph {
+        child,
+        dir: dir.clone(),
+    };
+
+    let names = Names::new(room.clone());
+    let bus = play_cmd::open_bus(&names, vec![endpoint])?;
+    // The player is the graph's cameras: the arbiter requires them alive.
+    let _alive: Vec<_> = cameras
+        .iter()
+        .filter_map(|c| NodeName::new(c).ok())
+        .map(|c| bus.declare_alive(&c))
+        .collect::<Result<_, _>>()?;
+    wait_alive(&bus, &nodes, &graph)?;
+    let operator_key = AuthKey::load(&dir.join("keys/operator.key"))?;
+
+    let collected = Arc::new(Collected {
+        reached: Mutex::new(Reached::default()),
+        changed: Condvar::new(),
+        outputs: Mutex::new(Vec::new()),
+    });
+    let sink = collected.clone();
+    let classify = names.clone();
+    let _results = bus.subscribe_raw(&names.everything(), move |key, bytes| {
+        let Some(kind) = classify.classify(key) else {
+            return;
+        };
+        if !matches!(
+            kind,
+            TopicKind::Features(_) | TopicKind::Motion | TopicKind::Gaze | TopicKind::Gate
+        ) {
+            return;
+        }
+        let Ok(json) = layout::wire_to_json(&kind, bytes) else {
+            return;
+        };
+        let Ok(value) = serde_json::from_slice::<Value>(&json.json) else {
+            return;
+        };
+        let frame = frame_of(&value);
+        if let Ok(mut reached) = sink.reached.lock() {
+            match (&kind, frame) {
+                (TopicKind::Features(c), Some(f)) => reached.features[c.index()] = Some(f),
+                (TopicKind::Motion, Some(f)) => {
+                    if let Some(c) = camera_index(&value) {
+                        reached.motion[c] = Some(f);
+                    }
+                }
+                (TopicKind::Gaze, Some(f)) => reached.gaze = Some(f),
+                _ => {}
+            }
+        }
+        sink.changed.notify_all();
+        if let Ok(mut outputs) = sink.outputs.lock() {
+            outputs.push((kind, value));
+        }
+    })?;
+    // Zenoh declares a new session's routes asynchronously: let them settle before the first
+    // message (a lost first frame would be a difference).
+    std::thread::sleep(Duration::from_millis(300));
+
+    let mut out = Output::new(&bus, &names, "eyegate-reprocess")?;
+    let mut pace = Pace::new(args.speed);
+    let mut progress = Progress::new(recording.len());
+    let mut recorded: Vec<(TopicKind, Value)> = Vec::new();
+    let mut pending: [Option<u64>; 2] = [None, None];
+    let mut published: [Option<u64>; 2] = [None, None];
+    let mut pair_pending: Option<u64> = None;
+    let mut late = 0u64;
+    let mut damage = Vec::new();
+    let mut frames = 0u64;
+    let mut shift: Option<i64> = None;
+    let mut entries = recording.entries();
+    while let Some(entry) = entries.next() {
+        let entry = match entry {
+            Ok(entry) => entry,
+            Err(d) => {
+                progress.clear();
+                eprintln!("{}: {d} (re-processing what is valid)", file.display());
+                damage.push(d);
+                continue;
+            }
+        };
+        let Entry::Message {
+            channel,
+            log_ns,
+            data,
+            ..
+        } = entry
+        else {
+            continue;
+        };
+        match &channel.kind {
+            Some(kind @ (TopicKind::Features(_) | TopicKind::Motion | TopicKind::Gaze | TopicKind::Gate)) => {
+                if let Ok(value) = serde_json::from_slice::<Value>(&data) {
+                    recorded.push((kind.clone(), value));
+                }
+            }
+            Some(TopicKind::Command) => {
+                let mut command: OperatorCommand = layout::json_to(&data)?;
+                // Re-signed for the new room and key, issued now: the recorded signature was
+                // checked when it was recorded and would be a replay now.
+                command.issued_ns = nodekit::realtime_ns();
+                command.nonce = command.nonce.wrapping_add(std::process::id().into());
+                command.sign(&operator_key, &room);
+                out.publish(&TopicKind::Command, messages::encode(&command))?;
+            }
+            Some(kind @ TopicKind::CameraState(_)) => {
+                let mut state: CameraState = layout::json_to(&data)?;
+                state.produced_ns += shift.unwrap_or(0);
+                out.publish(kind, messages::encode(&state))?;
+            }
+            Some(_) => {}
+            None => {
+                // A frame: only after the previous one of its camera has its results.
+                if let Some(camera) = camera_of_topic(recording.names(), &channel.topic) {
+                    let i = camera.index();
+                    if let Some(n) = pending[i].take() {
+                        late += wait_for(&collected, |r| {
+                            r.features[i] >= Some(n) && r.motion[i] >= Some(n)
+                        });
+                    }
+                }
+                pace.wait(log_ns);
+                if shift.is_none() {
+                    let shift_ns = nodekit::realtime_ns() - log_ns;
+                    shift = Some(shift_ns);
+                    out.time_shift_ns = shift_ns;
+                }
+                if let Replayed::Frame(camera, frame_id) =
+                    out.frame(&channel.topic, &data, recording.names())?
+                {
+                    if let Some(n) = pair_pending
+                        && frame_id > n
+                    {
+                        late += wait_for(&collected, |r| r.gaze >= Some(n));
+                        pair_pending = None;
+                    }
+                    let i = camera.index();
+                    pending[i] = Some(frame_id);
+                    published[i] = Some(frame_id);
+                    if published[1 - i] == Some(frame_id) {
+                        pair_pending = Some(frame_id);
+                    }
+                    frames += 1;
+                }
+            }
+        }
+        progress.show(entries.offset(), frames);
+    }
+    for (i, n) in pending.iter().enumerate() {
+        if let Some(n) = *n {
+            late += wait_for(&collected, |r| r.features[i] >= Some(n) && r.motion[i] >= Some(n));
+        }
+    }
+    if let Some(n) = pair_pending {
+        late += wait_for(&collected, |r| r.gaze >= Some(n));
+    }
+    // The arbiter's verdict on the last gaze.
+    std::thread::sleep(Duration::from_millis(50));
+    progress.clear();
+    drop(graph);
+    let outputs = collected
+        .outputs
+        .lock()
+        .map(|o| o.clone())
+        .unwrap_or_default();
+    if let Some(path) = &args.outputs {
+        write_outputs(path, &outputs)?;
+    }
+    let report = compare(&recorded, &outputs, args.tolerance, args.gate_frames);
+    println!(
+        "re-processed {frames} frames of {} through today's {}; {late} waits for results \
+         timed out",
+        file.display(),
+        nodes.join(", ")
+    );
+    print!("{}", report.text);
+    let failed = report.differences > 0 || late > 0 || !damage.is_empty();
+    println!(
+        "{}",
+        if failed {
+            "DIFFERENCES beyond tolerance"
+        } else {
+            "no differences beyond tolerance"
+        }
+    );
+    Ok(if failed {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+fn camera_of_topic(names: &Names, topic: &str) -> Option<CameraId> {
+    CameraId::BOTH
+        .into_iter()
+        .find(|c| topic.starts_with(&format!("{}/", names.frames_service(*c))))
+}
+
+/// Waits (bounded) until `done` holds; 1 if it timed out.
+fn wait_for(collected: &Collected, done: impl Fn(&Reached) -> bool) -> u64 {
+    let deadline = Instant::now() + RESULT_WAIT;
+    let Ok(mut reached) = collected.reached.lock() else {
+        return 1;
+    };
+    while !done(&reached) {
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return 1;
+        }
+        match collected.changed.wait_timeout(reached, left) {
+            Ok((guard, _)) => reached = guard,
+            Err(_) => return 1,
+        }
+    }
+    0
+}
+
+fn wait_alive(bus: &transport::Bus, nodes: &[String], graph: &Graph) -> anyhow::Result<()> {
+    let alive = Arc::new((Mutex::new(BTreeSet::new()), Condvar::new()));
+    let seen = alive.clone();
+    let _watch = bus.watch_alive(move |node, up| {
+        if let Ok(mut set) = seen.0.lock() {
+            if up {
+                set.insert(node.to_string());
+            } else {
+                set.remove(node.as_str());
+            }
+        }
+        seen.1.notify_all();
+    })?;
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let (lock, changed) = &*alive;
+    let mut set = lock.lock().map_err(|_| anyhow::anyhow!("poisoned"))?;
+    while !nodes.iter().all(|n| set.contains(n)) {
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            let missing: Vec<_> = nodes.iter().filter(|n| !set.contains(*n)).collect();
+            anyhow::bail!(
+                "re-processing graph: {missing:?} not alive after 60 s (see {})",
+                graph.dir.join("launch.log").display()
+            );
+        }
+        set = changed
+            .wait_timeout(set, left.min(Duration::from_millis(200)))
+            .map_err(|_| anyhow::anyhow!("poisoned"))?
+            .0;
+    }
+    Ok(())
+}
+
+/// A result's identity: its topic, camera and frame; `None` for one without a frame.
+fn identity(kind: &TopicKind, value: &Value) -> Option<(String, u64)> {
+    let frame = frame_of(value)?;
+    let topic = match kind {
+        TopicKind::Features(c) => format!("features/{c}"),
+        TopicKind::Motion => match camera_index(value)? {
+            0 => "motion/left".into(),
+            _ => "motion/right".into(),
+        },
+        TopicKind::Gaze => "gaze".into(),
+        TopicKind::Gate => "gate".into(),
+        _ => return None,
+    };
+    Some((topic, frame))
+}
+
+/// Fields that are not results: times (re-processing runs on today's clock), signatures
+/// (another key), sequence numbers.
+fn ignored(path: &str) -> bool {
+    let last = path.rsplit('.').next().unwrap_or(path);
+    let last = last.split('[').next().unwrap_or(last);
+    last.ends_with("_ns") || last == "mac" || last == "seq"
+}
+
+/// The first message of each identity (a stalled stream repeats its last frame).
+fn by_identity(messages: &[(TopicKind, Value)]) -> BTreeMap<(String, u64), Vec<(String, Value)>> {
+    let mut map = BTreeMap::new();
+    for (kind, value) in messages {
+        let Some(id) = identity(kind, value) else {
+            continue;
+        };
+        map.entry(id).or_insert_with(|| {
+            let mut flat = Vec::new();
+            layout::flatten(value, &mut String::new(), &mut flat);
+            flat.retain(|(path, _)| !ignored(path));
+            flat
+        });
+    }
+    map
+}
+
+#[derive(Default)]
+struct TopicReport {
+    recorded: u64,
+    compared: u64,
+    missing: u64,
+    extra: u64,
+    differing: u64,
+    excused: u64,
+    largest: Option<(f64, String, u64)>,
+}
+
+struct Report {
+    text: String,
+    differences: u64,
+}
+
+fn compare(
+    recorded: &[(TopicKind, Value)],
+    outputs: &[(TopicKind, Value)],
+    tolerance: f64,
+    gate_frames: u64,
+) -> Report {
+    let old = by_identity(recorded);
+    let new = by_identity(outputs);
+    let mut topics: BTreeMap<String, TopicReport> = BTreeMap::new();
+    // Frames where the recorded gate changed state.
+    let mut gate_states: Vec<(u64, Value)> = old
+        .iter()
+        .filter(|((t, _), _)| t == "gate")
+        .map(|((_, f), flat)| {
+            let state = flat
+                .iter()
+                .find(|(p, _)| p == "state")
+                .map(|(_, v)| v.clone())
+                .unwrap_or(Value::Null);
+            (*f, state)
+        })
+        .collect();
+    gate_states.sort_by_key(|(f, _)| *f);
+    let transitions: Vec<u64> = gate_states
+        .windows(2)
+        .filter(|w| w[0].1 != w[1].1)
+        .map(|w| w[1].0)
+        .collect();
+    let near_transition =
+        |f: u64| transitions.iter().any(|t| t.abs_diff(f) <= gate_frames);
+    for ((topic, frame), fields) in &old {
+        let report = topics.entry(topic.clone()).or_default();
+        report.recorded += 1;
+        let Some(again) = new.get(&(topic.clone(), *frame)) else {
+            report.missing += 1;
+            continue;
+        };
+        report.compared += 1;
+        let again: HashMap<&str, &Value> = again.iter().map(|(p, v)| (p.as_str(), v)).collect();
+        let mut differs = fields.len() != again.len();
+        for (path, value) in fields {
+            match (value, again.get(path.as_str())) {
+                (Value::Number(a), Some(Value::Number(b))) => {
+                    let (a, b) = (a.as_f64().unwrap_or(f64::NAN), b.as_f64().unwrap_or(f64::NAN));
+                    let deviation = (a - b).abs();
+                    if !(deviation <= tolerance) {
+                        differs = true;
+                    }
+                    if deviation > 0.0
+                        && report.largest.as_ref().is_none_or(|(d, _, _)| deviation > *d)
+                    {
+                        report.largest = Some((deviation, path.clone(), *frame));
+                    }
+                }
+                (a, Some(b)) if a == *b => {}
+                _ => differs = true,
+            }
+        }
+        if differs {
+            if topic == "gate" && near_transition(*frame) {
+                report.excused += 1;
+            } else {
+                report.differing += 1;
+            }
+        }
+    }
+    for (topic, frame) in new.keys() {
+        if !old.contains_key(&(topic.clone(), *frame)) {
+            topics.entry(topic.clone()).or_default().extra += 1;
+        }
+    }
+    let mut text = String::new();
+    let mut differences = 0;
+    for (topic, r) in &topics {
+        differences += r.differing + r.missing;
+        let largest = match &r.largest {
+            Some((d, path, frame)) => format!("largest deviation {d:.3e} ({path}, frame {frame})"),
+            None => "largest deviation 0".into(),
+        };
+        text.push_str(&format!(
+            "  {topic:<14} recorded {:>6}  compared {:>6}  missing {:>4}  extra {:>4}  \
+             differing {:>4}{}  {largest}\n",
+            r.recorded,
+            r.compared,
+            r.missing,
+            r.extra,
+            r.differing,
+            if topic == "gate" {
+                format!(" (+{} within {gate_frames} frames of a transition)", r.excused)
+            } else {
+                String::new()
+            }
+        ));
+    }
+    Report { text, differences }
+}
+
+/// The re-processed results without their times, one JSON line each in topic and frame
+/// order: two runs over one file give the same bytes.
+fn write_outputs(path: &Path, outputs: &[(TopicKind, Value)]) -> anyhow::Result<()> {
+    let mut file = std::io::BufWriter::new(std::fs::File::create(path)?);
+    for ((topic, frame), fields) in by_identity(outputs) {
+        let fields: serde_json::Map<String, Value> = fields.into_iter().collect();
+        writeln!(
+            file,
+            "{}",
+            serde_json::json!({"topic": topic, "frame": frame, "fields": fields})
+        )?;
+    }
+    file.flush()?;
+    Ok(())
+}

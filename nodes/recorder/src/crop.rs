@@ -1,0 +1,127 @@
+//! The eye crop's window: a fixed size, centred on the pupil, moved only when the pupil
+//! drifts past a quarter of the window, so consecutive crops share their place.
+
+/// Size in pixels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CropSize {
+    pub width_px: u32,
+    pub height_px: u32,
+}
+
+impl std::str::FromStr for CropSize {
+    type Err = String;
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        let (w, h) = text
+            .split_once('x')
+            .ok_or_else(|| format!("{text:?} is not WIDTHxHEIGHT, e.g. 512x448"))?;
+        let parse = |s: &str| {
+            s.parse::<u32>()
+                .ok()
+                .filter(|v| *v >= 16)
+                .ok_or_else(|| format!("{text:?}: sizes are whole pixels, at least 16"))
+        };
+        Ok(CropSize {
+            width_px: parse(w)?,
+            height_px: parse(h)?,
+        })
+    }
+}
+
+/// Where one camera's crop lies in its frames.
+#[derive(Debug)]
+pub struct CropWindow {
+    size: CropSize,
+    frame: [u32; 2],
+    origin: Option<[u32; 2]>,
+}
+
+impl CropWindow {
+    pub fn new(size: CropSize, frame_width: u32, frame_height: u32) -> CropWindow {
+        CropWindow {
+            size: CropSize {
+                width_px: size.width_px.min(frame_width),
+                height_px: size.height_px.min(frame_height),
+            },
+            frame: [frame_width, frame_height],
+            origin: None,
+        }
+    }
+
+    /// Follows the pupil (frame pixels); `None` keeps the window where it is (the centre of
+    /// the frame before any pupil was seen).
+    pub fn follow(&mut self, pupil: Option<[f64; 2]>) {
+        let [w, h] = [self.size.width_px, self.size.height_px];
+        let place = |centre: [f64; 2]| -> [u32; 2] {
+            let x = (centre[0] - f64::from(w) / 2.0)
+                .round()
+                .clamp(0.0, f64::from(self.frame[0] - w));
+            let y = (centre[1] - f64::from(h) / 2.0)
+                .round()
+                .clamp(0.0, f64::from(self.frame[1] - h));
+            [x as u32, y as u32]
+        };
+        match (pupil, self.origin) {
+            (Some(p), Some(o)) => {
+                let dx = p[0] - (f64::from(o[0]) + f64::from(w) / 2.0);
+                let dy = p[1] - (f64::from(o[1]) + f64::from(h) / 2.0);
+                if dx.abs() > f64::from(w) / 4.0 || dy.abs() > f64::from(h) / 4.0 {
+                    self.origin = Some(place(p));
+                }
+            }
+            (Some(p), None) => self.origin = Some(place(p)),
+            (None, None) => {
+                self.origin = Some(place([
+                    f64::from(self.frame[0]) / 2.0,
+                    f64::from(self.frame[1]) / 2.0,
+                ]))
+            }
+            (None, Some(_)) => {}
+        }
+    }
+
+    /// x, y, width, height.
+    pub fn window(&self) -> [u32; 4] {
+        let [x, y] = self.origin.unwrap_or([0, 0]);
+        [x, y, self.size.width_px, self.size.height_px]
+    }
+
+    /// Copies the window out of a frame of `stride` bytes per row.
+    pub fn copy(&self, pixels: &[u8], stride: usize, out: &mut Vec<u8>) {
+        let [x, y, w, h] = self.window().map(|v| v as usize);
+        out.clear();
+        out.reserve(w * h);
+        for row in y..y + h {
+            let start = row * stride + x;
+            if let Some(line) = pixels.get(start..start + w) {
+                out.extend_from_slice(line);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_window_follows_the_pupil_lazily_and_stays_inside() {
+        let size: CropSize = "100x80".parse().unwrap();
+        let mut crop = CropWindow::new(size, 640, 480);
+        crop.follow(None);
+        assert_eq!(crop.window(), [270, 200, 100, 80]);
+        crop.follow(Some([330.0, 250.0]));
+        assert_eq!(crop.window(), [270, 200, 100, 80], "within a quarter: stays");
+        crop.follow(Some([400.0, 250.0]));
+        assert_eq!(crop.window(), [350, 210, 100, 80]);
+        crop.follow(Some([5.0, 470.0]));
+        assert_eq!(crop.window(), [0, 400, 100, 80], "clamped to the frame");
+        let pixels: Vec<u8> = (0..640 * 480).map(|i| (i % 251) as u8).collect();
+        let mut out = Vec::new();
+        crop.copy(&pixels, 640, &mut out);
+        assert_eq!(out.len(), 100 * 80);
+        assert_eq!(out[0], pixels[400 * 640]);
+        assert_eq!(out[100 * 79 + 99], pixels[479 * 640 + 99]);
+        assert!("12x20".parse::<CropSize>().is_err());
+        assert!("512".parse::<CropSize>().is_err());
+    }
+}

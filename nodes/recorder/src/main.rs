@@ -1,0 +1,449 @@
+//! `recorder`: the audit trail of a treatment (DESIGN §8). Every bus message of the room, an
+//! eye crop of every frame and decimated whole frames from shared memory, into MCAP files
+//! under `--dir`, rotated by size or time.
+//!
+//! It never blocks a publisher: bus messages go from Zenoh's callback into an unbounded queue
+//! (they are small and are never dropped); frames go through a bounded queue, and when the
+//! disk falls behind it is frames that are dropped, counted per camera, reported in health and
+//! written into the file.
+
+mod crop;
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{self, RecvTimeoutError, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::Parser;
+
+use messages::{CameraId, Features, HealthState, Names, TopicKind};
+use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
+use recording::{
+    Compressor, FrameKind, FrameRecord, RecorderStats, RecordingWriter, Session, WriterOptions,
+};
+use transport::{Aoi, FrameGeometry, FrameSubscriber, FrameWait};
+
+use crate::crop::{CropSize, CropWindow};
+
+#[derive(Parser, Debug)]
+#[command(
+    version,
+    about = "eyegate recorder node: every bus message, eye crops and decimated frames, to MCAP"
+)]
+struct Cli {
+    #[command(flatten)]
+    node: NodeArgs,
+    /// Folder of the recordings (created if missing).
+    #[arg(long, default_value = "recordings")]
+    dir: PathBuf,
+    /// Size of the eye crop kept of every frame, centred on the pupil.
+    #[arg(long, default_value = "512x448")]
+    crop_px: CropSize,
+    /// Whole frames per second and camera (0: none).
+    #[arg(long, default_value_t = 5.0)]
+    full_hz: f64,
+    /// Chunk compression: zstd (default: measured in BENCHMARKS.md), lz4 or none.
+    #[arg(long, default_value = "zstd")]
+    compression: Compressor,
+    /// Start a new file after this many MB of payload.
+    #[arg(long, default_value_t = 4096)]
+    rotate_mb: u64,
+    /// Start a new file after this many minutes.
+    #[arg(long, default_value_t = 60.0)]
+    rotate_min: f64,
+    /// Frames that may wait for the disk; past this, frames are dropped (and counted).
+    #[arg(long, default_value_t = 96)]
+    queue_frames: usize,
+    /// Close the open chunk at least this often: what a crash may lose.
+    #[arg(long, default_value_t = 1000)]
+    flush_ms: u64,
+    /// The cameras' area of interest (must match the camera nodes' `--aoi`).
+    #[arg(long, default_value = "1280x1024")]
+    aoi: Aoi,
+}
+
+/// A frame's copy on its way to the disk.
+struct FrameCopy {
+    record: FrameRecord,
+    pixels: Vec<u8>,
+    received_ns: i64,
+}
+
+/// What the frame threads and the bus callback share with the writer.
+struct Shared {
+    /// The newest pupil centre of each camera (sensor pixels), for the crop.
+    pupils: [Mutex<Option<[f64; 2]>>; 2],
+    dropped: [AtomicU64; 2],
+    stop: AtomicBool,
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    if !(cli.full_hz >= 0.0) || !(cli.rotate_min > 0.0) || cli.queue_frames == 0 {
+        anyhow::bail!("--full-hz must be >= 0, --rotate-min > 0 and --queue-frames > 0");
+    }
+    if cli.node.check_args {
+        return Ok(());
+    }
+    let shutdown = Shutdown::install();
+    let context = NodeContext::open(&cli.node, "recorder")?;
+    std::fs::create_dir_all(&cli.dir)
+        .with_context(|| format!("recorder: creating {}", cli.dir.display()))?;
+    let session = session(&context, &cli);
+    let shared = Arc::new(Shared {
+        pupils: [Mutex::new(None), Mutex::new(None)],
+        dropped: [AtomicU64::new(0), AtomicU64::new(0)],
+        stop: AtomicBool::new(false),
+    });
+
+    let (bus_tx, bus_rx) = mpsc::channel::<(String, Vec<u8>, i64)>();
+    let names = context.names.clone();
+    let pupils = shared.clone();
+    let _subscription = context
+        .bus
+        .subscribe_raw(&names.everything(), move |key, bytes| {
+            let received_ns = realtime_ns();
+            if let Some(TopicKind::Features(camera)) = names.classify(key)
+                && let Ok(features) = messages::decode::<Features>(bytes)
+                && let Some(pupil) = features.pupil.found()
+                && let Ok(mut slot) = pupils.pupils[camera.index()].lock()
+            {
+                *slot = Some(pupil.ellipse.centre_px);
+            }
+            // The receiver lives until the writer has drained it: a send cannot fail before.
+            let _ = bus_tx.send((key.to_owned(), bytes.to_vec(), received_ns));
+        })?;
+
+    let (frame_tx, frame_rx) = mpsc::sync_channel::<FrameCopy>(cli.queue_frames);
+    let geometry = cli.aoi.geometry();
+    std::thread::scope(|scope| {
+        let workers: Vec<_> = CameraId::BOTH
+            .into_iter()
+            .map(|camera| {
+                let frame_tx = frame_tx.clone();
+                let (context, shared, cli) = (&context, &shared, &cli);
+                scope.spawn(move || {
+                    let result =
+                        take_frames(context, camera, geometry, cli, shared, &frame_tx, shutdown);
+                    if result.is_err() {
+                        shared.stop.store(true, Ordering::SeqCst);
+                    }
+                    result
+                })
+            })
+            .collect();
+        drop(frame_tx);
+        let written = write(&context, &cli, &session, &shared, &bus_rx, &frame_rx, shutdown);
+        shared.stop.store(true, Ordering::SeqCst);
+        for worker in workers {
+            match worker.join() {
+                Ok(result) => result?,
+                Err(_) => anyhow::bail!("recorder: a camera thread panicked"),
+            }
+        }
+        written
+    })
+}
+
+/// The files the graph runs with, from the launcher's queryables (none when run alone).
+fn session(context: &NodeContext, cli: &Cli) -> Session {
+    let fetch = |key: String, what: &str| match context.bus.fetch(&key, Duration::from_secs(2)) {
+        Ok(bytes) => Some(bytes),
+        Err(e) => {
+            eprintln!("recorder: no {what} to attach ({e})");
+            None
+        }
+    };
+    let names = &context.names;
+    Session {
+        software_version: env!("CARGO_PKG_VERSION").to_owned(),
+        started_ns: realtime_ns(),
+        calibration: fetch(names.calibration(), "calibration"),
+        plan: fetch(names.plan(), "plan"),
+        launch: fetch(names.launch_file(), "launch file"),
+        extra: vec![
+            (
+                "crop_px".into(),
+                format!("{}x{}", cli.crop_px.width_px, cli.crop_px.height_px),
+            ),
+            ("full_hz".into(), cli.full_hz.to_string()),
+            ("compression".into(), format!("{:?}", cli.compression)),
+            ("host".into(), hostname()),
+        ],
+    }
+}
+
+fn hostname() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_owned())
+        .unwrap_or_default()
+}
+
+/// `room-YYYYMMDDTHHMMSSZ-NNN.mcap`, UTC.
+fn file_name(names: &Names, started_ns: i64, index: u32) -> String {
+    let seconds = started_ns.div_euclid(1_000_000_000);
+    let (days, of_day) = (seconds.div_euclid(86_400), seconds.rem_euclid(86_400));
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{}-{year:04}{month:02}{day:02}T{:02}{:02}{:02}Z-{index:03}.mcap",
+        names.room(),
+        of_day / 3600,
+        of_day / 60 % 60,
+        of_day % 60
+    )
+}
+
+fn take_frames(
+    context: &NodeContext,
+    camera: CameraId,
+    geometry: FrameGeometry,
+    cli: &Cli,
+    shared: &Shared,
+    out: &mpsc::SyncSender<FrameCopy>,
+    shutdown: Shutdown,
+) -> anyhow::Result<()> {
+    let mut frames = FrameSubscriber::open(context.ipc_node()?, &context.names, camera, geometry)
+        .with_context(|| format!("recorder {camera}: frame channel"))?;
+    let mut window = CropWindow::new(cli.crop_px, geometry.width_px, geometry.height_px);
+    let full_period_ns = if cli.full_hz > 0.0 {
+        (1e9 / cli.full_hz) as i64
+    } else {
+        i64::MAX
+    };
+    let mut last_full_ns: Option<i64> = None;
+    let dropped = &shared.dropped[camera.index()];
+    let send = |copy: FrameCopy| match out.try_send(copy) {
+        Ok(()) => Ok(()),
+        Err(TrySendError::Full(_)) => {
+            dropped.fetch_add(1, Ordering::Relaxed);
+            Ok(())
+        }
+        Err(TrySendError::Disconnected(_)) => Err(()),
+    };
+    while !shutdown.requested() && !shared.stop.load(Ordering::SeqCst) {
+        let FrameWait::Frame { frame, skipped } = frames.wait_newest(Duration::from_millis(100))?
+        else {
+            continue;
+        };
+        let received_ns = realtime_ns();
+        // Frames overwritten in shared memory before this thread ran were never recorded.
+        dropped.fetch_add(skipped, Ordering::Relaxed);
+        let header = *frame.header();
+        let pupil = shared.pupils[camera.index()]
+            .lock()
+            .ok()
+            .and_then(|p| *p)
+            .map(|p| {
+                [
+                    p[0] - f64::from(header.offset_x_px),
+                    p[1] - f64::from(header.offset_y_px),
+                ]
+            });
+        window.follow(pupil);
+        let record = |kind: FrameKind, window_px: [u32; 4]| FrameRecord {
+            camera,
+            kind,
+            frame_id: header.frame_id,
+            capture_ns: header.capture_ns,
+            published_ns: header.published_ns,
+            calibration_id: header.calibration_id,
+            exposure_us: header.exposure_us,
+            gain_cdb: header.gain_cdb,
+            flags: header.flags,
+            frame_width_px: header.width_px,
+            frame_height_px: header.height_px,
+            offset_x_px: header.offset_x_px,
+            offset_y_px: header.offset_y_px,
+            window_px,
+        };
+        let mut pixels = Vec::new();
+        window.copy(frame.pixels(), header.stride_bytes as usize, &mut pixels);
+        let full = last_full_ns.is_none_or(|last| header.capture_ns - last >= full_period_ns);
+        let full_pixels = full.then(|| frame.pixels().to_vec());
+        drop(frame);
+        let crop = FrameCopy {
+            record: record(FrameKind::Crop, window.window()),
+            pixels,
+            received_ns,
+        };
+        if send(crop).is_err() {
+            break;
+        }
+        if let Some(pixels) = full_pixels {
+            last_full_ns = Some(header.capture_ns);
+            let whole = [0, 0, header.width_px, header.height_px];
+            let copy = FrameCopy {
+                record: record(FrameKind::Full, whole),
+                pixels,
+                received_ns,
+            };
+            if send(copy).is_err() {
+                break;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The writer: every bus message first, then frames; rotates files; writes the counts and
+/// closes the chunk every `--flush-ms`.
+fn write(
+    context: &NodeContext,
+    cli: &Cli,
+    session: &Session,
+    shared: &Shared,
+    bus: &mpsc::Receiver<(String, Vec<u8>, i64)>,
+    frames: &mpsc::Receiver<FrameCopy>,
+    shutdown: Shutdown,
+) -> anyhow::Result<()> {
+    let names = &context.names;
+    let options = WriterOptions {
+        compression: cli.compression,
+        ..WriterOptions::default()
+    };
+    let open = |index: u32| -> anyhow::Result<(RecordingWriter, Instant)> {
+        let path = cli.dir.join(file_name(names, realtime_ns(), index));
+        let writer = RecordingWriter::create(&path, names, &options, session)?;
+        eprintln!("recorder: writing {}", path.display());
+        Ok((writer, Instant::now()))
+    };
+    let mut stats = RecorderStats::default();
+    let (mut writer, mut opened) = open(0)?;
+    let mut health = HealthReporter::new(&context.bus, &context.name)?;
+    let flush_every = Duration::from_millis(cli.flush_ms.max(10));
+    let rotate_after = Duration::from_secs_f64(cli.rotate_min * 60.0);
+    let mut last_flush = Instant::now();
+    let mut bytes_before = 0u64;
+    let mut frames_open = true;
+    loop {
+        while let Ok((key, bytes, received_ns)) = bus.try_recv() {
+            stats.bus_messages += 1;
+            if !writer.write_bus(&key, &bytes, received_ns)? {
+                stats.undecodable += 1;
+            }
+        }
+        let stopping = shutdown.requested() || shared.stop.load(Ordering::SeqCst);
+        if frames_open {
+            let wait = if stopping {
+                Duration::ZERO
+            } else {
+                Duration::from_millis(2)
+            };
+            match frames.recv_timeout(wait) {
+                Ok(copy) => {
+                    writer.write_frame(&copy.record, &copy.pixels, copy.received_ns)?;
+                    health.handled(realtime_ns() - copy.record.published_ns);
+                    match copy.record.kind {
+                        FrameKind::Crop => stats.crops_written += 1,
+                        FrameKind::Full => stats.full_frames_written += 1,
+                    }
+                    // Drain what is queued before looking at the bus again only if the bus is
+                    // quiet; results always go first.
+                    continue;
+                }
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => frames_open = false,
+            }
+        }
+        if stopping && !frames_open {
+            // Both camera threads ended and their queue is empty; the bus queue was drained
+            // just above.
+            break;
+        }
+        if stopping && frames_open && shared.stop.load(Ordering::SeqCst) {
+            // Wait for the camera threads to notice and drop their queue ends.
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        if last_flush.elapsed() >= flush_every {
+            last_flush = Instant::now();
+            stats.produced_ns = realtime_ns();
+            stats.frames_dropped = [
+                shared.dropped[0].load(Ordering::Relaxed),
+                shared.dropped[1].load(Ordering::Relaxed),
+            ];
+            stats.bytes_written = bytes_before + writer.payload_bytes();
+            writer.write_stats(&stats)?;
+            writer.flush()?;
+            let state = if stats.frames_dropped.iter().any(|d| *d > 0) {
+                HealthState::Degraded
+            } else {
+                HealthState::Ok
+            };
+            let path = writer.path().to_owned();
+            health.skipped_frames = stats.frames_dropped.iter().sum();
+            health.maybe_report(stats.produced_ns, state, || {
+                format!(
+                    "{}: {:.1} MB; frames dropped left {} right {}; results dropped 0",
+                    file_label(&path),
+                    stats.bytes_written as f64 / 1e6,
+                    stats.frames_dropped[0],
+                    stats.frames_dropped[1]
+                )
+            })?;
+            if writer.payload_bytes() >= cli.rotate_mb << 20 || opened.elapsed() >= rotate_after {
+                bytes_before += writer.payload_bytes();
+                stats.file_index += 1;
+                let (next, at) = open(stats.file_index)?;
+                let done = std::mem::replace(&mut writer, next);
+                opened = at;
+                let path = done.finish(&stats)?;
+                eprintln!("recorder: closed {}", path.display());
+            }
+        }
+    }
+    stats.produced_ns = realtime_ns();
+    stats.frames_dropped = [
+        shared.dropped[0].load(Ordering::Relaxed),
+        shared.dropped[1].load(Ordering::Relaxed),
+    ];
+    stats.bytes_written = bytes_before + writer.payload_bytes();
+    writer.write_stats(&stats)?;
+    let path = writer.finish(&stats)?;
+    eprintln!(
+        "recorder: closed {} ({} bus messages, {} crops, {} full frames, frames dropped left {} right {})",
+        path.display(),
+        stats.bus_messages,
+        stats.crops_written,
+        stats.full_frames_written,
+        stats.frames_dropped[0],
+        stats.frames_dropped[1]
+    );
+    Ok(())
+}
+
+fn file_label(path: &Path) -> String {
+    path.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn file_names_carry_room_utc_time_and_index() {
+        let names = Names::new(messages::Room::new("room1").unwrap());
+        // 2026-12-14 02:04:02 UTC
+        let ns = 1_797_213_842_i64 * 1_000_000_000;
+        assert_eq!(
+            file_name(&names, ns, 7),
+            "room1-20261214T020402Z-007.mcap"
+        );
+        assert_eq!(
+            file_name(&names, 0, 0),
+            "room1-19700101T000000Z-000.mcap"
+        );
+    }
+}
