@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use clap::Args;
 
-use messages::{CameraId, FrameHeader, FrameFlags, Names, Room, TopicKind};
+use messages::{CameraId, FrameFlags, FrameHeader, Names, Room, TopicKind};
 use recording::image::RawImage;
 use recording::layout::{self, FrameRecord};
 use recording::{Entry, Recording};
@@ -48,8 +48,9 @@ pub struct PlayArgs {
     /// Largest numeric difference that is not a difference (re-processing).
     #[arg(long, default_value_t = 1e-9)]
     pub tolerance: f64,
-    /// A gate verdict may differ within this many frames of a recorded gate transition: the
-    /// arbiter's settle time runs on its own clock (re-processing).
+    /// A gate verdict may differ within this many frames of a change of the recorded verdict
+    /// (state, mode or reasons): the arbiter's deadlines and settle time run on its own clock
+    /// (re-processing).
     #[arg(long, default_value_t = 2)]
     pub gate_frames: u64,
     /// Write the re-processed results as JSON lines here (re-processing).
@@ -97,7 +98,10 @@ pub fn run(args: &PlayArgs) -> anyhow::Result<ExitCode> {
             Ok(entry) => entry,
             Err(d) => {
                 progress.clear();
-                eprintln!("{}: {d} (playing on with what is valid)", args.file.display());
+                eprintln!(
+                    "{}: {d} (playing on with what is valid)",
+                    args.file.display()
+                );
                 damage.push(d);
                 continue;
             }
@@ -112,7 +116,12 @@ pub fn run(args: &PlayArgs) -> anyhow::Result<ExitCode> {
             continue;
         };
         pace.wait(log_ns);
-        match out.replay(&channel.topic, channel.kind.as_ref(), &data, recording.names())? {
+        match out.replay(
+            &channel.topic,
+            channel.kind.as_ref(),
+            &data,
+            recording.names(),
+        )? {
             Replayed::Frame(camera, frame_id) if args.step && camera == CameraId::Right => {
                 progress.clear();
                 eprint!("frame {frame_id} — Enter for the next, q to stop: ");
@@ -127,6 +136,7 @@ pub fn run(args: &PlayArgs) -> anyhow::Result<ExitCode> {
         played += 1;
         progress.show(entries.offset(), played);
     }
+    while out.next_frame(true)?.is_some() {}
     progress.clear();
     println!(
         "played {played} messages of {} into room {}",
@@ -152,6 +162,10 @@ pub fn open_bus(names: &Names, connect: Vec<String>) -> anyhow::Result<Bus> {
     )
     .context("zenoh session of the player")
 }
+
+/// Frames held back to put both cameras in trigger order: more than the recorder's two
+/// camera threads can be apart.
+const REORDER_FRAMES: usize = 16;
 
 /// Sleeps so that recorded times pass `speed` times faster than they did.
 pub struct Pace {
@@ -247,8 +261,11 @@ pub struct Output<'a> {
     frames: [Option<FramePublisher>; 2],
     canvases: [Option<Canvas>; 2],
     headers: [Option<FrameRecord>; 2],
-    /// Added to every frame's capture time (re-processing runs on today's clock).
-    pub time_shift_ns: i64,
+    /// Frames read but not yet published, by (frame_id, camera, crop after whole).
+    reorder: BTreeMap<(u64, usize, bool), (FrameRecord, Vec<u8>)>,
+    /// Re-processing runs on today's clock: each frame is captured as long before it is
+    /// published now as it was then.
+    pub retime: bool,
 }
 
 impl<'a> Output<'a> {
@@ -262,7 +279,8 @@ impl<'a> Output<'a> {
             frames: [None, None],
             canvases: [None, None],
             headers: [None, None],
-            time_shift_ns: 0,
+            reorder: BTreeMap::new(),
+            retime: false,
         })
     }
 
@@ -294,32 +312,70 @@ impl<'a> Output<'a> {
             self.publish(kind, wire)?;
             return Ok(Replayed::Bus);
         }
-        self.frame(topic, data, recorded)
+        self.frame(topic, data, recorded)?;
+        Ok(match self.next_frame(false)? {
+            Some((camera, frame_id, _)) => Replayed::Frame(camera, frame_id),
+            None => Replayed::Nothing,
+        })
     }
 
-    /// Frame headers and images; other recorder channels are skipped.
-    pub fn frame(&mut self, topic: &str, data: &[u8], recorded: &Names) -> anyhow::Result<Replayed> {
+    /// Frame headers and images, put in trigger order; other recorder channels are
+    /// skipped. The recorder writes each camera's frames as they come: within a few frames,
+    /// a camera may be ahead of the other, but two frames of one `frame_id` were one trigger.
+    pub fn frame(&mut self, topic: &str, data: &[u8], recorded: &Names) -> anyhow::Result<()> {
         let channels = layout::Channels::new(recorded);
         for camera in CameraId::BOTH {
             let i = camera.index();
             if topic == channels.frame_header(camera) {
-                let record: FrameRecord = layout::json_to(data)
-                    .map_err(|e| anyhow::anyhow!("{topic}: {e}"))?;
+                let record: FrameRecord =
+                    layout::json_to(data).map_err(|e| anyhow::anyhow!("{topic}: {e}"))?;
                 self.headers[i] = Some(record);
-                return Ok(Replayed::Nothing);
+                return Ok(());
             }
             let full = topic == channels.frame_image(camera, layout::FrameKind::Full);
             let crop = topic == channels.frame_image(camera, layout::FrameKind::Crop);
             if !(full || crop) {
                 continue;
             }
-            let Some(record) = self.headers[i].take() else {
-                return Ok(Replayed::Nothing);
-            };
-            let image = RawImage::decode(data).with_context(|| format!("image on {topic}"))?;
-            return self.publish_frame(camera, &record, &image);
+            if let Some(record) = self.headers[i].take() {
+                let key = (record.frame_id, i, record.kind == layout::FrameKind::Crop);
+                self.reorder.insert(key, (record, data.to_vec()));
+            }
         }
-        Ok(Replayed::Nothing)
+        Ok(())
+    }
+
+    /// The camera of the frame [`Output::next_frame`] would publish now.
+    /// Returns the camera, the frame and when it was published as recorded.
+    pub fn next_camera(&self, all: bool) -> Option<(CameraId, u64, i64)> {
+        let due = self.reorder.len() > REORDER_FRAMES || (all && !self.reorder.is_empty());
+        due.then(|| {
+            self.reorder
+                .first_key_value()
+                .map(|(_, (r, _))| (r.camera, r.frame_id, r.published_ns))
+        })
+        .flatten()
+    }
+
+    /// The next frame in trigger order, once enough later ones are read (or `all`: at the
+    /// end of the file), published into shared memory.
+    /// Returns the camera, the frame and when it was published as recorded.
+    pub fn next_frame(&mut self, all: bool) -> anyhow::Result<Option<(CameraId, u64, i64)>> {
+        while self.reorder.len() > REORDER_FRAMES || (all && !self.reorder.is_empty()) {
+            let Some(((_, i, _), (record, data))) = self.reorder.pop_first() else {
+                break;
+            };
+            let image = RawImage::decode(&data)
+                .with_context(|| format!("image of frame {}", record.frame_id))?;
+            let camera = record.camera;
+            debug_assert_eq!(camera.index(), i);
+            if let Replayed::Frame(camera, frame_id) =
+                self.publish_frame(camera, &record, &image)?
+            {
+                return Ok(Some((camera, frame_id, record.published_ns)));
+            }
+        }
+        Ok(None)
     }
 
     fn publish_frame(
@@ -370,9 +426,14 @@ impl<'a> Output<'a> {
                 geometry,
             )?);
         }
+        let shift = if self.retime {
+            nodekit::realtime_ns() - record.published_ns
+        } else {
+            0
+        };
         let header = FrameHeader {
             frame_id: record.frame_id,
-            capture_ns: record.capture_ns + self.time_shift_ns,
+            capture_ns: record.capture_ns + shift,
             published_ns: 0,
             calibration_id: record.calibration_id,
             exposure_us: record.exposure_us,

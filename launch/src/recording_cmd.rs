@@ -12,9 +12,7 @@ use recording::Recording;
 pub enum RecordingCommand {
     /// Topics, message counts, duration, drops, attachments and any damage of a recording
     /// (exit 1 if it is damaged or was not closed cleanly).
-    Info {
-        file: PathBuf,
-    },
+    Info { file: PathBuf },
     /// Write a complete, indexed copy of every readable message of a recording whose recorder
     /// died (or of a damaged file), with a summary.
     Recover {

@@ -19,14 +19,16 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use serde_json::Value;
 
-use messages::{AuthKey, CameraId, CameraState, NodeName, Names, OperatorCommand, Room, TopicKind};
+use messages::{AuthKey, CameraState, Names, NodeName, OperatorCommand, Room, TopicKind};
 use recording::layout::{self, CALIBRATION_ATTACHMENT, LAUNCH_ATTACHMENT, PLAN_ATTACHMENT};
 use recording::{Entry, Recording};
 
-use crate::play_cmd::{self, Output, Pace, PlayArgs, Progress, Replayed};
+use crate::play_cmd::{self, Output, Pace, PlayArgs, Progress};
 
 /// The nodes whose results are re-made; everything else of the recorded graph stays out.
 const REPROCESSED: [&str; 4] = ["detector", "watchdog", "solver", "arbiter"];
+/// SCHED_FIFO priority of the player while it stands in for the cameras.
+const CAMERA_PRIORITY: u8 = 50;
 /// How long one frame's results may take before they count as missing.
 const RESULT_WAIT: Duration = Duration::from_millis(500);
 
@@ -40,6 +42,8 @@ struct Reached {
 
 struct Collected {
     reached: Mutex<Reached>,
+    /// Capture to arrival of each re-made gaze sample, ns: how far re-processing kept pace.
+    gaze_age_ns: Mutex<Vec<i64>>,
     changed: Condvar,
     outputs: Mutex<Vec<(TopicKind, Value)>>,
 }
@@ -115,10 +119,7 @@ fn rewrite_launch(
         .and_then(|z| z.as_table())
         .cloned()
         .unwrap_or_default();
-    zenoh.insert(
-        "listen".into(),
-        toml::Value::Array(vec![endpoint.into()]),
-    );
+    zenoh.insert("listen".into(), toml::Value::Array(vec![endpoint.into()]));
     zenoh.remove("connect");
     doc.insert("zenoh".into(), zenoh.into());
     let nodes = doc
@@ -130,7 +131,9 @@ fn rewrite_launch(
     let mut cameras = Vec::new();
     let mut names = Vec::new();
     for node in nodes {
-        let Some(table) = node.as_table() else { continue };
+        let Some(table) = node.as_table() else {
+            continue;
+        };
         let run = table.get("run").and_then(|r| r.as_str()).unwrap_or("");
         let name = table.get("name").and_then(|r| r.as_str()).unwrap_or("");
         if run == "camera" {
@@ -195,6 +198,13 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
         dir: dir.clone(),
     };
 
+    // The player stands in for the cameras: it runs at their priority (sim.toml's 50) if it
+    // may, so that its frames come as evenly as theirs did; its Zenoh threads inherit it.
+    if let Err(e) = nodekit::sched::this_thread(Some(CAMERA_PRIORITY)) {
+        eprintln!(
+            "reprocess: runs without real-time priority ({e}): the arbiter may see late frames"
+        );
+    }
     let names = Names::new(room.clone());
     let bus = play_cmd::open_bus(&names, vec![endpoint])?;
     // The player is the graph's cameras: the arbiter requires them alive.
@@ -208,6 +218,7 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
 
     let collected = Arc::new(Collected {
         reached: Mutex::new(Reached::default()),
+        gaze_age_ns: Mutex::new(Vec::new()),
         changed: Condvar::new(),
         outputs: Mutex::new(Vec::new()),
     });
@@ -238,7 +249,16 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
                         reached.motion[c] = Some(f);
                     }
                 }
-                (TopicKind::Gaze, Some(f)) => reached.gaze = Some(f),
+                (TopicKind::Gaze, Some(f)) => {
+                    reached.gaze = Some(f);
+                    let capture = value
+                        .get("stamp")
+                        .and_then(|s| s.get("capture_ns"))
+                        .and_then(Value::as_i64);
+                    if let (Some(capture), Ok(mut ages)) = (capture, sink.gaze_age_ns.lock()) {
+                        ages.push(nodekit::realtime_ns() - capture);
+                    }
+                }
                 _ => {}
             }
         }
@@ -252,105 +272,93 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
     std::thread::sleep(Duration::from_millis(300));
 
     let mut out = Output::new(&bus, &names, "eyegate-reprocess")?;
+    out.retime = true;
     let mut pace = Pace::new(args.speed);
     let mut progress = Progress::new(recording.len());
     let mut recorded: Vec<(TopicKind, Value)> = Vec::new();
-    let mut pending: [Option<u64>; 2] = [None, None];
-    let mut published: [Option<u64>; 2] = [None, None];
-    let mut pair_pending: Option<u64> = None;
-    let mut late = 0u64;
+    let mut step = Lockstep::default();
     let mut damage = Vec::new();
-    let mut frames = 0u64;
-    let mut shift: Option<i64> = None;
-    let mut entries = recording.entries();
-    while let Some(entry) = entries.next() {
-        let entry = match entry {
-            Ok(entry) => entry,
-            Err(d) => {
-                progress.clear();
-                eprintln!("{}: {d} (re-processing what is valid)", file.display());
-                damage.push(d);
+    // The file is read (and its chunks decompressed) on a thread of its own, so that the
+    // frames go out as evenly as the cameras sent them: a late frame is a stale input to the
+    // arbiter, and a different verdict.
+    let (tx, rx) = std::sync::mpsc::sync_channel(256);
+    std::thread::scope(|scope| -> anyhow::Result<()> {
+        scope.spawn(move || {
+            let _ = nodekit::sched::this_thread(None);
+            let mut entries = recording.entries();
+            while let Some(entry) = entries.next() {
+                if tx.send((entry, entries.offset())).is_err() {
+                    break;
+                }
+            }
+        });
+        for (entry, offset) in rx {
+            let entry = match entry {
+                Ok(entry) => entry,
+                Err(d) => {
+                    progress.clear();
+                    eprintln!("{}: {d} (re-processing what is valid)", file.display());
+                    damage.push(d);
+                    continue;
+                }
+            };
+            let Entry::Message {
+                channel,
+                data,
+                ..
+            } = entry
+            else {
                 continue;
-            }
-        };
-        let Entry::Message {
-            channel,
-            log_ns,
-            data,
-            ..
-        } = entry
-        else {
-            continue;
-        };
-        match &channel.kind {
-            Some(kind @ (TopicKind::Features(_) | TopicKind::Motion | TopicKind::Gaze | TopicKind::Gate)) => {
-                if let Ok(value) = serde_json::from_slice::<Value>(&data) {
-                    recorded.push((kind.clone(), value));
-                }
-            }
-            Some(TopicKind::Command) => {
-                let mut command: OperatorCommand = layout::json_to(&data)?;
-                // Re-signed for the new room and key, issued now: the recorded signature was
-                // checked when it was recorded and would be a replay now.
-                command.issued_ns = nodekit::realtime_ns();
-                command.nonce = command.nonce.wrapping_add(std::process::id().into());
-                command.sign(&operator_key, &room);
-                out.publish(&TopicKind::Command, messages::encode(&command))?;
-            }
-            Some(kind @ TopicKind::CameraState(_)) => {
-                let mut state: CameraState = layout::json_to(&data)?;
-                state.produced_ns += shift.unwrap_or(0);
-                out.publish(kind, messages::encode(&state))?;
-            }
-            Some(_) => {}
-            None => {
-                // A frame: only after the previous one of its camera has its results.
-                if let Some(camera) = camera_of_topic(recording.names(), &channel.topic) {
-                    let i = camera.index();
-                    if let Some(n) = pending[i].take() {
-                        late += wait_for(&collected, |r| {
-                            r.features[i] >= Some(n) && r.motion[i] >= Some(n)
-                        });
+            };
+            match &channel.kind {
+                Some(
+                    kind @ (TopicKind::Features(_)
+                    | TopicKind::Motion
+                    | TopicKind::Gaze
+                    | TopicKind::Gate),
+                ) => {
+                    if let Ok(value) = serde_json::from_slice::<Value>(&data) {
+                        recorded.push((kind.clone(), value));
                     }
                 }
-                pace.wait(log_ns);
-                if shift.is_none() {
-                    let shift_ns = nodekit::realtime_ns() - log_ns;
-                    shift = Some(shift_ns);
-                    out.time_shift_ns = shift_ns;
+                Some(TopicKind::Command) => {
+                    let command: OperatorCommand = layout::json_to(&data)?;
+                    step.held
+                        .push_back((command.issued_ns, Held::Command(command)));
                 }
-                if let Replayed::Frame(camera, frame_id) =
-                    out.frame(&channel.topic, &data, recording.names())?
-                {
-                    if let Some(n) = pair_pending
-                        && frame_id > n
-                    {
-                        late += wait_for(&collected, |r| r.gaze >= Some(n));
-                        pair_pending = None;
+                Some(TopicKind::CameraState(_)) => {
+                    let state: CameraState = layout::json_to(&data)?;
+                    step.held
+                        .push_back((state.produced_ns, Held::Camera(state)));
+                }
+                Some(_) => {}
+                None => {
+                    out.frame(&channel.topic, &data, recording.names())?;
+                    while step.publish(&mut out, &mut pace, &collected, false)? {
+                        step.release(&mut out, &operator_key, &room, false)?;
                     }
-                    let i = camera.index();
-                    pending[i] = Some(frame_id);
-                    published[i] = Some(frame_id);
-                    if published[1 - i] == Some(frame_id) {
-                        pair_pending = Some(frame_id);
-                    }
-                    frames += 1;
                 }
             }
+            progress.show(offset, step.frames);
         }
-        progress.show(entries.offset(), frames);
+        Ok(())
+    })?;
+    while step.publish(&mut out, &mut pace, &collected, true)? {
+        step.release(&mut out, &operator_key, &room, false)?;
     }
-    for (i, n) in pending.iter().enumerate() {
-        if let Some(n) = *n {
-            late += wait_for(&collected, |r| r.features[i] >= Some(n) && r.motion[i] >= Some(n));
-        }
-    }
-    if let Some(n) = pair_pending {
-        late += wait_for(&collected, |r| r.gaze >= Some(n));
-    }
+    step.finish(&collected);
+    step.release(&mut out, &operator_key, &room, true)?;
+    let Lockstep {
+        replayed,
+        late,
+        frames,
+        ..
+    } = step;
     // The arbiter's verdict on the last gaze.
     std::thread::sleep(Duration::from_millis(50));
     progress.clear();
+    // The player's shared memory goes before the graph's launcher removes the room's files.
+    drop(out);
     drop(graph);
     let outputs = collected
         .outputs
@@ -360,13 +368,39 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
     if let Some(path) = &args.outputs {
         write_outputs(path, &outputs)?;
     }
-    let report = compare(&recorded, &outputs, args.tolerance, args.gate_frames);
+    // Results of frames the recording lacks (the recorder dropped them, or they came before
+    // its first frame) cannot be made again.
+    let was_replayed = |topic: &str, frame: u64| match topic {
+        "features/left" | "motion/left" => replayed[0].contains(&frame),
+        "features/right" | "motion/right" => replayed[1].contains(&frame),
+        _ => replayed[0].contains(&frame) && replayed[1].contains(&frame),
+    };
+    let report = compare(
+        &recorded,
+        &outputs,
+        args.tolerance,
+        args.gate_frames,
+        was_replayed,
+    );
     println!(
         "re-processed {frames} frames of {} through today's {}; {late} waits for results \
          timed out",
         file.display(),
         nodes.join(", ")
     );
+    let mut ages = collected
+        .gaze_age_ns
+        .lock()
+        .map(|a| a.clone())
+        .unwrap_or_default();
+    ages.sort_unstable();
+    if let (Some(median), Some(max)) = (ages.get(ages.len() / 2), ages.last()) {
+        println!(
+            "capture to re-made gaze: median {:.2} ms, max {:.2} ms",
+            *median as f64 / 1e6,
+            *max as f64 / 1e6
+        );
+    }
     print!("{}", report.text);
     let failed = report.differences > 0 || late > 0 || !damage.is_empty();
     println!(
@@ -384,10 +418,119 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
     })
 }
 
-fn camera_of_topic(names: &Names, topic: &str) -> Option<CameraId> {
-    CameraId::BOTH
-        .into_iter()
-        .find(|c| topic.starts_with(&format!("{}/", names.frames_service(*c))))
+/// A bus input of the re-processed nodes, held until the frames have caught up with it.
+enum Held {
+    Command(OperatorCommand),
+    Camera(CameraState),
+}
+
+/// Frames published one at a time per camera, each after its camera's previous results, a
+/// new pair after the previous pair's gaze.
+#[derive(Default)]
+struct Lockstep {
+    pending: [Option<u64>; 2],
+    published: [Option<u64>; 2],
+    pair_pending: Option<u64>,
+    replayed: [BTreeSet<u64>; 2],
+    late: u64,
+    frames: u64,
+    /// Commands and camera states by their recorded time, waiting for the frames.
+    held: std::collections::VecDeque<(i64, Held)>,
+    /// When the newest published frame was published, as recorded.
+    frame_published_ns: Option<i64>,
+}
+
+impl Lockstep {
+    /// Publishes the next frame in trigger order, if one is due; false when none was.
+    fn publish(
+        &mut self,
+        out: &mut Output<'_>,
+        pace: &mut Pace,
+        collected: &Collected,
+        all: bool,
+    ) -> anyhow::Result<bool> {
+        let Some((camera, next_id, published_ns)) = out.next_camera(all) else {
+            return Ok(false);
+        };
+        // Each frame at its recorded time: the arbiter's deadlines and settle time see the
+        // pace the cameras had.
+        pace.wait(published_ns);
+        // The results of this camera's previous frame first: its nodes take every frame.
+        if let Some(n) = self.pending[camera.index()].take() {
+            let i = camera.index();
+            self.late += wait_for(collected, |r| {
+                r.features[i] >= Some(n) && r.motion[i] >= Some(n)
+            });
+        }
+        // A newer trigger only after the solver has answered the previous pair.
+        if let Some(n) = self.pair_pending
+            && next_id > n
+        {
+            self.late += wait_for(collected, |r| r.gaze >= Some(n));
+            self.pair_pending = None;
+        }
+        let Some((camera, frame_id, published_ns)) = out.next_frame(all)? else {
+            return Ok(false);
+        };
+        self.frame_published_ns = Some(published_ns);
+        let i = camera.index();
+        self.pending[i] = Some(frame_id);
+        self.published[i] = Some(frame_id);
+        self.replayed[i].insert(frame_id);
+        if self.published[1 - i] == Some(frame_id) {
+            self.pair_pending = Some(frame_id);
+        }
+        self.frames += 1;
+        Ok(true)
+    }
+
+    /// Publishes the held inputs whose recorded time the frames have reached (`all`: every
+    /// one). Commands are signed again, for the new room and key, and issued now: the
+    /// recorded signature was checked when it was recorded and would be a replay now.
+    fn release(
+        &mut self,
+        out: &mut Output<'_>,
+        key: &AuthKey,
+        room: &Room,
+        all: bool,
+    ) -> anyhow::Result<()> {
+        while let Some((at, _)) = self.held.front() {
+            if !all && self.frame_published_ns.is_none_or(|p| p < *at) {
+                break;
+            }
+            let Some((_, held)) = self.held.pop_front() else {
+                break;
+            };
+            match held {
+                Held::Command(mut command) => {
+                    command.issued_ns = nodekit::realtime_ns();
+                    command.nonce = command.nonce.wrapping_add(std::process::id().into());
+                    command.sign(key, room);
+                    out.publish(&TopicKind::Command, messages::encode(&command))?;
+                }
+                Held::Camera(mut state) => {
+                    // A status, not a result: as fresh now as it was then.
+                    state.produced_ns = nodekit::realtime_ns();
+                    let kind = TopicKind::CameraState(state.camera);
+                    out.publish(&kind, messages::encode(&state))?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self, collected: &Collected) {
+        for i in 0..2 {
+            if let Some(n) = self.pending[i].take() {
+                self.late += wait_for(collected, |r| {
+                    r.features[i] >= Some(n) && r.motion[i] >= Some(n)
+                });
+            }
+        }
+        if let Some(n) = self.pair_pending.take() {
+            self.late += wait_for(collected, |r| r.gaze >= Some(n));
+        }
+    }
 }
 
 /// Waits (bounded) until `done` holds; 1 if it timed out.
@@ -486,6 +629,8 @@ fn by_identity(messages: &[(TopicKind, Value)]) -> BTreeMap<(String, u64), Vec<(
 #[derive(Default)]
 struct TopicReport {
     recorded: u64,
+    /// Recorded results whose frames are not in the recording.
+    not_replayed: u64,
     compared: u64,
     missing: u64,
     extra: u64,
@@ -504,21 +649,22 @@ fn compare(
     outputs: &[(TopicKind, Value)],
     tolerance: f64,
     gate_frames: u64,
+    was_replayed: impl Fn(&str, u64) -> bool,
 ) -> Report {
     let old = by_identity(recorded);
     let new = by_identity(outputs);
     let mut topics: BTreeMap<String, TopicReport> = BTreeMap::new();
-    // Frames where the recorded gate changed state.
-    let mut gate_states: Vec<(u64, Value)> = old
+    // Frames where the recorded verdict (state, mode or reasons) changed.
+    let mut gate_states: Vec<(u64, Vec<Value>)> = old
         .iter()
         .filter(|((t, _), _)| t == "gate")
         .map(|((_, f), flat)| {
-            let state = flat
+            let verdict = flat
                 .iter()
-                .find(|(p, _)| p == "state")
+                .filter(|(p, _)| p == "state" || p == "mode" || p == "reasons")
                 .map(|(_, v)| v.clone())
-                .unwrap_or(Value::Null);
-            (*f, state)
+                .collect();
+            (*f, verdict)
         })
         .collect();
     gate_states.sort_by_key(|(f, _)| *f);
@@ -527,11 +673,14 @@ fn compare(
         .filter(|w| w[0].1 != w[1].1)
         .map(|w| w[1].0)
         .collect();
-    let near_transition =
-        |f: u64| transitions.iter().any(|t| t.abs_diff(f) <= gate_frames);
+    let near_transition = |f: u64| transitions.iter().any(|t| t.abs_diff(f) <= gate_frames);
     for ((topic, frame), fields) in &old {
         let report = topics.entry(topic.clone()).or_default();
         report.recorded += 1;
+        if !was_replayed(topic, *frame) {
+            report.not_replayed += 1;
+            continue;
+        }
         let Some(again) = new.get(&(topic.clone(), *frame)) else {
             report.missing += 1;
             continue;
@@ -542,13 +691,19 @@ fn compare(
         for (path, value) in fields {
             match (value, again.get(path.as_str())) {
                 (Value::Number(a), Some(Value::Number(b))) => {
-                    let (a, b) = (a.as_f64().unwrap_or(f64::NAN), b.as_f64().unwrap_or(f64::NAN));
+                    let (a, b) = (
+                        a.as_f64().unwrap_or(f64::NAN),
+                        b.as_f64().unwrap_or(f64::NAN),
+                    );
                     let deviation = (a - b).abs();
                     if !(deviation <= tolerance) {
                         differs = true;
                     }
                     if deviation > 0.0
-                        && report.largest.as_ref().is_none_or(|(d, _, _)| deviation > *d)
+                        && report
+                            .largest
+                            .as_ref()
+                            .is_none_or(|(d, _, _)| deviation > *d)
                     {
                         report.largest = Some((deviation, path.clone(), *frame));
                     }
@@ -579,9 +734,10 @@ fn compare(
             None => "largest deviation 0".into(),
         };
         text.push_str(&format!(
-            "  {topic:<14} recorded {:>6}  compared {:>6}  missing {:>4}  extra {:>4}  \
-             differing {:>4}{}  {largest}\n",
+            "  {topic:<14} recorded {:>6} (frames not recorded {:>3})  compared {:>6}  missing {:>4}  \
+             extra {:>4}  differing {:>4}{}  {largest}\n",
             r.recorded,
+            r.not_replayed,
             r.compared,
             r.missing,
             r.extra,

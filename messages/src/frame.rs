@@ -7,7 +7,19 @@ use std::fmt;
 use crate::ids::CalibrationId;
 
 /// Which camera of the stereo pair. World frame = left camera frame (DESIGN §5).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, schemars::JsonSchema)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+)]
 pub enum CameraId {
     Left,
     Right,

@@ -131,7 +131,9 @@ impl fmt::Display for Reason {
 }
 
 /// A set of [`Reason`]s as a bit mask.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(transparent)]
 pub struct ReasonSet(pub u32);
 

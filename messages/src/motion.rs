@@ -14,7 +14,9 @@ pub enum EyeState {
 }
 
 /// Bit flags of what the watchdog saw in a frame.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 pub struct MotionFlags(pub u32);
 
 impl MotionFlags {

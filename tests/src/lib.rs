@@ -80,9 +80,43 @@ pub fn sim_launch_file(room: &str, port: u16, edit: impl FnOnce(String) -> Strin
     })
 }
 
-/// `launch/sim.toml` as the demo runs it, moved to its own room and port, with `edit` applied.
+/// The recorder's block of `launch/sim.toml` (its last node).
+const RECORDER_BLOCK: &str = "\n[[node]]\nname = \"recorder\"";
+
+/// `launch/sim.toml` as the demo runs it, moved to its own room and port, without its
+/// recorder (a graph test would write tens of MB a second), with `edit` applied.
 pub fn demo_launch_file(room: &str, port: u16, edit: impl FnOnce(String) -> String) -> PathBuf {
-    let text = std::fs::read_to_string(workspace().join("launch/sim.toml")).unwrap();
+    recording_launch_file(room, port, None, edit)
+}
+
+/// Like [`demo_launch_file`], with the recorder writing into `recordings` if given.
+pub fn recording_launch_file(
+    room: &str,
+    port: u16,
+    recordings: Option<&Path>,
+    edit: impl FnOnce(String) -> String,
+) -> PathBuf {
+    let mut text = std::fs::read_to_string(workspace().join("launch/sim.toml")).unwrap();
+    let at = text
+        .find(RECORDER_BLOCK)
+        .expect("launch/sim.toml has its recorder last");
+    assert!(
+        text.contains("wait_subscribers = 3"),
+        "launch/sim.toml changed its cameras"
+    );
+    match recordings {
+        Some(dir) => {
+            text = text.replace(
+                "dir = \"recordings\"",
+                &format!("dir = \"{}\"", dir.display()),
+            )
+        }
+        None => {
+            text.truncate(at);
+            // Without the recorder the cameras have two frame subscribers.
+            text = text.replace("wait_subscribers = 3", "wait_subscribers = 2");
+        }
+    }
     let text = text
         .replace("room = \"room1\"", &format!("room = \"{room}\""))
         .replace("tcp/127.0.0.1:7447", &format!("tcp/127.0.0.1:{port}"))

@@ -27,7 +27,11 @@ pub enum ImageError {
     #[error("RawImage: truncated at byte {at}")]
     Truncated { at: usize },
     #[error("RawImage: field {field} has wire type {wire}, expected {expected}")]
-    WireType { field: u64, wire: u64, expected: u64 },
+    WireType {
+        field: u64,
+        wire: u64,
+        expected: u64,
+    },
     #[error("RawImage: field {field} is not UTF-8")]
     Utf8 { field: u64 },
     #[error("RawImage: {width}x{height} step {step} does not fit {len} bytes of data")]
@@ -146,7 +150,11 @@ impl RawImage<'_> {
             }
         }
         let needed = image.step as usize * image.height as usize;
-        if image.width == 0 || image.height == 0 || image.step < image.width || image.data.len() < needed {
+        if image.width == 0
+            || image.height == 0
+            || image.step < image.width
+            || image.data.len() < needed
+        {
             return Err(ImageError::Size {
                 width: image.width,
                 height: image.height,

@@ -103,11 +103,7 @@ impl<'a> Channels<'a> {
     }
 
     pub fn frame_image(&self, camera: CameraId, kind: FrameKind) -> String {
-        format!(
-            "{}/{}",
-            self.names.frames_service(camera),
-            kind.as_str()
-        )
+        format!("{}/{}", self.names.frames_service(camera), kind.as_str())
     }
 
     pub fn frame_header(&self, camera: CameraId) -> String {
@@ -255,7 +251,10 @@ pub fn json_to_wire(kind: &TopicKind, json: &[u8]) -> Result<Vec<u8>, TranscodeE
 /// A recorded JSON message as its type.
 pub fn json_to<M: serde::de::DeserializeOwned>(json: &[u8]) -> Result<M, TranscodeError> {
     serde_json::from_slice(json).map_err(|source| TranscodeError::Json {
-        message: std::any::type_name::<M>().rsplit("::").next().unwrap_or("message"),
+        message: std::any::type_name::<M>()
+            .rsplit("::")
+            .next()
+            .unwrap_or("message"),
         source,
     })
 }

@@ -25,7 +25,9 @@ pub enum OpenError {
     Io { path: PathBuf, detail: String },
     #[error("{path}: not an MCAP file (no magic at offset 0)")]
     NotMcap { path: PathBuf },
-    #[error("{path}: no eyegate session metadata: not an eyegate recording, or damaged at the start")]
+    #[error(
+        "{path}: no eyegate session metadata: not an eyegate recording, or damaged at the start"
+    )]
     NoSession { path: PathBuf },
     #[error(
         "{path}: recorded with wire version {found}; this build speaks {WIRE_VERSION} \

@@ -128,7 +128,11 @@ impl RecordingWriter {
                 &session.calibration,
             ),
             (layout::PLAN_ATTACHMENT, "application/toml", &session.plan),
-            (layout::LAUNCH_ATTACHMENT, "application/toml", &session.launch),
+            (
+                layout::LAUNCH_ATTACHMENT,
+                "application/toml",
+                &session.launch,
+            ),
         ] {
             let Some(data) = data else { continue };
             mcap.attach(&Attachment {
@@ -246,7 +250,12 @@ impl RecordingWriter {
 
     /// A bus message: `received_ns` on the recorder's clock, its own production time as the
     /// publish time. Undecodable payloads are kept on their own channel.
-    pub fn write_bus(&mut self, key: &str, bytes: &[u8], received_ns: i64) -> Result<bool, WriteError> {
+    pub fn write_bus(
+        &mut self,
+        key: &str,
+        bytes: &[u8],
+        received_ns: i64,
+    ) -> Result<bool, WriteError> {
         let decoded = self
             .names
             .classify(key)

@@ -33,8 +33,11 @@ type EventService = event_factory::PortFactory<ipc::Service>;
 
 /// Subscribers per camera: detector, watchdog, recorder, player checks, tests.
 const MAX_SUBSCRIBERS: usize = 6;
-/// Frames a subscriber may hold queued; it always takes the newest, so two is enough.
+/// Frames a gating consumer may hold queued; it always takes the newest, so two is enough.
 const SUBSCRIBER_BUFFER: usize = 2;
+/// Frames an archiving consumer (the recorder) may hold queued: it takes every frame in
+/// order and runs below the gating path, so it needs slack (8 periods: 36 ms at 224 fps).
+pub const ARCHIVE_BUFFER: usize = 8;
 const FRAME_READY: EventId = EventId::new(1);
 const PUBLISHER_DEAD: EventId = EventId::new(2);
 
@@ -162,7 +165,7 @@ fn frame_service_builder(
         .max_publishers(1)
         .max_subscribers(MAX_SUBSCRIBERS)
         .history_size(0)
-        .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+        .subscriber_max_buffer_size(ARCHIVE_BUFFER)
         .subscriber_max_borrowed_samples(2)
         .enable_safe_overflow(true)
 }
@@ -230,6 +233,11 @@ impl FramePublisher {
 
     pub fn geometry(&self) -> FrameGeometry {
         self.geometry
+    }
+
+    /// Subscribers connected to this camera's frames now.
+    pub fn subscribers(&self) -> usize {
+        self._frames.dynamic_config().number_of_subscribers()
     }
 
     /// Loans a frame in shared memory, lets `fill` write every pixel in place, stamps the
@@ -320,6 +328,27 @@ impl FrameSubscriber {
         camera: CameraId,
         geometry: FrameGeometry,
     ) -> Result<FrameSubscriber, FrameError> {
+        Self::open_with_buffer(node, names, camera, geometry, SUBSCRIBER_BUFFER)
+    }
+
+    /// Like [`FrameSubscriber::open`] for a consumer that takes every frame in order
+    /// ([`FrameSubscriber::wait_next`]) and may fall up to [`ARCHIVE_BUFFER`] frames behind.
+    pub fn open_archiving(
+        node: IpcNode,
+        names: &Names,
+        camera: CameraId,
+        geometry: FrameGeometry,
+    ) -> Result<FrameSubscriber, FrameError> {
+        Self::open_with_buffer(node, names, camera, geometry, ARCHIVE_BUFFER)
+    }
+
+    fn open_with_buffer(
+        node: IpcNode,
+        names: &Names,
+        camera: CameraId,
+        geometry: FrameGeometry,
+        buffer: usize,
+    ) -> Result<FrameSubscriber, FrameError> {
         let (frames, events, service) = open_services(&node, names, camera, geometry)?;
         let port_error = |detail: String| FrameError::Port {
             service: service.clone(),
@@ -327,6 +356,7 @@ impl FrameSubscriber {
         };
         let subscriber = frames
             .subscriber_builder()
+            .buffer_size(buffer)
             .create()
             .map_err(|e| port_error(format!("subscriber: {e:?}")))?;
         let listener = events
@@ -359,20 +389,56 @@ impl FrameSubscriber {
             if left.is_zero() {
                 return Ok(FrameWait::Timeout);
             }
-            if !self.poll_listener(left)? {
+            if !self.await_event(left)? {
                 return Ok(FrameWait::Interrupted);
             }
-            let mut publisher_died = false;
-            self.listener
-                .try_wait(|activation| publisher_died |= activation.id == PUBLISHER_DEAD)
-                .map_err(|e| FrameError::Port {
-                    service: self.service.clone(),
-                    detail: format!("wait: {e:?}"),
-                })?;
-            if publisher_died {
-                self.node.try_cleanup_dead_nodes();
+        }
+    }
+
+    /// Like [`FrameSubscriber::wait_newest`], but returns the oldest queued frame: every frame
+    /// in order, as long as the consumer keeps within the buffer (`skipped` is then 0; frames
+    /// lost to an overflow show as gaps in `frame_id`).
+    pub fn wait_next(&mut self, timeout: Duration) -> Result<FrameWait, FrameError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let received = self.subscriber.receive().map_err(|e| FrameError::Port {
+                service: self.service.clone(),
+                detail: format!("receive: {e:?}"),
+            })?;
+            if let Some(sample) = received {
+                self.check(&sample)?;
+                return Ok(FrameWait::Frame {
+                    frame: Frame { sample },
+                    skipped: 0,
+                });
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(FrameWait::Timeout);
+            }
+            if !self.await_event(left)? {
+                return Ok(FrameWait::Interrupted);
             }
         }
+    }
+
+    /// Sleeps until the publisher's event (or `left` passes) and consumes the events; false
+    /// when a signal ended the wait.
+    fn await_event(&mut self, left: Duration) -> Result<bool, FrameError> {
+        if !self.poll_listener(left)? {
+            return Ok(false);
+        }
+        let mut publisher_died = false;
+        self.listener
+            .try_wait(|activation| publisher_died |= activation.id == PUBLISHER_DEAD)
+            .map_err(|e| FrameError::Port {
+                service: self.service.clone(),
+                detail: format!("wait: {e:?}"),
+            })?;
+        if publisher_died {
+            self.node.try_cleanup_dead_nodes();
+        }
+        Ok(true)
     }
 
     /// Waits until the listener has an event or `timeout` passes; false when a signal ended

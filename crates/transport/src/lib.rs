@@ -6,10 +6,10 @@ mod frames;
 mod geometry;
 
 pub use bus::{
-    AliveToken, Bus, BusConfig, BusError, Publisher, Queryable, RawPayload, Subscription,
-    ZenohMode,
+    AliveToken, Bus, BusConfig, BusError, Publisher, Queryable, RawPayload, Subscription, ZenohMode,
 };
 pub use frames::{
-    Frame, FrameError, FramePublisher, FrameSubscriber, FrameWait, IpcNode, open_ipc_node,
+    ARCHIVE_BUFFER, Frame, FrameError, FramePublisher, FrameSubscriber, FrameWait, IpcNode,
+    open_ipc_node,
 };
 pub use geometry::{Aoi, FrameGeometry};

@@ -47,6 +47,10 @@ struct Cli {
     /// Exposure time in microseconds.
     #[arg(long, default_value_t = 2000)]
     exposure_us: u32,
+    /// Wait (at most 10 s) until this many nodes subscribe to the frames before the first
+    /// one, so that no consumer (the recorder above all) misses the start.
+    #[arg(long, default_value_t = 0)]
+    wait_subscribers: usize,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -129,6 +133,7 @@ fn main() -> anyhow::Result<()> {
             camera: cli.camera,
             fps: cli.fps,
             exposure_us: cli.exposure_us,
+            wait_subscribers: cli.wait_subscribers,
         },
         source,
         shutdown,

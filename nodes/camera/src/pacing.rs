@@ -15,7 +15,12 @@ pub struct Settings {
     pub camera: CameraId,
     pub fps: f64,
     pub exposure_us: u32,
+    /// Frame subscribers to wait for (bounded) before the first frame.
+    pub wait_subscribers: usize,
 }
+
+/// The longest a camera waits for its subscribers before streaming anyway.
+const SUBSCRIBER_WAIT: Duration = Duration::from_secs(10);
 
 const STATE_PERIOD_NS: i64 = 500_000_000;
 
@@ -56,6 +61,22 @@ pub fn run(
         height_px: geometry.height_px,
         exposure_us: settings.exposure_us,
     };
+    // The graph's consumers (detector, watchdog, recorder) see the first frame: the audit
+    // trail is complete and a re-processing of it starts from the same state as the nodes.
+    let waiting = std::time::Instant::now();
+    while frames.subscribers() < settings.wait_subscribers
+        && waiting.elapsed() < SUBSCRIBER_WAIT
+        && !shutdown.requested()
+    {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    if frames.subscribers() < settings.wait_subscribers {
+        eprintln!(
+            "camera {camera}: {} of {} frame subscribers after {SUBSCRIBER_WAIT:?}; streaming anyway",
+            frames.subscribers(),
+            settings.wait_subscribers
+        );
+    }
     let mut next_id = (realtime_ns() / period_ns) as u64 + 1;
     let mut last_state_ns = realtime_ns();
     let mut published_since_state = 0u64;

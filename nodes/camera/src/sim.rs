@@ -44,9 +44,8 @@ pub struct SimEye {
 }
 
 fn lower_priority() {
-    let param = libc::sched_param { sched_priority: 0 };
-    // SAFETY: plain syscall on the calling thread; lowering is always permitted.
-    unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+    // Lowering is always permitted.
+    let _ = nodekit::sched::this_thread(None);
 }
 
 /// Copies the area of interest out of a full sensor frame.

@@ -110,7 +110,11 @@ mod tests {
         crop.follow(None);
         assert_eq!(crop.window(), [270, 200, 100, 80]);
         crop.follow(Some([330.0, 250.0]));
-        assert_eq!(crop.window(), [270, 200, 100, 80], "within a quarter: stays");
+        assert_eq!(
+            crop.window(),
+            [270, 200, 100, 80],
+            "within a quarter: stays"
+        );
         crop.follow(Some([400.0, 250.0]));
         assert_eq!(crop.window(), [350, 210, 100, 80]);
         crop.follow(Some([5.0, 470.0]));

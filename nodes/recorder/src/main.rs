@@ -135,7 +135,14 @@ fn main() -> anyhow::Result<()> {
             })
             .collect();
         drop(frame_tx);
-        let written = write(&context, &cli, &session, &shared, &bus_rx, &frame_rx, shutdown);
+        // The camera threads keep the launch file's real-time priority (each must take its
+        // frame within two frame periods); compressing and writing runs below them.
+        if let Err(e) = nodekit::sched::this_thread(None) {
+            eprintln!("recorder: cannot leave real-time scheduling for the writer: {e}");
+        }
+        let written = write(
+            &context, &cli, &session, &shared, &bus_rx, &frame_rx, shutdown,
+        );
         shared.stop.store(true, Ordering::SeqCst);
         for worker in workers {
             match worker.join() {
@@ -213,8 +220,9 @@ fn take_frames(
     out: &mpsc::SyncSender<FrameCopy>,
     shutdown: Shutdown,
 ) -> anyhow::Result<()> {
-    let mut frames = FrameSubscriber::open(context.ipc_node()?, &context.names, camera, geometry)
-        .with_context(|| format!("recorder {camera}: frame channel"))?;
+    let mut frames =
+        FrameSubscriber::open_archiving(context.ipc_node()?, &context.names, camera, geometry)
+            .with_context(|| format!("recorder {camera}: frame channel"))?;
     let mut window = CropWindow::new(cli.crop_px, geometry.width_px, geometry.height_px);
     let full_period_ns = if cli.full_hz > 0.0 {
         (1e9 / cli.full_hz) as i64
@@ -222,6 +230,7 @@ fn take_frames(
         i64::MAX
     };
     let mut last_full_ns: Option<i64> = None;
+    let mut last_frame_id: Option<u64> = None;
     let dropped = &shared.dropped[camera.index()];
     let send = |copy: FrameCopy| match out.try_send(copy) {
         Ok(()) => Ok(()),
@@ -232,14 +241,19 @@ fn take_frames(
         Err(TrySendError::Disconnected(_)) => Err(()),
     };
     while !shutdown.requested() && !shared.stop.load(Ordering::SeqCst) {
-        let FrameWait::Frame { frame, skipped } = frames.wait_newest(Duration::from_millis(100))?
-        else {
+        let FrameWait::Frame { frame, .. } = frames.wait_next(Duration::from_millis(100))? else {
             continue;
         };
         let received_ns = realtime_ns();
-        // Frames overwritten in shared memory before this thread ran were never recorded.
-        dropped.fetch_add(skipped, Ordering::Relaxed);
         let header = *frame.header();
+        // Frames overwritten in shared memory before this thread took them (it fell more
+        // than the buffer behind) were never recorded: the trigger counter shows the gap.
+        if let Some(last) = last_frame_id
+            && header.frame_id > last + 1
+        {
+            dropped.fetch_add(header.frame_id - last - 1, Ordering::Relaxed);
+        }
+        last_frame_id = Some(header.frame_id);
         let pupil = shared.pupils[camera.index()]
             .lock()
             .ok()
@@ -272,14 +286,7 @@ fn take_frames(
         let full = last_full_ns.is_none_or(|last| header.capture_ns - last >= full_period_ns);
         let full_pixels = full.then(|| frame.pixels().to_vec());
         drop(frame);
-        let crop = FrameCopy {
-            record: record(FrameKind::Crop, window.window()),
-            pixels,
-            received_ns,
-        };
-        if send(crop).is_err() {
-            break;
-        }
+        // The whole frame first: the player lays each crop over the newest whole frame.
         if let Some(pixels) = full_pixels {
             last_full_ns = Some(header.capture_ns);
             let whole = [0, 0, header.width_px, header.height_px];
@@ -291,6 +298,14 @@ fn take_frames(
             if send(copy).is_err() {
                 break;
             }
+        }
+        let crop = FrameCopy {
+            record: record(FrameKind::Crop, window.window()),
+            pixels,
+            received_ns,
+        };
+        if send(crop).is_err() {
+            break;
         }
     }
     Ok(())
@@ -437,13 +452,7 @@ mod tests {
         let names = Names::new(messages::Room::new("room1").unwrap());
         // 2026-12-14 02:04:02 UTC
         let ns = 1_797_213_842_i64 * 1_000_000_000;
-        assert_eq!(
-            file_name(&names, ns, 7),
-            "room1-20261214T020402Z-007.mcap"
-        );
-        assert_eq!(
-            file_name(&names, 0, 0),
-            "room1-19700101T000000Z-000.mcap"
-        );
+        assert_eq!(file_name(&names, ns, 7), "room1-20261214T020402Z-007.mcap");
+        assert_eq!(file_name(&names, 0, 0), "room1-19700101T000000Z-000.mcap");
     }
 }

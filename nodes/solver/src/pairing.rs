@@ -1,5 +1,7 @@
 //! Stereo pairing by the shared trigger counter (`frame_id`), never by arrival order.
 
+use std::collections::VecDeque;
+
 use messages::{CameraId, Features};
 
 /// What pairing yields for one frame id.
@@ -10,13 +12,20 @@ pub enum Paired {
         left: Features,
         right: Features,
     },
-    /// The partner of this camera's frame never came (it moved on to a newer frame).
+    /// The partner of this camera's frame never came (the other camera moved past it, or
+    /// this camera ran more than the window ahead).
     Alone(Features),
 }
 
+/// Frames of one camera that may wait for their partner: one detector may run a frame ahead
+/// of the other (it was scheduled first); a third frame means the oldest's partner is lost.
+const WINDOW: usize = 2;
+
 #[derive(Default)]
 pub struct Pairing {
-    pending: [Option<Features>; 2],
+    pending: [VecDeque<Features>; 2],
+    /// The newest frame each camera delivered: each camera's features come in frame order.
+    newest: [Option<u64>; 2],
     unpaired: u64,
 }
 
@@ -35,31 +44,39 @@ impl Pairing {
         let other = 1 - mine;
         let id = features.stamp.frame_id;
         let mut out = Vec::new();
-        if let Some(stale) = self.pending[mine].take() {
-            // A second frame from the same camera: the first's partner is not coming.
-            self.unpaired += 1;
-            out.push(Paired::Alone(stale));
+        // This camera has passed the other's older frames: their partners are not coming.
+        while self.pending[other]
+            .front()
+            .is_some_and(|f| f.stamp.frame_id < id)
+        {
+            if let Some(stale) = self.pending[other].pop_front() {
+                self.unpaired += 1;
+                out.push(Paired::Alone(stale));
+            }
         }
-        match self.pending[other].take() {
-            Some(partner) if partner.stamp.frame_id == id => {
-                let (left, right) = match features.camera {
-                    CameraId::Left => (features, partner),
-                    CameraId::Right => (partner, features),
-                };
-                out.push(Paired::Stereo { left, right });
-            }
-            Some(partner) if partner.stamp.frame_id < id => {
+        self.newest[mine] = Some(id);
+        if self.pending[other]
+            .front()
+            .is_some_and(|f| f.stamp.frame_id == id)
+            && let Some(partner) = self.pending[other].pop_front()
+        {
+            let (left, right) = match features.camera {
+                CameraId::Left => (features, partner),
+                CameraId::Right => (partner, features),
+            };
+            out.push(Paired::Stereo { left, right });
+        } else if self.newest[other].is_some_and(|n| n >= id) {
+            // The other camera is already past this frame: it will never pair.
+            self.unpaired += 1;
+            out.push(Paired::Alone(features));
+        } else {
+            self.pending[mine].push_back(features);
+            if self.pending[mine].len() > WINDOW
+                && let Some(stale) = self.pending[mine].pop_front()
+            {
                 self.unpaired += 1;
-                out.push(Paired::Alone(partner));
-                self.pending[mine] = Some(features);
+                out.push(Paired::Alone(stale));
             }
-            Some(partner) => {
-                // Ours is older than the partner's: ours will never pair.
-                self.unpaired += 1;
-                self.pending[other] = Some(partner);
-                out.push(Paired::Alone(features));
-            }
-            None => self.pending[mine] = Some(features),
         }
         out
     }
@@ -103,11 +120,34 @@ mod tests {
         p.push(f(CameraId::Left, 7));
         let out = p.push(f(CameraId::Right, 8));
         assert!(matches!(&out[..], [Paired::Alone(l)] if l.stamp.frame_id == 7));
-        let out = p.push(f(CameraId::Right, 9));
-        assert!(matches!(&out[..], [Paired::Alone(r)] if r.stamp.frame_id == 8));
+        assert!(p.push(f(CameraId::Right, 9)).is_empty(), "8 may still pair");
         let out = p.push(f(CameraId::Left, 9));
-        assert!(matches!(&out[..], [Paired::Stereo { .. }]));
+        assert!(matches!(&out[..], [Paired::Alone(r), Paired::Stereo { .. }]
+            if r.stamp.frame_id == 8));
         assert_eq!(p.unpaired(), 2);
+    }
+
+    #[test]
+    fn one_camera_a_frame_ahead_still_pairs() {
+        let mut p = Pairing::new();
+        p.push(f(CameraId::Left, 7));
+        assert!(p.push(f(CameraId::Left, 8)).is_empty());
+        let out = p.push(f(CameraId::Right, 7));
+        assert!(matches!(&out[..], [Paired::Stereo { left, .. }] if left.stamp.frame_id == 7));
+        let out = p.push(f(CameraId::Right, 8));
+        assert!(matches!(&out[..], [Paired::Stereo { left, .. }] if left.stamp.frame_id == 8));
+        assert_eq!(p.unpaired(), 0);
+    }
+
+    #[test]
+    fn a_silent_camera_leaves_the_other_alone_after_the_window() {
+        let mut p = Pairing::new();
+        assert!(p.push(f(CameraId::Left, 1)).is_empty());
+        assert!(p.push(f(CameraId::Left, 2)).is_empty());
+        let out = p.push(f(CameraId::Left, 3));
+        assert!(matches!(&out[..], [Paired::Alone(l)] if l.stamp.frame_id == 1));
+        let out = p.push(f(CameraId::Left, 4));
+        assert!(matches!(&out[..], [Paired::Alone(l)] if l.stamp.frame_id == 2));
     }
 
     #[test]
