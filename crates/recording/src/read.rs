@@ -252,23 +252,17 @@ impl<'a> Entries<'a> {
                 ),
             },
             Record::Chunk { header, data } => {
-                let mut inside = Vec::new();
                 let reader = match mcap::read::ChunkReader::new(header, &data) {
                     Ok(reader) => reader,
                     Err(e) => return self.damage(offset, format!("chunk: {e}")),
                 };
-                // Chunk records borrow the decompressed buffer: own them.
+                // The chunk's CRC is checked at its end: nothing of it counts before that,
+                // so a damaged chunk is skipped whole rather than read as garbage.
                 let mut records = Vec::new();
                 for record in reader {
                     match record {
                         Ok(record) => records.push(record.into_owned()),
-                        Err(e) => {
-                            inside.push(Err(Damage {
-                                offset: offset as u64,
-                                what: format!("chunk: {e}"),
-                            }));
-                            break;
-                        }
+                        Err(e) => return self.damage(offset, format!("chunk skipped: {e}")),
                     }
                 }
                 let mut entries = Vec::new();
@@ -277,7 +271,6 @@ impl<'a> Entries<'a> {
                         entries.push(entry);
                     }
                 }
-                entries.extend(inside);
                 entries.reverse();
                 self.pending = entries;
                 None
