@@ -85,7 +85,7 @@ pub fn run(args: &PlayArgs) -> anyhow::Result<ExitCode> {
         ),
     };
     let names = Names::new(room);
-    let bus = open_bus(&names, connect)?;
+    let bus = open_bus(&names, connect, true)?;
     let mut out = Output::new(&bus, &names, "eyegate-player")?;
     let mut pace = Pace::new(args.speed);
     let mut progress = Progress::new(recording.len());
@@ -150,10 +150,16 @@ pub fn run(args: &PlayArgs) -> anyhow::Result<ExitCode> {
     })
 }
 
-pub fn open_bus(names: &Names, connect: Vec<String>) -> anyhow::Result<Bus> {
+/// The player's Zenoh session: a client of the graph's router, or (`peer`) a peer that
+/// also starts when the router is not up yet and joins it when it comes.
+pub fn open_bus(names: &Names, connect: Vec<String>, peer: bool) -> anyhow::Result<Bus> {
     Bus::open(
         &BusConfig {
-            mode: ZenohMode::Client,
+            mode: if peer {
+                ZenohMode::Peer
+            } else {
+                ZenohMode::Client
+            },
             listen: Vec::new(),
             connect,
             low_latency: true,

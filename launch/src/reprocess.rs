@@ -206,7 +206,7 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
         );
     }
     let names = Names::new(room.clone());
-    let bus = play_cmd::open_bus(&names, vec![endpoint])?;
+    let bus = play_cmd::open_bus(&names, vec![endpoint], false)?;
     // The player is the graph's cameras: the arbiter requires them alive.
     let _alive: Vec<_> = cameras
         .iter()
@@ -302,12 +302,7 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
                     continue;
                 }
             };
-            let Entry::Message {
-                channel,
-                data,
-                ..
-            } = entry
-            else {
+            let Entry::Message { channel, data, .. } = entry else {
                 continue;
             };
             match &channel.kind {

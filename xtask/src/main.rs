@@ -1,6 +1,7 @@
 //! `cargo xtask <command>`: everything longer than one cargo command, the same here and in CI.
 
 mod packages;
+mod soak;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -13,17 +14,20 @@ commands:
           synthetic rig) with a live status line until Ctrl-C; prints the run's summary
   test    install what the build needs, build, and run the whole suite (unit and multi-process)
   bench   run the benchmarks and print their figures (see BENCHMARKS.md)
+  soak    run the sim graph with the recorder (eye crops of every frame, whole frames at
+          each --full-hz rate) and report MB/s written, the recorder's CPU and its drops:
+          cargo xtask soak [--for SECONDS] [--full-hz 5,20,50,112,224]
   lint    cargo fmt --check and clippy with -D warnings
 ";
 
-fn workspace() -> PathBuf {
+pub fn workspace() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .parent()
         .map(Path::to_path_buf)
         .unwrap_or_else(|| PathBuf::from("."))
 }
 
-fn target_dir() -> PathBuf {
+pub fn target_dir() -> PathBuf {
     match std::env::var_os("CARGO_TARGET_DIR") {
         Some(dir) => workspace().join(dir),
         None => workspace().join("target"),
@@ -48,7 +52,7 @@ fn cargo(args: &[&str]) -> Result<(), String> {
 /// One build for the demo, the tests and the benches: with every target, so the dependencies
 /// are compiled once with the features the tests unify (a `--bins` build would compile zenoh
 /// and the rest a second time with another feature set).
-fn build() -> Result<(), String> {
+pub fn build() -> Result<(), String> {
     packages::ensure()?;
     cargo(&["build", "--release", "--workspace", "--all-targets"])
 }
@@ -73,8 +77,45 @@ fn demo() -> Result<(), String> {
     Err(format!("cannot run {}: {error}", eyegate.display()))
 }
 
+/// The standard `mcap` reader from PyPI (and its protobuf decoder), for the recording
+/// tests to read files as any other tool would; installed beside the build, not on the host.
+fn python_tools() -> Result<PathBuf, String> {
+    let dir = target_dir().join("python-site");
+    if dir.join("mcap_protobuf").is_dir() && dir.join("mcap").is_dir() {
+        return Ok(dir);
+    }
+    eprintln!(
+        "xtask: installing the mcap Python package into {}",
+        dir.display()
+    );
+    let status = Command::new("python3")
+        .args([
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--disable-pip-version-check",
+            "--target",
+        ])
+        .arg(&dir)
+        .args(["mcap==1.6.0", "mcap-protobuf-support==0.6.0"])
+        .status()
+        .map_err(|e| format!("cannot run python3 -m pip: {e}"))?;
+    if status.success() {
+        Ok(dir)
+    } else {
+        Err(format!(
+            "pip install of mcap into {} failed ({status})",
+            dir.display()
+        ))
+    }
+}
+
 fn test() -> Result<(), String> {
     build()?;
+    let python = python_tools()?;
+    // SAFETY: xtask is single-threaded here; the variable is read by the test processes.
+    unsafe { std::env::set_var("EYEGATE_PYTHONPATH", &python) };
     // The multi-process tests run the release binaries just built. The fault-injection
     // suite runs last with its report shown: every fault, the worst time to beam off and
     // the unsafe enables.
@@ -128,6 +169,7 @@ fn main() -> ExitCode {
         Some("test") => test(),
         Some("bench") => bench(),
         Some("lint") => lint(),
+        Some("soak") => soak::run(&std::env::args().skip(2).collect::<Vec<_>>()),
         Some("-h" | "--help" | "help") => {
             print!("{USAGE}");
             return ExitCode::SUCCESS;

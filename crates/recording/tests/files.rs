@@ -44,7 +44,10 @@ fn write(path: &Path, messages: i64) -> Names {
         ..WriterOptions::default()
     };
     let mut writer = RecordingWriter::create(path, &names, &options, &session).unwrap();
-    let key = names.health(&messages::NodeName::new("solver").unwrap()).key().to_owned();
+    let key = names
+        .health(&messages::NodeName::new("solver").unwrap())
+        .key()
+        .to_owned();
     for n in 0..messages {
         assert!(writer.write_bus(&key, &health(n), 2_000 + n).unwrap());
         let record = FrameRecord {
@@ -63,7 +66,9 @@ fn write(path: &Path, messages: i64) -> Names {
             offset_y_px: 0,
             window_px: [10, 20, 64, 48],
         };
-        let pixels: Vec<u8> = (0..64 * 48).map(|i| ((i as i64 * 7 + n) % 251) as u8).collect();
+        let pixels: Vec<u8> = (0..64 * 48)
+            .map(|i| ((i as i64 * 7 + n) % 251) as u8)
+            .collect();
         writer.write_frame(&record, &pixels, 4_000 + n).unwrap();
     }
     // Garbage on a bus key is kept, not lost.
@@ -78,8 +83,9 @@ fn count(recording: &Recording) -> (u64, u64, u64, usize) {
         match entry {
             Ok(Entry::Message { channel, data, .. }) => {
                 if channel.kind.is_some() {
-                    let wire = recording::layout::json_to_wire(channel.kind.as_ref().unwrap(), &data)
-                        .unwrap();
+                    let wire =
+                        recording::layout::json_to_wire(channel.kind.as_ref().unwrap(), &data)
+                            .unwrap();
                     let health: Health = messages::decode(&wire).unwrap();
                     assert_eq!(health.node, "solver");
                     bus += 1;
@@ -103,7 +109,10 @@ fn what_is_written_reads_back_whole() {
     let path = scratch("whole").join("a.mcap");
     write(&path, 300);
     let recording = Recording::open(&path).unwrap();
-    assert_eq!(recording.session().get("room").map(String::as_str), Some("room1"));
+    assert_eq!(
+        recording.session().get("room").map(String::as_str),
+        Some("room1")
+    );
     assert_eq!(count(&recording), (300, 300, 1, 0));
     let info = recording::info(&recording);
     assert!(info.finished);
@@ -137,7 +146,10 @@ fn a_cut_file_reads_up_to_its_last_whole_chunk_and_recovers() {
     let (bus2, images2, _, damage2) = count(&again);
     assert_eq!((bus2, images2, damage2), (bus, images, 0));
     assert!(recording::info(&again).finished);
-    assert!(recording::recover(&again, &fixed).is_err(), "never over its own input");
+    assert!(
+        recording::recover(&again, &fixed).is_err(),
+        "never over its own input"
+    );
 }
 
 fn count_headers(recording: &Recording) -> u64 {
@@ -162,10 +174,16 @@ fn a_damaged_chunk_is_reported_with_its_offset_and_the_rest_still_reads() {
     let recording = Recording::open(&bad).unwrap();
     let (bus, images, _, damage) = count(&recording);
     assert!(damage >= 1);
-    assert!(bus > 200 && images > 200, "the other chunks still read: {bus} {images}");
+    assert!(
+        bus > 200 && images > 200,
+        "the other chunks still read: {bus} {images}"
+    );
     let info = recording::info(&recording);
     let first = &info.damage[0];
-    assert!(first.offset as usize <= middle && first.offset > 0, "{first}");
+    assert!(
+        first.offset as usize <= middle && first.offset > 0,
+        "{first}"
+    );
 }
 
 #[test]

@@ -1,0 +1,303 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests: a failed step is a failed test.
+//! The recorder in a running sim graph: what it writes reads back with the project's reader
+//! and with the standard `mcap` package, a killed recorder's file recovers, and re-processing
+//! a recording through today's nodes gives no difference, twice the same.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use recording::Recording;
+use tests::{
+    DEMO_LOOP, Launch, bin_dir, free_port, one_graph_at_a_time, recording_launch_file, scratch_dir,
+    unique_room,
+};
+
+/// A short loop of steady fixation (pre-rendering the demo's loop takes too long for a test).
+fn short_loop(text: String) -> String {
+    text.replace(DEMO_LOOP, "loop_s = 0.3, loop_start_s = [13.5]")
+}
+
+fn eyegate(args: &[&str]) -> Output {
+    Command::new(bin_dir().join("eyegate"))
+        .args(args)
+        .output()
+        .expect("run eyegate")
+}
+
+fn text(output: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    )
+}
+
+fn recordings_in(dir: &Path) -> Vec<PathBuf> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map(|d| d.flatten().map(|e| e.path()).collect())
+        .unwrap_or_default();
+    files.retain(|p| p.extension().is_some_and(|e| e == "mcap"));
+    files.sort();
+    files
+}
+
+/// The standard `mcap` reader (PyPI) on a file: `cargo xtask test` installs it and names its
+/// folder in EYEGATE_PYTHONPATH.
+fn python_read(file: &Path) -> serde_json::Value {
+    let script = tests::workspace().join("tests/python/read_mcap.py");
+    let mut command = Command::new("python3");
+    command.arg(&script).arg(file);
+    if let Ok(path) = std::env::var("EYEGATE_PYTHONPATH") {
+        command.env("PYTHONPATH", path);
+    }
+    let output = command.output().expect("python3");
+    assert!(
+        output.status.success(),
+        "the mcap package could not read {} (run through `cargo xtask test`, which installs \
+         it):\n{}",
+        file.display(),
+        text(&output)
+    );
+    serde_json::from_slice(&output.stdout).unwrap()
+}
+
+fn topic_count(info: &recording::Info, topic: &str) -> u64 {
+    info.topics.get(topic).map_or(0, |t| t.messages)
+}
+
+/// Re-processes `file` and returns the report and the re-made results.
+fn reprocess(file: &Path, outputs: &Path) -> (String, Vec<u8>) {
+    let output = eyegate(&[
+        "play",
+        file.to_str().unwrap(),
+        "--reprocess",
+        "--outputs",
+        outputs.to_str().unwrap(),
+    ]);
+    let report = text(&output);
+    assert!(
+        output.status.success(),
+        "re-processing found differences:\n{report}"
+    );
+    assert!(
+        report.contains("no differences beyond tolerance"),
+        "{report}"
+    );
+    (report, std::fs::read(outputs).unwrap())
+}
+
+#[test]
+fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
+    let _graph = one_graph_at_a_time();
+    let room = unique_room("record");
+    let dir = scratch_dir(&room).join("recordings");
+    let file = recording_launch_file(&room, free_port(), Some(&dir), short_loop);
+    let mut launch = Launch::start(&file, &["--for", "6s"]);
+    let status = launch.wait_exit(Duration::from_secs(90));
+    assert!(status.success(), "{}", launch.seen.join("\n"));
+    let files = recordings_in(&dir);
+    assert_eq!(files.len(), 1, "{files:?}");
+    let path = &files[0];
+
+    // The project's reader and `eyegate recording info`.
+    let recording = Recording::open(path).unwrap();
+    let info = recording::info(&recording);
+    assert!(info.finished && info.damage.is_empty(), "{:?}", info.damage);
+    let key = |topic: &str| format!("eyegate/{room}/{topic}");
+    for camera in ["left", "right"] {
+        let crops = topic_count(&info, &key(&format!("frames/{camera}/crop")));
+        assert!(crops >= 200, "{camera}: {crops} crops");
+        assert!(topic_count(&info, &key(&format!("frames/{camera}/full"))) >= 2);
+        assert!(topic_count(&info, &key(&format!("features/{camera}"))) + 5 >= crops);
+    }
+    assert!(topic_count(&info, &key("gaze")) >= 200);
+    assert!(topic_count(&info, &key("gate")) >= 200);
+    assert!(topic_count(&info, &key("events")) >= 1);
+    let stats = info.stats.clone().expect("the recorder's counts");
+    assert_eq!(stats.results_dropped, 0);
+    let names: Vec<&str> = info.attachments.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names, ["calibration.toml", "plan.toml", "launch.toml"]);
+    let shown = eyegate(&["recording", "info", path.to_str().unwrap()]);
+    let shown_text = text(&shown);
+    assert!(shown.status.success(), "{shown_text}");
+    for needle in [
+        "closed cleanly",
+        "foxglove.RawImage",
+        "eyegate.Gaze",
+        "results 0",
+        "launch.toml",
+    ] {
+        assert!(shown_text.contains(needle), "{needle}:\n{shown_text}");
+    }
+
+    // The standard reader decodes the same messages: JSON by its schema, frames as
+    // foxglove.RawImage.
+    let python = python_read(path);
+    for (topic, t) in &info.topics {
+        assert_eq!(python["counts"][topic], t.messages, "{topic}");
+    }
+    assert_eq!(
+        python["schemas"][key("frames/left/crop")],
+        "foxglove.RawImage"
+    );
+    assert_eq!(python["image"]["encoding"], "mono8");
+    let (w, h) = (
+        python["image"]["width"].as_u64().unwrap(),
+        python["image"]["height"].as_u64().unwrap(),
+    );
+    assert_eq!((w, h), (512, 448));
+    assert_eq!(python["image"]["bytes"], w * h);
+    assert_eq!(python["metadata"]["eyegate.session"]["room"], room.as_str());
+
+    // Re-processing through today's nodes: no difference, and the same outputs twice.
+    let scratch = scratch_dir(&room);
+    let (report, first) = reprocess(path, &scratch.join("outputs-1.jsonl"));
+    for topic in [
+        "features/left",
+        "features/right",
+        "motion/left",
+        "gaze",
+        "gate",
+    ] {
+        assert!(report.contains(topic), "{topic}:\n{report}");
+    }
+    let (_, second) = reprocess(path, &scratch.join("outputs-2.jsonl"));
+    assert!(!first.is_empty());
+    assert!(first == second, "two re-processings of one file differ");
+
+    // Bad input: a cut file says where it ends and plays what it holds; another wire version
+    // is refused.
+    let bytes = std::fs::read(path).unwrap();
+    let cut = scratch.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let shown = eyegate(&["recording", "info", cut.to_str().unwrap()]);
+    let shown_text = text(&shown);
+    assert_eq!(shown.status.code(), Some(1), "{shown_text}");
+    assert!(shown_text.contains("NOT closed cleanly"), "{shown_text}");
+    assert!(
+        shown_text.contains("offset ") && shown_text.contains("truncated"),
+        "{shown_text}"
+    );
+    let empty_port = free_port().to_string();
+    let played = eyegate(&[
+        "play",
+        cut.to_str().unwrap(),
+        "--speed",
+        "50",
+        "--room",
+        &unique_room("play"),
+        "--connect",
+        &format!("tcp/127.0.0.1:{empty_port}"),
+    ]);
+    let played_text = text(&played);
+    assert_eq!(played.status.code(), Some(1), "{played_text}");
+    assert!(played_text.contains("offset "), "{played_text}");
+    let messages: u64 = played_text
+        .split("played ")
+        .nth(1)
+        .and_then(|rest| rest.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0);
+    assert!(messages > 100, "what is valid still plays:\n{played_text}");
+
+    let mut other = bytes.clone();
+    let needle = b"wire_version";
+    let at = other
+        .windows(needle.len())
+        .position(|w| w == needle)
+        .unwrap()
+        + needle.len()
+        + 4;
+    other[at] = b'1';
+    let old = scratch.join("old-wire.mcap");
+    std::fs::write(&old, &other).unwrap();
+    let refused = eyegate(&["play", old.to_str().unwrap(), "--reprocess"]);
+    let refused_text = text(&refused);
+    assert_eq!(refused.status.code(), Some(2), "{refused_text}");
+    assert!(refused_text.contains("wire version 1"), "{refused_text}");
+    let _ = std::fs::remove_dir_all(&scratch);
+}
+
+#[test]
+fn a_killed_recorder_leaves_a_file_that_recovers_and_reprocesses() {
+    let _graph = one_graph_at_a_time();
+    let room = unique_room("killed");
+    let dir = scratch_dir(&room).join("recordings");
+    let file = recording_launch_file(&room, free_port(), Some(&dir), |text| {
+        // The recorder is last: never restart it, so its file stays as the kill left it.
+        let mut text = short_loop(text);
+        let last = text.rfind("restart = \"on-failure\"").unwrap();
+        text.replace_range(
+            last..last + "restart = \"on-failure\"".len(),
+            "restart = \"never\"",
+        );
+        text
+    });
+    let mut launch = Launch::start(&file, &[]);
+    let recorder = launch.pid_of("recorder");
+    launch.wait_for("the recorder's file", Duration::from_secs(30), |l| {
+        l.contains("recorder: writing")
+    });
+    // Two seconds of frames (tens of MB) before the kill.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let written = || {
+        recordings_in(&dir)
+            .first()
+            .and_then(|p| std::fs::metadata(p).ok())
+            .map_or(0, |m| m.len())
+    };
+    while written() < 60 << 20 {
+        assert!(
+            Instant::now() < deadline,
+            "the recorder wrote {} bytes",
+            written()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    tests::kill(recorder, libc::SIGKILL);
+    launch.wait_for("the recorder's death", Duration::from_secs(10), |l| {
+        l.contains("recorder") && (l.contains("signal") || l.contains("killed"))
+    });
+    launch.signal(libc::SIGTERM);
+    launch.wait_exit(Duration::from_secs(30));
+
+    let files = recordings_in(&dir);
+    assert_eq!(files.len(), 1, "{files:?}");
+    let killed = &files[0];
+    let shown = eyegate(&["recording", "info", killed.to_str().unwrap()]);
+    let shown_text = text(&shown);
+    assert_eq!(shown.status.code(), Some(1), "{shown_text}");
+    assert!(shown_text.contains("NOT closed cleanly"), "{shown_text}");
+    let readable = recording::info(&Recording::open(killed).unwrap());
+    assert!(!readable.finished);
+    assert!(readable.messages() > 1000, "{}", readable.messages());
+
+    let fixed = dir.join("recovered.mcap");
+    let recovered = eyegate(&[
+        "recording",
+        "recover",
+        killed.to_str().unwrap(),
+        "-o",
+        fixed.to_str().unwrap(),
+    ]);
+    assert!(recovered.status.success(), "{}", text(&recovered));
+    let shown = eyegate(&["recording", "info", fixed.to_str().unwrap()]);
+    assert!(shown.status.success(), "{}", text(&shown));
+    let again = recording::info(&Recording::open(&fixed).unwrap());
+    assert!(again.finished && again.damage.is_empty());
+    assert_eq!(again.messages(), readable.messages());
+    assert_eq!(again.attachments.len(), 3);
+    let python = python_read(&fixed);
+    let total: u64 = python["counts"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(total, readable.messages());
+
+    // What the recorder kept re-processes without a difference.
+    reprocess(&fixed, &scratch_dir(&room).join("outputs.jsonl"));
+    let _ = std::fs::remove_dir_all(scratch_dir(&room));
+}
