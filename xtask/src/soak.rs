@@ -8,14 +8,20 @@ use std::time::{Duration, Instant};
 
 use crate::{build, target_dir, workspace};
 
+/// Seconds the cameras take to pre-render the short loop before they stream.
+const PRE_RENDER_S: u64 = 5;
+/// Frames per second of both cameras together.
+const FRAME_RATE: f64 = 2.0 * 224.0;
+
 struct Soak {
     full_hz: f64,
-    seconds: f64,
     bytes: u64,
     cpu_s: f64,
     frames_dropped: String,
     results_dropped: String,
     crops: String,
+    /// Crops written and frames dropped, both cameras.
+    frames: u64,
 }
 
 fn parse_args(args: &[String]) -> Result<(u64, Vec<f64>), String> {
@@ -80,8 +86,14 @@ fn recorder_pid(room: &str) -> Option<u32> {
 
 fn one(full_hz: f64, seconds: u64, dir: &Path) -> Result<Soak, String> {
     let room = format!("soak-{}", std::process::id());
+    // A short loop of the treatment scenario (pre-rendered in seconds, not the demo's half
+    // minute): the load per frame is the same.
     let text = std::fs::read_to_string(workspace().join("launch/sim.toml"))
         .map_err(|e| e.to_string())?
+        .replace(
+            "loop_s = 0.8, loop_start_s = [13.6, 26.6, 8.0]",
+            "loop_s = 0.3, loop_start_s = [13.5]",
+        )
         .replace("room = \"room1\"", &format!("room = \"{room}\""))
         .replace("tcp/127.0.0.1:7447", "tcp/127.0.0.1:7661")
         .replace(
@@ -109,7 +121,7 @@ fn one(full_hz: f64, seconds: u64, dir: &Path) -> Result<Soak, String> {
     let mut child = Command::new(&eyegate)
         .arg("launch")
         .arg(&launch)
-        .args(["--for", &format!("{seconds}s")])
+        .args(["--for", &format!("{}s", seconds + PRE_RENDER_S)])
         .stdout(std::process::Stdio::null())
         .spawn()
         .map_err(|e| format!("cannot run {}: {e}", eyegate.display()))?;
@@ -140,20 +152,22 @@ fn one(full_hz: f64, seconds: u64, dir: &Path) -> Result<Soak, String> {
         }
         std::thread::sleep(Duration::from_millis(100));
     }
-    let files: Vec<PathBuf> = std::fs::read_dir(dir)
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .map_err(|e| e.to_string())?
         .flatten()
         .map(|e| e.path())
         .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
         .collect();
+    // Rotated files carry the recorder's counts so far: the last file's are the run's.
+    files.sort();
     let mut soak = Soak {
         full_hz,
-        seconds: 0.0,
         bytes: 0,
         cpu_s,
         frames_dropped: String::new(),
         results_dropped: String::new(),
         crops: String::new(),
+        frames: 0,
     };
     for file in &files {
         soak.bytes += std::fs::metadata(file).map(|m| m.len()).unwrap_or(0);
@@ -164,12 +178,6 @@ fn one(full_hz: f64, seconds: u64, dir: &Path) -> Result<Soak, String> {
             .map_err(|e| e.to_string())?;
         let text = String::from_utf8_lossy(&info.stdout).into_owned();
         for line in text.lines() {
-            if let Some(rest) = line
-                .strip_suffix(" s")
-                .and_then(|l| l.split(" messages over ").nth(1))
-            {
-                soak.seconds += rest.parse::<f64>().unwrap_or(0.0);
-            }
             if let Some(rest) = line.strip_prefix("drops: frames ") {
                 let (frames, rest) = rest.split_once("; results ").unwrap_or((rest, ""));
                 soak.frames_dropped = frames.to_owned();
@@ -180,6 +188,15 @@ fn one(full_hz: f64, seconds: u64, dir: &Path) -> Result<Soak, String> {
                     .unwrap_or("")
                     .trim_end_matches(" written)")
                     .to_owned();
+                let number = |text: &str| -> u64 {
+                    text.chars()
+                        .filter(char::is_ascii_digit)
+                        .collect::<String>()
+                        .parse()
+                        .unwrap_or(0)
+                };
+                soak.frames = number(soak.crops.split(" crops").next().unwrap_or(""))
+                    + frames.split(',').map(number).sum::<u64>();
             }
         }
         let _ = std::fs::remove_file(file);
@@ -195,24 +212,24 @@ pub fn run(args: &[String]) -> Result<(), String> {
     std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
     let mut rows = Vec::new();
     for full_hz in rates {
-        eprintln!(
-            "xtask: soak {seconds} s with whole frames at {full_hz} Hz per camera (the demo's graph pre-renders ~30 s first)"
-        );
+        eprintln!("xtask: soak {seconds} s with whole frames at {full_hz} Hz per camera");
         let soak = one(full_hz, seconds, &dir)?;
         rows.push(soak);
     }
     println!(
-        "| whole frames / camera | recorded | written | MB/s | recorder CPU | frames dropped | results dropped | written |"
+        "| whole frames / camera | streamed | written | MB/s | recorder CPU | frames dropped | results dropped | written |"
     );
     println!("|---|---|---|---|---|---|---|---|");
     for s in &rows {
+        // Over the time both cameras streamed (frames seen / 448 per second), not the
+        // pre-rendering before it.
+        let streamed = (s.frames as f64 / FRAME_RATE).max(1e-9);
         println!(
-            "| {} Hz | {:.1} s | {:.0} MB | {:.1} | {:.0} % of a core | {} | {} | {} |",
+            "| {} Hz | {streamed:.1} s | {:.0} MB | {:.1} | {:.0} % of a core | {} | {} | {} |",
             s.full_hz,
-            s.seconds,
             s.bytes as f64 / 1e6,
-            s.bytes as f64 / 1e6 / s.seconds.max(1e-9),
-            100.0 * s.cpu_s / s.seconds.max(1e-9),
+            s.bytes as f64 / 1e6 / streamed,
+            100.0 * s.cpu_s / streamed,
             s.frames_dropped,
             s.results_dropped,
             s.crops

@@ -79,7 +79,8 @@ pub struct RecorderStats {
     pub full_frames_written: u64,
     /// Frames not written because the disk fell behind (queue full), per camera.
     pub frames_dropped: [u64; 2],
-    /// Results and events lost: the recorder's promise is that this stays zero.
+    /// Results lost before they reached the recorder, as gaps in the gate's sequence numbers
+    /// (the recorder itself queues every bus message: it drops none).
     pub results_dropped: u64,
     pub bytes_written: u64,
 }

@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use clap::Parser;
 
-use messages::{CameraId, Features, HealthState, Names, TopicKind};
+use messages::{CameraId, Features, Gate, HealthState, Names, TopicKind};
 use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
 use recording::{
     Compressor, FrameKind, FrameRecord, RecorderStats, RecordingWriter, Session, WriterOptions,
@@ -341,11 +341,24 @@ fn write(
     let mut last_flush = Instant::now();
     let mut bytes_before = 0u64;
     let mut frames_open = true;
+    let mut last_gate_seq: Option<u64> = None;
     loop {
         while let Ok((key, bytes, received_ns)) = bus.try_recv() {
             stats.bus_messages += 1;
             if !writer.write_bus(&key, &bytes, received_ns)? {
                 stats.undecodable += 1;
+            }
+            // The gate numbers its messages: a gap is a result lost on the way here (Zenoh
+            // drops under congestion), which the recorder itself never does.
+            if names.classify(&key) == Some(TopicKind::Gate)
+                && let Ok(gate) = messages::decode::<Gate>(&bytes)
+            {
+                if let Some(last) = last_gate_seq
+                    && gate.seq > last + 1
+                {
+                    stats.results_dropped += gate.seq - last - 1;
+                }
+                last_gate_seq = Some(gate.seq);
             }
         }
         let stopping = shutdown.requested() || shared.stop.load(Ordering::SeqCst);
@@ -399,11 +412,12 @@ fn write(
             health.skipped_frames = stats.frames_dropped.iter().sum();
             health.maybe_report(stats.produced_ns, state, || {
                 format!(
-                    "{}: {:.1} MB; frames dropped left {} right {}; results dropped 0",
+                    "{}: {:.1} MB; frames dropped left {} right {}; results lost on the way {}",
                     file_label(&path),
                     stats.bytes_written as f64 / 1e6,
                     stats.frames_dropped[0],
-                    stats.frames_dropped[1]
+                    stats.frames_dropped[1],
+                    stats.results_dropped
                 )
             })?;
             if writer.payload_bytes() >= cli.rotate_mb << 20 || opened.elapsed() >= rotate_after {
