@@ -18,3 +18,9 @@ pub fn this_thread(priority: Option<u8>) -> std::io::Result<()> {
         Err(std::io::Error::last_os_error())
     }
 }
+
+/// The calling thread's scheduling policy (`libc::SCHED_OTHER` = 0, `SCHED_FIFO`, ...).
+pub fn policy_of_this_thread() -> i32 {
+    // SAFETY: plain syscall on the calling thread.
+    unsafe { libc::sched_getscheduler(0) }
+}

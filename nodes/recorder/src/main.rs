@@ -62,6 +62,10 @@ struct Cli {
     /// The cameras' area of interest (must match the camera nodes' `--aoi`).
     #[arg(long, default_value = "1280x1024")]
     aoi: Aoi,
+    /// SCHED_FIFO priority of the threads that take frames from shared memory when the node
+    /// runs real-time (below the gating path; the writer runs at normal priority).
+    #[arg(long, default_value_t = 40, value_parser = clap::value_parser!(u8).range(1..=99))]
+    frames_priority: u8,
 }
 
 /// A frame's copy on its way to the disk.
@@ -117,6 +121,11 @@ fn main() -> anyhow::Result<()> {
         })?;
 
     let (frame_tx, frame_rx) = mpsc::sync_channel::<FrameCopy>(cli.queue_frames);
+    // Under a real-time launch the node starts at the gating path's priority, which its
+    // Zenoh threads (opened above) keep: they only queue each message, and a recorder slow to
+    // read its socket would hold up the router that feeds the gate. Frames and the writer
+    // run below.
+    let realtime = current_policy_is_realtime();
     let geometry = cli.aoi.geometry();
     std::thread::scope(|scope| {
         let workers: Vec<_> = CameraId::BOTH
@@ -125,6 +134,9 @@ fn main() -> anyhow::Result<()> {
                 let frame_tx = frame_tx.clone();
                 let (context, shared, cli) = (&context, &shared, &cli);
                 scope.spawn(move || {
+                    if realtime {
+                        lower_to(Some(cli.frames_priority));
+                    }
                     let result =
                         take_frames(context, camera, geometry, cli, shared, &frame_tx, shutdown);
                     if result.is_err() {
@@ -137,9 +149,7 @@ fn main() -> anyhow::Result<()> {
         drop(frame_tx);
         // The camera threads keep the launch file's real-time priority (each must take its
         // frame within two frame periods); compressing and writing runs below them.
-        if let Err(e) = nodekit::sched::this_thread(None) {
-            eprintln!("recorder: cannot leave real-time scheduling for the writer: {e}");
-        }
+        lower_to(None);
         let written = write(
             &context, &cli, &session, &shared, &bus_rx, &frame_rx, shutdown,
         );
@@ -152,6 +162,16 @@ fn main() -> anyhow::Result<()> {
         }
         written
     })
+}
+
+fn current_policy_is_realtime() -> bool {
+    nodekit::sched::policy_of_this_thread() != 0
+}
+
+fn lower_to(priority: Option<u8>) {
+    if let Err(e) = nodekit::sched::this_thread(priority) {
+        eprintln!("recorder: cannot set the thread's scheduling to {priority:?}: {e}");
+    }
 }
 
 /// The files the graph runs with, from the launcher's queryables (none when run alone).
