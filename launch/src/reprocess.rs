@@ -370,12 +370,18 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
         "features/right" | "motion/right" => replayed[1].contains(&frame),
         _ => replayed[0].contains(&frame) && replayed[1].contains(&frame),
     };
+    let first_replayed = |topic: &str| match topic {
+        "features/left" | "motion/left" => replayed[0].first().copied(),
+        "features/right" | "motion/right" => replayed[1].first().copied(),
+        _ => None,
+    };
     let report = compare(
         &recorded,
         &outputs,
         args.tolerance,
         args.gate_frames,
         was_replayed,
+        first_replayed,
     );
     println!(
         "re-processed {frames} frames of {} through today's {}; {late} waits for results \
@@ -397,6 +403,14 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
         );
     }
     print!("{}", report.text);
+    if report.not_recorded > 0 {
+        println!(
+            "  the recording lacks frames the nodes saw ({} results without their frame): \
+             after such a gap the re-made results follow another history (tracking, \
+             references, the solver's learnt optics)",
+            report.not_recorded
+        );
+    }
     let failed = report.differences > 0 || late > 0 || !damage.is_empty();
     println!(
         "{}",
@@ -626,6 +640,8 @@ struct TopicReport {
     recorded: u64,
     /// Recorded results whose frames are not in the recording.
     not_replayed: u64,
+    /// Of those, the ones after the recording's first frame (gaps, not its start).
+    gaps: u64,
     compared: u64,
     missing: u64,
     extra: u64,
@@ -637,6 +653,9 @@ struct TopicReport {
 struct Report {
     text: String,
     differences: u64,
+    /// Recorded results of frames inside the recording that it lacks (not before its first
+    /// frame of each camera).
+    not_recorded: u64,
 }
 
 fn compare(
@@ -645,6 +664,7 @@ fn compare(
     tolerance: f64,
     gate_frames: u64,
     was_replayed: impl Fn(&str, u64) -> bool,
+    first_replayed: impl Fn(&str) -> Option<u64>,
 ) -> Report {
     let old = by_identity(recorded);
     let new = by_identity(outputs);
@@ -674,6 +694,9 @@ fn compare(
         report.recorded += 1;
         if !was_replayed(topic, *frame) {
             report.not_replayed += 1;
+            if first_replayed(topic).is_some_and(|first| *frame > first) {
+                report.gaps += 1;
+            }
             continue;
         }
         let Some(again) = new.get(&(topic.clone(), *frame)) else {
@@ -722,8 +745,12 @@ fn compare(
     }
     let mut text = String::new();
     let mut differences = 0;
+    let mut not_recorded = 0;
     for (topic, r) in &topics {
         differences += r.differing + r.missing;
+        if topic.starts_with("features/") {
+            not_recorded += r.gaps;
+        }
         let largest = match &r.largest {
             Some((d, path, frame)) => format!("largest deviation {d:.3e} ({path}, frame {frame})"),
             None => "largest deviation 0".into(),
@@ -744,7 +771,11 @@ fn compare(
             }
         ));
     }
-    Report { text, differences }
+    Report {
+        text,
+        differences,
+        not_recorded,
+    }
 }
 
 /// The re-processed results without their times, one JSON line each in topic and frame
