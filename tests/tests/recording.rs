@@ -220,13 +220,15 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
 }
 
 #[test]
-fn a_killed_recorder_leaves_a_file_that_recovers_and_reprocesses() {
+fn a_rotating_recorder_killed_mid_file_leaves_files_that_recover_and_reprocess() {
     let _graph = one_graph_at_a_time();
     let room = unique_room("killed");
     let dir = scratch_dir(&room).join("recordings");
     let file = recording_launch_file(&room, free_port(), Some(&dir), |text| {
-        // The recorder is last: never restart it, so its file stays as the kill left it.
-        let mut text = short_loop(text);
+        // The recorder is last: never restart it, so its file stays as the kill left it; and
+        // a new file every 60 MB of payload (about half a second of frames).
+        let mut text =
+            short_loop(text).replace("args = { dir = ", "args = { rotate_mb = 60, dir = ");
         let last = text.rfind("restart = \"on-failure\"").unwrap();
         text.replace_range(
             last..last + "restart = \"on-failure\"".len(),
@@ -236,23 +238,22 @@ fn a_killed_recorder_leaves_a_file_that_recovers_and_reprocesses() {
     });
     let mut launch = Launch::start(&file, &[]);
     let recorder = launch.pid_of("recorder");
-    launch.wait_for("the recorder's file", Duration::from_secs(30), |l| {
-        l.contains("recorder: writing")
-    });
-    // Two seconds of frames (tens of MB) before the kill.
+    // Two closed files and a third with chunks in it before the kill.
     let deadline = Instant::now() + Duration::from_secs(60);
-    let written = || {
+    let third_written = || {
         recordings_in(&dir)
-            .first()
+            .get(2)
             .and_then(|p| std::fs::metadata(p).ok())
-            .map_or(0, |m| m.len())
+            .is_some_and(|m| m.len() > 16 << 20)
     };
-    while written() < 60 << 20 {
+    while !third_written() {
         assert!(
             Instant::now() < deadline,
-            "the recorder wrote {} bytes",
-            written()
+            "the recorder made {:?}\n{}",
+            recordings_in(&dir),
+            launch.seen.join("\n")
         );
+        launch.drain();
         std::thread::sleep(Duration::from_millis(50));
     }
     tests::kill(recorder, libc::SIGKILL);
@@ -263,17 +264,36 @@ fn a_killed_recorder_leaves_a_file_that_recovers_and_reprocesses() {
     launch.wait_exit(Duration::from_secs(30));
 
     let files = recordings_in(&dir);
-    assert_eq!(files.len(), 1, "{files:?}");
-    let killed = &files[0];
+    assert!(files.len() >= 3, "{files:?}");
+    // The kill may also land between opening a new file and closing the old one: then two
+    // files are open.
+    let (closed, open): (Vec<&PathBuf>, Vec<&PathBuf>) = files
+        .iter()
+        .partition(|f| recording::info(&Recording::open(f).unwrap()).finished);
+    assert!(
+        closed.len() >= 2 && (1..=2).contains(&open.len()),
+        "{files:?}"
+    );
+    assert_eq!(closed[0], &files[0]);
+    for file in &closed {
+        let shown = eyegate(&["recording", "info", file.to_str().unwrap()]);
+        assert!(shown.status.success(), "{}", text(&shown));
+        let info = recording::info(&Recording::open(file).unwrap());
+        assert_eq!(info.attachments.len(), 3, "every file is whole by itself");
+    }
+    let killed = open
+        .iter()
+        .max_by_key(|f| recording::info(&Recording::open(f).unwrap()).messages())
+        .unwrap();
     let shown = eyegate(&["recording", "info", killed.to_str().unwrap()]);
     let shown_text = text(&shown);
     assert_eq!(shown.status.code(), Some(1), "{shown_text}");
     assert!(shown_text.contains("NOT closed cleanly"), "{shown_text}");
     let readable = recording::info(&Recording::open(killed).unwrap());
     assert!(!readable.finished);
-    assert!(readable.messages() > 1000, "{}", readable.messages());
+    assert!(readable.messages() > 100, "{}", readable.messages());
 
-    let fixed = dir.join("recovered.mcap");
+    let fixed = scratch_dir(&room).join("recovered.mcap");
     let recovered = eyegate(&[
         "recording",
         "recover",
@@ -297,7 +317,7 @@ fn a_killed_recorder_leaves_a_file_that_recovers_and_reprocesses() {
         .sum();
     assert_eq!(total, readable.messages());
 
-    // What the recorder kept re-processes without a difference.
-    reprocess(&fixed, &scratch_dir(&room).join("outputs.jsonl"));
+    // The first file holds the graph's start: re-processed, it differs in nothing.
+    reprocess(closed[0], &scratch_dir(&room).join("outputs.jsonl"));
     let _ = std::fs::remove_dir_all(scratch_dir(&room));
 }
