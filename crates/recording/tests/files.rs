@@ -82,10 +82,8 @@ fn count(recording: &Recording) -> (u64, u64, u64, usize) {
     for entry in recording.entries() {
         match entry {
             Ok(Entry::Message { channel, data, .. }) => {
-                if channel.kind.is_some() {
-                    let wire =
-                        recording::layout::json_to_wire(channel.kind.as_ref().unwrap(), &data)
-                            .unwrap();
+                if let Some(kind) = &channel.kind {
+                    let wire = recording::layout::json_to_wire(kind, &data).unwrap();
                     let health: Health = messages::decode(&wire).unwrap();
                     assert_eq!(health.node, "solver");
                     bus += 1;
