@@ -22,6 +22,10 @@ pub struct CheckArgs {
     /// memory) instead of images.
     #[arg(long, conflicts_with_all = ["images", "left", "right"])]
     pub launch: Option<PathBuf>,
+    /// Take the whole frames of a recording (`eyegate play`'s .mcap; the recorder keeps a few
+    /// a second of each camera) instead of images.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["images", "left", "right", "launch"])]
+    pub recording: Option<PathBuf>,
     /// The cameras' area of interest (as the camera nodes' --aoi), for --launch.
     #[arg(long, default_value = "1280x1024")]
     pub aoi: transport::Aoi,
@@ -161,14 +165,90 @@ fn live_frames(
     Ok(frames)
 }
 
+/// Features of both cameras for whole-frame pairs of a recording, spread over it: one pass
+/// over the frame headers to find the pairs, one to detect the chosen ones.
+fn recorded_frames(
+    args: &CheckArgs,
+    file: &std::path::Path,
+    calibration: &Calibration,
+) -> anyhow::Result<Vec<[EyeFeatures; 2]>> {
+    use recording::layout::{self, Channels, FrameKind, FrameRecord};
+    use recording::{Entry, Recording};
+    use std::collections::{BTreeMap, BTreeSet};
+
+    let recording = Recording::open(file)?;
+    let channels = Channels::new(recording.names());
+    let headers = [0, 1].map(|c| {
+        channels.frame_header(messages::CameraId::from_index(c).unwrap_or(messages::CameraId::Left))
+    });
+    let mut whole: [BTreeSet<u64>; 2] = [BTreeSet::new(), BTreeSet::new()];
+    for entry in recording.entries().flatten() {
+        if let Entry::Message { channel, data, .. } = entry
+            && let Some(camera) = headers.iter().position(|h| *h == channel.topic)
+            && let Ok(record) = layout::json_to::<FrameRecord>(&data)
+            && record.kind == FrameKind::Full
+        {
+            whole[camera].insert(record.frame_id);
+        }
+    }
+    let pairs: Vec<u64> = whole[0].intersection(&whole[1]).copied().collect();
+    if pairs.is_empty() {
+        bail!(
+            "{}: no frame of which both cameras' whole frames were recorded",
+            file.display()
+        );
+    }
+    let step = (pairs.len() as f64 / args.frames as f64).max(1.0);
+    let chosen: BTreeSet<u64> = (0..args.frames.min(pairs.len()))
+        .map(|i| pairs[((i as f64 * step) as usize).min(pairs.len() - 1)])
+        .collect();
+    let mut detectors = [0, 1].map(|camera| {
+        detector::Detector::new(detector::Settings::default(), Some(calibration), camera)
+    });
+    let mut found: BTreeMap<u64, [EyeFeatures; 2]> = BTreeMap::new();
+    let mut pending: [Option<FrameRecord>; 2] = [None, None];
+    let images = [0, 1].map(|c| {
+        channels.frame_image(
+            messages::CameraId::from_index(c).unwrap_or(messages::CameraId::Left),
+            FrameKind::Full,
+        )
+    });
+    let mut done = 0;
+    for entry in recording.entries().flatten() {
+        let Entry::Message { channel, data, .. } = entry else {
+            continue;
+        };
+        if let Some(camera) = headers.iter().position(|h| *h == channel.topic) {
+            pending[camera] = layout::json_to::<FrameRecord>(&data)
+                .ok()
+                .filter(|r| r.kind == FrameKind::Full && chosen.contains(&r.frame_id));
+        } else if let Some(camera) = images.iter().position(|t| *t == channel.topic)
+            && let Some(record) = pending[camera].take()
+        {
+            let image = recording::image::RawImage::decode(&data)?;
+            let view =
+                detector::Image::new(image.data, image.width as usize, image.height as usize)
+                    .ok_or_else(|| anyhow::anyhow!("frame {}: image too small", record.frame_id))?;
+            detectors[camera].lose_track();
+            let offset = [f64::from(record.offset_x_px), f64::from(record.offset_y_px)];
+            found.entry(record.frame_id).or_default()[camera] =
+                features(&detectors[camera].detect(&view, offset));
+            done += 1;
+            crate::calibrate_cmd::progress(done, 2 * chosen.len(), "whole frames detected");
+        }
+    }
+    Ok(found.into_values().collect())
+}
+
 pub fn run(args: &CheckArgs) -> anyhow::Result<ExitCode> {
     if args.frames == 0 {
         bail!("--frames must be at least 1");
     }
     let calibration = Calibration::load(&args.calibration)?;
-    let frames = match &args.launch {
-        Some(file) => live_frames(args, file, &calibration)?,
-        None => folder_frames(args, &calibration)?,
+    let frames = match (&args.launch, &args.recording) {
+        (Some(file), _) => live_frames(args, file, &calibration)?,
+        (None, Some(file)) => recorded_frames(args, file, &calibration)?,
+        (None, None) => folder_frames(args, &calibration)?,
     };
     let limits = Limits {
         epipolar_px: args.max_epipolar_px,

@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use serde_json::Value;
 
-use messages::{AuthKey, CameraState, Names, NodeName, OperatorCommand, Room, TopicKind};
+use messages::{AuthKey, CameraState, Names, NodeName, OperatorCommand, Reason, Room, TopicKind};
 use recording::layout::{self, CALIBRATION_ATTACHMENT, LAUNCH_ATTACHMENT, PLAN_ATTACHMENT};
 use recording::{Entry, Recording};
 
@@ -647,6 +647,9 @@ struct TopicReport {
     extra: u64,
     differing: u64,
     excused: u64,
+    /// Gate verdicts that differ only by reasons of timing (stale inputs, settling after
+    /// them, startup): the live run's and the re-processing's own scheduling, not the frames.
+    timing: u64,
     largest: Option<(f64, String, u64)>,
 }
 
@@ -733,6 +736,8 @@ fn compare(
         if differs {
             if topic == "gate" && near_transition(*frame) {
                 report.excused += 1;
+            } else if topic == "gate" && timing_alone(fields, &again) {
+                report.timing += 1;
             } else {
                 report.differing += 1;
             }
@@ -765,7 +770,10 @@ fn compare(
             r.extra,
             r.differing,
             if topic == "gate" {
-                format!(" (+{} within {gate_frames} frames of a transition)", r.excused)
+                format!(
+                    " (+{} within {gate_frames} frames of a transition, +{} from timing alone)",
+                    r.excused, r.timing
+                )
             } else {
                 String::new()
             }
@@ -778,12 +786,54 @@ fn compare(
     }
 }
 
+/// Reasons that come from when inputs arrived, not from what the frames show: two runs over
+/// the same frames may differ in them (DESIGN §6: deadlines run on the arbiter's clock).
+fn timing_reasons() -> u32 {
+    [
+        Reason::StaleGaze,
+        Reason::StaleMotion,
+        Reason::NodeLost,
+        Reason::Settling,
+        Reason::NoGaze,
+        Reason::CameraFault,
+    ]
+    .iter()
+    .fold(0, |mask, r| mask | (1 << *r as u32))
+}
+
+/// Whether a gate verdict differs only in its timing reasons (and so in its state and mode):
+/// every data-derived reason and every other field agree.
+fn timing_alone(old: &[(String, Value)], new: &HashMap<&str, &Value>) -> bool {
+    let mask = timing_reasons();
+    old.iter().all(|(path, value)| {
+        let again = new.get(path.as_str()).copied();
+        match path.as_str() {
+            "state" | "mode" => true,
+            "reasons" => {
+                let (a, b) = (value.as_u64(), again.and_then(Value::as_u64));
+                matches!((a, b), (Some(a), Some(b)) if (a as u32) & !mask == (b as u32) & !mask)
+            }
+            _ => again == Some(value),
+        }
+    })
+}
+
 /// The re-processed results without their times, one JSON line each in topic and frame
-/// order: two runs over one file give the same bytes.
+/// order, the gate's verdict by the frames alone: two runs over one file give the same bytes.
 fn write_outputs(path: &Path, outputs: &[(TopicKind, Value)]) -> anyhow::Result<()> {
     let mut file = std::io::BufWriter::new(std::fs::File::create(path)?);
+    let mask = u64::from(timing_reasons());
     for ((topic, frame), fields) in by_identity(outputs) {
-        let fields: serde_json::Map<String, Value> = fields.into_iter().collect();
+        let mut fields: serde_json::Map<String, Value> = fields.into_iter().collect();
+        if topic == "gate" {
+            // The verdict by the frames: state, mode and the timing reasons follow the
+            // arbiter's own clock (stale inputs, settling) and differ from run to run.
+            fields.remove("state");
+            fields.remove("mode");
+            if let Some(reasons) = fields.get("reasons").and_then(Value::as_u64) {
+                fields.insert("reasons".into(), Value::from(reasons & !mask));
+            }
+        }
         writeln!(
             file,
             "{}",

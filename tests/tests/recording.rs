@@ -150,6 +150,20 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
     assert_eq!(python["image"]["bytes"], w * h);
     assert_eq!(python["metadata"]["eyegate.session"]["room"], room.as_str());
 
+    // The calibration check reads a recording's whole frames.
+    let rig = tests::workspace().join("launch/rig/default.calibration.toml");
+    let checked = eyegate(&[
+        "calibrate",
+        "check",
+        "--calibration",
+        rig.to_str().unwrap(),
+        "--recording",
+        path.to_str().unwrap(),
+    ]);
+    let checked_text = text(&checked);
+    assert!(checked.status.success(), "{checked_text}");
+    assert!(checked_text.contains("FITS"), "{checked_text}");
+
     // Re-processing through today's nodes: no difference, and the same outputs twice.
     let scratch = scratch_dir(&room);
     let (report, first) = reprocess(path, &scratch.join("outputs-1.jsonl"));

@@ -249,7 +249,9 @@ fn take_frames(
     } else {
         i64::MAX
     };
-    let mut last_full_ns: Option<i64> = None;
+    // Whole frames on a grid of the shared capture clock: both cameras keep the same frames
+    // (the first of each period), so whole frames come in stereo pairs.
+    let mut last_full_period: Option<i64> = None;
     let mut last_frame_id: Option<u64> = None;
     let dropped = &shared.dropped[camera.index()];
     let send = |copy: FrameCopy| match out.try_send(copy) {
@@ -303,12 +305,13 @@ fn take_frames(
         };
         let mut pixels = Vec::new();
         window.copy(frame.pixels(), header.stride_bytes as usize, &mut pixels);
-        let full = last_full_ns.is_none_or(|last| header.capture_ns - last >= full_period_ns);
+        let period = header.capture_ns.div_euclid(full_period_ns);
+        let full = cli.full_hz > 0.0 && last_full_period != Some(period);
         let full_pixels = full.then(|| frame.pixels().to_vec());
         drop(frame);
         // The whole frame first: the player lays each crop over the newest whole frame.
         if let Some(pixels) = full_pixels {
-            last_full_ns = Some(header.capture_ns);
+            last_full_period = Some(period);
             let whole = [0, 0, header.width_px, header.height_px];
             let copy = FrameCopy {
                 record: record(FrameKind::Full, whole),
