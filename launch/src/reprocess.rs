@@ -465,12 +465,7 @@ impl Lockstep {
         // pace the cameras had.
         pace.wait(published_ns);
         // The results of this camera's previous frame first: its nodes take every frame.
-        if let Some(n) = self.pending[camera.index()].take() {
-            let i = camera.index();
-            self.late += wait_for(collected, |r| {
-                r.features[i] >= Some(n) && r.motion[i] >= Some(n)
-            });
-        }
+        self.wait_camera(camera.index(), collected);
         // A newer trigger only after the solver has answered the previous pair.
         if let Some(n) = self.pair_pending
             && next_id > n
@@ -528,13 +523,18 @@ impl Lockstep {
         Ok(())
     }
 
+    /// Waits (bounded) for the features and motion of camera `i`'s last published frame.
+    fn wait_camera(&mut self, i: usize, collected: &Collected) {
+        if let Some(n) = self.pending[i].take() {
+            self.late += wait_for(collected, |r| {
+                r.features[i] >= Some(n) && r.motion[i] >= Some(n)
+            });
+        }
+    }
+
     fn finish(&mut self, collected: &Collected) {
         for i in 0..2 {
-            if let Some(n) = self.pending[i].take() {
-                self.late += wait_for(collected, |r| {
-                    r.features[i] >= Some(n) && r.motion[i] >= Some(n)
-                });
-            }
+            self.wait_camera(i, collected);
         }
         if let Some(n) = self.pair_pending.take() {
             self.late += wait_for(collected, |r| r.gaze >= Some(n));

@@ -418,13 +418,7 @@ fn write(
         }
         if last_flush.elapsed() >= flush_every {
             last_flush = Instant::now();
-            stats.produced_ns = realtime_ns();
-            stats.frames_dropped = [
-                shared.dropped[0].load(Ordering::Relaxed),
-                shared.dropped[1].load(Ordering::Relaxed),
-            ];
-            stats.bytes_written = bytes_before + writer.payload_bytes();
-            writer.write_stats(&stats)?;
+            write_counts(&mut stats, shared, bytes_before, &mut writer)?;
             writer.flush()?;
             let state = if stats.frames_dropped.iter().any(|d| *d > 0) {
                 HealthState::Degraded
@@ -454,13 +448,7 @@ fn write(
             }
         }
     }
-    stats.produced_ns = realtime_ns();
-    stats.frames_dropped = [
-        shared.dropped[0].load(Ordering::Relaxed),
-        shared.dropped[1].load(Ordering::Relaxed),
-    ];
-    stats.bytes_written = bytes_before + writer.payload_bytes();
-    writer.write_stats(&stats)?;
+    write_counts(&mut stats, shared, bytes_before, &mut writer)?;
     let path = writer.finish(&stats)?;
     eprintln!(
         "recorder: closed {} ({} bus messages, {} crops, {} full frames, frames dropped left {} right {})",
@@ -471,6 +459,24 @@ fn write(
         stats.frames_dropped[0],
         stats.frames_dropped[1]
     );
+    Ok(())
+}
+
+/// Brings the counts up to date (drops from the camera threads, bytes of every file so far)
+/// and writes them into the file.
+fn write_counts(
+    stats: &mut RecorderStats,
+    shared: &Shared,
+    bytes_before: u64,
+    writer: &mut RecordingWriter,
+) -> anyhow::Result<()> {
+    stats.produced_ns = realtime_ns();
+    stats.frames_dropped = [
+        shared.dropped[0].load(Ordering::Relaxed),
+        shared.dropped[1].load(Ordering::Relaxed),
+    ];
+    stats.bytes_written = bytes_before + writer.payload_bytes();
+    writer.write_stats(stats)?;
     Ok(())
 }
 
