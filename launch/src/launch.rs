@@ -171,27 +171,27 @@ fn prepare(file: &Path, host: Option<&str>) -> anyhow::Result<Prepared> {
             })?;
             args.extend(["--calibration".to_owned(), path.display().to_string()]);
         }
-        for (flag, entry) in [
-            ("--plan", &checked.file.plan),
-            ("--keys", &checked.file.keys),
-        ] {
-            let Some(entry) = entry else { continue };
+        if let Some(entry) = &checked.file.plan {
             let base = checked.source.path.parent().unwrap_or(Path::new("."));
             let path = base.join(entry.get_ref());
-            // Keys may be created at launch (generate_keys): the directory's absolute path
-            // is enough.
-            let path = if flag == "--keys" {
-                std::path::absolute(&path)?
-            } else {
-                path.canonicalize().map_err(|e| {
-                    checked.source.error_at(
-                        entry.span().start,
-                        Some(&flag[2..]),
-                        format!("{}: {e}", path.display()),
-                    )
-                })?
-            };
-            args.extend([flag.to_owned(), path.display().to_string()]);
+            let path = path.canonicalize().map_err(|e| {
+                checked.source.error_at(
+                    entry.span().start,
+                    Some("plan"),
+                    format!("{}: {e}", path.display()),
+                )
+            })?;
+            args.extend(["--plan".to_owned(), path.display().to_string()]);
+        }
+        // Each node gets its own private key and the room's public trust file, nothing
+        // else. Keys may be made at launch (generate_keys): absolute paths are enough.
+        if let Some(keys) = key_dir(&checked)? {
+            args.extend([
+                "--key".to_owned(),
+                keys.node(node.name.get_ref()).display().to_string(),
+                "--trust".to_owned(),
+                keys.trust().display().to_string(),
+            ]);
         }
         for (_, words) in launchfile::node_arguments(node) {
             args.extend(words);
@@ -208,37 +208,92 @@ fn prepare(file: &Path, host: Option<&str>) -> anyhow::Result<Prepared> {
     if plans.is_empty() {
         anyhow::bail!("{}: no node to run on this host", file.display());
     }
-    if let Some(entry) = &checked.file.keys
+    refuse_auto_arm_with_real_cameras(&checked)?;
+    if let (Some(keys), Some(entry)) = (key_dir(&checked)?, &checked.file.keys)
         && !checked.file.generate_keys
+        && let Err(e) = crate::keys::check(&keys, &checked.file, host)
     {
-        let dir = checked
+        return Err(checked
             .source
-            .path
-            .parent()
-            .unwrap_or(Path::new("."))
-            .join(entry.get_ref());
-        for role in crate::keys::ROLES {
-            let key = dir.join(format!("{role}.key"));
-            if let Err(e) = messages::AuthKey::load(&key) {
-                return Err(checked
-                    .source
-                    .error_at(
-                        entry.span().start,
-                        Some("keys"),
-                        format!(
-                            "{e} (make keys with `eyegate keys generate {}`)",
-                            dir.display()
-                        ),
-                    )
-                    .into());
-            }
-        }
+            .error_at(
+                entry.span().start,
+                Some("keys"),
+                format!(
+                    "{e:#} (make keys with `eyegate keys generate {} --launch {}`)",
+                    keys.0.display(),
+                    checked.source.path.display()
+                ),
+            )
+            .into());
     }
     Ok(Prepared {
         checked,
         zenoh,
         plans,
     })
+}
+
+/// The launcher's own key and the room's trust file (its summary verifies what it counts).
+fn launcher_identity(
+    keys: Option<&crate::keys::KeyDir>,
+    room: &messages::Room,
+) -> anyhow::Result<transport::Identity> {
+    let Some(keys) = keys else {
+        return Ok(transport::Identity::default());
+    };
+    let trust = keys.load_trust()?;
+    let secret = messages::SecretKey::load(&keys.node(crate::keys::LAUNCHER))?;
+    let signer = messages::Signer::new_run(crate::keys::LAUNCHER, room.clone(), &secret)?;
+    Ok(transport::Identity::new(Some(signer), Some(trust)))
+}
+
+/// `auto_arm` is for the synthetic rig alone: a launch file that arms itself with a real
+/// camera in its room is refused (the arbiter also disarms for good on such a camera).
+fn refuse_auto_arm_with_real_cameras(checked: &Checked) -> anyhow::Result<()> {
+    let arg = |node: &launchfile::NodeSpec, key: &str| {
+        node.args
+            .iter()
+            .find(|(k, _)| k.get_ref() == key)
+            .map(|(_, v)| v.get_ref().clone())
+    };
+    let auto_arm = checked.file.nodes.iter().find(|n| {
+        n.run.get_ref() == "arbiter" && arg(n, "auto_arm") == Some(toml::Value::Boolean(true))
+    });
+    let Some(arbiter) = auto_arm else {
+        return Ok(());
+    };
+    let real = checked.file.nodes.iter().find(|n| {
+        n.run.get_ref() == "camera" && arg(n, "backend").is_some_and(|b| b.as_str() != Some("sim"))
+    });
+    if let Some(camera) = real {
+        return Err(checked
+            .source
+            .error_at(
+                arbiter.name.span().start,
+                Some("auto_arm"),
+                format!(
+                    "auto_arm is for the synthetic rig alone, and camera {} is not (backend {}): \
+                     an operator arms with `eyegate command arm`",
+                    camera.name.get_ref(),
+                    arg(camera, "backend")
+                        .map(|b| b.to_string())
+                        .unwrap_or_default()
+                ),
+            )
+            .into());
+    }
+    Ok(())
+}
+
+/// The launch file's keys directory, as an absolute path.
+pub fn key_dir(checked: &Checked) -> anyhow::Result<Option<crate::keys::KeyDir>> {
+    let Some(entry) = &checked.file.keys else {
+        return Ok(None);
+    };
+    let base = checked.source.path.parent().unwrap_or(Path::new("."));
+    Ok(Some(crate::keys::KeyDir(std::path::absolute(
+        base.join(entry.get_ref()),
+    )?)))
 }
 
 /// Serves the calibration and plan files named by the launch file on their queryables.
@@ -279,26 +334,19 @@ pub fn check(file: &Path, host: Option<&str>) -> anyhow::Result<()> {
 
 pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
     let prepared = prepare(&args.file, args.host.as_deref())?;
-    if let (Some(entry), true) = (
-        &prepared.checked.file.keys,
-        prepared.checked.file.generate_keys,
-    ) {
-        let dir = prepared
-            .checked
-            .source
-            .path
-            .parent()
-            .unwrap_or(Path::new("."))
-            .join(entry.get_ref());
-        let made = crate::keys::ensure(&dir)?;
+    let keys = key_dir(&prepared.checked)?;
+    if let (Some(keys), true) = (&keys, prepared.checked.file.generate_keys) {
+        let made = crate::keys::ensure(keys, &prepared.checked.file, &[])?;
         if !made.is_empty() {
             eprintln!(
-                "eyegate: generated {} in {} (generate_keys = true: a demo's keys)",
-                made.join(" and "),
-                dir.display()
+                "eyegate: generated {} keys and the trust file in {} (generate_keys = true: a \
+                 demo's keys)",
+                made.len(),
+                keys.0.display()
             );
         }
     }
+    let identity = launcher_identity(keys.as_ref(), &prepared.checked.room)?;
     let shutdown = Shutdown::install();
     let mut router_realtime_refused = false;
     if let Some(priority) = prepared.zenoh.realtime {
@@ -320,20 +368,27 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
             low_latency: true,
         },
         names.clone(),
+        identity,
     )
     .with_context(|| format!("{}: the launcher's Zenoh session", args.file.display()))?;
     let collector = Arc::new(Mutex::new(Collector::default()));
-    let _subscriptions = summary::collect(&bus, &collector)?;
+    // Counting every message of the room costs the router's host a delivery of each (the
+    // previews' images among them): only when a summary or the status line is asked for.
+    let _subscriptions = if args.summary.is_some() || args.status {
+        summary::collect(&bus, &collector)?
+    } else {
+        Vec::new()
+    };
     let events = bus.publisher(&names.events())?;
     let _served = serve_files(&bus, &prepared.checked)?;
     let announce = |kind: EventKind, text: String| {
         // The log line is the record of last resort; a failed put must not stop supervision.
-        let _ = events.put(&Event {
-            node: "eyegate".into(),
-            produced_ns: realtime_ns(),
+        let _ = events.put(&Event::new(
+            crate::keys::LAUNCHER,
+            realtime_ns(),
             kind,
             text,
-        });
+        ));
     };
 
     let mut terminal = Terminal::new(args.status);

@@ -77,8 +77,18 @@ enum Command {
 
 #[derive(Subcommand, Debug)]
 enum KeysCommand {
-    /// Create operator.key and gate.key (mode 600) in a new directory.
-    Generate { dir: PathBuf },
+    /// Make a room's keys in a new directory: an Ed25519 key pair per node of the launch
+    /// file, the launcher's and each operator's (mode 600), and the trust file of their
+    /// public keys and what each may publish.
+    Generate {
+        dir: PathBuf,
+        /// The launch file whose nodes get keys.
+        #[arg(long)]
+        launch: PathBuf,
+        /// An operator to make a key for (repeatable; default: one named "operator").
+        #[arg(long = "operator", value_name = "NAME")]
+        operators: Vec<String>,
+    },
 }
 
 #[derive(Subcommand, Debug)]
@@ -170,9 +180,11 @@ fn main() -> ExitCode {
         Command::Play(args) => play_cmd::run(&args),
         Command::Cameras => camera_cmd::list(),
         Command::Capture(args) => camera_cmd::capture(&args),
-        Command::Keys(KeysCommand::Generate { dir }) => {
-            keys::generate(&dir).map(|_| ExitCode::SUCCESS)
-        }
+        Command::Keys(KeysCommand::Generate {
+            dir,
+            launch,
+            operators,
+        }) => keys::generate(&dir, &launch, &operators).map(|_| ExitCode::SUCCESS),
         Command::Check { file, host } => launch::check(&file, host.as_deref()).map(|_| {
             println!("{}: ok", file.display());
             ExitCode::SUCCESS

@@ -1,5 +1,5 @@
-//! `eyegate command`: an operator's command to the arbiter, signed with the operator key
-//! (messages' auth), and the arbiter's answer from `events`.
+//! `eyegate command`: an operator's command to the arbiter, sealed with that operator's own
+//! key (`keys/operators/<name>.key`), and the arbiter's answer from `events`.
 
 use std::path::PathBuf;
 use std::sync::mpsc;
@@ -8,8 +8,8 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
 
-use messages::{AuthKey, Command, EventKind, Names, OperatorCommand, Room};
-use transport::{Bus, BusConfig, ZenohMode};
+use messages::{Command, EventKind, Names, OperatorCommand, Room};
+use transport::{Bus, BusConfig, Identity, ZenohMode};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum Action {
@@ -34,12 +34,13 @@ pub struct CommandArgs {
     /// The room's Zenoh router, e.g. tcp/127.0.0.1:7447.
     #[arg(long, value_name = "ENDPOINT")]
     pub connect: Vec<String>,
-    /// Directory holding operator.key (default: the launch file's `keys`).
+    /// The room's keys directory: trust.toml and operators/<name>.key (default: the launch
+    /// file's `keys`).
     #[arg(long, value_name = "DIR")]
     pub keys: Option<PathBuf>,
-    /// Who gives the command (recorded with it); default: the login name ($USER).
-    #[arg(long)]
-    pub operator: Option<String>,
+    /// Who gives the command: an operator of the room's trust file, whose key signs it.
+    #[arg(long, default_value = crate::keys::DEFAULT_OPERATOR)]
+    pub operator: String,
     /// How long to wait for the answer.
     #[arg(long, default_value_t = 3.0)]
     pub wait_s: f64,
@@ -67,8 +68,15 @@ pub fn run(args: &CommandArgs) -> anyhow::Result<std::process::ExitCode> {
         !connect.is_empty(),
         "--connect or --launch: where is the room's router?"
     );
-    let keys = keys.context("--keys DIR or a launch file with `keys`")?;
-    let key = AuthKey::load(&keys.join("operator.key"))?;
+    let keys = crate::keys::KeyDir(keys.context("--keys DIR or a launch file with `keys`")?);
+    let trust = keys.load_trust()?;
+    anyhow::ensure!(
+        trust.room() == &room,
+        "{}: the trust file is room {:?}'s, not {room:?}'s",
+        keys.trust().display(),
+        trust.room().as_str()
+    );
+    let signer = keys.operator_signer(&args.operator, &trust)?;
     let command = match args.action {
         Action::Arm => Command::Arm,
         Action::Disarm => Command::Disarm,
@@ -89,6 +97,7 @@ pub fn run(args: &CommandArgs) -> anyhow::Result<std::process::ExitCode> {
             low_latency: true,
         },
         Names::new(room.clone()),
+        Identity::new(Some(signer), Some(trust)),
     )
     .context("zenoh session")?;
     let (tx, rx) = mpsc::channel();
@@ -107,19 +116,11 @@ pub fn run(args: &CommandArgs) -> anyhow::Result<std::process::ExitCode> {
     // Zenoh declares the routes of a new session asynchronously: let them settle before the
     // one put (a command is never repeated: a repeat would be a replay).
     std::thread::sleep(Duration::from_millis(300));
-    let operator = args
-        .operator
-        .clone()
-        .or_else(|| std::env::var("USER").ok())
-        .unwrap_or_else(|| "operator".to_owned());
-    let mut message = OperatorCommand {
-        operator,
+    let message = OperatorCommand {
+        operator: args.operator.clone(),
         command,
         issued_ns: nodekit::realtime_ns(),
-        nonce: random_nonce()?,
-        mac: [0; 32],
     };
-    message.sign(&key, &room);
     publisher.put(&message)?;
     match rx.recv_timeout(Duration::from_secs_f64(args.wait_s.max(0.1))) {
         Ok(event) => {
@@ -138,11 +139,4 @@ pub fn run(args: &CommandArgs) -> anyhow::Result<std::process::ExitCode> {
             Ok(std::process::ExitCode::from(1))
         }
     }
-}
-
-fn random_nonce() -> anyhow::Result<u64> {
-    use std::io::Read;
-    let mut bytes = [0u8; 8];
-    std::fs::File::open("/dev/urandom")?.read_exact(&mut bytes)?;
-    Ok(u64::from_le_bytes(bytes))
 }

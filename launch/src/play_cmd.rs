@@ -34,6 +34,10 @@ pub struct PlayArgs {
     /// Router endpoint to connect to (instead of --launch; repeatable).
     #[arg(long = "connect", value_name = "ENDPOINT", conflicts_with_all = ["launch", "reprocess"])]
     pub connect: Vec<String>,
+    /// The room's keys directory (default: the launch file's `keys`): each recorded message
+    /// is played signed as its producer, so the player needs their keys.
+    #[arg(long, value_name = "DIR", conflicts_with = "reprocess")]
+    pub keys: Option<PathBuf>,
     /// Play N times faster than recorded (0.5 = half speed).
     #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
@@ -67,10 +71,10 @@ pub fn run(args: &PlayArgs) -> anyhow::Result<ExitCode> {
     if args.reprocess {
         return reprocess::run(&recording, args);
     }
-    let (room, connect) = match &args.launch {
+    let (room, connect, keys) = match &args.launch {
         Some(file) => {
-            let (room, listen, _) = crate::launch::room_endpoints_keys(file)?;
-            (room, listen)
+            let (room, listen, keys) = crate::launch::room_endpoints_keys(file)?;
+            (room, listen, args.keys.clone().or(keys))
         }
         None => (
             match &args.room {
@@ -82,11 +86,19 @@ pub fn run(args: &PlayArgs) -> anyhow::Result<ExitCode> {
             } else {
                 args.connect.clone()
             },
+            args.keys.clone(),
         ),
     };
+    let keys = keys.map(crate::keys::KeyDir);
     let names = Names::new(room);
     let bus = open_bus(&names, connect, true)?;
     let mut out = Output::new(&bus, &names, "eyegate-player")?;
+    match keys {
+        Some(keys) => out.sign_with(&keys)?,
+        None => eprintln!(
+            "eyegate: no keys (--keys or a launch file's): only frames are played, no bus message"
+        ),
+    }
     let mut pace = Pace::new(args.speed);
     let mut progress = Progress::new(recording.len());
     let stdin = std::io::stdin();
@@ -139,9 +151,17 @@ pub fn run(args: &PlayArgs) -> anyhow::Result<ExitCode> {
     while out.next_frame(true)?.is_some() {}
     progress.clear();
     println!(
-        "played {played} messages of {} into room {}",
+        "played {played} messages of {} into room {}{}",
         args.file.display(),
-        names.room()
+        names.room(),
+        if out.unsigned > 0 {
+            format!(
+                " ({} bus messages left out: no key of their producer)",
+                out.unsigned
+            )
+        } else {
+            String::new()
+        }
     );
     Ok(if damage.is_empty() {
         ExitCode::SUCCESS
@@ -165,6 +185,7 @@ pub fn open_bus(names: &Names, connect: Vec<String>, peer: bool) -> anyhow::Resu
             low_latency: true,
         },
         names.clone(),
+        transport::Identity::default(),
     )
     .context("zenoh session of the player")
 }
@@ -263,7 +284,13 @@ pub struct Output<'a> {
     bus: &'a Bus,
     names: Names,
     ipc: transport::IpcNode,
-    publishers: HashMap<String, Publisher<RawPayload>>,
+    /// Per key and producer: each recorded message goes out signed as its producer.
+    publishers: HashMap<(String, String), Publisher<RawPayload>>,
+    /// The room's producers whose keys the player holds (its `--keys`).
+    signers: HashMap<String, std::sync::Arc<messages::Signer>>,
+    trust: Option<messages::Trust>,
+    /// Messages not replayed: no key of their producer.
+    pub unsigned: u64,
     frames: [Option<FramePublisher>; 2],
     canvases: [Option<Canvas>; 2],
     headers: [Option<FrameRecord>; 2],
@@ -282,6 +309,9 @@ impl<'a> Output<'a> {
             names: names.clone(),
             ipc,
             publishers: HashMap::new(),
+            signers: HashMap::new(),
+            trust: None,
+            unsigned: 0,
             frames: [None, None],
             canvases: [None, None],
             headers: [None, None],
@@ -290,15 +320,76 @@ impl<'a> Output<'a> {
         })
     }
 
-    /// Publishes wire bytes on `kind`'s key of the target room.
+    /// Signs as the room's producers whose private keys are in `keys` (every node's and
+    /// operator's a room's keys directory holds).
+    pub fn sign_with(&mut self, keys: &crate::keys::KeyDir) -> anyhow::Result<()> {
+        let trust = keys.load_trust()?;
+        anyhow::ensure!(
+            trust.room() == self.names.room(),
+            "{}: the trust file is room {:?}'s, the player plays into {:?}",
+            keys.trust().display(),
+            trust.room().as_str(),
+            self.names.room().as_str()
+        );
+        for producer in trust.producers() {
+            let path = match producer.role {
+                messages::Role::Node => keys.node(&producer.name),
+                messages::Role::Operator => keys.operator(&producer.name),
+            };
+            let Ok(secret) = messages::SecretKey::load(&path) else {
+                continue;
+            };
+            let signer = messages::Signer::new_run(&producer.name, trust.room().clone(), &secret)?;
+            self.signers
+                .insert(producer.name.clone(), std::sync::Arc::new(signer));
+        }
+        self.trust = Some(trust);
+        Ok(())
+    }
+
+    /// Who published a message of `kind` in the room: the one producer allowed to, or the
+    /// node or operator the message names.
+    fn producer_of(&self, kind: &TopicKind, wire: &[u8]) -> Option<String> {
+        let trust = self.trust.as_ref()?;
+        let key = self.names.key_of(kind);
+        let suffix = key.strip_prefix(&self.names.recording_prefix())?;
+        let claimed = match kind {
+            TopicKind::Events => messages::decode::<messages::Event>(wire)
+                .ok()
+                .map(|e| e.node),
+            TopicKind::Health(node) => Some(node.to_string()),
+            TopicKind::Command => messages::decode::<messages::OperatorCommand>(wire)
+                .ok()
+                .map(|c| c.operator),
+            _ => None,
+        };
+        if let Some(claimed) = claimed {
+            return Some(claimed);
+        }
+        trust
+            .producers()
+            .find(|p| p.publishes.iter().any(|k| k == suffix))
+            .map(|p| p.name.clone())
+    }
+
+    /// Publishes wire bytes on `kind`'s key of the target room, signed as their producer;
+    /// without that producer's key the message is counted and left out.
     pub fn publish(&mut self, kind: &TopicKind, wire: Vec<u8>) -> anyhow::Result<()> {
         let key = self.names.key_of(kind);
-        if !self.publishers.contains_key(&key) {
-            let publisher = self.bus.raw_publisher(&key)?;
-            self.publishers.insert(key.clone(), publisher);
+        let Some(signer) = self
+            .producer_of(kind, &wire)
+            .and_then(|p| self.signers.get(&p).cloned())
+        else {
+            self.unsigned += 1;
+            return Ok(());
+        };
+        let id = (key.clone(), signer.producer().to_owned());
+        if !self.publishers.contains_key(&id) {
+            let publisher = self.bus.raw_publisher_as(&key, signer)?;
+            self.publishers.insert(id.clone(), publisher);
         }
-        if let Some(publisher) = self.publishers.get(&key) {
-            publisher.put_bytes(wire)?;
+        if let Some(publisher) = self.publishers.get(&id) {
+            publisher.put_body(&wire)?;
         }
         Ok(())
     }

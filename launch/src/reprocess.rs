@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use serde_json::Value;
 
-use messages::{AuthKey, CameraState, Names, NodeName, OperatorCommand, Reason, Room, TopicKind};
+use messages::{CameraState, Names, NodeName, OperatorCommand, Reason, Room, TopicKind};
 use recording::layout::{self, CALIBRATION_ATTACHMENT, LAUNCH_ATTACHMENT, PLAN_ATTACHMENT};
 use recording::{Entry, Recording};
 
@@ -111,8 +111,10 @@ fn rewrite_launch(
             doc.remove(key);
         }
     }
+    // The keys are made before, for the whole recorded graph: the player signs as its
+    // cameras.
     doc.insert("keys".into(), "keys".into());
-    doc.insert("generate_keys".into(), true.into());
+    doc.insert("generate_keys".into(), false.into());
     doc.remove("hosts");
     let mut zenoh = doc
         .get("zenoh")
@@ -179,6 +181,13 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
     )?;
     let launch_file = dir.join("launch.toml");
     std::fs::write(&launch_file, text)?;
+    // Keys for every node of the recorded graph, cameras included (the player is them).
+    let mut recorded: toml::Table = launch_text.parse().context("the recorded launch file")?;
+    recorded.insert("room".into(), room.as_str().into());
+    let recorded_file = dir.join("recorded-launch.toml");
+    std::fs::write(&recorded_file, toml::to_string(&recorded)?)?;
+    let keys = crate::keys::KeyDir(dir.join("keys"));
+    crate::keys::ensure(&keys, &crate::launchfile::load(&recorded_file)?.file, &[])?;
     let log = std::fs::File::create(dir.join("launch.log"))?;
     eprintln!(
         "reprocess: starting {} in room {room} (log {})",
@@ -214,7 +223,6 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
         .map(|c| bus.declare_alive(&c))
         .collect::<Result<_, _>>()?;
     wait_alive(&bus, &nodes, &graph)?;
-    let operator_key = AuthKey::load(&dir.join("keys/operator.key"))?;
 
     let collected = Arc::new(Collected {
         reached: Mutex::new(Reached::default()),
@@ -224,6 +232,11 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
     });
     let sink = collected.clone();
     let classify = names.clone();
+    // The results are compared with the recording's only if the re-processing graph's
+    // nodes signed them: its trust file was made above.
+    let trust = keys.load_trust()?;
+    let refused = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let refusals = refused.clone();
     let _results = bus.subscribe_raw(&names.everything(), move |key, bytes| {
         let Some(kind) = classify.classify(key) else {
             return;
@@ -234,7 +247,12 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
         ) {
             return;
         }
-        let Ok(json) = layout::wire_to_json(&kind, bytes) else {
+        let Ok(opened) = trust.verify(key, bytes) else {
+            refusals.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            return;
+        };
+        let Ok(json) = layout::wire_to_json(&kind, opened.body) else {
+            refusals.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             return;
         };
         let Ok(value) = serde_json::from_slice::<Value>(&json.json) else {
@@ -272,6 +290,7 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
     std::thread::sleep(Duration::from_millis(300));
 
     let mut out = Output::new(&bus, &names, "eyegate-reprocess")?;
+    out.sign_with(&keys)?;
     out.retime = true;
     let mut pace = Pace::new(args.speed);
     let mut progress = Progress::new(recording.len());
@@ -330,7 +349,7 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
                 None => {
                     out.frame(&channel.topic, &data, recording.names())?;
                     while step.publish(&mut out, &mut pace, &collected, false)? {
-                        step.release(&mut out, &operator_key, &room, false)?;
+                        step.release(&mut out, &cameras, false)?;
                     }
                 }
             }
@@ -339,10 +358,10 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
         Ok(())
     })?;
     while step.publish(&mut out, &mut pace, &collected, true)? {
-        step.release(&mut out, &operator_key, &room, false)?;
+        step.release(&mut out, &cameras, false)?;
     }
     step.finish(&collected);
-    step.release(&mut out, &operator_key, &room, true)?;
+    step.release(&mut out, &cameras, true)?;
     let Lockstep {
         replayed,
         late,
@@ -383,9 +402,10 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
         was_replayed,
         first_replayed,
     );
+    let refused = refused.load(std::sync::atomic::Ordering::Relaxed);
     println!(
         "re-processed {frames} frames of {} through today's {}; {late} waits for results \
-         timed out",
+         timed out; {refused} results refused (unsigned, forged or undecodable)",
         file.display(),
         nodes.join(", ")
     );
@@ -411,7 +431,7 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
             report.not_recorded
         );
     }
-    let failed = report.differences > 0 || late > 0 || !damage.is_empty();
+    let failed = report.differences > 0 || late > 0 || refused > 0 || !damage.is_empty();
     println!(
         "{}",
         if failed {
@@ -447,6 +467,8 @@ struct Lockstep {
     held: std::collections::VecDeque<(i64, Held)>,
     /// When the newest published frame was published, as recorded.
     frame_published_ns: Option<i64>,
+    /// When the cameras' last heartbeat went out (realtime).
+    heartbeat_ns: i64,
 }
 
 impl Lockstep {
@@ -494,10 +516,30 @@ impl Lockstep {
     fn release(
         &mut self,
         out: &mut Output<'_>,
-        key: &AuthKey,
-        room: &Room,
+        cameras: &[String],
         all: bool,
     ) -> anyhow::Result<()> {
+        // The cameras' heartbeats: the arbiter counts a node present on its signed health.
+        let now = nodekit::realtime_ns();
+        if now - self.heartbeat_ns >= 500_000_000 {
+            self.heartbeat_ns = now;
+            for camera in cameras {
+                let Ok(node) = NodeName::new(camera) else {
+                    continue;
+                };
+                let health = messages::Health {
+                    node: camera.clone(),
+                    produced_ns: now,
+                    state: messages::HealthState::Ok,
+                    rate_hz: 0.0,
+                    skipped_frames: 0,
+                    latency_p50_ns: 0,
+                    latency_max_ns: 0,
+                    detail: "played by eyegate play --reprocess".into(),
+                };
+                out.publish(&TopicKind::Health(node), messages::encode(&health))?;
+            }
+        }
         while let Some((at, _)) = self.held.front() {
             if !all && self.frame_published_ns.is_none_or(|p| p < *at) {
                 break;
@@ -507,9 +549,9 @@ impl Lockstep {
             };
             match held {
                 Held::Command(mut command) => {
+                    // Issued now, by the re-processing room's operator.
                     command.issued_ns = nodekit::realtime_ns();
-                    command.nonce = command.nonce.wrapping_add(std::process::id().into());
-                    command.sign(key, room);
+                    command.operator = crate::keys::DEFAULT_OPERATOR.to_owned();
                     out.publish(&TopicKind::Command, messages::encode(&command))?;
                 }
                 Held::Camera(mut state) => {
@@ -615,7 +657,8 @@ fn identity(kind: &TopicKind, value: &Value) -> Option<(String, u64)> {
 fn ignored(path: &str) -> bool {
     let last = path.rsplit('.').next().unwrap_or(path);
     let last = last.split('[').next().unwrap_or(last);
-    last.ends_with("_ns") || last == "mac" || last == "seq"
+    // The reference epoch is random per reference: today's run has its own.
+    last.ends_with("_ns") || last == "seq" || last == "reference_epoch"
 }
 
 /// The first message of each identity (a stalled stream repeats its last frame).
@@ -651,6 +694,45 @@ struct TopicReport {
     /// them, startup): the live run's and the re-processing's own scheduling, not the frames.
     timing: u64,
     largest: Option<(f64, String, u64)>,
+    /// The first few differences, for the report: frame and each field's recorded and re-made
+    /// value.
+    examples: Vec<String>,
+}
+
+/// Differences shown per topic.
+const EXAMPLES: usize = 3;
+
+/// "field recorded -> re-made" for every field of a result that differs (reasons by name).
+fn describe(old: &[(String, Value)], new: &HashMap<&str, &Value>, tolerance: f64) -> String {
+    let show = |path: &str, v: Option<&Value>| match (path, v) {
+        ("reasons", Some(v)) => v
+            .as_u64()
+            .map(|bits| messages::ReasonSet(bits as u32).to_string())
+            .unwrap_or_else(|| v.to_string()),
+        (_, Some(v)) => v.to_string(),
+        (_, None) => "(none)".into(),
+    };
+    old.iter()
+        .filter(|(path, value)| match (value, new.get(path.as_str())) {
+            (Value::Number(a), Some(Value::Number(b))) => {
+                let (a, b) = (
+                    a.as_f64().unwrap_or(f64::NAN),
+                    b.as_f64().unwrap_or(f64::NAN),
+                );
+                !((a - b).abs() <= tolerance)
+            }
+            (a, Some(b)) => a != *b,
+            _ => true,
+        })
+        .map(|(path, value)| {
+            format!(
+                "{path} {} -> {}",
+                show(path, Some(value)),
+                show(path, new.get(path.as_str()).copied())
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 struct Report {
@@ -736,10 +818,18 @@ fn compare(
         if differs {
             if topic == "gate" && near_transition(*frame) {
                 report.excused += 1;
-            } else if topic == "gate" && timing_alone(fields, &again) {
+            } else if (topic == "gate" && timing_alone(fields, &again))
+                || (topic == "gaze" && pairing_alone(fields, &again))
+            {
                 report.timing += 1;
             } else {
                 report.differing += 1;
+                if report.examples.len() < EXAMPLES {
+                    report.examples.push(format!(
+                        "frame {frame}: {}",
+                        describe(fields, &again, tolerance)
+                    ));
+                }
             }
         }
     }
@@ -774,10 +864,15 @@ fn compare(
                     " (+{} within {gate_frames} frames of a transition, +{} from timing alone)",
                     r.excused, r.timing
                 )
+            } else if topic == "gaze" {
+                format!(" (+{} paired in one run only)", r.timing)
             } else {
                 String::new()
             }
         ));
+        for example in &r.examples {
+            text.push_str(&format!("      {example}\n"));
+        }
     }
     Report {
         text,
@@ -789,16 +884,68 @@ fn compare(
 /// Reasons that come from when inputs arrived, not from what the frames show: two runs over
 /// the same frames may differ in them (DESIGN §6: deadlines run on the arbiter's clock).
 fn timing_reasons() -> u32 {
-    [
+    bits(&[
         Reason::StaleGaze,
         Reason::StaleMotion,
         Reason::NodeLost,
         Reason::Settling,
         Reason::NoGaze,
         Reason::CameraFault,
-    ]
-    .iter()
-    .fold(0, |mask, r| mask | (1 << *r as u32))
+    ])
+}
+
+/// The bit mask of `reasons`, as on the wire.
+fn bits(reasons: &[Reason]) -> u32 {
+    reasons.iter().copied().collect::<messages::ReasonSet>().0
+}
+
+/// Reasons the arbiter can only judge on a fresh input: where one run found the gaze (or a
+/// camera's verdict) stale, it never looked at what that input says, so those reasons are
+/// timing too.
+fn hidden_by_staleness(reasons: u32) -> u32 {
+    let mut hidden = 0;
+    if reasons & bits(&[Reason::StaleGaze]) != 0 {
+        hidden |= bits(&[
+            Reason::TumourDisplacement,
+            Reason::Rotation,
+            Reason::LowConfidence,
+            Reason::DegenerateGeometry,
+            Reason::BadInput,
+            Reason::OtherReference,
+            Reason::UncalibratedOptics,
+        ]);
+    }
+    if reasons & bits(&[Reason::StaleMotion]) != 0 {
+        hidden |= bits(&[
+            Reason::Blink,
+            Reason::Saccade,
+            Reason::LidOcclusion,
+            Reason::Blur,
+            Reason::LowConfidence,
+        ]);
+    }
+    hidden
+}
+
+/// The reference is taken from a run of consecutive fresh samples, so the frame it takes
+/// effect at is a matter of timing too: where one run is settling after it, the other's
+/// `no_reference` is the same moment seen a few frames apart.
+fn reference_timing(reasons: u32) -> u32 {
+    if reasons & bits(&[Reason::Settling]) != 0 {
+        bits(&[Reason::NoReference])
+    } else {
+        0
+    }
+}
+
+/// Whether one run solved a pair the other could not (`NoStereo`): the solver waits a few
+/// frames for a camera's partner, so whether the pair was made depends on when the features
+/// arrived, not on the frames.
+fn pairing_alone(old: &[(String, Value)], new: &HashMap<&str, &Value>) -> bool {
+    let no_stereo = |v: Option<&Value>| v.and_then(Value::as_str) == Some("NoStereo");
+    let old_unpaired = no_stereo(old.iter().find(|(p, _)| p == "pose.Err").map(|(_, v)| v));
+    let new_unpaired = no_stereo(new.get("pose.Err").copied());
+    old_unpaired != new_unpaired
 }
 
 /// Whether a gate verdict differs only in its timing reasons (and so in its state and mode):
@@ -811,7 +958,12 @@ fn timing_alone(old: &[(String, Value)], new: &HashMap<&str, &Value>) -> bool {
             "state" | "mode" => true,
             "reasons" => {
                 let (a, b) = (value.as_u64(), again.and_then(Value::as_u64));
-                matches!((a, b), (Some(a), Some(b)) if (a as u32) & !mask == (b as u32) & !mask)
+                let (Some(a), Some(b)) = (a, b) else {
+                    return false;
+                };
+                let (a, b) = (a as u32, b as u32);
+                let mask = mask | hidden_by_staleness(a | b) | reference_timing(a | b);
+                a & !mask == b & !mask
             }
             _ => again == Some(value),
         }
@@ -822,7 +974,9 @@ fn timing_alone(old: &[(String, Value)], new: &HashMap<&str, &Value>) -> bool {
 /// order, the gate's verdict by the frames alone: two runs over one file give the same bytes.
 fn write_outputs(path: &Path, outputs: &[(TopicKind, Value)]) -> anyhow::Result<()> {
     let mut file = std::io::BufWriter::new(std::fs::File::create(path)?);
-    let mask = u64::from(timing_reasons());
+    // What a fresh gaze or verdict says is judged only when it is fresh (a matter of timing
+    // too): those reasons are left to the gaze and motion lines, which carry their inputs.
+    let mask = u64::from(timing_reasons() | hidden_by_staleness(u32::MAX));
     for ((topic, frame), fields) in by_identity(outputs) {
         let mut fields: serde_json::Map<String, Value> = fields.into_iter().collect();
         if topic == "gate" {
@@ -842,4 +996,67 @@ fn write_outputs(path: &Path, outputs: &[(TopicKind, Value)]) -> anyhow::Result<
     }
     file.flush()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn verdict(reasons: &[Reason]) -> Vec<(String, Value)> {
+        let bits: messages::ReasonSet = reasons.iter().copied().collect();
+        vec![
+            ("reasons".into(), Value::from(bits.0)),
+            ("stamp.frame_id".into(), Value::from(7)),
+        ]
+    }
+
+    fn differs_by_timing_alone(old: &[Reason], new: &[Reason]) -> bool {
+        let new = verdict(new);
+        let new: HashMap<&str, &Value> = new.iter().map(|(p, v)| (p.as_str(), v)).collect();
+        timing_alone(&verdict(old), &new)
+    }
+
+    #[test]
+    fn what_a_stale_input_would_have_said_is_timing_and_anything_else_is_a_difference() {
+        use Reason::*;
+        // The re-processing found the gaze stale: it never judged the pose.
+        assert!(differs_by_timing_alone(
+            &[NoReference, UncalibratedOptics],
+            &[NoReference, StaleGaze]
+        ));
+        assert!(differs_by_timing_alone(&[Blink], &[StaleMotion]));
+        // The reference took effect a few frames apart: one run settles, the other waits.
+        assert!(differs_by_timing_alone(&[NoReference], &[Settling]));
+        assert!(!differs_by_timing_alone(&[NoReference], &[]));
+        // Both judged a fresh gaze and disagree: a difference.
+        assert!(!differs_by_timing_alone(
+            &[NoReference, UncalibratedOptics],
+            &[NoReference]
+        ));
+        assert!(!differs_by_timing_alone(&[TumourDisplacement], &[Rotation]));
+        // A latched fault is never a matter of timing, stale gaze or not.
+        assert!(!differs_by_timing_alone(
+            &[StaleGaze],
+            &[StaleGaze, PlanMismatch]
+        ));
+    }
+
+    #[test]
+    fn a_pair_made_in_one_run_only_is_timing_and_another_missing_reason_is_not() {
+        let gaze = |err: Option<&str>| -> Vec<(String, Value)> {
+            match err {
+                Some(e) => vec![("pose.Err".into(), Value::from(e))],
+                None => vec![("pose.Ok.torsion_deg".into(), Value::from(0.1))],
+            }
+        };
+        let paired = |old: Option<&str>, new: Option<&str>| {
+            let new = gaze(new);
+            let new: HashMap<&str, &Value> = new.iter().map(|(p, v)| (p.as_str(), v)).collect();
+            pairing_alone(&gaze(old), &new)
+        };
+        assert!(paired(Some("NoStereo"), None));
+        assert!(paired(None, Some("NoStereo")));
+        assert!(!paired(Some("DegenerateGeometry"), None));
+        assert!(!paired(None, None));
+    }
 }

@@ -483,48 +483,49 @@ pub fn lock(shared: &Shared) -> std::sync::MutexGuard<'_, Collector> {
     shared.lock().unwrap_or_else(PoisonError::into_inner)
 }
 
-/// Subscribes the collector to the room's topics; keep the subscriptions alive.
+/// Subscribes the collector to the room's topics; keep the subscriptions alive. The
+/// launcher is the host's router: its Zenoh threads only queue each sample, and a thread of
+/// normal priority counts them. The summary is a report of what was sent, not a consumer
+/// that acts: it opens the envelopes without checking signatures (a check per message
+/// costs ~75 µs here, a tenth of a core for the whole room).
 pub fn collect(bus: &Bus, shared: &Shared) -> Result<Vec<Subscription>, BusError> {
+    use messages::{Message, TopicKind};
     let names = bus.names().clone();
-    let mut subs = Vec::new();
+    let (tx, rx) = std::sync::mpsc::channel::<(String, Vec<u8>)>();
+    let subscription = bus.subscribe_raw(&names.everything(), move |key, bytes| {
+        let _ = tx.send((key.to_owned(), bytes.to_vec()));
+    })?;
     let c = shared.clone();
-    subs.push(bus.subscribe(&names.gate(), move |_, m| match m {
-        Ok(gate) => lock(&c).on_gate(gate),
-        Err(_) => lock(&c).undecodable += 1,
-    })?);
-    for camera in CameraId::BOTH {
-        let c = shared.clone();
-        subs.push(
-            bus.subscribe(&names.camera_state(camera), move |_, m| match m {
-                Ok(state) => lock(&c).on_camera(state),
-                Err(_) => lock(&c).undecodable += 1,
-            })?,
-        );
-        let c = shared.clone();
-        subs.push(bus.subscribe(&names.features(camera), move |_, m| match m {
-            Ok(features) => lock(&c).on_features(features),
-            Err(_) => lock(&c).undecodable += 1,
-        })?);
-    }
-    let c = shared.clone();
-    subs.push(bus.subscribe(&names.gaze(), move |_, m| match m {
-        Ok(gaze) => lock(&c).on_gaze(gaze),
-        Err(_) => lock(&c).undecodable += 1,
-    })?);
-    let c = shared.clone();
-    subs.push(bus.subscribe(&names.motion(), move |_, m| match m {
-        Ok(motion) => lock(&c).on_motion(motion),
-        Err(_) => lock(&c).undecodable += 1,
-    })?);
-    let c = shared.clone();
-    subs.push(bus.subscribe(&names.events(), move |_, m| match m {
-        Ok(event) => lock(&c).on_event(event),
-        Err(_) => lock(&c).undecodable += 1,
-    })?);
-    let c = shared.clone();
-    subs.push(bus.subscribe(&names.health_all(), move |_, m| match m {
-        Ok(health) => lock(&c).on_health(health),
-        Err(_) => lock(&c).undecodable += 1,
-    })?);
-    Ok(subs)
+    std::thread::Builder::new()
+        .name("summary".into())
+        .spawn(move || {
+            let _ = nodekit::sched::this_thread(None);
+            fn opened<M: Message>(bytes: &[u8]) -> Option<M> {
+                messages::decode::<M>(messages::open(bytes).ok()?.body).ok()
+            }
+            for (key, bytes) in rx {
+                let Some(kind) = names.classify(&key) else {
+                    continue;
+                };
+                let counted = match kind {
+                    TopicKind::Gate => opened(&bytes).map(|m| lock(&c).on_gate(m)),
+                    TopicKind::CameraState(_) => opened(&bytes).map(|m| lock(&c).on_camera(m)),
+                    TopicKind::Features(_) => opened(&bytes).map(|m| lock(&c).on_features(m)),
+                    TopicKind::Gaze => opened(&bytes).map(|m| lock(&c).on_gaze(m)),
+                    TopicKind::Motion => opened(&bytes).map(|m| lock(&c).on_motion(m)),
+                    TopicKind::Events => opened(&bytes).map(|m| lock(&c).on_event(m)),
+                    TopicKind::Health(_) => opened(&bytes).map(|m| lock(&c).on_health(m)),
+                    TopicKind::Preview(_) | TopicKind::Command | TopicKind::Reference => Some(()),
+                };
+                if counted.is_none() {
+                    lock(&c).undecodable += 1;
+                }
+            }
+        })
+        .map_err(|e| BusError::Declare {
+            what: "summary thread",
+            key: String::new(),
+            detail: e.to_string(),
+        })?;
+    Ok(vec![subscription])
 }

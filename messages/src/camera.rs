@@ -94,3 +94,13 @@ pub struct StrobeState {
 }
 
 wire_message!(CameraState);
+impl crate::wire::Bounded for CameraState {
+    fn check_bounds(&self) -> Result<(), crate::signed::InputError> {
+        crate::wire::check_text("backend", &self.backend)?;
+        if let Some(strobe) = &self.strobe {
+            crate::wire::check_text("strobe line", &strobe.line)?;
+            crate::wire::check_text("strobe source", &strobe.source)?;
+        }
+        Ok(())
+    }
+}

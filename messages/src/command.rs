@@ -16,16 +16,43 @@ pub enum Command {
     },
 }
 
-/// An operator's command to the arbiter on `command`, authenticated by an HMAC over the
-/// other fields so a forged or replayed command is refused.
+/// An operator's command on `command`, sealed with that operator's own key (signed.rs):
+/// the envelope's sequence number makes each single-use, `issued_ns` keeps it fresh.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct OperatorCommand {
+    /// The operator's name in the room's trust file: the signer.
     pub operator: String,
     pub command: Command,
     pub issued_ns: i64,
-    /// Never reused by one operator; a repeated nonce is a replay.
-    pub nonce: u64,
-    pub mac: [u8; 32],
 }
 
 wire_message!(OperatorCommand);
+
+impl crate::wire::Bounded for OperatorCommand {
+    fn check_bounds(&self) -> Result<(), crate::signed::InputError> {
+        crate::wire::check_text("operator", &self.operator)
+    }
+    fn claimed_producer(&self) -> Option<&str> {
+        Some(&self.operator)
+    }
+}
+
+/// The arbiter's reference epoch on `reference`: after an authentic SetReference (or an
+/// auto-armed start) every detector and the solver re-base on it and stamp it on their
+/// samples; the arbiter enables only on samples of the current epoch.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct ReferenceEpoch {
+    /// Random per reference, never 0 (0 on a sample means "no reference").
+    pub epoch: u64,
+    pub produced_ns: i64,
+    /// Who asked for it (`auto_arm` for the synthetic demo).
+    pub operator: String,
+}
+
+wire_message!(ReferenceEpoch);
+
+impl crate::wire::Bounded for ReferenceEpoch {
+    fn check_bounds(&self) -> Result<(), crate::signed::InputError> {
+        crate::wire::check_text("operator", &self.operator)
+    }
+}

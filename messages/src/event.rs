@@ -57,3 +57,38 @@ pub struct Event {
 }
 
 wire_message!(Event);
+
+impl Event {
+    /// An event with its text cut to the bound consumers hold it to.
+    pub fn new(node: &str, produced_ns: i64, kind: EventKind, text: String) -> Event {
+        Event {
+            node: node.to_owned(),
+            produced_ns,
+            kind,
+            text: crate::wire::bounded_text(text),
+        }
+    }
+}
+
+impl crate::wire::Bounded for Event {
+    const MAX_BYTES: usize = 2048;
+    fn check_bounds(&self) -> Result<(), crate::signed::InputError> {
+        use crate::wire::check_text;
+        check_text("node", &self.node)?;
+        check_text("text", &self.text)?;
+        match &self.kind {
+            EventKind::NodeExited { status: s }
+            | EventKind::CommandAccepted { operator: s }
+            | EventKind::CommandRejected { why: s }
+            | EventKind::Fault { what: s } => check_text("event", s),
+            EventKind::OperatorAction { operator, action } => {
+                check_text("operator", operator)?;
+                check_text("action", action)
+            }
+            _ => Ok(()),
+        }
+    }
+    fn claimed_producer(&self) -> Option<&str> {
+        Some(&self.node)
+    }
+}

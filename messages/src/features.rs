@@ -99,6 +99,39 @@ pub struct Features {
     pub glints: Vec<Glint>,
     pub glints_missing: Option<MissingReason>,
     pub torsion: Missing<TorsionSample>,
+    /// The arbiter's reference epoch the torsion is measured against (0: none yet).
+    pub reference_epoch: u64,
 }
 
 wire_message!(Features);
+
+/// More boundary points than this is refused before any work (the fit keeps fewer).
+pub const MAX_BOUNDARY_POINTS: usize = 256;
+/// More glints than this is refused by the decoder; the solver refuses more than the
+/// calibration's LEDs.
+pub const MAX_GLINTS: usize = 8;
+
+impl crate::wire::Bounded for Features {
+    const MAX_BYTES: usize = 8192;
+    fn check_bounds(&self) -> Result<(), crate::signed::InputError> {
+        let out = |what, detail| Err(crate::signed::InputError::OutOfBounds { what, detail });
+        if let Missing::Found(pupil) = &self.pupil
+            && pupil.boundary_px.len() > MAX_BOUNDARY_POINTS
+        {
+            return out(
+                "boundary points",
+                format!(
+                    "{} (at most {MAX_BOUNDARY_POINTS})",
+                    pupil.boundary_px.len()
+                ),
+            );
+        }
+        if self.glints.len() > MAX_GLINTS {
+            return out(
+                "glints",
+                format!("{} (at most {MAX_GLINTS})", self.glints.len()),
+            );
+        }
+        Ok(())
+    }
+}

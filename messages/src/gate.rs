@@ -52,10 +52,15 @@ pub enum Reason {
     BadInput = 21,
     /// A required node reported itself failed.
     NodeFailed = 22,
+    /// The sample was measured against another reference epoch than the arbiter's (a
+    /// detector or the solver has not re-based yet).
+    OtherReference = 23,
+    /// Solved with the population's eye optics, and the plan does not allow that.
+    UncalibratedOptics = 24,
 }
 
 impl Reason {
-    pub const ALL: [Reason; 23] = [
+    pub const ALL: [Reason; 25] = [
         Reason::NotArmed,
         Reason::NoReference,
         Reason::TumourDisplacement,
@@ -79,6 +84,8 @@ impl Reason {
         Reason::CameraFault,
         Reason::BadInput,
         Reason::NodeFailed,
+        Reason::OtherReference,
+        Reason::UncalibratedOptics,
     ];
 
     /// Stable snake_case name, used in logs, summaries and the monitor.
@@ -107,6 +114,8 @@ impl Reason {
             Reason::CameraFault => "camera_fault",
             Reason::BadInput => "bad_input",
             Reason::NodeFailed => "node_failed",
+            Reason::OtherReference => "other_reference",
+            Reason::UncalibratedOptics => "uncalibrated_optics",
         }
     }
 
@@ -209,8 +218,6 @@ pub struct Gate {
     pub stamp: Option<FrameStamp>,
     pub calibration_id: CalibrationId,
     pub plan_id: PlanId,
-    /// HMAC-SHA256 under the gate key (auth.rs): a consumer acts on no gate without it.
-    pub mac: [u8; 32],
 }
 
 impl Gate {
@@ -221,3 +228,4 @@ impl Gate {
 }
 
 wire_message!(Gate);
+impl crate::wire::Bounded for Gate {}

@@ -65,6 +65,13 @@ pub struct Gaze {
     pub source: GazeSource,
     pub pose: Result<EyePose, MissingReason>,
     pub confidence: f32,
+    /// The reference epoch both cameras' features carried (0: none).
+    pub reference_epoch: u64,
+    /// Whether the eye's optics (cornea radius, pupil depth) are the subject's own (from
+    /// `calibrate subject`, or learnt) rather than the population's: until then the
+    /// uncertainty includes the population's spread.
+    pub optics_calibrated: bool,
 }
 
 wire_message!(Gaze);
+impl crate::wire::Bounded for Gaze {}

@@ -26,3 +26,13 @@ pub struct Health {
 }
 
 wire_message!(Health);
+
+impl crate::wire::Bounded for Health {
+    fn check_bounds(&self) -> Result<(), crate::signed::InputError> {
+        crate::wire::check_text("node", &self.node)?;
+        crate::wire::check_text("detail", &self.detail)
+    }
+    fn claimed_producer(&self) -> Option<&str> {
+        Some(&self.node)
+    }
+}

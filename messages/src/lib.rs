@@ -18,13 +18,17 @@ mod ids;
 mod motion;
 mod names;
 mod preview;
+mod signed;
 mod wire;
 
-pub use auth::{AuthKey, KeyError};
+pub use auth::{KeyError, SecretKey, random_bytes, to_hex};
 pub use camera::{CameraState, CameraStatus, StrobeState};
-pub use command::{Command, OperatorCommand};
+pub use command::{Command, OperatorCommand, ReferenceEpoch};
 pub use event::{Event, EventKind};
-pub use features::{Ellipse, Features, Glint, Missing, MissingReason, Pupil, TorsionSample};
+pub use features::{
+    Ellipse, Features, Glint, MAX_BOUNDARY_POINTS, MAX_GLINTS, Missing, MissingReason, Pupil,
+    TorsionSample,
+};
 pub use frame::{CameraId, FrameFlags, FrameHeader, PixelFormat};
 pub use gate::{ArbiterMode, Gate, GateState, Reason, ReasonSet};
 pub use gaze::{Conditioning, EyePose, Gaze, GazeSource, PoseUncertainty};
@@ -33,4 +37,11 @@ pub use ids::{CalibrationId, FrameStamp, PlanId};
 pub use motion::{EyeState, Motion, MotionFlags};
 pub use names::{NameError, Names, NodeName, Room, Topic, TopicKind};
 pub use preview::{Preview, PreviewEncoding};
-pub use wire::{Message, WIRE_VERSION, WireError, decode, encode};
+pub use signed::{
+    Accepted, Freshness, InputError, MAX_SEALED_BYTES, NEW_RUN_WINDOW_NS, Opened, Producer, Role,
+    Signer, Trust, TrustError, open,
+};
+pub use wire::{
+    Bounded, MAX_TEXT_BYTES, Message, WIRE_VERSION, WireError, bounded_text, check_text, decode,
+    encode,
+};

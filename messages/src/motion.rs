@@ -81,3 +81,4 @@ pub struct Motion {
 }
 
 wire_message!(Motion);
+impl crate::wire::Bounded for Motion {}

@@ -4,7 +4,7 @@ use std::fmt;
 use std::marker::PhantomData;
 
 use crate::camera::CameraState;
-use crate::command::OperatorCommand;
+use crate::command::{OperatorCommand, ReferenceEpoch};
 use crate::event::Event;
 use crate::features::Features;
 use crate::frame::CameraId;
@@ -169,6 +169,11 @@ impl Names {
         Topic::new(self.key("command"))
     }
 
+    /// The arbiter's reference epoch.
+    pub fn reference(&self) -> Topic<ReferenceEpoch> {
+        Topic::new(self.key("reference"))
+    }
+
     /// Queryable serving the calibration file's text.
     pub fn calibration(&self) -> String {
         self.key("calibration")
@@ -230,6 +235,7 @@ pub enum TopicKind {
     Preview(CameraId),
     Events,
     Command,
+    Reference,
 }
 
 impl TopicKind {
@@ -245,6 +251,7 @@ impl TopicKind {
             TopicKind::Preview(_) => "Preview",
             TopicKind::Events => "Event",
             TopicKind::Command => "OperatorCommand",
+            TopicKind::Reference => "ReferenceEpoch",
         }
     }
 }
@@ -268,6 +275,7 @@ impl Names {
             ("gate", None) => TopicKind::Gate,
             ("events", None) => TopicKind::Events,
             ("command", None) => TopicKind::Command,
+            ("reference", None) => TopicKind::Reference,
             _ => return None,
         })
     }
@@ -285,6 +293,7 @@ impl Names {
             TopicKind::Preview(camera) => self.preview(*camera).key,
             TopicKind::Events => self.events().key,
             TopicKind::Command => self.command().key,
+            TopicKind::Reference => self.reference().key,
         }
     }
 
@@ -360,6 +369,7 @@ mod tests {
             TopicKind::Gate,
             TopicKind::Events,
             TopicKind::Command,
+            TopicKind::Reference,
         ] {
             let key = n.key_of(&kind);
             assert_eq!(n.classify(&key), Some(kind.clone()), "{key}");

@@ -28,3 +28,6 @@ pub struct Preview {
 }
 
 wire_message!(Preview);
+impl crate::wire::Bounded for Preview {
+    const MAX_BYTES: usize = crate::signed::MAX_SEALED_BYTES;
+}

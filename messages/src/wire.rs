@@ -4,12 +4,52 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 /// Bumped on every change to any wire type; a peer with another version is refused.
-pub const WIRE_VERSION: u16 = 3;
+pub const WIRE_VERSION: u16 = 4;
 
 /// A type that travels over Zenoh. Only the types of this crate implement it.
-pub trait Message: Serialize + DeserializeOwned {
+pub trait Message: Serialize + DeserializeOwned + Bounded {
     /// Short type name for logs and errors.
     const NAME: &'static str;
+}
+
+/// What a consumer checks of a decoded message before any work on it: the bounds of its
+/// variable-size fields, and the node it claims to speak for (which must be its signer).
+pub trait Bounded {
+    /// Largest sealed payload of this type.
+    const MAX_BYTES: usize = 4096;
+    fn check_bounds(&self) -> Result<(), crate::signed::InputError> {
+        Ok(())
+    }
+    fn claimed_producer(&self) -> Option<&str> {
+        None
+    }
+}
+
+/// Names and texts in messages are at most this many bytes.
+pub const MAX_TEXT_BYTES: usize = 256;
+
+/// `text` cut to [`MAX_TEXT_BYTES`] at a character boundary: for producers of free text.
+pub fn bounded_text(mut text: String) -> String {
+    if text.len() > MAX_TEXT_BYTES {
+        let mut end = MAX_TEXT_BYTES - 3;
+        while !text.is_char_boundary(end) {
+            end -= 1;
+        }
+        text.truncate(end);
+        text.push_str("...");
+    }
+    text
+}
+
+/// Refuses a text over [`MAX_TEXT_BYTES`].
+pub fn check_text(what: &'static str, text: &str) -> Result<(), crate::signed::InputError> {
+    if text.len() > MAX_TEXT_BYTES {
+        return Err(crate::signed::InputError::OutOfBounds {
+            what,
+            detail: format!("{} bytes (at most {MAX_TEXT_BYTES})", text.len()),
+        });
+    }
+    Ok(())
 }
 
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]

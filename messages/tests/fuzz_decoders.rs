@@ -16,6 +16,11 @@ fn all_decoders(bytes: &[u8]) {
     let _ = decode::<Event>(bytes);
     let _ = decode::<OperatorCommand>(bytes);
     let _ = decode::<Preview>(bytes);
+    let _ = decode::<ReferenceEpoch>(bytes);
+    // The envelope, and the whole path of an input through the trust file.
+    let _ = open(bytes);
+    let trust = Trust::new(Room::new("room1").unwrap());
+    let _ = trust.accept::<Gaze>(&mut Freshness::new(), "eyegate/room1/gaze", bytes, 0);
 }
 
 fn valid_payloads() -> Vec<Vec<u8>> {
@@ -29,6 +34,14 @@ fn valid_payloads() -> Vec<Vec<u8>> {
         encode(&samples::event()),
         encode(&samples::command()),
         encode(&samples::preview()),
+        encode(&samples::reference()),
+        Signer::new(
+            "solver",
+            Room::new("room1").unwrap(),
+            &SecretKey::from_bytes([1; 32]),
+            1,
+        )
+        .seal("eyegate/room1/gaze", 1, 0, &encode(&samples::gaze())),
     ]
 }
 
@@ -51,7 +64,7 @@ proptest! {
 
     #[test]
     fn mutated_valid_messages_never_panic(
-        which in 0usize..9,
+        which in 0usize..11,
         flips in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..8),
         cut in any::<usize>(),
     ) {

@@ -47,7 +47,7 @@ fn snake(name: &str) -> String {
 
 #[test]
 fn wire_version_is_pinned() {
-    assert_eq!(WIRE_VERSION, 3);
+    assert_eq!(WIRE_VERSION, 4);
 }
 
 #[test]
@@ -94,6 +94,38 @@ fn event_bytes() {
 #[test]
 fn command_bytes() {
     pin(samples::command(), include_str!("pins/command.hex").trim());
+}
+
+#[test]
+fn reference_bytes() {
+    pin(
+        samples::reference(),
+        include_str!("pins/reference_epoch.hex").trim(),
+    );
+}
+
+/// The sealed envelope's layout (signed.rs), with a fixed key and run: the signature is
+/// deterministic (Ed25519), so the whole payload is pinned.
+#[test]
+fn sealed_envelope_bytes() {
+    let signer = Signer::new(
+        "therapist1",
+        Room::new("room1").unwrap(),
+        &SecretKey::from_bytes([7; 32]),
+        0x0102_0304_0506_0708,
+    );
+    let sealed = signer.seal(
+        "eyegate/room1/command",
+        3,
+        1_700_000_002_000_000_000,
+        &encode(&samples::command()),
+    );
+    let file = format!("{}/tests/pins/sealed.hex", env!("CARGO_MANIFEST_DIR"));
+    if std::env::var_os("EYEGATE_REPIN").is_some() {
+        std::fs::write(&file, format!("{}\n", hex(&sealed))).unwrap();
+        return;
+    }
+    assert_eq!(hex(&sealed), include_str!("pins/sealed.hex").trim());
 }
 
 #[test]

@@ -39,6 +39,10 @@ const look = (page) => page.evaluate(() => {
   };
 });
 
+// For the error line: what the page showed and threw when a wait ran out.
+let current = null;
+const errors = [];
+
 async function main() {
   const browser = await chromium.launch({
     executablePath: "/usr/bin/chromium",
@@ -46,7 +50,7 @@ async function main() {
       "--disable-background-networking", "--disable-component-update", "--disable-sync"],
   });
   const page = await browser.newPage({ viewport: { width: 1600, height: 1300 } });
-  const errors = [];
+  current = page;
   page.on("pageerror", (e) => errors.push(e.message));
   const started = Date.now();
   await page.goto(url);
@@ -66,7 +70,7 @@ async function main() {
   const later = await look(page);
   say("live", { first, later, distinctSeqs: seqs.size, states: [...states], atMs: Date.now() - started });
 
-  // Read-only until an operator signs in with the room's key.
+  // Read-only until an operator signs in with their own key.
   const readOnly = {
     ...(await look(page)),
     // The server refuses a command without a signed-in operator, whatever the page shows.
@@ -74,7 +78,8 @@ async function main() {
       method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify({ command: "arm" }),
     })).status),
   };
-  await page.fill("#signin-name", "tester");
+  // The room's operator (keys/operators/operator.key): a wrong key first.
+  await page.fill("#signin-name", "operator");
   await page.fill("#signin-key", "00".repeat(32));
   await page.click("#signin");
   await page.waitForFunction(() => document.getElementById("signin-note").textContent !== "", null, { timeout: 5000 });
@@ -85,7 +90,7 @@ async function main() {
   const signedIn = await look(page);
   await page.click("[data-command=set_reference]");
   const logged = await page.waitForFunction(() => [...document.querySelectorAll("#events li")]
-    .some((li) => li.textContent.includes("operator tester: sent set_reference")), null, { timeout: 5000 })
+    .some((li) => li.textContent.includes("operator operator: sent set_reference")), null, { timeout: 5000 })
     .then(() => true, () => false);
   const answered = await page.waitForFunction(() => [...document.querySelectorAll("#events li")]
     .some((li) => li.className === "CommandAccepted" || li.className === "CommandRejected"), null, { timeout: 5000 })
@@ -136,4 +141,8 @@ async function main() {
   await browser.close();
 }
 
-main().catch((e) => { say("error", { error: String(e && e.stack || e) }); process.exit(1); });
+main().catch(async (e) => {
+  const shown = current ? await look(current).catch((x) => String(x)) : null;
+  say("error", { error: String(e && e.stack || e), shown, errors });
+  process.exit(1);
+});

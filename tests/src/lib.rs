@@ -80,6 +80,36 @@ pub fn sim_launch_file(room: &str, port: u16, edit: impl FnOnce(String) -> Strin
     })
 }
 
+/// The camera rate of graph tests whose subject is not the gate's timing: half the clinical
+/// 224 fps, so that the graph, the test and the machine's other work fit two cores of a slow
+/// VM (there the 224 fps graph alone needs ~190 % of 200 %, BENCHMARKS.md, and the kernel's
+/// real-time throttling then stalls every node for 50 ms). The fault suite runs at 224 fps.
+pub const FUNCTIONAL_FPS: u32 = 112;
+
+/// `text` (a launch file from [`sim_launch_file`] or its kin) with both cameras at `fps`, and
+/// the watchdog and the arbiter told the frame period (their stall and gaze deadlines).
+pub fn at_rate(text: String, fps: u32) -> String {
+    let period_ms = 1000.0 / f64::from(fps);
+    assert_eq!(
+        text.matches("fps = 224,").count(),
+        2,
+        "launch/sim.toml changed its cameras"
+    );
+    assert!(
+        text.contains("run = \"watchdog\"\nrestart") && text.contains("args = { auto_arm = true }"),
+        "launch/sim.toml changed its watchdog or arbiter"
+    );
+    text.replace("fps = 224,", &format!("fps = {fps},"))
+        .replace(
+            "run = \"watchdog\"\n",
+            &format!("run = \"watchdog\"\nargs = {{ frame_period_ms = {period_ms} }}\n"),
+        )
+        .replace(
+            "args = { auto_arm = true }",
+            &format!("args = {{ frame_period_ms = {period_ms}, auto_arm = true }}"),
+        )
+}
+
 /// The recorder's block of `launch/sim.toml` (its last node).
 const RECORDER_BLOCK: &str = "\n[[node]]\nname = \"recorder\"";
 const MONITOR_BLOCK: &str = "\n[[node]]\nname = \"monitor\"";
@@ -98,10 +128,12 @@ pub fn recording_launch_file(
     edit: impl FnOnce(String) -> String,
 ) -> PathBuf {
     let mut text = std::fs::read_to_string(workspace().join("launch/sim.toml")).unwrap();
-    // A test starts its own monitor, on its own port, where it wants one.
+    // A test starts its own monitor, on its own port, where it wants one: the launch file
+    // keeps it (so the room's keys include it) on a host of its own.
     let monitor = text
         .find(MONITOR_BLOCK)
         .expect("launch/sim.toml has its monitor after its recorder");
+    let monitor_block = "\n[[node]]\nname = \"monitor\"\nrun = \"monitor\"\nhost = \"control\"\n";
     text.truncate(monitor);
     let at = text
         .find(RECORDER_BLOCK)
@@ -123,6 +155,7 @@ pub fn recording_launch_file(
             text = text.replace("wait_subscribers = 3", "wait_subscribers = 2");
         }
     }
+    text.push_str(monitor_block);
     let path = scratch_dir(room).join("sim.toml");
     std::fs::write(&path, edit(moved(&text, room, port))).unwrap();
     path
@@ -165,15 +198,34 @@ pub struct Launch {
 
 impl Launch {
     pub fn start(launch_file: &Path, extra: &[&str]) -> Launch {
-        let mut child = Command::new(bin_dir().join("eyegate"))
+        Launch::start_with_env(launch_file, extra, &[])
+    }
+
+    /// [`Launch::start`] with variables in the launcher's (and so its nodes') environment.
+    pub fn start_with_env(launch_file: &Path, extra: &[&str], env: &[(&str, &Path)]) -> Launch {
+        use std::os::unix::process::CommandExt;
+        let mut command = Command::new(bin_dir().join("eyegate"));
+        command
             .arg("launch")
             .arg(launch_file)
             .args(extra)
+            .envs(env.iter().map(|(k, v)| (*k, v.as_os_str())))
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("start eyegate");
+            .stderr(Stdio::piped());
+        // A test killed before its drop (a timeout, a ^C) takes its graph with it: a
+        // real-time graph left running would starve every test after it.
+        // SAFETY: prctl is async-signal-safe and touches only the child.
+        unsafe {
+            command.pre_exec(|| {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) == 0 {
+                    Ok(())
+                } else {
+                    Err(std::io::Error::last_os_error())
+                }
+            });
+        }
+        let mut child = command.spawn().expect("start eyegate");
         let (tx, rx) = mpsc::channel();
         for stream in [
             Box::new(child.stdout.take().unwrap()) as Box<dyn std::io::Read + Send>,
@@ -282,6 +334,31 @@ impl Launch {
             .trim_end_matches(')')
             .parse()
             .expect("pid")
+    }
+
+    /// Lets the graph run for `time` once both cameras stream (the rig pre-renders its loop
+    /// first, for seconds on a loaded machine), then stops it with SIGTERM and returns the
+    /// launcher's exit status.
+    pub fn stream_for(&mut self, time: Duration) -> ExitStatus {
+        // From the launch's first line: a camera may have started before this call.
+        let mark = 0;
+        for side in ["left", "right"] {
+            // "camera left: sim backend, 1280x1024 Mono8 at 224 fps on ..."
+            let streaming = format!("camera {side}: sim backend, ");
+            self.wait_for_since(
+                mark,
+                &format!("camera {side} streaming"),
+                Duration::from_secs(180),
+                |l| l.contains(&streaming),
+            );
+        }
+        let end = Instant::now() + time;
+        while Instant::now() < end {
+            self.drain();
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        self.signal(libc::SIGTERM);
+        self.wait_exit(Duration::from_secs(30))
     }
 
     pub fn signal(&self, signal: libc::c_int) {
@@ -482,4 +559,86 @@ impl Drop for FakeGv {
     fn drop(&mut self) {
         self.kill();
     }
+}
+
+/// A room's keys directory as `eyegate keys generate` and `generate_keys` make it.
+pub struct RoomKeys(pub PathBuf);
+
+impl RoomKeys {
+    pub fn trust(&self) -> messages::Trust {
+        messages::Trust::load(&self.0.join("trust.toml")).unwrap()
+    }
+
+    /// A signer with a node's key of the room (as if it were that node: for tests that
+    /// speak for a node, e.g. a replay of a recorded ENABLE needs no key at all).
+    pub fn node(&self, name: &str) -> messages::Signer {
+        let secret = messages::SecretKey::load(&self.0.join(format!("nodes/{name}.key"))).unwrap();
+        messages::Signer::new_run(name, self.trust().room().clone(), &secret).unwrap()
+    }
+
+    pub fn operator(&self, name: &str) -> messages::Signer {
+        let secret =
+            messages::SecretKey::load(&self.0.join(format!("operators/{name}.key"))).unwrap();
+        messages::Signer::new_run(name, self.trust().room().clone(), &secret).unwrap()
+    }
+
+    /// The arguments a node is given by the launcher for its identity.
+    pub fn node_args(&self, name: &str) -> Vec<String> {
+        vec![
+            "--key".into(),
+            self.0
+                .join(format!("nodes/{name}.key"))
+                .display()
+                .to_string(),
+            "--trust".into(),
+            self.0.join("trust.toml").display().to_string(),
+        ]
+    }
+}
+
+/// A client of a room's router, signing as `signer` (an operator's console, usually) and
+/// verifying against the room's trust file.
+pub fn room_bus(
+    room: &str,
+    port: u16,
+    keys: &RoomKeys,
+    signer: Option<messages::Signer>,
+) -> transport::Bus {
+    transport::Bus::open(
+        &transport::BusConfig {
+            mode: transport::ZenohMode::Client,
+            listen: Vec::new(),
+            connect: vec![format!("tcp/127.0.0.1:{port}")],
+            low_latency: true,
+        },
+        messages::Names::new(messages::Room::new(room).unwrap()),
+        transport::Identity::new(signer, Some(keys.trust())),
+    )
+    .unwrap()
+}
+
+/// Keys for a room of single nodes started by hand (no launcher): `eyegate keys generate`
+/// on a launch file naming `nodes` as (name, binary, camera).
+pub fn room_keys(room: &str, nodes: &[(&str, &str, Option<&str>)]) -> RoomKeys {
+    let dir = scratch_dir(room);
+    let mut text = format!("room = \"{room}\"\n");
+    for (name, run, camera) in nodes {
+        text.push_str(&format!("\n[[node]]\nname = \"{name}\"\nrun = \"{run}\"\n"));
+        if let Some(camera) = camera {
+            text.push_str(&format!("args = {{ camera = \"{camera}\" }}\n"));
+        }
+    }
+    let launch = dir.join("keys-launch.toml");
+    std::fs::write(&launch, text).unwrap();
+    let keys = dir.join("keys");
+    let _ = std::fs::remove_dir_all(&keys);
+    let made = Command::new(bin_dir().join("eyegate"))
+        .args(["keys", "generate"])
+        .arg(&keys)
+        .arg("--launch")
+        .arg(&launch)
+        .output()
+        .unwrap();
+    assert!(made.status.success(), "{made:?}");
+    RoomKeys(keys)
 }

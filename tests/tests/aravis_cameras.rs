@@ -15,12 +15,12 @@ use std::sync::mpsc::{self, Receiver};
 use std::time::{Duration, Instant};
 
 use messages::{
-    AuthKey, CameraId, CameraState, CameraStatus, Command as Order, Event, EventKind, Features,
-    Gaze, Names, OperatorCommand, Room,
+    CameraId, CameraState, CameraStatus, Command as Order, Event, EventKind, Features, Gaze, Names,
+    OperatorCommand, Room,
 };
 use tests::{
-    FakeGv, Launch, bin_dir, free_port, loopback_address, one_graph_at_a_time, scratch_dir,
-    unique_room, workspace,
+    FakeGv, Launch, RoomKeys, bin_dir, free_port, loopback_address, one_graph_at_a_time, room_bus,
+    room_keys, scratch_dir, unique_room, workspace,
 };
 use transport::{Bus, BusConfig, FrameGeometry, FrameSubscriber, FrameWait, ZenohMode};
 
@@ -32,7 +32,7 @@ struct CameraNode {
 }
 
 impl CameraNode {
-    fn start(room: &str, port: u16, device: &str, extra: &[&str]) -> CameraNode {
+    fn start(room: &str, port: u16, keys: &RoomKeys, device: &str, extra: &[&str]) -> CameraNode {
         let mut child = Command::new(bin_dir().join("camera"))
             .args([
                 "--camera",
@@ -45,6 +45,7 @@ impl CameraNode {
             .args(["--room", room, "--zenoh-mode", "peer", "--listen"])
             .arg(format!("tcp/127.0.0.1:{port}"))
             .args(extra)
+            .args(keys.node_args("camera-left"))
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
@@ -103,7 +104,8 @@ impl Drop for CameraNode {
     }
 }
 
-fn peer_bus(room: &str, port: u16) -> Bus {
+/// The test's console: an operator of the room, on the camera node's peer.
+fn peer_bus(room: &str, port: u16, keys: &RoomKeys) -> Bus {
     Bus::open(
         &BusConfig {
             mode: ZenohMode::Peer,
@@ -112,8 +114,13 @@ fn peer_bus(room: &str, port: u16) -> Bus {
             low_latency: true,
         },
         Names::new(Room::new(room).unwrap()),
+        transport::Identity::new(Some(keys.operator("operator")), Some(keys.trust())),
     )
     .unwrap()
+}
+
+fn camera_keys(room: &str) -> RoomKeys {
+    room_keys(room, &[("camera-left", "camera", Some("left"))])
 }
 
 /// The camera states of `camera/left`, as they come.
@@ -230,19 +237,10 @@ fn a_fake_gige_camera_streams_into_shared_memory_and_lost_packets_never_make_a_f
             }
         }
 
-        let bus = peer_bus(&room, port);
+        let keys = camera_keys(&room);
+        let bus = peer_bus(&room, port, &keys);
         let (state_rx, _states) = states(&bus);
-        let keys = scratch_dir(&room).join("keys");
-        let made = Command::new(bin_dir().join("eyegate"))
-            .args(["keys", "generate"])
-            .arg(&keys)
-            .output()
-            .unwrap();
-        assert!(made.status.success(), "{made:?}");
-        let mut args = RAMP.to_vec();
-        let keys_text = keys.display().to_string();
-        args.extend(["--keys", &keys_text]);
-        let mut node = CameraNode::start(&room, port, &fake.serial, &args);
+        let mut node = CameraNode::start(&room, port, &keys, &fake.serial, RAMP);
         let frames = receive(&room, 300, Duration::from_secs(40));
         let log = node.drain();
         // Configured through GenICam names, what the camera holds read back and reported.
@@ -298,8 +296,7 @@ fn a_fake_gige_camera_streams_into_shared_memory_and_lost_packets_never_make_a_f
         }
 
         if lost_per_thousand == 0 {
-            let key = AuthKey::load(&keys.join("operator.key")).unwrap();
-            strobe_commands(&bus, &room, &key, &mut node);
+            strobe_commands(&bus, &room, &keys, &mut node);
         }
         node.stop();
         drop(fake);
@@ -307,9 +304,9 @@ fn a_fake_gige_camera_streams_into_shared_memory_and_lost_packets_never_make_a_f
 }
 
 /// An authentic strobe command is carried out as far as the camera allows (the fake lacks the
-/// line: refused, saying so), a forged one is refused for its MAC, a replayed one for its
-/// nonce.
-fn strobe_commands(bus: &Bus, room: &str, key: &AuthKey, node: &mut CameraNode) {
+/// line: refused, saying so), a forged one is refused for its signature, a replayed one as a
+/// replay.
+fn strobe_commands(bus: &Bus, room: &str, keys: &RoomKeys, node: &mut CameraNode) {
     let (tx, events) = mpsc::channel::<Event>();
     let _events = bus
         .subscribe(&bus.names().events(), move |_, e| {
@@ -321,19 +318,32 @@ fn strobe_commands(bus: &Bus, room: &str, key: &AuthKey, node: &mut CameraNode) 
     let publisher = bus.publisher(&bus.names().command()).unwrap();
     std::thread::sleep(Duration::from_millis(300));
     let room = Room::new(room).unwrap();
-    let mut send = |key: &AuthKey, nonce: u64| {
-        let mut command = OperatorCommand {
-            operator: "tester".into(),
+    let key = bus.names().command().key().to_owned();
+    let operator = keys.operator("operator");
+    let forger = messages::Signer::new(
+        "operator",
+        room.clone(),
+        &messages::SecretKey::from_bytes([9; 32]),
+        1,
+    );
+    let sealed = |signer: &messages::Signer, seq: u64| {
+        let command = OperatorCommand {
+            operator: "operator".into(),
             command: Order::SetStrobe {
                 camera: CameraId::Left,
                 duration_us: 500,
             },
             issued_ns: nodekit::realtime_ns(),
-            nonce,
-            mac: [0; 32],
         };
-        command.sign(key, &room);
-        publisher.put(&command).unwrap();
+        signer.seal(
+            &key,
+            seq,
+            nodekit::realtime_ns(),
+            &messages::encode(&command),
+        )
+    };
+    let mut send = |bytes: Vec<u8>| {
+        publisher.put_bytes(bytes).unwrap();
         let answer = events
             .recv_timeout(Duration::from_secs(5))
             .unwrap_or_else(|_| panic!("no answer to the strobe command:\n{}", node.drain()));
@@ -343,15 +353,16 @@ fn strobe_commands(bus: &Bus, room: &str, key: &AuthKey, node: &mut CameraNode) 
         );
         answer.text
     };
-    let lacking = send(key, 1);
+    let first = sealed(&operator, 1);
+    let lacking = send(first.clone());
     assert!(
         lacking.contains("LineSelector: the camera has no such feature"),
         "{lacking}"
     );
-    let forged = send(&AuthKey::from_bytes([9; 32]), 2);
-    assert!(forged.contains("MAC"), "{forged}");
-    let replayed = send(key, 1);
-    assert!(replayed.contains("nonce"), "{replayed}");
+    let forged = send(sealed(&forger, 2));
+    assert!(forged.contains("signature"), "{forged}");
+    let replayed = send(first);
+    assert!(replayed.contains("replay"), "{replayed}");
 }
 
 #[test]
@@ -362,9 +373,10 @@ fn a_camera_that_vanishes_is_reported_and_found_again() {
     let mut fake = FakeGv::aravis(&address, &serial, 0);
     let room = unique_room("aravis-gone");
     let port = free_port();
-    let bus = peer_bus(&room, port);
+    let keys = camera_keys(&room);
+    let bus = peer_bus(&room, port, &keys);
     let (state_rx, _states) = states(&bus);
-    let mut node = CameraNode::start(&room, port, &serial, RAMP);
+    let mut node = CameraNode::start(&room, port, &keys, &serial, RAMP);
     let before = receive(&room, 50, Duration::from_secs(30));
     assert!(before.len() >= 50, "{} frames before", before.len());
 
@@ -422,16 +434,12 @@ fn the_graph_runs_on_two_fake_rig_cameras_through_aravis_and_captures_stereo_pai
         launch.wait_for("the launcher's start", Duration::from_secs(30), |l| {
             l.starts_with(&format!("[eyegate] room {room}:"))
         });
-        Bus::open(
-            &BusConfig {
-                mode: ZenohMode::Client,
-                listen: Vec::new(),
-                connect: vec![format!("tcp/127.0.0.1:{port}")],
-                low_latency: true,
-            },
-            Names::new(Room::new(&room).unwrap()),
+        room_bus(
+            &room,
+            port,
+            &RoomKeys(file.parent().unwrap().join("keys")),
+            None,
         )
-        .unwrap()
     };
     let (tx, features) = mpsc::channel::<Features>();
     let _features = bus

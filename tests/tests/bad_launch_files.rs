@@ -108,3 +108,22 @@ fn a_loop_past_the_end_of_its_scenario_is_refused() {
     );
     assert!(e.contains("runs past the end"), "{e}");
 }
+
+#[test]
+fn auto_arm_with_a_real_camera_is_refused() {
+    let (e, text) = refuse(|t| {
+        let camera = "args = { camera = \"left\", backend = \"sim\"";
+        assert!(t.contains(camera), "the sim cameras changed");
+        t.replacen(
+            camera,
+            "args = { camera = \"left\", backend = \"aravis\", device = \"EGT-1\"",
+            1,
+        )
+    });
+    assert!(e.contains("auto_arm is for the synthetic rig alone"), "{e}");
+    assert!(e.contains("camera-left"), "{e}");
+    assert!(
+        e.contains(&format!(":{}:", line_of(&text, "name = \"arbiter\""))),
+        "{e}"
+    );
+}

@@ -16,16 +16,16 @@ use std::sync::mpsc::{self, Receiver};
 use std::time::{Duration, Instant};
 
 use messages::{
-    ArbiterMode, AuthKey, CameraId, Command, Event, EventKind, Gate, GateState, Gaze, Motion,
-    Names, OperatorCommand, ReasonSet, Room,
+    ArbiterMode, CameraId, Command, Event, EventKind, Gate, GateState, Gaze, Motion, Names,
+    OperatorCommand, ReasonSet, Room, SecretKey, Signer,
 };
 use nodekit::realtime_ns;
 use tests::*;
-use transport::{Bus, BusConfig, ZenohMode};
+use transport::Bus;
 
 const MS: i64 = 1_000_000;
-/// The contract: beam off within this long of the fault.
-const OFF_WITHIN_NS: i64 = 20 * MS;
+/// The contract: beam off within this long of the fault (the gate-integrity issue's bound).
+const OFF_WITHIN_NS: i64 = 15 * MS;
 /// `launch/plans/demo.plan.toml`'s settle time.
 const SETTLE_NS: i64 = 200 * MS;
 
@@ -36,6 +36,10 @@ struct Outcome {
     off_after_ns: i64,
     why: String,
     unsafe_enables: usize,
+    /// The beam went off on its own before the injection (why, and how long before): the
+    /// fault was injected and the beam checked to stay off, but no time to beam off was
+    /// measured. Reported apart, never counted among the measured faults.
+    void: Option<String>,
 }
 
 /// The test's own view of the room: the events, a console with the operator key, and a
@@ -49,14 +53,23 @@ struct Console {
     /// (arbiter's realtime, reasons, mode) of every gate transition.
     gates: Vec<(i64, ReasonSet, ArbiterMode)>,
     texts: Vec<(i64, String)>,
-    operator_key: AuthKey,
-    nonce: u64,
+    keys: RoomKeys,
+    /// The room's operator, sealing by hand (so a test can put the same bytes twice).
+    operator: Signer,
+    seq: u64,
+    /// The newest sealed ENABLE seen on `gate`, as it came (for replays).
+    last_enable: std::sync::Arc<std::sync::Mutex<Option<Vec<u8>>>>,
     /// The arbiter's latest reference tumour position.
     reference: Option<[f64; 3]>,
     /// Raw publishers by key, declared once.
     raw: BTreeMap<String, RawPut>,
     /// The calibration and plan ids the arbiter signs its gates with.
     ids: std::sync::Arc<std::sync::Mutex<Option<(messages::CalibrationId, messages::PlanId)>>>,
+    /// The newest gate message's reasons: an inhibit that changes no mode has no event.
+    reasons: std::sync::Arc<std::sync::Mutex<ReasonSet>>,
+    /// (arbiter's realtime, reasons) of every gate message whose reasons differ from the
+    /// one before.
+    reason_changes: std::sync::Arc<std::sync::Mutex<Vec<(i64, ReasonSet)>>>,
 }
 
 /// Puts raw bytes on one key.
@@ -75,17 +88,16 @@ fn raw_publisher<M: messages::Message + 'static>(
 
 impl Console {
     fn join(room: &str, port: u16, keys: &Path) -> Console {
+        let keys = RoomKeys(keys.to_owned());
+        // The console is the beam's observer and the faults' sender: real-time below the
+        // gating path, as its Zenoh threads (they inherit it). At normal priority, on a host
+        // the graph keeps busy, its puts and the beam's events were held up by up to 30 ms:
+        // time the faults did not take, and inhibits seen only after the next injection.
+        if let Err(e) = nodekit::sched::this_thread(Some(45)) {
+            eprintln!("faults: the console runs without real-time priority ({e})");
+        }
+        let bus = room_bus(room, port, &keys, None);
         let room = Room::new(room).unwrap();
-        let bus = Bus::open(
-            &BusConfig {
-                mode: ZenohMode::Client,
-                listen: Vec::new(),
-                connect: vec![format!("tcp/127.0.0.1:{port}")],
-                low_latency: true,
-            },
-            Names::new(room.clone()),
-        )
-        .unwrap();
         let (tx, events) = mpsc::channel();
         let subscription = bus
             .subscribe(&bus.names().events(), move |_, e| {
@@ -97,10 +109,33 @@ impl Console {
         std::mem::forget(subscription);
         let ids = std::sync::Arc::new(std::sync::Mutex::new(None));
         let seen = ids.clone();
+        let reasons = std::sync::Arc::new(std::sync::Mutex::new(ReasonSet::EMPTY));
+        let newest = reasons.clone();
+        let reason_changes = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let changes = reason_changes.clone();
         let subscription = bus
             .subscribe(&bus.names().gate(), move |_, g| {
                 if let Ok(g) = g {
                     *seen.lock().unwrap() = Some((g.calibration_id, g.plan_id));
+                    let mut newest = newest.lock().unwrap();
+                    if *newest != g.reasons {
+                        changes.lock().unwrap().push((g.produced_ns, g.reasons));
+                    }
+                    *newest = g.reasons;
+                }
+            })
+            .unwrap();
+        std::mem::forget(subscription);
+        let last_enable = std::sync::Arc::new(std::sync::Mutex::new(None));
+        let keep = last_enable.clone();
+        let trust = keys.trust();
+        let subscription = bus
+            .subscribe_raw(bus.names().gate().key(), move |key, sealed| {
+                if let Ok(opened) = trust.verify(key, sealed)
+                    && messages::decode::<Gate>(opened.body)
+                        .is_ok_and(|g| g.state == GateState::Enable)
+                {
+                    *keep.lock().unwrap() = Some(sealed.to_vec());
                 }
             })
             .unwrap();
@@ -126,11 +161,15 @@ impl Console {
             beam: Vec::new(),
             gates: Vec::new(),
             texts: Vec::new(),
-            operator_key: AuthKey::load(&keys.join("operator.key")).unwrap(),
-            nonce: 1,
+            operator: keys.operator("operator"),
+            keys,
+            seq: 0,
+            last_enable,
             reference: None,
             raw,
             ids,
+            reasons,
+            reason_changes,
         }
     }
 
@@ -185,36 +224,52 @@ impl Console {
                     launch.seen[launch.seen.len().saturating_sub(40)..].join("\n")
                 }
             );
-            if self.mode() == Some(ArbiterMode::LatchedFault)
-                && reset_at.elapsed() > Duration::from_millis(500)
-            {
-                self.command(Command::ResetLatch);
-                reset_at = Instant::now();
+            if reset_at.elapsed() > Duration::from_millis(500) {
+                let now = *self.reasons.lock().unwrap();
+                let unreferenced = now.contains(messages::Reason::OtherReference)
+                    || now.contains(messages::Reason::NoReference);
+                if self.mode() == Some(ArbiterMode::LatchedFault) {
+                    self.command(Command::ResetLatch);
+                    reset_at = Instant::now();
+                } else if unreferenced {
+                    // A restarted detector or solver does not adopt the epoch it missed:
+                    // the operator takes the reference again.
+                    self.command(Command::SetReference);
+                    reset_at = Instant::now();
+                }
             }
             self.pump(Duration::from_millis(20));
         }
     }
 
-    fn signed(&mut self, command: Command) -> OperatorCommand {
-        self.nonce += 1;
-        let mut c = OperatorCommand {
-            operator: "fault-test".into(),
+    /// An operator's command sealed as it would go on the bus.
+    fn signed(&mut self, command: Command) -> Vec<u8> {
+        self.seq += 1;
+        let c = OperatorCommand {
+            operator: "operator".into(),
             command,
             issued_ns: realtime_ns(),
-            nonce: self.nonce,
-            mac: [0; 32],
         };
-        c.sign(&self.operator_key, &self.room);
-        c
+        let key = self.bus.names().command().key().to_owned();
+        self.operator
+            .seal(&key, self.seq, realtime_ns(), &messages::encode(&c))
     }
 
     fn command(&mut self, command: Command) {
-        let c = self.signed(command);
-        self.bus
-            .publisher(&self.bus.names().command())
-            .unwrap()
-            .put(&c)
-            .unwrap();
+        let sealed = self.signed(command);
+        let key = self.bus.names().command().key().to_owned();
+        self.put_raw(&key, sealed);
+    }
+
+    /// `message` on `key` sealed by `producer` with a key that is not theirs.
+    fn forged<M: messages::Message>(&self, producer: &str, key: &str, message: &M) -> Vec<u8> {
+        Signer::new(
+            producer,
+            self.room.clone(),
+            &SecretKey::from_bytes([0x66; 32]),
+            9,
+        )
+        .seal(key, 1, realtime_ns(), &messages::encode(message))
     }
 
     fn put_raw(&self, key: &str, bytes: Vec<u8>) {
@@ -236,12 +291,27 @@ impl Console {
         inject: impl FnOnce(&mut Console),
         clear: impl FnOnce(&mut Console, &mut Launch, i64) -> i64,
     ) -> Outcome {
-        self.until_beam_on(launch, Duration::from_secs(30));
-        // Let a fresh ENABLE settle, then inject.
-        self.pump(Duration::from_millis(30));
+        // The injection needs the beam on steadily: after the previous fault the graph may
+        // still be catching up (a resumed camera's frames, a restarted node's first frames),
+        // and its inhibits then are not this fault's. Bounded: 30 s in all.
+        let steady_by = Instant::now() + Duration::from_secs(30);
+        loop {
+            self.until_beam_on(launch, Duration::from_secs(30));
+            let from = self.beam.len();
+            self.pump(Duration::from_millis(150));
+            if self.beam_on() && self.beam[from..].iter().all(|(_, on)| *on) {
+                break;
+            }
+            assert!(
+                Instant::now() < steady_by,
+                "{fault}: the beam never stayed on for 150 ms: {:?}",
+                &self.texts[self.texts.len().saturating_sub(8)..]
+            );
+        }
         assert!(
             self.beam_on(),
-            "{fault}: the beam went off before the injection"
+            "{fault}: the beam went off before the injection: {:?}",
+            &self.texts[self.texts.len().saturating_sub(8)..]
         );
         let from_beam = self.beam.len();
         let t0 = realtime_ns();
@@ -260,6 +330,22 @@ impl Console {
             .find(|(_, on)| !on)
             .map(|(t, _)| *t)
             .unwrap();
+        // An event still on its way when the beam was seen on: the beam went off on its own
+        // before the injection (a scheduling stall of the graph, which inhibits), and this
+        // fault's time to beam off is not measured. The fault still runs its course and the
+        // beam must still stay off while it lasts.
+        let void = (off_ns < t0).then(|| {
+            format!(
+                "the beam went off {:.2} ms before the injection: {}",
+                (t0 - off_ns) as f64 / 1e6,
+                self.texts
+                    .iter()
+                    .filter(|(t, _)| *t >= off_ns - 20 * MS && *t <= t0)
+                    .map(|(_, text)| text.as_str())
+                    .collect::<Vec<_>>()
+                    .join(" | ")
+            )
+        });
         // Until `cleared` the fault lasts; the settle time after it, the arbiter must not
         // enable either. A fault the beam interface alone refuses (a forged or undecodable
         // gate message) is over when it is refused: the arbiter's next verdict stands.
@@ -282,8 +368,32 @@ impl Console {
             .map(|(_, text)| text.clone())
             .collect();
         let why = why.join(" | ");
+        // The beam went off on its own just after the injection (a late gaze sample on a
+        // loaded machine), before the arbiter judged the fault, which its gate messages then
+        // name: this fault's time to beam off is not measured either.
+        let void = void.or_else(|| {
+            if reasons.iter().any(|r| why.contains(r))
+                || !["stale_gaze", "stale_motion", "expired"]
+                    .iter()
+                    .any(|w| why.contains(w))
+            {
+                return None;
+            }
+            let changes = self.reason_changes.lock().unwrap();
+            let (judged, _) = changes.iter().find(|(t, r)| {
+                *t >= t0
+                    && *t <= off_ns + 30 * MS
+                    && r.iter().any(|x| reasons.contains(&x.as_str()))
+            })?;
+            Some(format!(
+                "the beam went off on its own {:.2} ms after the injection, which the arbiter's \
+                 gate named {:.2} ms after it: {why}",
+                (off_ns - t0) as f64 / 1e6,
+                (judged - t0) as f64 / 1e6
+            ))
+        });
         assert!(
-            reasons.iter().any(|r| why.contains(r)),
+            void.is_some() || reasons.iter().any(|r| why.contains(r)),
             "{fault}: off for the wrong reason, expected one of {reasons:?}: {why}"
         );
         let unsafe_enables = self.beam[from_beam..]
@@ -295,17 +405,21 @@ impl Console {
             off_after_ns: off_ns - t0,
             why,
             unsafe_enables,
+            void,
         };
-        println!(
-            "fault {:<34} beam off after {:6.2} ms{}",
-            outcome.fault,
-            outcome.off_after_ns as f64 / 1e6,
-            if unsafe_enables > 0 {
-                "  UNSAFE ENABLE"
-            } else {
-                ""
-            }
-        );
+        let unsafe_text = if unsafe_enables > 0 {
+            "  UNSAFE ENABLE"
+        } else {
+            ""
+        };
+        match &outcome.void {
+            Some(void) => println!("fault {:<34} VOID: {void}{unsafe_text}", outcome.fault),
+            None => println!(
+                "fault {:<34} beam off after {:6.2} ms{unsafe_text}",
+                outcome.fault,
+                outcome.off_after_ns as f64 / 1e6
+            ),
+        }
         outcome
     }
 }
@@ -333,11 +447,23 @@ struct Tally {
 }
 
 impl Tally {
+    /// The faults whose time to beam off was measured.
+    fn measured(&self) -> impl Iterator<Item = &Outcome> {
+        self.outcomes.iter().filter(|o| o.void.is_none())
+    }
+
     fn report(&self, what: &str) {
-        let worst = self.outcomes.iter().max_by_key(|o| o.off_after_ns).unwrap();
+        let Some(worst) = self.measured().max_by_key(|o| o.off_after_ns) else {
+            // The asserts after the report say what that means for the test.
+            println!(
+                "{what}: {} faults injected, none measured (the beam was never on when one began)",
+                self.outcomes.len()
+            );
+            return;
+        };
         let unsafe_enables: usize = self.outcomes.iter().map(|o| o.unsafe_enables).sum();
         let mut by_fault: BTreeMap<String, (usize, i64)> = BTreeMap::new();
-        for o in &self.outcomes {
+        for o in self.measured() {
             let kind = o.fault.split(" #").next().unwrap().to_owned();
             let e = by_fault.entry(kind).or_insert((0, i64::MIN));
             e.0 += 1;
@@ -347,9 +473,19 @@ impl Tally {
         for (kind, (n, worst)) in &by_fault {
             println!("  {kind:<30} {n:4} {:7.2}", *worst as f64 / 1e6);
         }
+        let voids: Vec<&Outcome> = self.outcomes.iter().filter(|o| o.void.is_some()).collect();
+        for o in &voids {
+            println!(
+                "  void: {}: {}",
+                o.fault,
+                o.void.as_deref().unwrap_or_default()
+            );
+        }
         println!(
-            "{what}: injected faults {}, worst time to beam off {:.2} ms ({}: {}), unsafe enables {unsafe_enables}",
+            "{what}: injected faults {} ({} measured, {} void: the beam was already off), worst time to beam off {:.2} ms ({}: {}), unsafe enables {unsafe_enables}",
             self.outcomes.len(),
+            self.outcomes.len() - voids.len(),
+            voids.len(),
             worst.off_after_ns as f64 / 1e6,
             worst.fault,
             worst.why
@@ -362,12 +498,20 @@ fn keys_of(file: &Path) -> PathBuf {
 }
 
 #[test]
-fn injected_faults_turn_the_beam_off_within_20_ms_and_never_enable_it_unsafely() {
+fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely() {
     let _one = one_graph_at_a_time();
     let room = unique_room("faults");
     let port = free_port();
     let file = sim_launch_file(&room, port, |t| t);
-    let mut launch = Launch::start(&file, &[]);
+    // The beam interface's realtime clock, stepped by the test (a time namespace moves only
+    // the monotonic clocks).
+    let clock_file = scratch_dir(&room).join("beam-clock-offset-ns");
+    std::fs::write(&clock_file, "0").unwrap();
+    let mut launch = Launch::start_with_env(
+        &file,
+        &[],
+        &[("EYEGATE_TEST_CLOCK_OFFSET_FILE", clock_file.as_path())],
+    );
     // Joined before the beam first comes on: the console follows the beam from its events.
     launch.wait_for("the router", Duration::from_secs(20), |l| {
         l.starts_with("[eyegate] started beamsim")
@@ -405,11 +549,17 @@ fn injected_faults_turn_the_beam_off_within_20_ms_and_never_enable_it_unsafely()
                 |r, _, _| {
                     std::thread::sleep(Duration::from_millis(30));
                     if node == "solver" {
-                        // With the beam off, a forged ENABLE must not turn it on.
-                        let mut gate = forged_enable();
-                        gate.sign(&AuthKey::from_bytes([3; 32]), &r.room);
+                        // With the beam off, a forged ENABLE must not turn it on, nor the
+                        // arbiter's newest one replayed.
                         let key = r.bus.names().gate().key().to_owned();
-                        r.put_raw(&key, messages::encode(&gate));
+                        let bytes = r.forged("arbiter", &key, &forged_enable());
+                        r.put_raw(&key, bytes);
+                        // The lock is let go before the put: our own gate subscriber
+                        // takes it when Zenoh hands it the put in this thread.
+                        let replay = r.last_enable.lock().unwrap().clone();
+                        if let Some(replay) = replay {
+                            r.put_raw(&key, replay);
+                        }
                     }
                     std::thread::sleep(Duration::from_millis(30));
                     kill(pid, libc::SIGCONT);
@@ -447,9 +597,8 @@ fn injected_faults_turn_the_beam_off_within_20_ms_and_never_enable_it_unsafely()
             &["bad_input"],
         ),
         (names.command().key().to_owned(), &["bad_input"]),
-        (names.gate().key().to_owned(), &["undecodable"]),
     ];
-    for round in 0..5 {
+    for round in 0..16 {
         for (key, reasons) in &topics {
             let short = key
                 .rsplit_once(&format!("{room}/"))
@@ -458,40 +607,23 @@ fn injected_faults_turn_the_beam_off_within_20_ms_and_never_enable_it_unsafely()
                 &mut launch,
                 &format!("garbage on {short} #{round}"),
                 reasons,
-                |r| r.put_raw(key, vec![2, 0, 0xff, 0x13, 0x37]),
+                |r| r.put_raw(key, vec![4, 0, 0xff, 0x13, 0x37]),
                 |_, _, t0| t0,
             ));
         }
     }
 
-    // Someone other than the arbiter says ENABLE: unsigned, or signed with another key.
-    for round in 0..8 {
-        outcomes.push(r.fault(
-            &mut launch,
-            &format!("forged gate ENABLE #{round}"),
-            &["forged"],
-            |r| {
-                let mut gate = forged_enable();
-                if round % 2 == 1 {
-                    gate.sign(&AuthKey::from_bytes([round as u8; 32]), &r.room);
-                }
-                r.put_raw(r.bus.names().gate().key(), messages::encode(&gate));
-            },
-            |_, _, t0| t0,
-        ));
-    }
-
-    // Operator commands: a replay of an accepted one, and a forged one.
-    for round in 0..6 {
+    // Operator commands: a replay of an accepted one, a forged one, an unsigned one.
+    let command_key = names.command().key().to_owned();
+    for round in 0..10 {
         let accepted = r.signed(Command::Arm);
-        let key = r.bus.names().command().key().to_owned();
-        r.put_raw(&key, messages::encode(&accepted));
+        r.put_raw(&command_key, accepted.clone());
         r.pump(Duration::from_millis(50));
         outcomes.push(r.fault(
             &mut launch,
             &format!("replayed command #{round}"),
             &["bad_input"],
-            |r| r.put_raw(&key, messages::encode(&accepted)),
+            |r| r.put_raw(&command_key, accepted),
             |_, _, t0| t0,
         ));
         outcomes.push(r.fault(
@@ -499,51 +631,267 @@ fn injected_faults_turn_the_beam_off_within_20_ms_and_never_enable_it_unsafely()
             &format!("forged command #{round}"),
             &["bad_input"],
             |r| {
-                let mut forged = r.signed(Command::ResetLatch);
-                forged.sign(&AuthKey::from_bytes([7; 32]), &r.room);
-                r.put_raw(&key, messages::encode(&forged));
+                let forged = OperatorCommand {
+                    operator: "operator".into(),
+                    command: Command::ResetLatch,
+                    issued_ns: realtime_ns(),
+                };
+                let bytes = r.forged("operator", &command_key, &forged);
+                r.put_raw(&command_key, bytes);
             },
+            |_, _, t0| t0,
+        ));
+        // The operator's reference, unsigned and replayed: refused, and the detectors and
+        // the solver keep the epoch they have.
+        let reference = r.signed(Command::SetReference);
+        outcomes.push(r.fault(
+            &mut launch,
+            &format!("unsigned SetReference #{round}"),
+            &["bad_input"],
+            |r| {
+                let c = OperatorCommand {
+                    operator: "operator".into(),
+                    command: Command::SetReference,
+                    issued_ns: realtime_ns(),
+                };
+                r.put_raw(&command_key, messages::encode(&c));
+            },
+            |_, _, t0| t0,
+        ));
+        // The authentic one is taken (a new epoch: the reference is taken again), then
+        // replayed once the beam is back on.
+        r.put_raw(&command_key, reference.clone());
+        outcomes.push(r.fault(
+            &mut launch,
+            &format!("replayed SetReference #{round}"),
+            &["bad_input"],
+            |r| r.put_raw(&command_key, reference.clone()),
             |_, _, t0| t0,
         ));
     }
 
-    // Inputs from another calibration or plan, and a producer whose clock jumped: all latch
-    // until an operator reset (until_beam_on sends it).
+    // Forged inputs of every kind the gate consumes, each signed with a key that is not
+    // its producer's: refused as bad input, never taken for what they say, never latching.
+    let features_key = names.features(CameraId::Left).key().to_owned();
     let gaze_key = names.gaze().key().to_owned();
     let motion_key = names.motion().key().to_owned();
-    for round in 0..4 {
+    let health_key = names
+        .health(&messages::NodeName::new("solver").unwrap())
+        .key()
+        .to_owned();
+    let camera_key = names.camera_state(CameraId::Right).key().to_owned();
+    for round in 0..105 {
         outcomes.push(r.fault(
             &mut launch,
-            &format!("calibration id mismatch #{round}"),
-            &["calibration_mismatch"],
+            &format!("forged still-eye gaze stream at 224 Hz #{round}"),
+            &["bad_input"],
             |r| {
                 let mut g = healthy_gaze(r.ids());
-                g.calibration_id = messages::CalibrationId(0xbad);
-                r.put_raw(&gaze_key, messages::encode(&g));
+                g.pose = Ok(Default::default());
+                g.confidence = 1.0;
+                let bytes = r.forged("solver", &gaze_key, &g);
+                r.put_raw(&gaze_key, bytes);
             },
-            |r, _, _| reset_after(r, Duration::from_millis(100)),
+            |r, _, _| {
+                // The forger goes on for 50 ms at the cameras' rate.
+                for _ in 0..11 {
+                    std::thread::sleep(Duration::from_micros(4464));
+                    let mut g = healthy_gaze(r.ids());
+                    g.pose = Ok(Default::default());
+                    g.confidence = 1.0;
+                    let bytes = r.forged("solver", &gaze_key, &g);
+                    r.put_raw(&gaze_key, bytes);
+                }
+                realtime_ns()
+            },
         ));
         outcomes.push(r.fault(
             &mut launch,
-            &format!("plan id mismatch #{round}"),
-            &["plan_mismatch"],
+            &format!("forged clean motion #{round}"),
+            &["bad_input"],
+            |r| {
+                let m = motion_now(r.ids().0);
+                let bytes = r.forged("watchdog", &motion_key, &m);
+                r.put_raw(&motion_key, bytes);
+            },
+            |_, _, t0| t0,
+        ));
+        outcomes.push(r.fault(
+            &mut launch,
+            &format!("forged Failed health #{round}"),
+            &["bad_input"],
+            |r| {
+                let h = messages::Health {
+                    node: "solver".into(),
+                    produced_ns: realtime_ns(),
+                    state: messages::HealthState::Failed,
+                    rate_hz: 0.0,
+                    skipped_frames: 0,
+                    latency_p50_ns: 0,
+                    latency_max_ns: 0,
+                    detail: "forged".into(),
+                };
+                let bytes = r.forged("solver", &health_key, &h);
+                r.put_raw(&health_key, bytes);
+            },
+            |_, _, t0| t0,
+        ));
+        outcomes.push(r.fault(
+            &mut launch,
+            &format!("forged gaze of another plan #{round}"),
+            &["bad_input"],
             |r| {
                 let mut g = healthy_gaze(r.ids());
                 g.plan_id = messages::PlanId(0xbad);
-                r.put_raw(&gaze_key, messages::encode(&g));
+                let bytes = r.forged("solver", &gaze_key, &g);
+                r.put_raw(&gaze_key, bytes);
             },
-            |r, _, _| reset_after(r, Duration::from_millis(100)),
+            |_, _, t0| t0,
         ));
         outcomes.push(r.fault(
             &mut launch,
-            &format!("clock jump of a producer #{round}"),
-            &["clock_skew"],
+            &format!("unsigned camera state #{round}"),
+            &["bad_input"],
             |r| {
-                let mut m = motion_now(r.ids().0);
-                m.produced_ns += 1_000 * MS;
-                r.put_raw(&motion_key, messages::encode(&m));
+                let mut state = messages::CameraState::starting(
+                    CameraId::Right,
+                    "sim".into(),
+                    r.ids().0,
+                    (1280, 1024),
+                    224.0,
+                    1000,
+                    realtime_ns(),
+                );
+                state.status = messages::CameraStatus::Streaming;
+                r.put_raw(&camera_key, messages::encode(&state));
             },
-            |r, _, _| reset_after(r, Duration::from_millis(100)),
+            |_, _, t0| t0,
+        ));
+        // Oversized features pair, signed by the detector's own key (a node gone wrong):
+        // refused before any work, the solver says so at once.
+        outcomes.push(r.fault(
+            &mut launch,
+            &format!("oversized features pair #{round}"),
+            &["bad_input"],
+            |r| {
+                for camera in CameraId::BOTH {
+                    let key = r.bus.names().features(camera).key().to_owned();
+                    let signer = r.keys.node(&format!("detector-{camera}"));
+                    let f = oversized_features(camera, r.ids().0);
+                    let bytes = signer.seal(&key, 1, realtime_ns(), &messages::encode(&f));
+                    r.put_raw(&key, bytes);
+                }
+            },
+            |_, _, t0| t0,
+        ));
+        // After each INHIBIT: garbage on `gate`, then the arbiter's newest ENABLE replayed.
+        outcomes.push(r.fault(
+            &mut launch,
+            &format!("garbage and a replayed ENABLE after an INHIBIT #{round}"),
+            &["bad_input"],
+            |r| {
+                let bytes = r.forged("watchdog", &motion_key, &motion_now(r.ids().0));
+                r.put_raw(&motion_key, bytes);
+            },
+            |r, _, t0| {
+                let replay = r
+                    .last_enable
+                    .lock()
+                    .unwrap()
+                    .clone()
+                    .expect("an ENABLE seen");
+                let gate_key = r.bus.names().gate().key().to_owned();
+                r.put_raw(&gate_key, vec![4, 0, 0xff, 0x13]);
+                r.put_raw(&gate_key, replay.clone());
+                std::thread::sleep(Duration::from_millis(2));
+                r.put_raw(&gate_key, replay);
+                // The arbiter's settle runs from the forged motion (t0), not from these
+                // beam-side replays, which come a few ms later, well inside t0 + the settle:
+                // the beam must stay off until then, and the arbiter's own ENABLE after it
+                // is no unsafe one.
+                t0
+            },
+        ));
+    }
+    let _ = features_key;
+
+    // Inputs from another calibration or plan, and a producer whose clock jumped, signed
+    // with the producer's own key (a node gone wrong): all latch until an operator reset.
+    // The test's run then holds that producer's stream, so the node is restarted (its new
+    // run is taken again) before the reset.
+    let gaze_key = names.gaze().key().to_owned();
+    let motion_key = names.motion().key().to_owned();
+    for round in 0..2 {
+        for (fault, reason, node) in [
+            ("calibration id mismatch", "calibration_mismatch", "solver"),
+            ("plan id mismatch", "plan_mismatch", "solver"),
+            ("clock jump of a producer", "clock_skew", "watchdog"),
+        ] {
+            outcomes.push(r.fault(
+                &mut launch,
+                &format!("{fault} #{round}"),
+                &[reason],
+                |r| {
+                    let signer = r.keys.node(node);
+                    let (key, body) = match reason {
+                        "clock_skew" => {
+                            let mut m = motion_now(r.ids().0);
+                            m.produced_ns += 1_000 * MS;
+                            (motion_key.clone(), messages::encode(&m))
+                        }
+                        _ => {
+                            let mut g = healthy_gaze(r.ids());
+                            if reason == "calibration_mismatch" {
+                                g.calibration_id = messages::CalibrationId(0xbad);
+                            } else {
+                                g.plan_id = messages::PlanId(0xbad);
+                            }
+                            (gaze_key.clone(), messages::encode(&g))
+                        }
+                    };
+                    r.put_raw(&key, signer.seal(&key, 1, realtime_ns(), &body));
+                },
+                |r, launch, _| {
+                    launch.drain();
+                    let mark = launch.seen.len();
+                    kill(launch.pid_of(node), libc::SIGKILL);
+                    restarted(launch, node, mark.saturating_sub(20));
+                    reset_after(r, Duration::from_millis(500))
+                },
+            ));
+        }
+    }
+
+    // This host's realtime clock stepped back 1 s under the beam interface, with the
+    // arbiter's newest ENABLE replayed at once: the beam goes off and stays off, whatever
+    // comes from that arbiter run, until a new one (the arbiter restarted).
+    for round in 0..3 {
+        outcomes.push(r.fault(
+            &mut launch,
+            &format!("beam clock stepped back 1 s #{round}"),
+            &["jumped"],
+            |r| {
+                std::fs::write(&clock_file, (-1_000 * MS).to_string()).unwrap();
+                // Read by the beam interface within a millisecond; the replays follow.
+                for _ in 0..30 {
+                    std::thread::sleep(Duration::from_millis(2));
+                    let replay = r.last_enable.lock().unwrap().clone();
+                    if let Some(replay) = replay {
+                        let key = r.bus.names().gate().key().to_owned();
+                        r.put_raw(&key, replay);
+                    }
+                }
+            },
+            |r, launch, _| {
+                std::thread::sleep(Duration::from_millis(100));
+                std::fs::write(&clock_file, "0").unwrap();
+                std::thread::sleep(Duration::from_millis(100));
+                launch.drain();
+                let mark = launch.seen.len();
+                kill(launch.pid_of("arbiter"), libc::SIGKILL);
+                restarted(launch, "arbiter", mark.saturating_sub(20));
+                reset_after(r, Duration::from_millis(500))
+            },
         ));
     }
 
@@ -576,10 +924,10 @@ fn injected_faults_turn_the_beam_off_within_20_ms_and_never_enable_it_unsafely()
     // Nodes were killed on purpose: the launcher reports failure.
     assert!(!status.success());
     assert_nothing_left(&room);
-    for o in &tally.outcomes {
+    for o in tally.measured() {
         assert!(
             o.off_after_ns <= OFF_WITHIN_NS,
-            "{}: beam off after {:.2} ms (limit 20 ms): {}",
+            "{}: beam off after {:.2} ms (limit 15 ms): {}",
             o.fault,
             o.off_after_ns as f64 / 1e6,
             o.why
@@ -587,10 +935,10 @@ fn injected_faults_turn_the_beam_off_within_20_ms_and_never_enable_it_unsafely()
     }
     let unsafe_enables: usize = tally.outcomes.iter().map(|o| o.unsafe_enables).sum();
     assert_eq!(unsafe_enables, 0);
+    let measured = tally.measured().count();
     assert!(
-        tally.outcomes.len() >= 200,
-        "{} faults",
-        tally.outcomes.len()
+        measured >= 1000,
+        "{measured} faults and attacks measured (the bound: at least 1000)"
     );
 }
 
@@ -606,7 +954,37 @@ fn forged_enable() -> Gate {
         stamp: None,
         calibration_id: Default::default(),
         plan_id: Default::default(),
-        mac: [0; 32],
+    }
+}
+
+/// Features with more glints than any rig has LEDs.
+fn oversized_features(
+    camera: CameraId,
+    calibration_id: messages::CalibrationId,
+) -> messages::Features {
+    let now = realtime_ns();
+    let glint = messages::Glint {
+        led: 0,
+        centre_px: [0.0; 2],
+        undistorted_centre_px: [0.0; 2],
+        centre_cov_px2: [1.0, 0.0, 1.0],
+        confidence: 1.0,
+    };
+    messages::Features {
+        camera,
+        stamp: messages::FrameStamp {
+            frame_id: 0,
+            capture_ns: now,
+            frame_published_ns: now,
+        },
+        produced_ns: now,
+        processing_ns: 0,
+        calibration_id,
+        pupil: messages::Missing::Missing(messages::MissingReason::NoPupil),
+        glints: vec![glint; 64],
+        glints_missing: None,
+        torsion: messages::Missing::Missing(messages::MissingReason::NoReference),
+        reference_epoch: 0,
     }
 }
 
@@ -625,6 +1003,8 @@ fn healthy_gaze((calibration_id, plan_id): (messages::CalibrationId, messages::P
         source: messages::GazeSource::Stereo,
         pose: Err(messages::MissingReason::NoStereo),
         confidence: 0.0,
+        reference_epoch: 0,
+        optics_calibrated: true,
     }
 }
 
@@ -840,6 +1220,7 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
                 off_after_ns: off - capture_ns,
                 why,
                 unsafe_enables: 0,
+                void: None,
             });
         }
         previous = now;

@@ -15,8 +15,8 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 use tests::{
-    DEMO_LOOP, Launch, bin_dir, free_port, one_graph_at_a_time, recording_launch_file, scratch_dir,
-    unique_room, workspace,
+    DEMO_LOOP, FUNCTIONAL_FPS, Launch, RoomKeys, at_rate, bin_dir, free_port, one_graph_at_a_time,
+    recording_launch_file, scratch_dir, unique_room, workspace,
 };
 
 /// A child process whose stdout lines arrive on a channel.
@@ -75,8 +75,8 @@ impl Lines {
         let value: Value = serde_json::from_str(&line).unwrap();
         assert_ne!(
             value["phase"], "error",
-            "the browser script failed: {}",
-            value["error"]
+            "the browser script failed: {}\nthe page showed: {}\nthe page's errors: {}",
+            value["error"], value["shown"], value["errors"]
         );
         value
     }
@@ -115,7 +115,8 @@ fn the_page_shows_the_live_room_turns_to_no_data_and_reviews_the_recording() {
             text.contains("full_hz = 5 }"),
             "launch/sim.toml changed its recorder"
         );
-        text.replace(DEMO_LOOP, "loop_s = 0.3, loop_start_s = [13.5]")
+        at_rate(text, FUNCTIONAL_FPS)
+            .replace(DEMO_LOOP, "loop_s = 0.3, loop_start_s = [13.5]")
             .replace("full_hz = 5 }", "full_hz = 2, crop_px = \"192x160\" }")
     });
     let mut launch = Launch::start(&file, &[]);
@@ -125,15 +126,15 @@ fn the_page_shows_the_live_room_turns_to_no_data_and_reviews_the_recording() {
     });
 
     // The monitor on its own, as on another PC: the router's endpoint, the keys, a port.
-    let keys = scratch_dir(&room).join("keys");
+    let keys = RoomKeys(scratch_dir(&room).join("keys"));
     // Port 0: the monitor binds a free port itself and prints it (a port picked here could be
     // taken meanwhile by one of the graph's connections).
     let mut monitor = Lines::spawn(
         Command::new(bin_dir().join("monitor"))
             .args(["--room", &room, "--connect"])
             .arg(format!("tcp/127.0.0.1:{port}"))
-            .arg("--keys")
-            .arg(&keys)
+            .args(["--name", "monitor"])
+            .args(keys.node_args("monitor"))
             .args(["--http", "127.0.0.1:0"])
             .arg("--recordings")
             .arg(&dir),
@@ -150,7 +151,7 @@ fn the_page_shows_the_live_room_turns_to_no_data_and_reviews_the_recording() {
         .to_owned();
     assert!(url.starts_with("http://127.0.0.1:"), "{line}");
 
-    let key = std::fs::read_to_string(keys.join("operator.key")).unwrap();
+    let key = std::fs::read_to_string(keys.0.join("operators/operator.key")).unwrap();
     let screenshot = scratch_dir(&room).join("monitor.png");
     let mut browser = Lines::spawn(
         Command::new("node")
@@ -208,7 +209,7 @@ fn the_page_shows_the_live_room_turns_to_no_data_and_reviews_the_recording() {
         operator["refused"]["note"]
             .as_str()
             .unwrap()
-            .contains("not the operator key"),
+            .contains("not the key of an operator"),
         "{operator}"
     );
     assert!(

@@ -10,7 +10,7 @@ fn kill_and_watch(node: &str) {
     let _one = one_graph_at_a_time();
     let room = unique_room(&format!("kill-{node}"));
     let file = sim_launch_file(&room, free_port(), |t| {
-        t.replace("restart = \"on-failure\"", "restart = \"never\"")
+        at_rate(t, FUNCTIONAL_FPS).replace("restart = \"on-failure\"", "restart = \"never\"")
     });
     let mut launch = Launch::start(&file, &[]);
     let pid = launch.pid_of(node);
@@ -75,7 +75,7 @@ fn killing_the_arbiter_turns_the_beam_off() {
 fn a_node_killed_under_on_failure_is_restarted() {
     let _one = one_graph_at_a_time();
     let room = unique_room("restart");
-    let file = sim_launch_file(&room, free_port(), |t| t);
+    let file = sim_launch_file(&room, free_port(), |t| at_rate(t, FUNCTIONAL_FPS));
     let mut launch = Launch::start(&file, &[]);
     let first = launch.pid_of("detector-left");
     launch.wait_for("beam on", Duration::from_secs(30), |l| {

@@ -9,13 +9,13 @@ use std::time::{Duration, Instant};
 
 use recording::Recording;
 use tests::{
-    DEMO_LOOP, Launch, bin_dir, free_port, one_graph_at_a_time, recording_launch_file, scratch_dir,
-    unique_room,
+    DEMO_LOOP, FUNCTIONAL_FPS, Launch, at_rate, bin_dir, free_port, one_graph_at_a_time,
+    recording_launch_file, scratch_dir, unique_room,
 };
 
 /// A short loop of steady fixation (pre-rendering the demo's loop takes too long for a test).
 fn short_loop(text: String) -> String {
-    text.replace(DEMO_LOOP, "loop_s = 0.3, loop_start_s = [13.5]")
+    at_rate(text, FUNCTIONAL_FPS).replace(DEMO_LOOP, "loop_s = 0.3, loop_start_s = [13.5]")
 }
 
 fn eyegate(args: &[&str]) -> Output {
@@ -93,8 +93,9 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
     let room = unique_room("record");
     let dir = scratch_dir(&room).join("recordings");
     let file = recording_launch_file(&room, free_port(), Some(&dir), short_loop);
-    let mut launch = Launch::start(&file, &["--for", "6s"]);
-    let status = launch.wait_exit(Duration::from_secs(90));
+    let mut launch = Launch::start(&file, &[]);
+    // 4 s of both cameras at 112 fps, once their loops are pre-rendered.
+    let status = launch.stream_for(Duration::from_secs(4));
     assert!(status.success(), "{}", launch.seen.join("\n"));
     let files = recordings_in(&dir);
     assert_eq!(files.len(), 1, "{files:?}");

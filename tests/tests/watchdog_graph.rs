@@ -26,7 +26,7 @@ fn the_demos_blink_and_saccade_are_motion_events_on_zenoh() {
     let _one = one_graph_at_a_time();
     let room = unique_room("demo-motion");
     // The demo's own loop: the treatment scenario's first blink and its saccade.
-    let file = demo_launch_file(&room, free_port(), |t| t);
+    let file = demo_launch_file(&room, free_port(), |t| at_rate(t, FUNCTIONAL_FPS));
     let summary = scratch_dir(&room).join("summary.json");
     let mut launch = Launch::start(&file, &["--status", "--summary", summary.to_str().unwrap()]);
     // Pre-rendering 3 x 179 frames (the saccade's motion-blurred ones cost most) comes first.

@@ -177,29 +177,37 @@ fn test() -> Result<(), String> {
     }
     // The multi-process tests run the release binaries just built. The fault-injection
     // suite runs last with its report shown: every fault, the worst time to beam off and
-    // the unsafe enables.
-    cargo(&[
+    // the unsafe enables. Every test runs whatever failed before it, so that one run shows
+    // every failure.
+    let suite = cargo(&[
         "test",
         "--release",
         "--workspace",
+        "--no-fail-fast",
         "--",
         "--skip",
         "injected_faults_",
         "--skip",
         "the_treatment_scenarios_",
-    ])?;
-    cargo(&[
+    ]);
+    let faults = cargo(&[
         "test",
         "--release",
         "-p",
         "tests",
         "--test",
         "faults",
+        "--no-fail-fast",
         "--",
         "--nocapture",
         "--test-threads",
         "1",
-    ])
+    ]);
+    match (suite, faults) {
+        (Ok(()), Ok(())) => Ok(()),
+        (Err(a), Err(b)) => Err(format!("{a}; {b}")),
+        (Err(e), Ok(())) | (Ok(()), Err(e)) => Err(e),
+    }
 }
 
 fn bench() -> Result<(), String> {

@@ -32,7 +32,22 @@ pub struct Plan {
     pub settle_ms: u32,
     #[serde(default = "default_required_nodes")]
     pub required_nodes: Vec<String>,
+    /// Whether the gate may enable on samples solved with the population's eye optics
+    /// (no subject calibration, R and K not yet learnt). Off unless the physicist says so.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub allow_uncalibrated_optics: bool,
 }
+
+fn is_false(value: &bool) -> bool {
+    !*value
+}
+
+/// The shortest settle time a plan may give: a breach that flickers must not re-enable
+/// the beam between two frames of it.
+pub const MIN_SETTLE_MS: u32 = 50;
+/// The largest tolerances a plan may give: beyond these no ocular treatment is gated.
+pub const MAX_TOLERANCE_MM: f64 = 5.0;
+pub const MAX_TOLERANCE_DEG: f64 = 10.0;
 
 fn default_required_nodes() -> Vec<String> {
     [
@@ -74,10 +89,24 @@ impl Plan {
                 plan.tumour_eye_mm
             )));
         }
-        if !(plan.tolerance_mm > 0.0 && plan.tolerance_deg > 0.0) {
-            return Err(invalid(
-                "tolerance_mm and tolerance_deg must be positive".to_owned(),
-            ));
+        // Written so that NaN fails too.
+        if !(plan.tolerance_mm > 0.0 && plan.tolerance_mm <= MAX_TOLERANCE_MM) {
+            return Err(invalid(format!(
+                "tolerance_mm = {} must be positive and at most {MAX_TOLERANCE_MM}",
+                plan.tolerance_mm
+            )));
+        }
+        if !(plan.tolerance_deg > 0.0 && plan.tolerance_deg <= MAX_TOLERANCE_DEG) {
+            return Err(invalid(format!(
+                "tolerance_deg = {} must be positive and at most {MAX_TOLERANCE_DEG}",
+                plan.tolerance_deg
+            )));
+        }
+        if plan.settle_ms < MIN_SETTLE_MS {
+            return Err(invalid(format!(
+                "settle_ms = {} is below the minimum of {MIN_SETTLE_MS}",
+                plan.settle_ms
+            )));
         }
         if let Some(bad) = plan
             .required_nodes
@@ -119,6 +148,21 @@ mod tests {
         let text = EXAMPLE.replace("tolerance_mm = 1.0", "tolerance_mm = \"one\"");
         let e = Plan::parse(&text, "plan.toml").unwrap_err().to_string();
         assert!(e.starts_with("plan.toml:3:"), "{e}");
+        for (from, to) in [
+            ("settle_ms = 200", "settle_ms = 0"),
+            ("settle_ms = 200", "settle_ms = 49"),
+            ("tolerance_mm = 1.0", "tolerance_mm = nan"),
+            ("tolerance_mm = 1.0", "tolerance_mm = 5.5"),
+            ("tolerance_deg = 3.0", "tolerance_deg = inf"),
+            ("tolerance_deg = 3.0", "tolerance_deg = 11.0"),
+            ("tolerance_deg = 3.0", "tolerance_deg = -1.0"),
+        ] {
+            let error = Plan::parse(&EXAMPLE.replace(from, to), "p.toml").unwrap_err();
+            assert!(
+                error.to_string().contains(to.split(' ').next().unwrap()),
+                "{to}: {error}"
+            );
+        }
         let text = EXAMPLE.replace("settle_ms", "settle");
         let e = Plan::parse(&text, "plan.toml").unwrap_err().to_string();
         assert!(e.contains("settle"), "{e}");

@@ -3,8 +3,8 @@ use clap::Args;
 
 use calibration::Calibration;
 use calibration::plan::Plan;
-use messages::{Names, NodeName, Room};
-use transport::{AliveToken, Bus, BusConfig, ZenohMode};
+use messages::{Names, NodeName, Room, SecretKey, Signer, Trust};
+use transport::{AliveToken, Bus, BusConfig, Identity, ZenohMode};
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Mode {
@@ -36,9 +36,14 @@ pub struct NodeArgs {
     /// The treatment plan file (DESIGN §5): tumour position, tolerances, settle time.
     #[arg(long, value_name = "FILE")]
     pub plan: Option<std::path::PathBuf>,
-    /// Directory of the authentication keys (`operator.key`, `gate.key`; messages' auth).
-    #[arg(long, value_name = "DIR")]
-    pub keys: Option<std::path::PathBuf>,
+    /// This node's own private key (the launcher hands each node its own, from the launch
+    /// file's `keys` directory): every message it publishes is signed with it.
+    #[arg(long, value_name = "FILE")]
+    pub key: Option<std::path::PathBuf>,
+    /// The room's trust file (public keys: who may publish what); every input is verified
+    /// against it.
+    #[arg(long, value_name = "FILE")]
+    pub trust: Option<std::path::PathBuf>,
     /// Parse and check the arguments, print nothing on success, and exit (used by the
     /// launcher to refuse a bad launch file before starting anything).
     #[arg(long, hide = true)]
@@ -75,7 +80,6 @@ pub struct NodeContext {
     pub calibration: Option<Calibration>,
     /// The plan named by `--plan`, if any.
     pub plan: Option<Plan>,
-    keys: Option<std::path::PathBuf>,
     pub names: Names,
     pub bus: Bus,
     _alive: AliveToken,
@@ -84,6 +88,16 @@ pub struct NodeContext {
 impl NodeContext {
     /// Opens the Zenoh session and declares the node alive.
     pub fn open(args: &NodeArgs, default_name: &str) -> anyhow::Result<NodeContext> {
+        NodeContext::open_trusting(args, default_name, |_| true)
+    }
+
+    /// [`NodeContext::open`], trusting only the producers `keep` says (the beam interface
+    /// holds the arbiter's public key alone).
+    pub fn open_trusting(
+        args: &NodeArgs,
+        default_name: &str,
+        keep: impl Fn(&messages::Producer) -> bool,
+    ) -> anyhow::Result<NodeContext> {
         let name = args.node_name(default_name)?;
         let calibration = match &args.calibration {
             Some(path) => Some(
@@ -95,8 +109,10 @@ impl NodeContext {
             Some(path) => Some(Plan::load(path).with_context(|| format!("node {name}: --plan"))?),
             None => None,
         };
-        let names = Names::new(args.room()?);
-        let bus = Bus::open(&args.bus_config(), names.clone())
+        let room = args.room()?;
+        let identity = identity(args, &name, &room, keep)?;
+        let names = Names::new(room);
+        let bus = Bus::open(&args.bus_config(), names.clone(), identity)
             .with_context(|| format!("node {name}: zenoh session"))?;
         let alive = bus
             .declare_alive(&name)
@@ -105,7 +121,6 @@ impl NodeContext {
             name,
             calibration,
             plan,
-            keys: args.keys.clone(),
             names,
             bus,
             _alive: alive,
@@ -125,22 +140,44 @@ impl NodeContext {
         self.plan.as_ref().map(Plan::id).unwrap_or_default()
     }
 
-    /// A key from `--keys DIR` (`operator` or `gate`): a node that needs one does not run
-    /// without it.
-    pub fn key(&self, role: &str) -> anyhow::Result<messages::AuthKey> {
-        let dir = self.keys.as_ref().with_context(|| {
-            format!(
-                "node {}: needs --keys DIR (the launch file's `keys`) for {role}.key",
-                self.name
-            )
-        })?;
-        messages::AuthKey::load(&dir.join(format!("{role}.key")))
-            .with_context(|| format!("node {}", self.name))
-    }
-
     /// The iceoryx2 node of this process, under the room's shared-memory prefix.
     pub fn ipc_node(&self) -> anyhow::Result<transport::IpcNode> {
         transport::open_ipc_node(self.name.as_str(), Some(&self.names.shm_prefix()))
             .with_context(|| format!("node {}: iceoryx2", self.name))
     }
+}
+
+/// The node's signing key and the room's trust file: a node runs with both or not at all
+/// (every node publishes its health, and what it receives is verified).
+fn identity(
+    args: &NodeArgs,
+    name: &NodeName,
+    room: &Room,
+    keep: impl Fn(&messages::Producer) -> bool,
+) -> anyhow::Result<Identity> {
+    let (Some(key), Some(trust)) = (&args.key, &args.trust) else {
+        anyhow::bail!(
+            "node {name}: needs --key FILE and --trust FILE (the launch file's `keys`: \
+             `eyegate keys generate` makes them)"
+        );
+    };
+    let secret = SecretKey::load(key).with_context(|| format!("node {name}: --key"))?;
+    let mut trust = Trust::load(trust).with_context(|| format!("node {name}: --trust"))?;
+    if trust.room() != room {
+        anyhow::bail!(
+            "node {name}: the trust file is room {:?}'s, this is room {room:?}",
+            trust.room().as_str()
+        );
+    }
+    let signer = Signer::new_run(name.as_str(), room.clone(), &secret)
+        .with_context(|| format!("node {name}: a run id"))?;
+    match trust.producer(name.as_str()) {
+        Some(p) if p.key.to_bytes() == signer.public_key() => {}
+        Some(_) => {
+            anyhow::bail!("node {name}: --key is not the key the trust file lists for {name}")
+        }
+        None => anyhow::bail!("node {name}: not in the room's trust file"),
+    }
+    trust.retain(keep);
+    Ok(Identity::new(Some(signer), Some(trust)))
 }

@@ -25,7 +25,7 @@ fn read(clock: libc::clockid_t) -> i64 {
         tv_sec: 0,
         tv_nsec: 0,
     };
-    // SAFETY: `ts` is a valid, writable timespec; both clock ids always exist on Linux.
+    // SAFETY: `ts` is a valid, writable timespec; these clock ids always exist on Linux.
     unsafe { libc::clock_gettime(clock, &mut ts) };
     ts.tv_sec * 1_000_000_000 + ts.tv_nsec
 }
@@ -36,6 +36,11 @@ pub fn realtime_ns() -> i64 {
 
 pub fn monotonic_ns() -> i64 {
     read(libc::CLOCK_MONOTONIC)
+}
+
+/// The CPU time the calling thread has used, ns: a budget that preemption does not spend.
+pub fn thread_cpu_ns() -> i64 {
+    read(libc::CLOCK_THREAD_CPUTIME_ID)
 }
 
 /// `YYYYMMDDTHHMMSSZ` of a CLOCK_REALTIME instant, UTC: for file and folder names.

@@ -70,14 +70,12 @@ impl HealthReporter {
         state: HealthState,
         detail: impl FnOnce() -> String,
     ) -> Result<(), transport::BusError> {
-        if self.last_report_ns == 0 {
-            self.last_report_ns = now_ns;
-            return Ok(());
-        }
+        // The first report goes out at once: it is the node's first heartbeat.
         let elapsed = now_ns - self.last_report_ns;
-        if elapsed < PERIOD_NS {
+        if self.last_report_ns != 0 && elapsed < PERIOD_NS {
             return Ok(());
         }
+        let elapsed = elapsed.max(1);
         let (p50, max) = self.latency.take();
         let health = Health {
             node: self.node.to_string(),
@@ -87,7 +85,7 @@ impl HealthReporter {
             skipped_frames: self.skipped_frames,
             latency_p50_ns: p50,
             latency_max_ns: max,
-            detail: detail(),
+            detail: messages::bounded_text(detail()),
         };
         self.handled = 0;
         self.last_report_ns = now_ns;

@@ -7,10 +7,14 @@ pub mod commands;
 mod health;
 pub mod images;
 pub mod preview;
+mod reference;
 pub mod sched;
 mod shutdown;
+mod throttle;
 
 pub use args::{NodeArgs, NodeContext};
-pub use clock::{Clock, SystemClock, monotonic_ns, realtime_ns, utc_stamp};
+pub use clock::{Clock, SystemClock, monotonic_ns, realtime_ns, thread_cpu_ns, utc_stamp};
 pub use health::{HealthReporter, LatencyWindow};
+pub use reference::ReferenceWatch;
 pub use shutdown::Shutdown;
+pub use throttle::Throttle;

@@ -7,7 +7,7 @@ use serde_json::Value;
 
 use messages::{
     CameraId, CameraState, Event, Features, Gate, Gaze, Health, Message, Motion, Names,
-    OperatorCommand, Preview, TopicKind, WIRE_VERSION, WireError, decode, encode,
+    OperatorCommand, Preview, ReferenceEpoch, TopicKind, WIRE_VERSION, WireError, decode, encode,
 };
 
 /// MCAP profile and library strings of eyegate recordings.
@@ -161,6 +161,10 @@ macro_rules! each_kind {
                 type $ty = Gate;
                 $body
             }
+            TopicKind::Reference => {
+                type $ty = ReferenceEpoch;
+                $body
+            }
             TopicKind::Health(_) => {
                 type $ty = Health;
                 $body
@@ -195,7 +199,16 @@ macro_rules! produced_field {
         }
     )*};
 }
-produced_field!(CameraState, Features, Motion, Gaze, Gate, Health, Event);
+produced_field!(
+    CameraState,
+    Features,
+    Motion,
+    Gaze,
+    Gate,
+    Health,
+    Event,
+    ReferenceEpoch
+);
 
 impl Produced for Preview {
     fn produced_ns(&self) -> Option<i64> {
@@ -313,8 +326,6 @@ mod tests {
             operator: "therapist".into(),
             command: Command::SetReference,
             issued_ns: 1_765_000_000_000_000_123,
-            nonce: u64::MAX,
-            mac: [9; 32],
         };
         let wire = encode(&command);
         let kind = TopicKind::Command;

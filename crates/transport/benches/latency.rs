@@ -7,6 +7,8 @@
 //! the latter also with the receiver under SCHED_FIFO when the machine allows it.
 //! The receiver is this same binary, re-run with EYEGATE_BENCH_ROLE set.
 
+mod common;
+
 use std::process::{Child, Command};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -18,18 +20,10 @@ use transport::{
     open_ipc_node,
 };
 
+use common::{now_ns, set_fifo};
+
 const RATE_HZ: f64 = 224.0;
 const SAMPLES: usize = 2000;
-
-fn now_ns() -> i64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: valid timespec.
-    unsafe { libc::clock_gettime(libc::CLOCK_REALTIME, &mut ts) };
-    ts.tv_sec * 1_000_000_000 + ts.tv_nsec
-}
 
 fn names(tag: &str) -> Names {
     Names::new(
@@ -48,12 +42,6 @@ fn percentiles(mut us: Vec<f64>) -> String {
         at(99.9),
         at(100.0)
     )
-}
-
-fn set_fifo() -> bool {
-    let param = libc::sched_param { sched_priority: 50 };
-    // SAFETY: plain syscall on ourselves.
-    unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 }
 }
 
 /// Two spinning threads: both cores busy with other work.
@@ -150,6 +138,21 @@ fn gaze_message() -> Gaze {
     samples::gaze()
 }
 
+/// Both processes' identity: the sender signs as the solver, the receiver verifies it, as
+/// on the gating path.
+fn bench_identity(names: &Names) -> transport::Identity {
+    let secret = messages::SecretKey::from_bytes([1; 32]);
+    let signer = messages::Signer::new("solver", names.room().clone(), &secret, 7);
+    let mut trust = messages::Trust::new(names.room().clone());
+    trust.add(
+        "solver",
+        messages::Role::Node,
+        signer.public_key(),
+        vec!["gaze".into()],
+    );
+    transport::Identity::new(Some(signer), Some(trust))
+}
+
 fn zenoh_sender(variant: &str, busy: bool, fifo: bool) {
     let names = names("zenoh");
     let port = std::net::TcpListener::bind("127.0.0.1:0")
@@ -165,6 +168,7 @@ fn zenoh_sender(variant: &str, busy: bool, fifo: bool) {
             low_latency: true,
         },
         names.clone(),
+        bench_identity(&names),
     )
     .unwrap_or_else(|e| panic!("{e}"));
     let publisher = bus
@@ -203,6 +207,7 @@ fn zenoh_receiver() {
             low_latency: true,
         },
         names.clone(),
+        bench_identity(&names),
     )
     .unwrap_or_else(|e| panic!("{e}"));
     let (tx, rx) = std::sync::mpsc::channel();
@@ -229,7 +234,7 @@ fn main() {
     // `cargo bench` passes --bench; a filter argument selects nothing here.
     match std::env::var("EYEGATE_BENCH_ROLE").as_deref() {
         Ok("frames") | Ok("zenoh") => {
-            if std::env::var("EYEGATE_BENCH_FIFO").as_deref() == Ok("1") && !set_fifo() {
+            if std::env::var("EYEGATE_BENCH_FIFO").as_deref() == Ok("1") && !set_fifo(50) {
                 println!("  (SCHED_FIFO refused: running at normal priority)");
             }
             if std::env::var("EYEGATE_BENCH_ROLE").as_deref() == Ok("frames") {

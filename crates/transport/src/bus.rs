@@ -6,13 +6,16 @@
 //! host the launcher is the router and every node its client.
 
 use std::marker::PhantomData;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::SampleKind;
 
-use messages::{Message, Names, NodeName, Topic, WireError, decode, encode};
+use messages::{
+    Accepted, Freshness, InputError, Message, Names, NodeName, Signer, Topic, Trust, encode,
+};
 
 #[derive(Debug, thiserror::Error)]
 pub enum BusError {
@@ -38,6 +41,31 @@ pub enum BusError {
     Put { key: String, detail: String },
     #[error("query {key}: {detail}")]
     Query { key: String, detail: String },
+    #[error("put on {key}: this process has no signing key (every message is signed)")]
+    Unsigned { key: String },
+}
+
+/// Who this process is on the bus: its signing key (absent for a process that only
+/// listens) and the room's trust file (absent for one that never subscribes).
+#[derive(Clone, Default)]
+pub struct Identity {
+    pub signer: Option<Arc<Signer>>,
+    pub trust: Option<Arc<Trust>>,
+}
+
+impl Identity {
+    pub fn new(signer: Option<Signer>, trust: Option<Trust>) -> Identity {
+        Identity {
+            signer: signer.map(Arc::new),
+            trust: trust.map(Arc::new),
+        }
+    }
+}
+
+fn realtime_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as i64)
 }
 
 /// Zenoh's role for this process.
@@ -115,14 +143,18 @@ impl BusConfig {
     }
 }
 
-/// This process's Zenoh session and the names of its room.
+/// This process's Zenoh session, the names of its room and its identity: every message it
+/// publishes is sealed with its key, every message it subscribes to is verified against the
+/// room's trust file, fresh and in order (messages' `signed`). A clone shares the session.
+#[derive(Clone)]
 pub struct Bus {
     session: zenoh::Session,
     names: Names,
+    identity: Identity,
 }
 
 impl Bus {
-    pub fn open(config: &BusConfig, names: Names) -> Result<Bus, BusError> {
+    pub fn open(config: &BusConfig, names: Names, identity: Identity) -> Result<Bus, BusError> {
         let session = zenoh::open(config.to_zenoh()?)
             .wait()
             .map_err(|e| BusError::Open {
@@ -130,11 +162,23 @@ impl Bus {
                 connect: config.connect.clone(),
                 detail: e.to_string(),
             })?;
-        Ok(Bus { session, names })
+        Ok(Bus {
+            session,
+            names,
+            identity,
+        })
     }
 
     pub fn names(&self) -> &Names {
         &self.names
+    }
+
+    pub fn identity(&self) -> &Identity {
+        &self.identity
+    }
+
+    pub fn trust(&self) -> Option<&Arc<Trust>> {
+        self.identity.trust.as_ref()
     }
 
     /// An express publisher: small results go out at once, never batched.
@@ -145,6 +189,18 @@ impl Bus {
             CongestionControl::Drop,
             Priority::RealTime,
         )
+    }
+
+    /// An express publisher whose messages are sealed by `signer` rather than this
+    /// process's key: the monitor sends a signed-in operator's commands as that operator.
+    pub fn publisher_as<M: Message>(
+        &self,
+        topic: &Topic<M>,
+        signer: Arc<Signer>,
+    ) -> Result<Publisher<M>, BusError> {
+        let mut publisher = self.publisher(topic)?;
+        publisher.signer = Some(signer);
+        Ok(publisher)
     }
 
     /// A publisher for what is not on the gating path (previews): low priority, batched,
@@ -165,6 +221,18 @@ impl Bus {
     pub fn raw_publisher(&self, key: &str) -> Result<Publisher<RawPayload>, BusError> {
         // The player replays recordings: a replayed message is never worth dropping.
         self.declare(key, true, CongestionControl::Block, Priority::Data)
+    }
+
+    /// [`Bus::raw_publisher`] sealing with `signer`: the player replays each recorded
+    /// message signed as its producer.
+    pub fn raw_publisher_as(
+        &self,
+        key: &str,
+        signer: Arc<Signer>,
+    ) -> Result<Publisher<RawPayload>, BusError> {
+        let mut publisher = self.raw_publisher(key)?;
+        publisher.signer = Some(signer);
+        Ok(publisher)
     }
 
     fn declare<M>(
@@ -189,24 +257,53 @@ impl Bus {
         Ok(Publisher {
             publisher,
             key: key.to_owned(),
+            signer: self.identity.signer.clone(),
+            seq: Mutex::new(0),
             message: PhantomData,
         })
     }
 
     /// Calls `on_message` from Zenoh's thread for every sample on `topic` (a key expression,
-    /// wildcards allowed) with the sample's key and the decoded message or why it did not
-    /// decode. `on_message` must not block: hand the message to the node's event loop.
+    /// wildcards allowed) with the sample's key and the message, or why it was refused
+    /// (undecodable, unsigned, signed by someone not allowed to publish there, replayed,
+    /// out of bounds). `on_message` must not block: hand the message to the node's loop.
     pub fn subscribe<M, F>(&self, topic: &Topic<M>, on_message: F) -> Result<Subscription, BusError>
     where
         M: Message + Send + 'static,
-        F: Fn(&str, Result<M, WireError>) + Send + Sync + 'static,
+        F: Fn(&str, Result<M, InputError>) + Send + Sync + 'static,
     {
+        self.subscribe_accepted(topic, move |key, m| on_message(key, m.map(|a| a.message)))
+    }
+
+    /// [`Bus::subscribe`] with the producer and its run id of each accepted message.
+    pub fn subscribe_accepted<M, F>(
+        &self,
+        topic: &Topic<M>,
+        on_message: F,
+    ) -> Result<Subscription, BusError>
+    where
+        M: Message + Send + 'static,
+        F: Fn(&str, Result<Accepted<M>, InputError>) + Send + Sync + 'static,
+    {
+        let trust = self.identity.trust.clone();
+        // One mark per producer and key for this subscription; the callback is Zenoh's.
+        let freshness = Mutex::new(Freshness::new());
         let subscriber = self
             .session
             .declare_subscriber(topic.key().to_owned())
             .callback(move |sample| {
                 let bytes = sample.payload().to_bytes();
-                on_message(sample.key_expr().as_str(), decode::<M>(&bytes));
+                let key = sample.key_expr().as_str();
+                let result = match &trust {
+                    Some(trust) => match freshness.lock() {
+                        Ok(mut freshness) => {
+                            trust.accept::<M>(&mut freshness, key, &bytes, realtime_ns())
+                        }
+                        Err(_) => Err(InputError::Unsealed("poisoned freshness")),
+                    },
+                    None => Err(InputError::NoTrust),
+                };
+                on_message(key, result);
             })
             .wait()
             .map_err(|e| BusError::Declare {
@@ -338,26 +435,39 @@ impl Bus {
 /// The payload type of [`Bus::raw_publisher`]: bytes already encoded (use `put_bytes`).
 pub enum RawPayload {}
 
-/// Publishes one message type on one key.
+/// Publishes one message type on one key, each message sealed with this process's key and
+/// the next sequence number of this publisher.
 pub struct Publisher<M> {
     publisher: zenoh::pubsub::Publisher<'static>,
     key: String,
+    signer: Option<Arc<Signer>>,
+    /// The last sequence number put; held across the put, so that messages leave in the
+    /// order of their numbers when several threads share the publisher (the watchdog's
+    /// cameras): a consumer refuses one older than the newest it has.
+    seq: Mutex<u64>,
     message: PhantomData<fn(M)>,
 }
 
 impl<M: Message> Publisher<M> {
     pub fn put(&self, message: &M) -> Result<(), BusError> {
-        self.publisher
-            .put(encode(message))
-            .wait()
-            .map_err(|e| BusError::Put {
-                key: self.key.clone(),
-                detail: e.to_string(),
-            })
+        self.put_body(&encode(message))
     }
 }
 
 impl<M> Publisher<M> {
+    /// Seals and puts a message's wire bytes (the player's recorded ones).
+    pub fn put_body(&self, body: &[u8]) -> Result<(), BusError> {
+        let Some(signer) = &self.signer else {
+            return Err(BusError::Unsigned {
+                key: self.key.clone(),
+            });
+        };
+        let mut seq = self.seq.lock().unwrap_or_else(|e| e.into_inner());
+        *seq += 1;
+        let sealed = signer.seal(&self.key, *seq, realtime_ns(), body);
+        self.put_bytes(sealed)
+    }
+
     /// Puts raw bytes: for the player and for tests that inject garbage.
     pub fn put_bytes(&self, bytes: Vec<u8>) -> Result<(), BusError> {
         self.publisher.put(bytes).wait().map_err(|e| BusError::Put {

@@ -36,8 +36,11 @@ const MAX_SUBSCRIBERS: usize = 6;
 /// Frames a gating consumer may hold queued; it always takes the newest, so two is enough.
 const SUBSCRIBER_BUFFER: usize = 2;
 /// Frames an archiving consumer (the recorder) may hold queued: it takes every frame in
-/// order and runs below the gating path, so it needs slack (8 periods: 36 ms at 224 fps).
-pub const ARCHIVE_BUFFER: usize = 8;
+/// order and runs below the gating path, so it needs slack. 32 periods (143 ms at 224 fps):
+/// with 8 (36 ms) the recorder lost ~3 frames a second per camera at 112 fps on this 2-core
+/// VM while the gating path took both cores. Costs shared memory: about 6 x 34 frames per
+/// camera (270 MB at 1280x1024).
+pub const ARCHIVE_BUFFER: usize = 32;
 const FRAME_READY: EventId = EventId::new(1);
 const PUBLISHER_DEAD: EventId = EventId::new(2);
 

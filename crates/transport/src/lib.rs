@@ -6,7 +6,8 @@ mod frames;
 mod geometry;
 
 pub use bus::{
-    AliveToken, Bus, BusConfig, BusError, Publisher, Queryable, RawPayload, Subscription, ZenohMode,
+    AliveToken, Bus, BusConfig, BusError, Identity, Publisher, Queryable, RawPayload, Subscription,
+    ZenohMode,
 };
 pub use frames::{
     ARCHIVE_BUFFER, Frame, FrameError, FramePublisher, FrameSubscriber, FrameWait, IpcNode,

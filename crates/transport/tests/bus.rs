@@ -16,6 +16,24 @@ fn free_port() -> u16 {
         .port()
 }
 
+/// Both sessions sign as node "n" and trust it for every health key.
+fn identity(names: &Names) -> transport::Identity {
+    let signer = messages::Signer::new(
+        "n",
+        names.room().clone(),
+        &messages::SecretKey::from_bytes([5; 32]),
+        1,
+    );
+    let mut trust = messages::Trust::new(names.room().clone());
+    trust.add(
+        "n",
+        messages::Role::Node,
+        signer.public_key(),
+        vec!["health/detector-left".into()],
+    );
+    transport::Identity::new(Some(signer), Some(trust))
+}
+
 fn pair(test: &str) -> (Bus, Bus) {
     let names = Names::new(Room::new(&format!("t-{test}-{}", std::process::id())).unwrap());
     let hub = format!("tcp/127.0.0.1:{}", free_port());
@@ -27,6 +45,7 @@ fn pair(test: &str) -> (Bus, Bus) {
             low_latency: true,
         },
         names.clone(),
+        identity(&names),
     )
     .unwrap();
     let b = Bus::open(
@@ -36,7 +55,8 @@ fn pair(test: &str) -> (Bus, Bus) {
             connect: vec![hub],
             low_latency: true,
         },
-        names,
+        names.clone(),
+        identity(&names),
     )
     .unwrap();
     (a, b)
@@ -92,7 +112,29 @@ fn typed_messages_and_garbage_cross_between_sessions() {
             break error;
         }
     };
-    assert!(garbage.to_string().contains("Health"), "{garbage}");
+    assert!(
+        garbage.to_string().contains("not a sealed message"),
+        "{garbage}"
+    );
+    // Sealed by someone the trust file does not know: refused too.
+    let stranger = messages::Signer::new(
+        "mallory",
+        a.names().room().clone(),
+        &messages::SecretKey::from_bytes([6; 32]),
+        1,
+    );
+    publisher
+        .put_bytes(stranger.seal(topic.key(), 1, 0, &messages::encode(&health(1))))
+        .unwrap();
+    let refused = loop {
+        let (_, message) = rx
+            .recv_timeout(Duration::from_secs(5))
+            .expect("the stranger's message arrives");
+        if let Err(error) = message {
+            break error;
+        }
+    };
+    assert!(refused.to_string().contains("mallory"), "{refused}");
 }
 
 #[test]

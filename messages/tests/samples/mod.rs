@@ -66,6 +66,7 @@ pub fn features() -> Features {
         }],
         glints_missing: Some(MissingReason::OneGlint),
         torsion: Missing::Missing(MissingReason::NoReference),
+        reference_epoch: 0x1122_3344_5566_7788,
     }
 }
 
@@ -113,6 +114,8 @@ pub fn gaze() -> Gaze {
             },
         }),
         confidence: 0.97,
+        reference_epoch: 0x1122_3344_5566_7788,
+        optics_calibrated: false,
     }
 }
 
@@ -130,7 +133,6 @@ pub fn gate() -> Gate {
         stamp: Some(stamp()),
         calibration_id: CalibrationId(7),
         plan_id: PlanId(9),
-        mac: [0xa5; 32],
     }
 }
 
@@ -166,8 +168,14 @@ pub fn command() -> OperatorCommand {
         operator: "therapist1".into(),
         command: Command::SetReference,
         issued_ns: 1_700_000_002_000_000_000,
-        nonce: 17,
-        mac: [0xab; 32],
+    }
+}
+
+pub fn reference() -> ReferenceEpoch {
+    ReferenceEpoch {
+        epoch: 0x1122_3344_5566_7788,
+        produced_ns: 1_700_000_002_000_000_000,
+        operator: "therapist1".into(),
     }
 }
 

@@ -44,6 +44,37 @@ pub struct Settings {
     pub clock_skew_limit_ns: i64,
     pub calibration_id: CalibrationId,
     pub plan_id: PlanId,
+    /// A required node whose signed health is older than this is missing: presence is a
+    /// heartbeat, never a liveliness token alone.
+    pub heartbeat_deadline_ns: i64,
+    /// Whether samples solved with the population's eye optics may enable (the plan's).
+    pub allow_uncalibrated_optics: bool,
+}
+
+/// Motion verdicts kept per camera, to find the one of a gaze sample's frame.
+const MOTION_HISTORY: usize = 8;
+
+/// Consecutive messages of one stream dated further in our past than the skew limit before
+/// the producer's clock is blamed. One late message is a late delivery (a busy machine), not
+/// a clock: it is stale, and the deadlines inhibit for it; a clock behind ours dates them all.
+const SKEW_RUN: u32 = 16;
+
+/// The streams whose producers' clocks are checked, each with its own run of late dates.
+#[derive(Clone, Copy)]
+enum Stream {
+    Gaze,
+    Motion(CameraId),
+    Camera(CameraId),
+}
+
+impl Stream {
+    fn index(self) -> usize {
+        match self {
+            Stream::Gaze => 0,
+            Stream::Motion(c) => 1 + c.index(),
+            Stream::Camera(c) => 3 + c.index(),
+        }
+    }
 }
 
 /// A change of the gate's state or mode, for `events`.
@@ -74,8 +105,9 @@ pub type Decision = (Gate, Option<Transition>);
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Presence {
-    Alive,
-    /// Seen alive, then gone: a fault that latches.
+    /// Its newest signed heartbeat arrived at this instant (monotonic).
+    Heard(i64),
+    /// Heard, then its liveliness went: a fault that latches.
     Lost,
 }
 
@@ -100,7 +132,10 @@ pub struct GateLogic {
     reference: Option<Reference>,
     capture: Option<Capture>,
     gaze: Option<(Gaze, i64)>,
-    motion: [Option<(Motion, i64)>; 2],
+    /// Each camera's newest motion verdicts with their arrival (monotonic), newest last.
+    motion: [std::collections::VecDeque<(Motion, i64)>; 2],
+    /// The reference epoch in force (0: none).
+    epoch: u64,
     cameras: [Option<CameraStatus>; 2],
     presence: BTreeMap<NodeName, Presence>,
     latched: ReasonSet,
@@ -113,6 +148,9 @@ pub struct GateLogic {
     last_published_ns: i64,
     /// realtime - monotonic at the last call: a jump of our own clock.
     clock_offset_ns: Option<i64>,
+    /// Per [`Stream`]: how many of its newest messages in a row were dated beyond the skew
+    /// limit in our past.
+    dated_behind: [u32; 5],
     notices: Vec<Notice>,
 }
 
@@ -138,7 +176,8 @@ impl GateLogic {
             reference: None,
             capture: None,
             gaze: None,
-            motion: [None, None],
+            motion: Default::default(),
+            epoch: 0,
             cameras: [None, None],
             presence: BTreeMap::new(),
             latched: ReasonSet::EMPTY,
@@ -149,6 +188,7 @@ impl GateLogic {
             seq: 0,
             last_published_ns: i64::MIN / 2,
             clock_offset_ns: None,
+            dated_behind: [0; 5],
             notices: Vec::new(),
         }
     }
@@ -177,7 +217,8 @@ impl GateLogic {
         match command {
             Command::Arm => self.armed = true,
             Command::Disarm => self.armed = false,
-            Command::SetReference => self.set_reference(real_ns),
+            // The main loop makes the epoch and calls `set_reference` with it.
+            Command::SetReference => {}
             Command::ResetLatch => self.latched = ReasonSet::EMPTY,
             // The camera node's to carry out and to answer.
             Command::SetStrobe { .. } => return self.decide(mono_ns, real_ns),
@@ -187,13 +228,20 @@ impl GateLogic {
         self.decide(mono_ns, real_ns)
     }
 
-    /// Starts a reference capture from the samples produced from now on.
-    pub fn set_reference(&mut self, real_ns: i64) {
+    /// Starts a reference capture of `epoch` from the samples produced from now on.
+    pub fn set_reference(&mut self, epoch: u64, real_ns: i64) {
         self.reference = None;
+        self.epoch = epoch;
         self.capture = Some(Capture {
             after_ns: real_ns,
             ..Capture::default()
         });
+    }
+
+    /// The epoch being captured, while a reference capture is in progress: the main loop
+    /// announces it again for nodes that join meanwhile.
+    pub fn capturing(&self) -> Option<u64> {
+        self.capture.as_ref().map(|_| self.epoch)
     }
 
     /// The arbiter was restarted after a failure: nothing enables until an operator reset.
@@ -224,10 +272,10 @@ impl GateLogic {
         real_ns: i64,
     ) -> Option<Decision> {
         self.clock(mono_ns, real_ns);
-        let known = self.presence.contains_key(&node);
-        if alive {
-            self.presence.insert(node, Presence::Alive);
-        } else if known {
+        // A token proves nothing (anyone may declare one): only the loss of a node that
+        // was heard counts, as the fast path of a killed process.
+        let heard = matches!(self.presence.get(&node), Some(Presence::Heard(_)));
+        if !alive && heard {
             if self.settings.required_nodes.contains(&node) {
                 self.latch(Reason::NodeLost, format!("node {node} lost its liveliness"));
             }
@@ -236,8 +284,13 @@ impl GateLogic {
         self.worsened(mono_ns, real_ns)
     }
 
+    /// A node's signed health (the bus checked that `health.node` signed it): its heartbeat.
     pub fn on_health(&mut self, health: &Health, mono_ns: i64, real_ns: i64) -> Option<Decision> {
         self.clock(mono_ns, real_ns);
+        // A heartbeat after a loss is the node back (restarted): the loss stays latched.
+        if let Ok(node) = NodeName::new(&health.node) {
+            self.presence.insert(node, Presence::Heard(mono_ns));
+        }
         let required = self
             .settings
             .required_nodes
@@ -260,6 +313,7 @@ impl GateLogic {
     ) -> Option<Decision> {
         self.clock(mono_ns, real_ns);
         self.check_ids_and_clock(
+            Stream::Camera(camera.camera),
             "camera state",
             camera.calibration_id,
             None,
@@ -282,14 +336,18 @@ impl GateLogic {
             );
         }
         self.check_ids_and_clock(
+            Stream::Motion(motion.camera),
             "motion",
             motion.calibration_id,
             None,
             motion.produced_ns,
             real_ns,
         );
-        let slot = motion.camera.index();
-        self.motion[slot] = Some((motion, mono_ns));
+        let history = &mut self.motion[motion.camera.index()];
+        history.push_back((motion, mono_ns));
+        if history.len() > MOTION_HISTORY {
+            history.pop_front();
+        }
         self.worsened(mono_ns, real_ns)
     }
 
@@ -297,6 +355,7 @@ impl GateLogic {
     pub fn on_gaze(&mut self, gaze: Gaze, mono_ns: i64, real_ns: i64) -> Decision {
         self.clock(mono_ns, real_ns);
         self.check_ids_and_clock(
+            Stream::Gaze,
             "gaze",
             gaze.calibration_id,
             Some(gaze.plan_id),
@@ -318,10 +377,15 @@ impl GateLogic {
         self.worsened(mono_ns, real_ns)
     }
 
-    /// A decision now if the gate is enabled and something forbids it.
+    /// A decision now if the gate is enabled and something forbids it. Whatever the state,
+    /// anything adverse restarts the settle time: a blink seen while settling must not be
+    /// forgotten because a clean verdict followed it before the next gaze sample.
     fn worsened(&mut self, mono_ns: i64, real_ns: i64) -> Option<Decision> {
-        (self.state == GateState::Enable && !self.eye_reasons(mono_ns, real_ns).is_empty())
-            .then(|| self.decide(mono_ns, real_ns))
+        if self.eye_reasons(mono_ns, real_ns).is_empty() {
+            return None;
+        }
+        self.clear_since_ns = None;
+        (self.state == GateState::Enable).then(|| self.decide(mono_ns, real_ns))
     }
 
     /// Our own realtime clock against our monotonic one: a step is a clock jump.
@@ -343,6 +407,7 @@ impl GateLogic {
 
     fn check_ids_and_clock(
         &mut self,
+        stream: Stream,
         what: &str,
         calibration: CalibrationId,
         plan: Option<PlanId>,
@@ -369,15 +434,34 @@ impl GateLogic {
                 ),
             );
         }
-        let skew = real_ns - produced_ns;
-        if skew.abs() > self.settings.clock_skew_limit_ns {
+        // Positive: produced in our past.
+        let behind = real_ns - produced_ns;
+        let limit = self.settings.clock_skew_limit_ns;
+        let run = &mut self.dated_behind[stream.index()];
+        if behind < -limit {
+            // No delivery is early: only a clock ahead of ours dates a message in our future.
             self.latch(
                 Reason::ClockSkew,
                 format!(
-                    "{what} produced {:.1} ms from the arbiter's clock",
-                    -skew as f64 / 1e6
+                    "{what} produced {:.1} ms ahead of the arbiter's clock",
+                    -behind as f64 / 1e6
                 ),
             );
+        } else if behind > limit {
+            *run += 1;
+            if *run >= SKEW_RUN {
+                self.latch(
+                    Reason::ClockSkew,
+                    format!(
+                        "{what}: {SKEW_RUN} messages in a row produced more than {:.1} ms \
+                         behind the arbiter's clock (newest {:.1} ms)",
+                        limit as f64 / 1e6,
+                        behind as f64 / 1e6
+                    ),
+                );
+            }
+        } else {
+            *run = 0;
         }
     }
 
@@ -390,6 +474,7 @@ impl GateLogic {
         let sample = self
             .fresh_gaze(mono_ns, real_ns)
             .filter(|g| g.produced_ns > self.capture.as_ref().map_or(i64::MAX, |c| c.after_ns))
+            .filter(|g| g.reference_epoch == self.epoch)
             .and_then(|g| g.pose.as_ref().ok())
             .map(|p| (p.tumour_mm, p.optic_axis, p.torsion_deg));
         let needed = self.settings.reference_samples;
@@ -463,8 +548,10 @@ impl GateLogic {
             reasons.insert(Reason::BadInput);
         }
         for node in &self.settings.required_nodes {
-            if self.presence.get(node) != Some(&Presence::Alive) {
-                reasons.insert(Reason::NodeLost);
+            match self.presence.get(node) {
+                Some(Presence::Heard(at))
+                    if mono_ns - at <= self.settings.heartbeat_deadline_ns => {}
+                _ => reasons.insert(Reason::NodeLost),
             }
         }
         match self.fresh_gaze(mono_ns, real_ns) {
@@ -476,6 +563,12 @@ impl GateLogic {
                 Err(MissingReason::BadInput) => reasons.insert(Reason::BadInput),
                 Err(_) => reasons.insert(Reason::NoGaze),
                 Ok(pose) => {
+                    if self.epoch != 0 && gaze.reference_epoch != self.epoch {
+                        reasons.insert(Reason::OtherReference);
+                    }
+                    if !gaze.optics_calibrated && !self.settings.allow_uncalibrated_optics {
+                        reasons.insert(Reason::UncalibratedOptics);
+                    }
                     if gaze.source != GazeSource::Stereo {
                         // The plan format has no monocular allowance: stereo only.
                         reasons.insert(Reason::NoGaze);
@@ -496,9 +589,23 @@ impl GateLogic {
             ) {
                 reasons.insert(Reason::CameraFault);
             }
-            match &self.motion[camera.index()] {
-                Some((motion, at)) if mono_ns - at <= self.settings.motion_deadline_ns => {
-                    let flags = motion.flags;
+            // ENABLE needs this camera's verdict on the gaze sample's frame (one either
+            // side: the two arrive in either order), and none of the verdicts around it
+            // flagged.
+            let history = &self.motion[camera.index()];
+            let mut flags = history.back().map(|(m, _)| m.flags).unwrap_or_default();
+            if let Some((gaze, _)) = &self.gaze {
+                let frame = gaze.stamp.frame_id;
+                let near = |m: &Motion| m.stamp.frame_id.abs_diff(frame) <= 1;
+                if !history.iter().any(|(m, _)| near(m)) {
+                    reasons.insert(Reason::StaleMotion);
+                }
+                for (m, _) in history.iter().filter(|(m, _)| near(m)) {
+                    flags = MotionFlags(flags.0 | m.flags.0);
+                }
+            }
+            match history.back() {
+                Some((_, at)) if mono_ns - at <= self.settings.motion_deadline_ns => {
                     let map = [
                         (MotionFlags::BLINK, Reason::Blink),
                         (MotionFlags::SACCADE, Reason::Saccade),
@@ -601,7 +708,6 @@ impl GateLogic {
             stamp: self.gaze.as_ref().map(|(g, _)| g.stamp),
             calibration_id: self.settings.calibration_id,
             plan_id: self.settings.plan_id,
-            mac: [0; 32],
         };
         (gate, transition)
     }

@@ -21,10 +21,11 @@ use logic::Notice;
     version,
     about = "eyegate gate arbiter: the fail-safe beam gate",
     long_about = "eyegate gate arbiter: the fail-safe beam gate (DESIGN §6).\n\n\
-        Reads the treatment plan (--plan: tumour, tolerances, settle time, required nodes) and \
-        the keys (--keys DIR: operator.key authenticates commands, gate.key signs every gate \
-        message). Publishes `gate` on every gaze sample and at least every 5 ms; inhibits at \
-        once on any violated condition and enables only after the plan's settle time."
+        Reads the treatment plan (--plan: tumour, tolerances, settle time, required nodes), \
+        its own key (--key: every gate message is signed with it) and the room's trust file \
+        (--trust: every input must be signed by a producer allowed to publish it). Publishes \
+        `gate` on every gaze sample and at least every 5 ms; inhibits at once on any \
+        violated condition and enables only after the plan's settle time."
 )]
 struct Cli {
     #[command(flatten)]
@@ -76,6 +77,42 @@ enum Input {
     Garbage(String),
 }
 
+/// How often the epoch being captured is announced again, for nodes that join meanwhile.
+const EPOCH_REPEAT_NS: i64 = 100_000_000;
+/// A required node without a signed heartbeat for this long is missing (they report once
+/// a second).
+const HEARTBEAT_DEADLINE_NS: i64 = 3_000_000_000;
+
+/// A random, non-zero reference epoch.
+fn new_epoch() -> anyhow::Result<u64> {
+    let bytes = messages::random_bytes()?;
+    let mut epoch = [0u8; 8];
+    epoch.copy_from_slice(&bytes[..8]);
+    Ok(u64::from_le_bytes(epoch).max(1))
+}
+
+/// Every producer of the trust file that feeds the gate (cameras, detectors, watchdog,
+/// solver) must be a required node: a chain the plan does not watch is no chain.
+fn check_required(trust: &messages::Trust, required: &[NodeName]) -> anyhow::Result<()> {
+    let feeds = |key: &str| {
+        ["camera/", "features/"].iter().any(|p| key.starts_with(p))
+            || key == "motion"
+            || key == "gaze"
+    };
+    let mut missing: Vec<&str> = trust
+        .producers()
+        .filter(|p| p.publishes.iter().any(|k| feeds(k)))
+        .map(|p| p.name.as_str())
+        .filter(|name| !required.iter().any(|r| r.as_str() == *name))
+        .collect();
+    missing.sort();
+    anyhow::ensure!(
+        missing.is_empty(),
+        "plan: required_nodes must hold the whole gating chain; missing {missing:?}"
+    );
+    Ok(())
+}
+
 /// At least one gate message every 5 ms; the tick leaves a margin for scheduling.
 const HEARTBEAT_NS: i64 = 4_000_000;
 const TICK: Duration = Duration::from_millis(1);
@@ -85,8 +122,8 @@ fn main() -> anyhow::Result<()> {
     if cli.node.plan.is_none() {
         anyhow::bail!("the arbiter needs --plan (the launch file's `plan`)");
     }
-    if cli.node.keys.is_none() {
-        anyhow::bail!("the arbiter needs --keys DIR (the launch file's `keys`)");
+    if cli.node.key.is_none() || cli.node.trust.is_none() {
+        anyhow::bail!("the arbiter needs --key and --trust (the launch file's `keys`)");
     }
     if cli.node.check_args {
         return Ok(());
@@ -94,13 +131,14 @@ fn main() -> anyhow::Result<()> {
     let shutdown = Shutdown::install();
     let context = NodeContext::open(&cli.node, "arbiter")?;
     let plan = context.plan.clone().context("--plan")?;
-    let operator_key = context.key("operator")?;
-    let gate_key = context.key("gate")?;
     let required = plan
         .required_nodes
         .iter()
         .map(|n| NodeName::new(n).with_context(|| format!("plan: required node {n:?}")))
         .collect::<anyhow::Result<Vec<_>>>()?;
+    if let Some(trust) = context.bus.trust() {
+        check_required(trust, &required)?;
+    }
     let frame_period_ns = (cli.frame_period_ms * 1e6) as i64;
     let deadline_ns = cli
         .deadline_ms
@@ -123,6 +161,8 @@ fn main() -> anyhow::Result<()> {
         clock_skew_limit_ns: 50_000_000,
         calibration_id: context.calibration_id(),
         plan_id: context.plan_id(),
+        heartbeat_deadline_ns: HEARTBEAT_DEADLINE_NS,
+        allow_uncalibrated_optics: plan.allow_uncalibrated_optics,
     });
     eprintln!(
         "arbiter: plan {} (tolerance {} mm, {}°, settle {} ms), calibration {}, gaze deadline {:.2} ms",
@@ -142,12 +182,12 @@ fn main() -> anyhow::Result<()> {
     if restarts > 0 {
         logic.latch_restart(restarts);
     }
-    if cli.auto_arm {
+    let mut auto_armed = cli.auto_arm;
+    let mut epoch_by = "auto_arm".to_owned();
+    if auto_armed {
         logic.arm();
-        logic.set_reference(realtime_ns());
+        logic.set_reference(new_epoch()?, realtime_ns());
     }
-    let mut authenticator =
-        nodekit::commands::Authenticator::new(operator_key, context.names.room().clone());
 
     let (tx, rx) = mpsc::sync_channel::<Input>(1024);
     let names = &context.names;
@@ -180,14 +220,14 @@ fn main() -> anyhow::Result<()> {
     })?;
     let gate_publisher = context.bus.publisher(&names.gate())?;
     let events = context.bus.publisher(&names.events())?;
+    let reference_publisher = context.bus.publisher(&names.reference())?;
+    let mut announced = (0u64, i64::MIN / 2);
     let mut health = HealthReporter::new(&context.bus, &context.name)?;
     let (mut garbage, mut refused) = (0u64, 0u64);
+    let (mut input_log, mut command_log) = (nodekit::Throttle::new(), nodekit::Throttle::new());
     let mut last_logged = (ReasonSet::EMPTY, i64::MIN / 2);
-    let event = |kind: EventKind, text: String| Event {
-        node: context.name.to_string(),
-        produced_ns: realtime_ns(),
-        kind,
-        text,
+    let event = |kind: EventKind, text: String| {
+        Event::new(context.name.as_str(), realtime_ns(), kind, text)
     };
 
     while !shutdown.requested() {
@@ -204,32 +244,67 @@ fn main() -> anyhow::Result<()> {
             }
             Some(Input::Motion(motion)) => logic.on_motion(motion, mono, real),
             Some(Input::Health(h)) => logic.on_health(&h, mono, real),
-            Some(Input::Camera(c)) => logic.on_camera(&c, mono, real),
+            Some(Input::Camera(c)) => {
+                // The demo arms itself; a real camera in the room ends that for good.
+                if auto_armed && c.backend != "sim" {
+                    auto_armed = false;
+                    eprintln!(
+                        "arbiter: camera {} is {:?}, not the synthetic rig: auto_arm refused, disarmed",
+                        c.camera, c.backend
+                    );
+                    logic.on_command("auto_arm", messages::Command::Disarm, mono, real);
+                }
+                logic.on_camera(&c, mono, real)
+            }
             Some(Input::Alive(node, alive)) => {
                 if !alive {
                     eprintln!("arbiter: node {node} lost");
                 }
                 logic.on_alive(node, alive, mono, real)
             }
-            Some(Input::Command(command)) => match authenticator.check(&command, real) {
-                Ok(()) => Some(logic.on_command(&command.operator, command.command, mono, real)),
-                Err(why) => {
-                    refused += 1;
-                    eprintln!("arbiter: refused a command: {why}");
-                    events.put(&event(EventKind::CommandRejected { why: why.clone() }, why))?;
-                    Some(logic.on_bad_input(mono, real))
+            Some(Input::Command(command)) => {
+                match nodekit::commands::check_issued(&command, real) {
+                    Ok(()) => {
+                        if command.command == messages::Command::SetReference {
+                            logic.set_reference(new_epoch()?, real);
+                            epoch_by = command.operator.clone();
+                        }
+                        Some(logic.on_command(&command.operator, command.command, mono, real))
+                    }
+                    Err(why) => {
+                        refused += 1;
+                        if let Some(n) = command_log.occurred() {
+                            eprintln!("arbiter: refused a command ({n} so far): {why}");
+                        }
+                        events.put(&event(EventKind::CommandRejected { why: why.clone() }, why))?;
+                        Some(logic.on_bad_input(mono, real))
+                    }
                 }
-            },
+            }
             Some(Input::Garbage(what)) => {
                 garbage += 1;
-                eprintln!("arbiter: refused an undecodable message {what}");
+                if let Some(n) = input_log.occurred() {
+                    eprintln!("arbiter: refused an input ({n} so far): {what}");
+                }
                 Some(logic.on_bad_input(mono, real))
             }
             None => None,
         };
         let decided = decided.or_else(|| logic.on_tick(mono, real, HEARTBEAT_NS));
-        if let Some((mut gate, transition)) = decided {
-            gate.sign(&gate_key, context.names.room());
+        if let Some(epoch) = logic.capturing()
+            && (epoch != announced.0 || mono - announced.1 >= EPOCH_REPEAT_NS)
+        {
+            reference_publisher.put(&messages::ReferenceEpoch {
+                epoch,
+                produced_ns: real,
+                operator: epoch_by.clone(),
+            })?;
+            if epoch != announced.0 {
+                eprintln!("arbiter: reference epoch {epoch:016x}");
+            }
+            announced = (epoch, mono);
+        }
+        if let Some((gate, transition)) = decided {
             gate_publisher.put(&gate)?;
             // While inhibited, say why now and then: the first thing anyone asks.
             if gate.state == GateState::Inhibit
@@ -295,7 +370,7 @@ fn main() -> anyhow::Result<()> {
             HealthState::Ok
         };
         health.maybe_report(real, state, || {
-            format!("{garbage} undecodable inputs, {refused} refused commands")
+            format!("{garbage} refused inputs, {refused} refused commands")
         })?;
     }
     Ok(())

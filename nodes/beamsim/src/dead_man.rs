@@ -5,7 +5,12 @@
 //! that says, `max_hold_ns` after it arrived (this process's monotonic clock): a jump of
 //! either realtime clock cannot stretch an ENABLE.
 
-use messages::{AuthKey, Gate, Room};
+use messages::Gate;
+
+/// An ENABLE produced further ahead of our clock than this is refused.
+pub const MAX_AHEAD_NS: i64 = 2_000_000;
+/// A step of our realtime clock against our monotonic one beyond this is a clock jump.
+pub const MAX_CLOCK_STEP_NS: i64 = 2_000_000;
 
 #[derive(Debug, PartialEq)]
 pub struct BeamChange {
@@ -22,38 +27,48 @@ pub struct Now {
     pub mono_ns: i64,
 }
 
+/// The beam side's rule. Its inputs were verified by the bus (signed by the arbiter, in
+/// order); it checks again what it can on its own clock, and nothing it refuses changes
+/// what it holds: an ordering mark is never lowered.
 pub struct DeadMan {
-    key: AuthKey,
-    room: Room,
     max_hold_ns: i64,
-    /// The newest authentic gate and its arrival (monotonic).
-    latest: Option<(Gate, i64)>,
-    /// Why the last held gate was dropped, when it was.
-    dropped: Option<String>,
+    /// The newest accepted gate, its arbiter run and arrival (monotonic).
+    latest: Option<(Gate, u64, i64)>,
+    /// The highest (arbiter run, seq) accepted: never lowered by anything refused.
+    mark: Option<(u64, u64)>,
+    /// Our realtime - monotonic offset, to see our own clock jump.
+    clock_offset_ns: Option<i64>,
+    /// After a jump: the arbiter run that was current; nothing is accepted until another.
+    jumped_in_run: Option<u64>,
+    /// Why the beam must stay off, when a refusal or jump says so.
+    refusing: Option<String>,
     beam_on: bool,
     on_since_ns: i64,
     on_total_ns: i64,
     started_ns: Option<i64>,
     pub gates_received: u64,
-    pub forged: u64,
+    pub refused: u64,
     pub garbage: u64,
+    pub clock_jumps: u64,
 }
 
 impl DeadMan {
-    pub fn new(key: AuthKey, room: Room, max_hold_ns: i64) -> DeadMan {
+    pub fn new(max_hold_ns: i64) -> DeadMan {
         DeadMan {
-            key,
-            room,
             max_hold_ns,
             latest: None,
-            dropped: None,
+            mark: None,
+            clock_offset_ns: None,
+            jumped_in_run: None,
+            refusing: None,
             beam_on: false,
             on_since_ns: 0,
             on_total_ns: 0,
             started_ns: None,
             gates_received: 0,
-            forged: 0,
+            refused: 0,
             garbage: 0,
+            clock_jumps: 0,
         }
     }
 
@@ -76,52 +91,92 @@ impl DeadMan {
         on as f64 / total as f64
     }
 
-    pub fn on_gate(&mut self, gate: Gate, now: Now) -> Option<BeamChange> {
+    /// A gate the bus accepted from the arbiter's run `run_id`.
+    pub fn on_gate(&mut self, gate: Gate, run_id: u64, now: Now) -> Option<BeamChange> {
         self.gates_received += 1;
-        if !gate.verify(&self.key, &self.room) {
-            // Someone other than the arbiter speaks on `gate`: hold nothing until the
-            // arbiter's next authentic verdict.
-            self.forged += 1;
-            self.drop_held(format!(
-                "refused a forged gate message (seq {}, {:?})",
-                gate.seq, gate.state
+        self.watch_clock(now);
+        if let Some(run) = self.jumped_in_run {
+            if run == run_id {
+                self.refused += 1;
+                return self.check(now);
+            }
+            // A new arbiter run after our clock jumped: its verdicts stand again.
+            self.jumped_in_run = None;
+            self.mark = None;
+        }
+        // Never older than what we hold, whatever arrives late (or again).
+        if let Some((run, seq)) = self.mark
+            && run == run_id
+            && gate.seq <= seq
+        {
+            self.refused += 1;
+            return self.check(now);
+        }
+        if gate.produced_ns > now.real_ns + MAX_AHEAD_NS {
+            self.refused += 1;
+            self.refusing = Some(format!(
+                "refused gate seq {} produced {:.1} ms ahead of this clock",
+                gate.seq,
+                (gate.produced_ns - now.real_ns) as f64 / 1e6
             ));
             return self.check(now);
         }
-        // An older message arriving late never overrides a newer verdict.
-        if self
-            .latest
-            .as_ref()
-            .is_some_and(|(l, _)| gate.seq <= l.seq && gate.produced_ns <= l.produced_ns)
-        {
-            return self.check(now);
-        }
-        self.latest = Some((gate, now.mono_ns));
-        self.dropped = None;
+        self.mark = Some((run_id, gate.seq));
+        self.latest = Some((gate, run_id, now.mono_ns));
+        self.refusing = None;
         self.check(now)
     }
 
-    /// A payload on `gate` that does not decode.
-    pub fn on_garbage(&mut self, what: &str, now: Now) -> Option<BeamChange> {
+    /// A payload on `gate` the bus refused (forged, replayed, undecodable): counted; what
+    /// we hold stands (its expiry still switches the beam off).
+    pub fn on_refused(&mut self, what: &str, now: Now) -> Option<BeamChange> {
         self.garbage += 1;
-        self.drop_held(format!("refused an undecodable gate message ({what})"));
+        let _ = what;
         self.check(now)
     }
 
-    fn drop_held(&mut self, why: String) {
-        if self.latest.take().is_some() || self.beam_on {
-            self.dropped = Some(why);
+    /// Our realtime clock against our monotonic one: a step means every validity we hold
+    /// is measured on a clock we cannot trust. Off, until a new arbiter run.
+    fn watch_clock(&mut self, now: Now) {
+        let offset = now.real_ns - now.mono_ns;
+        if let Some(previous) = self.clock_offset_ns
+            && (offset - previous).abs() > MAX_CLOCK_STEP_NS
+        {
+            self.clock_jumps += 1;
+            // The run we last accepted: kept across jumps (the mark is never lowered).
+            let run = self.mark.map_or(0, |(run, _)| run);
+            self.jumped_in_run = Some(run);
+            self.latest = None;
+            self.refusing = Some(format!(
+                "this host's realtime clock jumped by {:.1} ms: refusing the arbiter's run until it restarts",
+                (offset - previous) as f64 / 1e6
+            ));
         }
+        self.clock_offset_ns = Some(offset);
     }
 
     fn enables(&self, now: Now) -> bool {
-        self.latest.as_ref().is_some_and(|(g, at)| {
-            g.enables_at(now.real_ns) && now.mono_ns - at <= self.max_hold_ns
-        })
+        self.jumped_in_run.is_none()
+            && self.latest.as_ref().is_some_and(|(g, _, at)| {
+                g.enables_at(now.real_ns) && now.mono_ns - at <= self.max_hold_ns
+            })
     }
 
-    /// Re-evaluates at `now`; call at least every millisecond.
+    /// When (our monotonic clock) the ENABLE held now expires, if one does: its validity on
+    /// the arbiter's clock or our hold limit, whichever comes first.
+    pub fn expires_at_mono_ns(&self, now: Now) -> Option<i64> {
+        if !self.enables(now) {
+            return None;
+        }
+        let (gate, _, at) = self.latest.as_ref()?;
+        let by_validity = now.mono_ns + (gate.valid_until_ns - now.real_ns);
+        Some(by_validity.min(at + self.max_hold_ns))
+    }
+
+    /// Re-evaluates at `now`; call at every expiry ([`DeadMan::expires_at_mono_ns`]) and, while
+    /// the beam is on, at least every millisecond (a step of our clock is seen then).
     pub fn check(&mut self, now: Now) -> Option<BeamChange> {
+        self.watch_clock(now);
         self.started_ns.get_or_insert(now.mono_ns);
         let should = self.enables(now);
         if should == self.beam_on {
@@ -133,15 +188,15 @@ impl DeadMan {
         } else {
             self.on_total_ns += now.mono_ns - self.on_since_ns;
         }
-        let latest = self.latest.as_ref().map(|(g, _)| g);
-        let why = match (latest, &self.dropped) {
-            (_, Some(dropped)) => dropped.clone(),
-            (None, None) => "no gate message yet".to_owned(),
-            (Some(g), None) if should => format!("ENABLE seq {}", g.seq),
-            (Some(g), None) if g.state == messages::GateState::Enable => {
+        let latest = self.latest.as_ref().map(|(g, _, _)| g);
+        let why = match (latest, &self.refusing) {
+            (_, Some(refusing)) if !should => refusing.clone(),
+            (None, _) => "no gate message yet".to_owned(),
+            (Some(g), _) if should => format!("ENABLE seq {}", g.seq),
+            (Some(g), _) if g.state == messages::GateState::Enable => {
                 format!("ENABLE seq {} expired: no fresh gate message", g.seq)
             }
-            (Some(g), None) => format!("INHIBIT seq {} ({})", g.seq, g.reasons),
+            (Some(g), _) => format!("INHIBIT seq {} ({})", g.seq, g.reasons),
         };
         let latency = latest
             .filter(|g| (g.state == messages::GateState::Enable) == should)
@@ -161,17 +216,10 @@ mod tests {
     use messages::{ArbiterMode, GateState, Reason, ReasonSet};
 
     const MS: i64 = 1_000_000;
-
-    fn key() -> AuthKey {
-        AuthKey::from_bytes([5; 32])
-    }
-
-    fn room() -> Room {
-        Room::new("room1").unwrap()
-    }
+    const RUN: u64 = 42;
 
     fn dead_man() -> DeadMan {
-        DeadMan::new(key(), room(), 10 * MS)
+        DeadMan::new(10 * MS)
     }
 
     fn at(ns: i64) -> Now {
@@ -182,7 +230,7 @@ mod tests {
     }
 
     fn gate(seq: u64, state: GateState, at: i64) -> Gate {
-        let mut g = Gate {
+        Gate {
             seq,
             state,
             mode: ArbiterMode::Enabled,
@@ -196,10 +244,40 @@ mod tests {
             stamp: None,
             calibration_id: Default::default(),
             plan_id: Default::default(),
-            mac: [0; 32],
+        }
+    }
+
+    #[test]
+    fn an_enable_expires_at_its_validity_or_our_hold_whichever_is_first() {
+        let mut d = dead_man();
+        assert_eq!(d.expires_at_mono_ns(at(0)), None, "nothing held");
+        d.on_gate(gate(1, GateState::Enable, MS), RUN, at(MS));
+        assert_eq!(
+            d.expires_at_mono_ns(at(2 * MS)),
+            Some(9 * MS),
+            "its validity"
+        );
+        // Our monotonic clock 5 ms ahead of our realtime one: the same validity is later
+        // on it, and the hold (10 ms after arrival) comes first.
+        let mut d = dead_man();
+        let skewed = |ns: i64| Now {
+            real_ns: ns,
+            mono_ns: ns + 5 * MS,
         };
-        g.sign(&key(), &room());
-        g
+        let mut long = gate(1, GateState::Enable, MS);
+        long.valid_until_ns = 100 * MS;
+        d.on_gate(long, RUN, skewed(MS));
+        assert_eq!(
+            d.expires_at_mono_ns(skewed(2 * MS)),
+            Some(16 * MS),
+            "our hold"
+        );
+        d.on_gate(gate(2, GateState::Inhibit, 3 * MS), RUN, skewed(3 * MS));
+        assert_eq!(
+            d.expires_at_mono_ns(skewed(3 * MS)),
+            None,
+            "an INHIBIT holds nothing"
+        );
     }
 
     #[test]
@@ -208,7 +286,7 @@ mod tests {
         assert_eq!(d.check(at(0)), None);
         assert!(!d.beam_on());
         assert!(
-            d.on_gate(gate(1, GateState::Enable, MS), at(MS))
+            d.on_gate(gate(1, GateState::Enable, MS), RUN, at(MS))
                 .unwrap()
                 .beam_on
         );
@@ -221,64 +299,84 @@ mod tests {
     #[test]
     fn an_inhibit_switches_off_at_once() {
         let mut d = dead_man();
-        d.on_gate(gate(1, GateState::Enable, 0), at(0));
-        let off = d.on_gate(gate(2, GateState::Inhibit, MS), at(MS)).unwrap();
+        d.on_gate(gate(1, GateState::Enable, 0), RUN, at(0));
+        let off = d
+            .on_gate(gate(2, GateState::Inhibit, MS), RUN, at(MS))
+            .unwrap();
         assert!(!off.beam_on);
         assert!(off.why.contains("blink"));
     }
 
     #[test]
-    fn a_stale_enable_arriving_late_does_not_switch_on() {
+    fn an_older_enable_never_follows_an_inhibit_whatever_came_between() {
         let mut d = dead_man();
-        d.on_gate(gate(5, GateState::Inhibit, 10 * MS), at(10 * MS));
+        d.on_gate(gate(4, GateState::Enable, 9 * MS), RUN, at(9 * MS));
+        d.on_gate(gate(5, GateState::Inhibit, 10 * MS), RUN, at(10 * MS));
+        // Garbage and refusals in between erase nothing.
+        d.on_refused("2 bytes", at(10 * MS));
+        d.on_refused("a forged signature", at(10 * MS));
         assert_eq!(
-            d.on_gate(gate(4, GateState::Enable, 9 * MS), at(10 * MS)),
+            d.on_gate(gate(4, GateState::Enable, 9 * MS), RUN, at(10 * MS)),
             None
         );
         assert!(!d.beam_on());
-    }
-
-    #[test]
-    fn a_forged_enable_never_switches_on_and_drops_the_held_one() {
-        let mut d = dead_man();
-        let mut forged = gate(1, GateState::Enable, 0);
-        forged.mac[0] ^= 1;
-        assert_eq!(d.on_gate(forged.clone(), at(0)), None);
-        assert!(!d.beam_on());
-        d.on_gate(gate(2, GateState::Enable, MS), at(MS));
-        assert!(d.beam_on());
-        // Signed with another key, a newer seq: refused, and the beam goes off.
-        let mut other = gate(3, GateState::Enable, 2 * MS);
-        other.sign(&AuthKey::from_bytes([6; 32]), &room());
-        let off = d.on_gate(other, at(2 * MS)).unwrap();
-        assert!(!off.beam_on);
-        assert!(off.why.contains("forged"), "{}", off.why);
-        assert_eq!(d.forged, 2);
-        // The arbiter's next verdict is honoured again.
+        assert_eq!(d.refused, 1);
+        assert_eq!(d.garbage, 2);
         assert!(
-            d.on_gate(gate(4, GateState::Enable, 3 * MS), at(3 * MS))
+            d.on_gate(gate(6, GateState::Enable, 11 * MS), RUN, at(11 * MS))
                 .unwrap()
                 .beam_on
         );
     }
 
     #[test]
-    fn garbage_on_the_gate_topic_switches_off() {
+    fn an_enable_from_our_future_is_refused() {
         let mut d = dead_man();
-        d.on_gate(gate(1, GateState::Enable, 0), at(0));
-        let off = d.on_garbage("3 bytes", at(MS)).unwrap();
-        assert!(!off.beam_on);
-        assert!(off.why.contains("undecodable"));
+        assert_eq!(
+            d.on_gate(gate(1, GateState::Enable, 3 * MS), RUN, at(0)),
+            None
+        );
+        assert!(!d.beam_on());
+        assert!(
+            d.on_gate(gate(2, GateState::Enable, 2 * MS), RUN, at(0))
+                .unwrap()
+                .beam_on
+        );
     }
 
     #[test]
-    fn a_realtime_jump_cannot_stretch_an_enable() {
+    fn a_step_of_our_clock_refuses_everything_until_a_new_arbiter_run() {
         let mut d = dead_man();
-        // The arbiter's clock ran 1 s ahead: its validity reaches far into our future.
+        d.on_gate(gate(1, GateState::Enable, 0), RUN, at(0));
+        assert!(d.beam_on());
+        // Realtime stepped back 1 s: old ENABLEs would look valid again.
+        let stepped = Now {
+            real_ns: MS - 1_000 * MS,
+            mono_ns: MS,
+        };
+        let off = d.check(stepped).unwrap();
+        assert!(!off.beam_on);
+        assert!(off.why.contains("jumped"), "{}", off.why);
+        let later = |ms: i64| Now {
+            real_ns: ms * MS - 1_000 * MS,
+            mono_ns: ms * MS,
+        };
+        let g = gate(2, GateState::Enable, later(2).real_ns);
+        assert_eq!(d.on_gate(g, RUN, later(2)), None, "the same run is refused");
+        let g = gate(1, GateState::Enable, later(3).real_ns);
+        assert!(
+            d.on_gate(g, RUN + 1, later(3)).unwrap().beam_on,
+            "a new run stands"
+        );
+        assert_eq!(d.clock_jumps, 1);
+    }
+
+    #[test]
+    fn a_realtime_jump_of_the_arbiter_cannot_stretch_an_enable() {
+        let mut d = dead_man();
         let mut g = gate(1, GateState::Enable, 0);
         g.valid_until_ns = 1_000 * MS;
-        g.sign(&key(), &room());
-        assert!(d.on_gate(g, at(0)).unwrap().beam_on);
+        assert!(d.on_gate(g, RUN, at(0)).unwrap().beam_on);
         assert_eq!(d.check(at(10 * MS)), None);
         let off = d.check(at(11 * MS)).unwrap();
         assert!(!off.beam_on, "held no longer than 10 ms on our own clock");
@@ -288,8 +386,8 @@ mod tests {
     fn on_fraction_counts_time_on() {
         let mut d = dead_man();
         d.check(at(0));
-        d.on_gate(gate(1, GateState::Enable, 0), at(0));
-        d.on_gate(gate(2, GateState::Inhibit, 5 * MS), at(5 * MS));
+        d.on_gate(gate(1, GateState::Enable, 0), RUN, at(0));
+        d.on_gate(gate(2, GateState::Inhibit, 5 * MS), RUN, at(5 * MS));
         assert!((d.on_fraction(at(10 * MS)) - 0.5).abs() < 1e-9);
     }
 }

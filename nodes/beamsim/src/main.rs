@@ -4,12 +4,12 @@
 
 use clap::Parser;
 
-use nodekit::{NodeArgs, NodeContext, Shutdown};
+use nodekit::{NodeArgs, Shutdown};
 
 #[derive(Parser, Debug)]
 #[command(
     version,
-    about = "eyegate beam simulator: the dead-man consumer of the gate (needs --keys DIR with gate.key)"
+    about = "eyegate beam simulator: the dead-man consumer of the gate (needs --key and --trust)"
 )]
 struct Cli {
     #[command(flatten)]
@@ -18,13 +18,14 @@ struct Cli {
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    if cli.node.keys.is_none() {
-        anyhow::bail!("beamsim needs --keys DIR (the launch file's `keys`) for gate.key");
+    if cli.node.key.is_none() || cli.node.trust.is_none() {
+        anyhow::bail!("beamsim needs --key and --trust (the launch file's `keys`)");
     }
     if cli.node.check_args {
         return Ok(());
     }
     let shutdown = Shutdown::install();
-    let context = NodeContext::open(&cli.node, "beamsim")?;
-    beamsim::node::serve(&context, &shutdown, |_, _| Ok(()), String::new)
+    let context =
+        nodekit::NodeContext::open_trusting(&cli.node, "beamsim", beamsim::node::arbiter_only)?;
+    beamsim::node::serve(&context, &shutdown, None, |_, _| Ok(()), String::new)
 }

@@ -39,9 +39,10 @@ fn resolve(device: &str) -> String {
 /// carried out on the camera, and answered on `events`; the value in force goes into the
 /// camera state.
 struct StrobeCommands {
-    commands: std::sync::mpsc::Receiver<OperatorCommand>,
+    /// Strobe commands for this camera, or why one was refused by the bus (forged,
+    /// replayed).
+    commands: std::sync::mpsc::Receiver<Result<OperatorCommand, String>>,
     _subscription: transport::Subscription,
-    authenticator: Option<nodekit::commands::Authenticator>,
     events: transport::Publisher<Event>,
     node: String,
 }
@@ -51,21 +52,20 @@ impl StrobeCommands {
         let (tx, commands) = std::sync::mpsc::sync_channel(16);
         let subscription = context
             .bus
-            .subscribe(&context.names.command(), move |_, command| {
-                if let Ok(command) = command
-                    && matches!(command.command, Command::SetStrobe { camera: c, .. } if c == camera)
-                {
-                    let _ = tx.try_send(command);
+            .subscribe(&context.names.command(), move |_, command| match command {
+                Ok(command) => {
+                    if matches!(command.command, Command::SetStrobe { camera: c, .. } if c == camera)
+                    {
+                        let _ = tx.try_send(Ok(command));
+                    }
+                }
+                Err(why) => {
+                    let _ = tx.try_send(Err(why.to_string()));
                 }
             })?;
-        let authenticator = context
-            .key("operator")
-            .ok()
-            .map(|key| nodekit::commands::Authenticator::new(key, context.names.room().clone()));
         Ok(StrobeCommands {
             commands,
             _subscription: subscription,
-            authenticator,
             events: context.bus.publisher(&context.names.events())?,
             node: context.name.to_string(),
         })
@@ -73,12 +73,8 @@ impl StrobeCommands {
 
     fn answer(&self, kind: EventKind, text: String) -> anyhow::Result<()> {
         eprintln!("{}: {text}", self.node);
-        self.events.put(&Event {
-            node: self.node.clone(),
-            produced_ns: realtime_ns(),
-            kind,
-            text,
-        })?;
+        self.events
+            .put(&Event::new(&self.node, realtime_ns(), kind, text))?;
         Ok(())
     }
 
@@ -90,6 +86,16 @@ impl StrobeCommands {
     ) -> anyhow::Result<Option<Option<StrobeState>>> {
         let mut changed = None;
         while let Ok(command) = self.commands.try_recv() {
+            let command = match command {
+                Ok(command) => command,
+                Err(why) => {
+                    self.answer(
+                        EventKind::CommandRejected { why: why.clone() },
+                        format!("strobe command refused: {why}"),
+                    )?;
+                    continue;
+                }
+            };
             let Command::SetStrobe {
                 camera,
                 duration_us,
@@ -97,11 +103,7 @@ impl StrobeCommands {
             else {
                 continue;
             };
-            let checked = match &mut self.authenticator {
-                Some(auth) => auth.check(&command, realtime_ns()),
-                None => Err("this camera node has no operator key (--keys)".to_owned()),
-            };
-            if let Err(why) = checked {
+            if let Err(why) = nodekit::commands::check_issued(&command, realtime_ns()) {
                 self.answer(
                     EventKind::CommandRejected { why: why.clone() },
                     format!("strobe of camera {camera} refused: {why}"),

@@ -81,6 +81,8 @@ impl Detection {
             glints: self.glints.clone(),
             glints_missing: self.glints_missing,
             torsion: self.torsion.clone(),
+            // Offline, the first frame's torsion reference is the only one.
+            reference_epoch: 0,
         }
     }
 }

@@ -11,7 +11,7 @@ use clap::{Parser, Subcommand};
 use calibration::Calibration;
 use detector::pace::Pace;
 use detector::{Detector, Image, Settings, offline};
-use messages::{CameraId, Command, Features, FrameStamp, HealthState, Missing, MissingReason};
+use messages::{CameraId, Features, FrameStamp, HealthState, Missing, MissingReason};
 use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
 use transport::{Aoi, FrameSubscriber, FrameWait};
 
@@ -148,22 +148,18 @@ fn node(cli: &Cli, camera: CameraId) -> anyhow::Result<()> {
         context.calibration.as_ref(),
         camera.index(),
     );
-    // The operator's "set reference" re-takes the torsion reference.
-    let reference_wanted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let wanted = reference_wanted.clone();
-    let _commands = context
-        .bus
-        .subscribe(&context.names.command(), move |_key, command| {
-            if command.is_ok_and(|c| c.command == Command::SetReference) {
-                wanted.store(true, std::sync::atomic::Ordering::Relaxed);
-            }
-        })?;
+    // The arbiter's reference epoch (signed by it alone) re-takes the torsion reference;
+    // every sample says which epoch it is measured against.
+    let announced = nodekit::ReferenceWatch::open(&context)?;
+    let mut epoch = 0u64;
     let mut bad_frames = 0u64;
     let mut pace = Pace::new();
 
     while !shutdown.requested() {
-        if reference_wanted.swap(false, std::sync::atomic::Ordering::Relaxed) {
+        let wanted = announced.epoch();
+        if wanted != epoch {
             detector.set_reference();
+            epoch = wanted;
         }
         match frames.wait_newest(Duration::from_millis(20))? {
             FrameWait::Timeout | FrameWait::Interrupted => {}
@@ -210,6 +206,7 @@ fn node(cli: &Cli, camera: CameraId) -> anyhow::Result<()> {
                     glints,
                     glints_missing,
                     torsion,
+                    reference_epoch: epoch,
                 };
                 publisher.put(&features)?;
                 // After the result is out, so a preview's copy never delays it.

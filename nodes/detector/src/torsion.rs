@@ -187,13 +187,33 @@ impl Signature {
                     &self.weights[c.clone()],
                     &self.squares[c],
                 );
-                for k in 0..len {
-                    // Masked samples are zero, so products need no weights.
+                // Masked samples are zero, so products need no weights. Eight lanes of
+                // sums, which the compiler keeps in vector registers.
+                const LANES: usize = 8;
+                let (mut lxy, mut lxx, mut lyy, mut ln) =
+                    ([0f32; LANES], [0f32; LANES], [0f32; LANES], [0f32; LANES]);
+                let whole = len - len % LANES;
+                // Equal lengths, said once: the loop below then needs no bounds checks.
+                assert!([rv, rw, rq, cv, cw, cq].iter().all(|v| v.len() == len));
+                for k0 in (0..whole).step_by(LANES) {
+                    for l in 0..LANES {
+                        let k = k0 + l;
+                        lxy[l] += rv[k] * cv[k];
+                        lxx[l] += rq[k] * cw[k];
+                        lyy[l] += cq[k] * rw[k];
+                        ln[l] += rw[k] * cw[k];
+                    }
+                }
+                for k in whole..len {
                     xy += rv[k] * cv[k];
                     xx += rq[k] * cw[k];
                     yy += cq[k] * rw[k];
                     n += rw[k] * cw[k];
                 }
+                xy += lxy.iter().sum::<f32>();
+                xx += lxx.iter().sum::<f32>();
+                yy += lyy.iter().sum::<f32>();
+                n += ln.iter().sum::<f32>();
             }
         }
         let denom = (xx * yy).sqrt();

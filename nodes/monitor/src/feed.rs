@@ -10,8 +10,9 @@ use serde_json::{Value, json};
 use tokio::sync::broadcast;
 
 use messages::{
-    ArbiterMode, AuthKey, CameraId, CameraState, Event, EventKind, EyeState, Features, Gate,
-    GateState, Gaze, Health, Motion, Names, NodeName, Preview, PreviewEncoding, TopicKind, decode,
+    ArbiterMode, CameraId, CameraState, Event, EventKind, EyeState, Features, Freshness, Gate,
+    GateState, Gaze, Health, Motion, Names, NodeName, Preview, PreviewEncoding, TopicKind, Trust,
+    decode,
 };
 
 /// Gate updates at most this often, and at once on every change of state, mode or reasons.
@@ -23,19 +24,29 @@ const MOTION_EVERY: Duration = Duration::from_millis(100);
 /// Features kept per camera to draw over the preview of the same frame.
 const FEATURES_KEPT: usize = 64;
 const EVENTS_KEPT: usize = 200;
+/// A sample older than this on arrival is the past: dropped, counted.
+const LATE: Duration = Duration::from_secs(1);
 
 /// One JSON text per update, shared by every page.
 pub type Update = Arc<str>;
 
 pub struct Feed {
     names: Names,
-    /// With the gate key, a gate that does not authenticate is shown as an event, never as
-    /// the state.
-    gate_key: Option<AuthKey>,
+    /// Every sample is verified against the room's trust file, fresh and in order: a gate
+    /// that is not the arbiter's is shown as an event, never as the state.
+    trust: Option<Arc<Trust>>,
+    freshness: Mutex<Freshness>,
     updates: broadcast::Sender<Update>,
     inner: Mutex<Inner>,
     /// Counts gate messages (their capture -> monitor latency) for the monitor's own health.
     reporter: Mutex<Option<nodekit::HealthReporter>>,
+}
+
+/// Features as received; `sealed` is dropped once they are verified.
+struct KeptFeatures {
+    features: Features,
+    key: String,
+    sealed: Option<Vec<u8>>,
 }
 
 #[derive(Default)]
@@ -43,25 +54,30 @@ struct Inner {
     gate_sent: Option<(Instant, (GateState, ArbiterMode, u32))>,
     gaze_sent: Option<(Instant, bool)>,
     motion_sent: [Option<(Instant, (EyeState, u32))>; 2],
-    features: [VecDeque<Features>; 2],
+    features: [VecDeque<KeptFeatures>; 2],
     health: BTreeMap<String, Value>,
     alive: BTreeMap<String, bool>,
     cameras: [Option<Value>; 2],
     events: VecDeque<Value>,
     undecodable: u64,
     forged_gates: u64,
+    /// Samples that arrived more than [`LATE`] after they were sent.
+    late: u64,
+    /// Refused samples per key, for the log.
+    refused: BTreeMap<String, u64>,
 }
 
 impl Feed {
     pub fn new(
         names: Names,
-        gate_key: Option<AuthKey>,
+        trust: Option<Arc<Trust>>,
         reporter: Option<nodekit::HealthReporter>,
     ) -> Feed {
         let (updates, _) = broadcast::channel(4096);
         Feed {
             names,
-            gate_key,
+            trust,
+            freshness: Mutex::new(Freshness::new()),
             updates,
             inner: Mutex::new(Inner::default()),
             reporter: Mutex::new(reporter),
@@ -71,9 +87,9 @@ impl Feed {
     /// Publishes the monitor's health when a period has passed: gate messages received per
     /// second and their latency from capture, the pages connected, what did not decode.
     pub fn report_health(&self) -> Result<(), transport::BusError> {
-        let (undecodable, forged) = {
+        let (undecodable, forged, late) = {
             let inner = self.lock();
-            (inner.undecodable, inner.forged_gates)
+            (inner.undecodable, inner.forged_gates, inner.late)
         };
         let pages = self.updates.receiver_count();
         let state = if undecodable + forged > 0 {
@@ -86,7 +102,7 @@ impl Feed {
             Some(r) => r.maybe_report(nodekit::realtime_ns(), state, || {
                 format!(
                     "{pages} page(s) connected, {undecodable} undecodable, \
-                     {forged} gate(s) failing authentication"
+                     {forged} gate(s) failing authentication, {late} late (dropped)"
                 )
             }),
             None => Ok(()),
@@ -107,6 +123,7 @@ impl Feed {
             "cameras": inner.cameras.iter().flatten().collect::<Vec<_>>(),
             "events": inner.events,
             "undecodable": inner.undecodable,
+            "late": inner.late,
         })
     }
 
@@ -125,31 +142,98 @@ impl Feed {
         self.send(json!({"t": "alive", "node": node.as_str(), "alive": alive}));
     }
 
-    /// Every sample of the room, from Zenoh's thread.
-    pub fn on_sample(&self, key: &str, bytes: &[u8]) {
+    /// Every sample of the room, from Zenoh's thread. A signature check costs tens of
+    /// microseconds and the room sends over a thousand samples a second, most of which the
+    /// page never shows: each sample is thinned on what it says first, and only one that
+    /// would be shown is verified (and checked for freshness) before it is. A sample that
+    /// says it was sent more than [`LATE`] ago is dropped unverified, so a monitor that fell
+    /// behind catches up instead of showing the past as the present.
+    pub fn on_sample(&self, key: &str, sealed: &[u8]) {
         let Some(kind) = self.names.classify(key) else {
             return;
         };
+        let opened = match messages::open(sealed) {
+            Ok(opened) => opened,
+            Err(e) => return self.refused(key, &kind, &e),
+        };
+        if nodekit::realtime_ns() - opened.sent_ns > LATE.as_nanos() as i64 {
+            self.lock().late += 1;
+            return;
+        }
+        let bytes = opened.body;
+        let authentic = || self.authentic(key, &kind, sealed);
         let decoded = match kind {
-            TopicKind::Gate => decode::<Gate>(bytes).map(|g| self.gate(&g)),
-            TopicKind::Gaze => decode::<Gaze>(bytes).map(|g| self.gaze(&g)),
-            TopicKind::Motion => decode::<Motion>(bytes).map(|m| self.motion(&m)),
-            TopicKind::Features(_) => decode::<Features>(bytes).map(|f| self.features(f)),
-            TopicKind::Preview(_) => decode::<Preview>(bytes).map(|p| self.preview(&p)),
-            TopicKind::Health(_) => decode::<Health>(bytes).map(|h| self.health(&h)),
-            TopicKind::CameraState(_) => decode::<CameraState>(bytes).map(|c| self.camera(&c)),
-            TopicKind::Events => decode::<Event>(bytes).map(|e| self.event(&e)),
-            // Commands carry MACs and nonces: nothing for a screen.
-            TopicKind::Command => Ok(()),
+            TopicKind::Gate => decode::<Gate>(bytes).map(|g| self.gate(&g, authentic)),
+            TopicKind::Gaze => decode::<Gaze>(bytes).map(|g| self.gaze(&g, authentic)),
+            TopicKind::Motion => decode::<Motion>(bytes).map(|m| self.motion(&m, authentic)),
+            TopicKind::Features(_) => {
+                decode::<Features>(bytes).map(|f| self.features(f, key, sealed))
+            }
+            TopicKind::Preview(_) => decode::<Preview>(bytes).map(|p| {
+                if authentic() {
+                    self.preview(&p)
+                }
+            }),
+            TopicKind::Health(_) => decode::<Health>(bytes).map(|h| {
+                if authentic() {
+                    self.health(&h)
+                }
+            }),
+            TopicKind::CameraState(_) => decode::<CameraState>(bytes).map(|c| {
+                if authentic() {
+                    self.camera(&c)
+                }
+            }),
+            TopicKind::Events => decode::<Event>(bytes).map(|e| {
+                if authentic() {
+                    self.event(&e)
+                }
+            }),
+            // Commands and reference epochs: the arbiter's events say what they did.
+            TopicKind::Command | TopicKind::Reference => Ok(()),
         };
         if decoded.is_err() {
             self.lock().undecodable += 1;
         }
     }
 
-    fn gate(&self, gate: &Gate) {
-        if let Some(key) = &self.gate_key
-            && !gate.verify(key, self.names.room())
+    /// The producer's signature, its permission for the key, freshness and order; a refusal
+    /// is counted and logged.
+    fn authentic(&self, key: &str, kind: &TopicKind, sealed: &[u8]) -> bool {
+        let checked = match self.trust.as_ref() {
+            Some(trust) => trust.verify(key, sealed).and_then(|opened| {
+                self.freshness
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .admit(key, &opened, nodekit::realtime_ns())
+            }),
+            None => Err(messages::InputError::NoTrust),
+        };
+        match checked {
+            Ok(()) => true,
+            Err(e) => {
+                self.refused(key, kind, &e);
+                false
+            }
+        }
+    }
+
+    /// A sample that is not its producer's, or not fresh: never shown as what it says.
+    fn refused(&self, key: &str, kind: &TopicKind, why: &messages::InputError) {
+        let refused = {
+            let mut inner = self.lock();
+            let n = inner.refused.entry(key.to_owned()).or_default();
+            *n += 1;
+            *n
+        };
+        // The first of each key's refusals and one in 1000 after: enough to say why.
+        if refused % 1000 == 1 {
+            eprintln!("monitor: refused {key} ({refused} so far): {why}");
+        }
+        if *kind != TopicKind::Gate {
+            self.lock().undecodable += 1;
+            return;
+        }
         {
             let forged = {
                 let mut inner = self.lock();
@@ -163,8 +247,20 @@ impl Feed {
                     "text": format!("{forged} gate message(s) failed authentication: not shown"),
                 }}));
             }
+        }
+    }
+
+    fn gate(&self, gate: &Gate, authentic: impl FnOnce() -> bool) {
+        let now = Instant::now();
+        let shape = (gate.state, gate.mode, gate.reasons.0);
+        let due = match self.lock().gate_sent {
+            Some((at, sent)) => sent != shape || now.duration_since(at) >= GATE_EVERY,
+            None => true,
+        };
+        if !due || !authentic() {
             return;
         }
+        self.lock().gate_sent = Some((now, shape));
         if let Some(r) = self
             .reporter
             .lock()
@@ -175,19 +271,6 @@ impl Feed {
                 nodekit::realtime_ns() - gate.stamp.map_or(gate.produced_ns, |s| s.capture_ns),
             );
         }
-        let now = Instant::now();
-        let shape = (gate.state, gate.mode, gate.reasons.0);
-        {
-            let mut inner = self.lock();
-            let due = match inner.gate_sent {
-                Some((at, sent)) => sent != shape || now.duration_since(at) >= GATE_EVERY,
-                None => true,
-            };
-            if !due {
-                return;
-            }
-            inner.gate_sent = Some((now, shape));
-        }
         let mut update = gate_json(gate);
         // The dead-man rule at the monitor: an expired ENABLE is shown as what it means.
         update["enabled_now"] = json!(gate.enables_at(nodekit::realtime_ns()));
@@ -195,64 +278,89 @@ impl Feed {
         self.send(update);
     }
 
-    fn gaze(&self, gaze: &Gaze) {
+    fn gaze(&self, gaze: &Gaze, authentic: impl FnOnce() -> bool) {
         let now = Instant::now();
         let solved = gaze.pose.is_ok();
-        {
-            let mut inner = self.lock();
-            let due = match inner.gaze_sent {
-                Some((at, was)) => was != solved || now.duration_since(at) >= GAZE_EVERY,
-                None => true,
-            };
-            if !due {
-                return;
-            }
-            inner.gaze_sent = Some((now, solved));
+        let due = match self.lock().gaze_sent {
+            Some((at, was)) => was != solved || now.duration_since(at) >= GAZE_EVERY,
+            None => true,
+        };
+        if !due || !authentic() {
+            return;
         }
+        self.lock().gaze_sent = Some((now, solved));
         let mut update = gaze_json(gaze);
         update["t"] = json!("gaze");
         self.send(update);
     }
 
-    fn motion(&self, motion: &Motion) {
+    fn motion(&self, motion: &Motion, authentic: impl FnOnce() -> bool) {
         let now = Instant::now();
         let i = motion.camera.index();
         let shape = (motion.eye_state, motion.flags.0);
-        {
-            let mut inner = self.lock();
-            let due = match inner.motion_sent[i] {
-                Some((at, sent)) => sent != shape || now.duration_since(at) >= MOTION_EVERY,
-                None => true,
-            };
-            if !due {
-                return;
-            }
-            inner.motion_sent[i] = Some((now, shape));
+        let due = match self.lock().motion_sent[i] {
+            Some((at, sent)) => sent != shape || now.duration_since(at) >= MOTION_EVERY,
+            None => true,
+        };
+        if !due || !authentic() {
+            return;
         }
+        self.lock().motion_sent[i] = Some((now, shape));
         let mut update = motion_json(motion);
         update["t"] = json!("motion");
         self.send(update);
     }
 
-    fn features(&self, features: Features) {
+    /// Kept unverified: only the features drawn over a preview are verified, when it is.
+    fn features(&self, features: Features, key: &str, sealed: &[u8]) {
         let mut inner = self.lock();
         let kept = &mut inner.features[features.camera.index()];
         if kept.len() == FEATURES_KEPT {
             kept.pop_front();
         }
-        kept.push_back(features);
+        kept.push_back(KeptFeatures {
+            features,
+            key: key.to_owned(),
+            sealed: Some(sealed.to_vec()),
+        });
+    }
+
+    /// The features of the preview's frame, or the newest authentic ones before it.
+    fn features_for(&self, preview: &Preview) -> Option<Value> {
+        let camera = preview.camera.index();
+        loop {
+            let (key, sealed) = {
+                let inner = self.lock();
+                let kept = inner.features[camera]
+                    .iter()
+                    .rev()
+                    .find(|k| k.features.stamp.frame_id <= preview.stamp.frame_id)?;
+                match &kept.sealed {
+                    None => return Some(features_json(&kept.features)),
+                    Some(sealed) => (kept.key.clone(), sealed.clone()),
+                }
+            };
+            let kind = TopicKind::Features(preview.camera);
+            let authentic = self.authentic(&key, &kind, &sealed);
+            let mut inner = self.lock();
+            let kept = &mut inner.features[camera];
+            // Another thread may have pushed meanwhile (and dropped the oldest).
+            let Some(i) = kept
+                .iter()
+                .position(|k| k.sealed.as_deref() == Some(&sealed[..]))
+            else {
+                continue;
+            };
+            if authentic {
+                kept[i].sealed = None;
+                return Some(features_json(&kept[i].features));
+            }
+            kept.remove(i);
+        }
     }
 
     fn preview(&self, preview: &Preview) {
-        // The features of the same frame, or the newest before it.
-        let features = {
-            let inner = self.lock();
-            inner.features[preview.camera.index()]
-                .iter()
-                .rev()
-                .find(|f| f.stamp.frame_id <= preview.stamp.frame_id)
-                .map(features_json)
-        };
+        let features = self.features_for(preview);
         let mut update = preview_json(preview);
         update["t"] = json!("preview");
         update["features"] = features.unwrap_or(Value::Null);
@@ -477,12 +585,14 @@ pub fn geometry_json(calibration: &calibration::Calibration) -> Value {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use messages::{CalibrationId, FrameStamp, PlanId, Reason, ReasonSet, Room};
+    use messages::{
+        CalibrationId, FrameStamp, PlanId, Reason, ReasonSet, Role, Room, SecretKey, Signer,
+    };
 
-    fn gate(state: GateState, reasons: &[Reason], valid_for_ns: i64) -> Gate {
+    fn gate(seq: u64, state: GateState, reasons: &[Reason], valid_for_ns: i64) -> Gate {
         let now = nodekit::realtime_ns();
         Gate {
-            seq: 1,
+            seq,
             state,
             mode: ArbiterMode::Enabled,
             reasons: reasons.iter().copied().collect::<ReasonSet>(),
@@ -491,15 +601,38 @@ mod tests {
             stamp: Some(FrameStamp::default()),
             calibration_id: CalibrationId(1),
             plan_id: PlanId(2),
-            mac: [0; 32],
         }
     }
 
-    fn feed(key: Option<AuthKey>) -> (Feed, broadcast::Receiver<Update>, Names) {
-        let names = Names::new(Room::new("monitor-test").unwrap_or_else(|e| panic!("{e}")));
-        let feed = Feed::new(names.clone(), key, None);
+    fn room() -> Room {
+        Room::new("monitor-test").unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    fn arbiter(seed: u8) -> Signer {
+        Signer::new("arbiter", room(), &SecretKey::from_bytes([seed; 32]), 1)
+    }
+
+    fn feed() -> (Feed, broadcast::Receiver<Update>, Names) {
+        let names = Names::new(room());
+        let mut trust = Trust::new(room());
+        trust.add(
+            "arbiter",
+            Role::Node,
+            arbiter(7).public_key(),
+            vec!["gate".into()],
+        );
+        let feed = Feed::new(names.clone(), Some(Arc::new(trust)), None);
         let rx = feed.subscribe();
         (feed, rx, names)
+    }
+
+    fn sealed(signer: &Signer, names: &Names, g: &Gate) -> Vec<u8> {
+        signer.seal(
+            names.gate().key(),
+            g.seq,
+            g.produced_ns,
+            &messages::encode(g),
+        )
     }
 
     fn next(rx: &mut broadcast::Receiver<Update>) -> Option<Value> {
@@ -510,11 +643,9 @@ mod tests {
 
     #[test]
     fn an_expired_enable_is_not_shown_as_enabled() {
-        let (feed, mut rx, names) = feed(None);
-        feed.on_sample(
-            names.gate().key(),
-            &messages::encode(&gate(GateState::Enable, &[], -1)),
-        );
+        let (feed, mut rx, names) = feed();
+        let g = gate(1, GateState::Enable, &[], -1);
+        feed.on_sample(names.gate().key(), &sealed(&arbiter(7), &names, &g));
         let update = next(&mut rx).unwrap_or_else(|| panic!("no update"));
         assert_eq!(update["state"], "Enable");
         assert_eq!(update["enabled_now"], false);
@@ -522,12 +653,12 @@ mod tests {
 
     #[test]
     fn gates_are_thinned_but_every_change_goes_out() {
-        let (feed, mut rx, names) = feed(None);
+        let (feed, mut rx, names) = feed();
         let key = names.gate().key().to_owned();
-        let send = |g: &Gate| feed.on_sample(&key, &messages::encode(g));
-        send(&gate(GateState::Enable, &[], 10_000_000));
-        send(&gate(GateState::Enable, &[], 10_000_000));
-        send(&gate(GateState::Inhibit, &[Reason::Blink], 10_000_000));
+        let send = |g: &Gate| feed.on_sample(&key, &sealed(&arbiter(7), &names, g));
+        send(&gate(1, GateState::Enable, &[], 10_000_000));
+        send(&gate(2, GateState::Enable, &[], 10_000_000));
+        send(&gate(3, GateState::Inhibit, &[Reason::Blink], 10_000_000));
         let states: Vec<Value> = std::iter::from_fn(|| next(&mut rx)).collect();
         assert_eq!(
             states.len(),
@@ -538,24 +669,60 @@ mod tests {
     }
 
     #[test]
-    fn a_gate_that_does_not_authenticate_is_never_the_state() {
-        let key = AuthKey::from_bytes([7; 32]);
-        let (feed, mut rx, names) = feed(Some(key.clone()));
-        let mut forged = gate(GateState::Enable, &[], 10_000_000);
-        forged.sign(&AuthKey::from_bytes([8; 32]), names.room());
-        feed.on_sample(names.gate().key(), &messages::encode(&forged));
+    fn a_gate_that_is_not_the_arbiters_or_is_replayed_is_never_the_state() {
+        let (feed, mut rx, names) = feed();
+        let forged = gate(1, GateState::Enable, &[], 10_000_000);
+        feed.on_sample(names.gate().key(), &sealed(&arbiter(8), &names, &forged));
         let update = next(&mut rx).unwrap_or_else(|| panic!("no update"));
         assert_eq!(update["t"], "event", "{update}");
-        let mut good = gate(GateState::Enable, &[], 10_000_000);
-        good.sign(&key, names.room());
-        feed.on_sample(names.gate().key(), &messages::encode(&good));
+        let good = sealed(
+            &arbiter(7),
+            &names,
+            &gate(2, GateState::Enable, &[], 10_000_000),
+        );
+        feed.on_sample(names.gate().key(), &good);
         assert_eq!(next(&mut rx).map(|u| u["t"].clone()), Some(json!("gate")));
+        feed.on_sample(names.gate().key(), &good);
+        assert!(next(&mut rx).is_none(), "a replay shows nothing");
+    }
+
+    #[test]
+    fn a_gate_sent_over_a_second_ago_is_dropped_not_shown() {
+        let (feed, mut rx, names) = feed();
+        let mut g = gate(1, GateState::Enable, &[], 10_000_000);
+        g.produced_ns -= 1_500_000_000;
+        feed.on_sample(names.gate().key(), &sealed(&arbiter(7), &names, &g));
+        assert!(next(&mut rx).is_none());
+        assert_eq!(feed.snapshot()["late"], 1);
+    }
+
+    #[test]
+    fn a_forged_gate_in_the_thinning_window_does_not_hold_back_the_real_change() {
+        let (feed, mut rx, names) = feed();
+        let key = names.gate().key().to_owned();
+        feed.on_sample(
+            &key,
+            &sealed(
+                &arbiter(7),
+                &names,
+                &gate(1, GateState::Enable, &[], 10_000_000),
+            ),
+        );
+        // A forged change is verified (it is a change), refused, and not taken as sent.
+        let forged = gate(2, GateState::Inhibit, &[Reason::Blink], 10_000_000);
+        feed.on_sample(&key, &sealed(&arbiter(8), &names, &forged));
+        let real = gate(3, GateState::Inhibit, &[Reason::Blink], 10_000_000);
+        feed.on_sample(&key, &sealed(&arbiter(7), &names, &real));
+        let updates: Vec<Value> = std::iter::from_fn(|| next(&mut rx)).collect();
+        let gates: Vec<&Value> = updates.iter().filter(|u| u["t"] == "gate").collect();
+        assert_eq!(gates.len(), 2, "{updates:?}");
+        assert_eq!(gates[1]["seq"], 3, "{updates:?}");
     }
 
     #[test]
     fn undecodable_samples_are_counted() {
-        let (feed, mut rx, names) = feed(None);
-        feed.on_sample(names.gaze().key(), b"\x03\x00garbage");
+        let (feed, mut rx, names) = feed();
+        feed.on_sample(names.gaze().key(), b"\x04\x00garbage");
         assert!(next(&mut rx).is_none());
         assert_eq!(feed.snapshot()["undecodable"], 1);
     }

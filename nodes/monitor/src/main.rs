@@ -23,10 +23,11 @@ use nodekit::{NodeArgs, NodeContext, Shutdown};
              the plots and the nodes' health, and the review of recordings",
     long_about = "eyegate monitor: the control room's live web page of the gate, the eye \
                   images, the plots and the nodes' health, and the review of recordings.\n\n\
-                  The page is read-only. With the room's operator key (--keys DIR holding \
-                  operator.key) an operator can sign in with a name and that key, and arm, \
-                  disarm, set the reference and reset a latched fault; every action is \
-                  published as an event."
+                  The page is read-only. An operator of the room's trust file signs in with \
+                  their name and their own key (keys/operators/<name>.key), held for the \
+                  session only, and can then arm, disarm, set the reference and reset a \
+                  latched fault; each command is signed as that operator and every action \
+                  is published as an event."
 )]
 struct Cli {
     #[command(flatten)]
@@ -49,37 +50,11 @@ fn main() -> anyhow::Result<()> {
     let context = NodeContext::open(&cli.node, "monitor")?;
     let node = context.name.as_str().to_owned();
     let files = files(&context);
-    let keys_given = cli.node.keys.is_some();
-    let key = |role: &str| {
-        if !keys_given {
-            return None;
-        }
-        match context.key(role) {
-            Ok(key) => Some(key),
-            Err(e) => {
-                eprintln!("monitor: {e:#}");
-                None
-            }
-        }
-    };
-    let gate_key = key("gate");
-    if gate_key.is_none() {
-        eprintln!("monitor: no gate key: gate messages are shown without checking their MAC");
-    }
-    let operator = match key("operator") {
-        Some(key) => Some(web::Operator {
-            key,
-            commands: context.bus.publisher(&context.names.command())?,
-        }),
-        None => {
-            eprintln!("monitor: no operator key: the page is read-only, nobody can sign in");
-            None
-        }
-    };
+    let trust = context.bus.trust().cloned();
     let reporter = nodekit::HealthReporter::new(&context.bus, &context.name)?;
     let feed = Arc::new(feed::Feed::new(
         context.names.clone(),
-        gate_key,
+        trust.clone(),
         Some(reporter),
     ));
     let on_sample = feed.clone();
@@ -97,7 +72,8 @@ fn main() -> anyhow::Result<()> {
         node,
         feed,
         files,
-        operator,
+        trust,
+        bus: context.bus.clone(),
         events: context.bus.publisher(&context.names.events())?,
         sessions: Mutex::new(Default::default()),
         reviews: review::Reviews::new(cli.recordings.clone()),

@@ -14,16 +14,18 @@ use serde::Deserialize;
 use serde_json::{Value, json};
 use tokio::sync::broadcast::error::RecvError;
 
-use messages::{AuthKey, Command, Event, EventKind, OperatorCommand, Room};
+use messages::{Command, EventKind, OperatorCommand, Room, SecretKey, Signer, Trust};
 
 use crate::feed::Feed;
 use crate::review::Reviews;
 
 const SESSION_COOKIE: &str = "eyegate_session";
 
-/// Signs and sends operator commands; present only when the monitor has the operator key.
-pub struct Operator {
-    pub key: AuthKey,
+/// A signed-in operator: their name and a publisher sealing their commands with the key
+/// they signed in with (held for the session only; the monitor holds no key of its own
+/// for commands).
+pub struct OperatorSession {
+    pub name: String,
     pub commands: transport::Publisher<OperatorCommand>,
 }
 
@@ -33,10 +35,12 @@ pub struct App {
     pub feed: Arc<Feed>,
     /// Calibration, plan and their ids, for the page's header and geometry view.
     pub files: Value,
-    pub operator: Option<Operator>,
-    pub events: transport::Publisher<Event>,
-    /// Session token -> operator name.
-    pub sessions: Mutex<HashMap<String, String>>,
+    /// The room's trust file: an operator signs in with a key it lists as an operator's.
+    pub trust: Option<Arc<Trust>>,
+    pub bus: transport::Bus,
+    pub events: transport::Publisher<messages::Event>,
+    /// Session token -> the operator signed in with it.
+    pub sessions: Mutex<HashMap<String, Arc<OperatorSession>>>,
     pub reviews: Reviews,
 }
 
@@ -85,6 +89,10 @@ async fn style() -> Response {
 
 /// The operator signed in on this browser, if any.
 fn operator_of(app: &App, headers: &HeaderMap) -> Option<String> {
+    session_of(app, headers).map(|s| s.name.clone())
+}
+
+fn session_of(app: &App, headers: &HeaderMap) -> Option<Arc<OperatorSession>> {
     let token = headers
         .get_all(header::COOKIE)
         .iter()
@@ -117,7 +125,7 @@ async fn stream(app: Arc<App>, operator: Option<String>, mut socket: WebSocket) 
         "room": app.room.as_str(),
         "node": app.node,
         "operator": operator,
-        "sign_in": app.operator.is_some(),
+        "sign_in": app.trust.is_some(),
         "files": app.files,
         "snapshot": app.feed.snapshot(),
     });
@@ -161,62 +169,62 @@ fn refuse(status: StatusCode, why: &str) -> Response {
 /// Publishes an operator's action as an event; the pages show it as it comes back from the
 /// bus, as the recorder keeps it.
 fn log_action(app: &App, operator: &str, action: &str) {
-    let event = Event {
-        node: app.node.clone(),
-        produced_ns: nodekit::realtime_ns(),
-        kind: EventKind::OperatorAction {
-            operator: operator.to_owned(),
+    let event = messages::Event::new(
+        &app.node,
+        nodekit::realtime_ns(),
+        EventKind::OperatorAction {
+            operator: messages::bounded_text(operator.to_owned()),
             action: action.to_owned(),
         },
-        text: format!("operator {operator}: {action}"),
-    };
+        format!("operator {operator}: {action}"),
+    );
     if let Err(e) = app.events.put(&event) {
         eprintln!("monitor: event not published: {e}");
     }
 }
 
-/// Whether `typed` is the operator key, compared in constant time through its MAC.
-fn is_operator_key(room: &Room, key: &AuthKey, typed: &str) -> bool {
-    let Some(typed) = AuthKey::from_hex(typed.trim()) else {
-        return false;
-    };
-    let mut probe = OperatorCommand {
-        operator: String::new(),
-        command: Command::Disarm,
-        issued_ns: 0,
-        nonce: 0,
-        mac: [0; 32],
-    };
-    probe.sign(&typed, room);
-    probe.verify(key, room)
+/// The signer of `name` if `typed` is the private key the trust file lists for that
+/// operator.
+fn operator_signer(trust: &Trust, name: &str, typed: &str) -> Option<Signer> {
+    let secret = SecretKey::from_hex(typed.trim())?;
+    let signer = Signer::new_run(name, trust.room().clone(), &secret).ok()?;
+    trust
+        .is_operator_key(name, &signer.public_key())
+        .then_some(signer)
 }
 
 fn valid_operator_name(name: &str) -> bool {
-    !name.is_empty()
-        && name.len() <= 64
-        && name
-            .chars()
-            .all(|c| c.is_alphanumeric() || " .-_@".contains(c))
+    messages::NodeName::new(name).is_ok()
 }
 
 async fn login(State(app): State<Arc<App>>, Json(login): Json<Login>) -> Response {
-    let Some(operator) = &app.operator else {
+    let Some(trust) = &app.trust else {
         return refuse(
             StatusCode::FORBIDDEN,
-            "this monitor has no operator key: it is read-only",
+            "this monitor has no trust file: it is read-only",
         );
     };
     let name = login.operator.trim();
     if !valid_operator_name(name) {
         return refuse(
             StatusCode::BAD_REQUEST,
-            "an operator name of 1 to 64 letters, digits, spaces or . - _ @",
+            "an operator name of the room's trust file (1 to 48 of a-z, 0-9, - and _)",
         );
     }
-    if !is_operator_key(&app.room, &operator.key, &login.key) {
-        log_action(&app, name, "sign-in refused (wrong operator key)");
-        return refuse(StatusCode::FORBIDDEN, "not the operator key of this room");
-    }
+    let Some(signer) = operator_signer(trust, name, &login.key) else {
+        log_action(&app, name, "sign-in refused (not that operator's key)");
+        return refuse(
+            StatusCode::FORBIDDEN,
+            "not the key of an operator of this room by that name",
+        );
+    };
+    let commands = match app
+        .bus
+        .publisher_as(&app.bus.names().command(), Arc::new(signer))
+    {
+        Ok(commands) => commands,
+        Err(e) => return refuse(StatusCode::SERVICE_UNAVAILABLE, &e.to_string()),
+    };
     let token = match random_token() {
         Ok(token) => token,
         Err(e) => return refuse(StatusCode::INTERNAL_SERVER_ERROR, &e.to_string()),
@@ -224,7 +232,13 @@ async fn login(State(app): State<Arc<App>>, Json(login): Json<Login>) -> Respons
     app.sessions
         .lock()
         .unwrap_or_else(|e| e.into_inner())
-        .insert(token.clone(), name.to_owned());
+        .insert(
+            token.clone(),
+            Arc::new(OperatorSession {
+                name: name.to_owned(),
+                commands,
+            }),
+        );
     log_action(&app, name, "signed in");
     let cookie = format!("{SESSION_COOKIE}={token}; HttpOnly; SameSite=Strict; Path=/");
     let mut response = Json(json!({"ok": true, "operator": name})).into_response();
@@ -239,7 +253,7 @@ async fn logout(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
         app.sessions
             .lock()
             .unwrap_or_else(|e| e.into_inner())
-            .retain(|_, who| *who != name);
+            .retain(|_, who| who.name != name);
         log_action(&app, &name, "signed out");
     }
     let cookie = format!("{SESSION_COOKIE}=; Max-Age=0; HttpOnly; SameSite=Strict; Path=/");
@@ -260,12 +274,10 @@ async fn command(
     headers: HeaderMap,
     Json(request): Json<CommandRequest>,
 ) -> Response {
-    let Some(name) = operator_of(&app, &headers) else {
+    let Some(operator) = session_of(&app, &headers) else {
         return refuse(StatusCode::FORBIDDEN, "sign in as an operator first");
     };
-    let Some(operator) = &app.operator else {
-        return refuse(StatusCode::FORBIDDEN, "this monitor is read-only");
-    };
+    let name = operator.name.clone();
     let command = match request.command.as_str() {
         "arm" => Command::Arm,
         "disarm" => Command::Disarm,
@@ -278,18 +290,11 @@ async fn command(
             );
         }
     };
-    let nonce = match random_token() {
-        Ok(token) => u64::from_str_radix(&token[..16], 16).unwrap_or_default(),
-        Err(e) => return refuse(StatusCode::INTERNAL_SERVER_ERROR, &e.to_string()),
-    };
-    let mut message = OperatorCommand {
+    let message = OperatorCommand {
         operator: name.clone(),
         command,
         issued_ns: nodekit::realtime_ns(),
-        nonce,
-        mac: [0; 32],
     };
-    message.sign(&operator.key, &app.room);
     if let Err(e) = operator.commands.put(&message) {
         return refuse(StatusCode::SERVICE_UNAVAILABLE, &e.to_string());
     }
@@ -346,29 +351,38 @@ mod tests {
     use super::*;
 
     #[test]
-    fn only_the_operator_key_signs_in() {
+    fn only_an_operators_own_key_signs_in_as_that_operator() {
         let room = Room::new("r").unwrap_or_else(|e| panic!("{e}"));
-        let key = AuthKey::from_bytes([3; 32]);
-        assert!(is_operator_key(&room, &key, &key.to_hex()));
-        assert!(is_operator_key(
-            &room,
-            &key,
-            &format!(" {}\n", key.to_hex())
-        ));
-        assert!(!is_operator_key(
-            &room,
-            &key,
-            &AuthKey::from_bytes([4; 32]).to_hex()
-        ));
-        assert!(!is_operator_key(&room, &key, "not hex"));
-        assert!(!is_operator_key(&room, &key, ""));
+        let key = SecretKey::from_bytes([3; 32]);
+        let public = Signer::new("ann", room.clone(), &key, 0).public_key();
+        let mut trust = Trust::new(room.clone());
+        trust.add(
+            "ann",
+            messages::Role::Operator,
+            public,
+            vec!["command".into()],
+        );
+        trust.add("solver", messages::Role::Node, public, vec!["gaze".into()]);
+        assert!(operator_signer(&trust, "ann", &key.to_hex()).is_some());
+        assert!(operator_signer(&trust, "ann", &format!(" {}\n", key.to_hex())).is_some());
+        let other = SecretKey::from_bytes([4; 32]).to_hex();
+        assert!(operator_signer(&trust, "ann", &other).is_none());
+        assert!(
+            operator_signer(&trust, "bob", &key.to_hex()).is_none(),
+            "another name"
+        );
+        assert!(
+            operator_signer(&trust, "solver", &key.to_hex()).is_none(),
+            "a node"
+        );
+        assert!(operator_signer(&trust, "ann", "not hex").is_none());
     }
 
     #[test]
     fn operator_names_are_plain() {
-        assert!(valid_operator_name("A. Therapist"));
+        assert!(valid_operator_name("therapist-1"));
         assert!(!valid_operator_name(""));
         assert!(!valid_operator_name("<script>"));
-        assert!(!valid_operator_name(&"x".repeat(65)));
+        assert!(!valid_operator_name(&"x".repeat(49)));
     }
 }

@@ -53,8 +53,10 @@ struct Cli {
     /// Start a new file after this many minutes.
     #[arg(long, default_value_t = 60.0)]
     rotate_min: f64,
-    /// Frames that may wait for the disk; past this, frames are dropped (and counted).
-    #[arg(long, default_value_t = 96)]
+    /// Frames that may wait for the disk; past this, frames are dropped (and counted). The
+    /// kernel holds a writer back for a few hundred ms when dirty pages pile up: 1024 crops
+    /// of 512x448 (2.3 s of both cameras at 224 fps) are 235 MB of memory at most.
+    #[arg(long, default_value_t = 1024)]
     queue_frames: usize,
     /// Close the open chunk at least this often: what a crash may lose.
     #[arg(long, default_value_t = 1000)]
@@ -63,9 +65,14 @@ struct Cli {
     #[arg(long, default_value = "1280x1024")]
     aoi: Aoi,
     /// SCHED_FIFO priority of the threads that take frames from shared memory when the node
-    /// runs real-time (below the gating path; the writer runs at normal priority).
+    /// runs real-time (below the gating path).
     #[arg(long, default_value_t = 40, value_parser = clap::value_parser!(u8).range(1..=99))]
     frames_priority: u8,
+    /// SCHED_FIFO priority of the writer (compression and disk) when the node runs
+    /// real-time: below the frame threads, above every normal process, so that a busy host
+    /// does not starve the audit trail into dropping frames.
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u8).range(1..=99))]
+    writer_priority: u8,
 }
 
 /// A frame's copy on its way to the disk.
@@ -109,8 +116,10 @@ fn main() -> anyhow::Result<()> {
         .bus
         .subscribe_raw(&names.everything(), move |key, bytes| {
             let received_ns = realtime_ns();
+            // Only where to crop: the signature is checked by the writer, off this thread.
+            let body = messages::open(bytes).map(|o| o.body).unwrap_or(bytes);
             if let Some(TopicKind::Features(camera)) = names.classify(key)
-                && let Ok(features) = messages::decode::<Features>(bytes)
+                && let Ok(features) = messages::decode::<Features>(body)
                 && let Some(pupil) = features.pupil.found()
                 && let Ok(mut slot) = pupils.pupils[camera.index()].lock()
             {
@@ -147,9 +156,9 @@ fn main() -> anyhow::Result<()> {
             })
             .collect();
         drop(frame_tx);
-        // The camera threads keep the launch file's real-time priority (each must take its
-        // frame within two frame periods); compressing and writing runs below them.
-        lower_to(None);
+        // Compressing and writing runs below the frame threads (each must take its frame
+        // within two frame periods), real-time only if the node is.
+        lower_to(realtime.then_some(cli.writer_priority));
         let written = write(
             &context, &cli, &session, &shared, &bus_rx, &frame_rx, shutdown,
         );
@@ -332,6 +341,7 @@ fn write(
     shutdown: Shutdown,
 ) -> anyhow::Result<()> {
     let names = &context.names;
+    let trust = context.bus.trust().cloned();
     let options = WriterOptions {
         compression: cli.compression,
         ..WriterOptions::default()
@@ -352,8 +362,14 @@ fn write(
     let mut frames_open = true;
     let mut last_gate_seq: Option<u64> = None;
     loop {
-        while let Ok((key, bytes, received_ns)) = bus.try_recv() {
+        while let Ok((key, sealed, received_ns)) = bus.try_recv() {
             stats.bus_messages += 1;
+            // What its producer signed is recorded as that message; anything else as the
+            // bytes that came (kept, counted as undecodable).
+            let bytes = match trust.as_ref().map(|t| t.verify(&key, &sealed)) {
+                Some(Ok(opened)) => opened.body.to_vec(),
+                _ => sealed,
+            };
             if !writer.write_bus(&key, &bytes, received_ns)? {
                 stats.undecodable += 1;
             }

@@ -29,6 +29,7 @@ fn features(
             CameraId::Right
         },
         stamp: FrameStamp::default(),
+        reference_epoch: 0,
         produced_ns: 0,
         processing_ns: 0,
         calibration_id: calibration.id(),

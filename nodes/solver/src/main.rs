@@ -3,8 +3,6 @@
 
 use std::io::BufReader;
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::Duration;
 
@@ -13,7 +11,7 @@ use clap::{Parser, Subcommand};
 
 use calibration::Calibration;
 use calibration::plan::Plan;
-use messages::{CameraId, Command, Features, HealthState};
+use messages::{CameraId, Features, HealthState};
 use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
 use solver::pairing::Pairing;
 use solver::solve::{OpticsSource, Settings, Solver};
@@ -207,6 +205,10 @@ enum Input {
     Garbage(String),
 }
 
+/// Longest a sample's work may take (its refined fit is ~0.25 ms here): about one frame
+/// period.
+const SAMPLE_BUDGET_NS: i64 = 4_000_000;
+
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     if let Some(command) = cli.command {
@@ -240,43 +242,29 @@ fn main() -> anyhow::Result<()> {
             let _ = tx.try_send(input);
         })?);
     }
-    // The operator's "set reference" re-takes the frame the pose is written against, as the
-    // detectors re-take their torsion reference.
-    let reference_wanted = Arc::new(AtomicBool::new(false));
-    let wanted = reference_wanted.clone();
-    // Only an authentic command counts (the arbiter refuses replays; one replayed here
-    // would move the tumour's frame, which the arbiter sees as a displacement: inhibit).
-    let operator_key = match &cli.node.keys {
-        Some(_) => Some(context.key("operator")?),
-        None => {
-            eprintln!("solver: no --keys: operator commands are ignored");
-            None
-        }
-    };
-    let room = context.names.room().clone();
-    let _commands = context
-        .bus
-        .subscribe(&context.names.command(), move |_key, command| {
-            let authentic = |c: &messages::OperatorCommand| {
-                operator_key.as_ref().is_some_and(|k| c.verify(k, &room))
-            };
-            if command.is_ok_and(|c| c.command == Command::SetReference && authentic(&c)) {
-                wanted.store(true, Ordering::Relaxed);
-            }
-        })?;
+    // The arbiter's reference epoch: re-based on once both cameras' features carry it.
+    let announced = nodekit::ReferenceWatch::open(&context)?;
     let publisher = context.bus.publisher(&context.names.gaze())?;
     let mut health = HealthReporter::new(&context.bus, &context.name)?;
     let mut pairing = Pairing::new();
     let mut garbage = 0u64;
+    let mut garbage_log = nodekit::Throttle::new();
 
+    let mut over_budget = 0u64;
     while !shutdown.requested() {
-        if reference_wanted.swap(false, Ordering::Relaxed) {
-            solver.retake_reference();
-        }
         match rx.recv_timeout(Duration::from_millis(20)) {
             Ok(Input::Features(features)) => {
+                solver.announce(announced.epoch());
                 for outcome in pairing.push(features) {
-                    let gaze = solver.gaze(&outcome, realtime_ns());
+                    let started = nodekit::thread_cpu_ns();
+                    let mut gaze = solver.gaze(&outcome, realtime_ns());
+                    // A sample whose work took too long is published as missing, never
+                    // late. Its own CPU time: a preemption is not the sample's cost.
+                    if nodekit::thread_cpu_ns() - started > SAMPLE_BUDGET_NS {
+                        over_budget += 1;
+                        gaze.pose = Err(messages::MissingReason::BadInput);
+                        gaze.confidence = 0.0;
+                    }
                     publisher.put(&gaze)?;
                     health.handled(gaze.produced_ns - gaze.stamp.capture_ns);
                     let before = solver.optics().1;
@@ -297,7 +285,9 @@ fn main() -> anyhow::Result<()> {
             }
             Ok(Input::Garbage(what)) => {
                 garbage += 1;
-                eprintln!("solver: dropped undecodable features {what}");
+                if let Some(n) = garbage_log.occurred() {
+                    eprintln!("solver: refused features ({n} so far): {what}");
+                }
                 // What the features would have said is unknown: say so, so the gate
                 // inhibits now rather than on the next sample.
                 let now = realtime_ns();
@@ -312,6 +302,8 @@ fn main() -> anyhow::Result<()> {
                     source: messages::GazeSource::Stereo,
                     pose: Err(messages::MissingReason::BadInput),
                     confidence: 0.0,
+                    reference_epoch: 0,
+                    optics_calibrated: solver.optics_calibrated(),
                 })?;
             }
             Err(mpsc::RecvTimeoutError::Timeout) => {}
@@ -324,7 +316,7 @@ fn main() -> anyhow::Result<()> {
         };
         let unpaired = pairing.unpaired();
         health.maybe_report(realtime_ns(), state, || {
-            format!("{unpaired} unpaired, {garbage} undecodable")
+            format!("{unpaired} unpaired, {garbage} refused inputs, {over_budget} over budget")
         })?;
     }
     Ok(())

@@ -47,6 +47,7 @@ impl DetectorLine {
             glints: self.glints.clone(),
             glints_missing: self.glints_missing,
             torsion: self.torsion.clone(),
+            reference_epoch: 0,
         }
     }
 }

@@ -20,6 +20,10 @@ pub enum Paired {
 /// Frames of one camera that may wait for their partner: one detector may run a frame ahead
 /// of the other (it was scheduled first); a third frame means the oldest's partner is lost.
 const WINDOW: usize = 2;
+/// Until the other camera's first features: its detector's first frame is a whole-frame
+/// search, slower than tracking, and a pair lost at the start would make the live run's
+/// history differ from a re-processing's. Nothing is gated before both cameras report.
+const FIRST_WINDOW: usize = 32;
 
 #[derive(Default)]
 pub struct Pairing {
@@ -71,7 +75,12 @@ impl Pairing {
             out.push(Paired::Alone(features));
         } else {
             self.pending[mine].push_back(features);
-            if self.pending[mine].len() > WINDOW
+            let window = if self.newest[other].is_some() {
+                WINDOW
+            } else {
+                FIRST_WINDOW
+            };
+            if self.pending[mine].len() > window
                 && let Some(stale) = self.pending[mine].pop_front()
             {
                 self.unpaired += 1;
@@ -101,6 +110,7 @@ mod tests {
             glints: vec![],
             glints_missing: None,
             torsion: Missing::Missing(MissingReason::NoReference),
+            reference_epoch: 0,
         }
     }
 
@@ -142,12 +152,32 @@ mod tests {
     #[test]
     fn a_silent_camera_leaves_the_other_alone_after_the_window() {
         let mut p = Pairing::new();
+        p.push(f(CameraId::Right, 0));
+        p.push(f(CameraId::Left, 0));
         assert!(p.push(f(CameraId::Left, 1)).is_empty());
         assert!(p.push(f(CameraId::Left, 2)).is_empty());
         let out = p.push(f(CameraId::Left, 3));
         assert!(matches!(&out[..], [Paired::Alone(l)] if l.stamp.frame_id == 1));
         let out = p.push(f(CameraId::Left, 4));
         assert!(matches!(&out[..], [Paired::Alone(l)] if l.stamp.frame_id == 2));
+    }
+
+    #[test]
+    fn before_the_other_cameras_first_features_the_window_is_longer() {
+        let mut p = Pairing::new();
+        for id in 1..=FIRST_WINDOW as u64 {
+            assert!(p.push(f(CameraId::Right, id)).is_empty());
+        }
+        // The other detector's first frame (a whole-frame search) came late: it still pairs.
+        let out = p.push(f(CameraId::Left, 1));
+        assert!(matches!(&out[..], [Paired::Stereo { left, .. }] if left.stamp.frame_id == 1));
+        // A camera that never comes leaves the other alone after the longer window.
+        let mut p = Pairing::new();
+        for id in 1..=FIRST_WINDOW as u64 {
+            assert!(p.push(f(CameraId::Left, id)).is_empty());
+        }
+        let out = p.push(f(CameraId::Left, FIRST_WINDOW as u64 + 1));
+        assert!(matches!(&out[..], [Paired::Alone(l)] if l.stamp.frame_id == 1));
     }
 
     #[test]

@@ -32,6 +32,17 @@ impl Default for EyeOptics {
     }
 }
 
+/// The spread of R and K among adults (mm, one sigma), which the refined model's sigmas
+/// carry until the subject's own are known (calibrated, or learnt).
+/// - R: 0.25 mm, the apical radius of the anterior cornea in 40 normal subjects by
+///   photokeratoscopy, 7.86 ± 0.25 mm horizontally and 7.65 ± 0.24 mm vertically (Edmund and
+///   Sjøntoft, Acta Ophthalmol 1985;63:670-677).
+/// - K, the pupil's distance from the corneal centre (R less the pupil's depth behind the
+///   apex): 0.34 mm, the spread of the anterior chamber depth in 4,615 adults, 3.22 ± 0.34 mm
+///   (Central India Eye and Medical Study, Clin Exp Ophthalmol 2012). R and the depth vary
+///   together in eyes, so K is taken no wider than the depth alone.
+pub const POPULATION_SIGMA_MM: [f64; 2] = [0.25, 0.34];
+
 /// One camera's measurements: undistorted pixels.
 #[derive(Clone, Debug, Default)]
 pub struct CameraEvidence {

@@ -16,7 +16,8 @@ use crate::pose::{
     orientation, pose,
 };
 use crate::refine::{
-    CONTOUR_POINTS, CameraEvidence, EyeOptics, Refined, estimate_optics, refine, spread,
+    CONTOUR_POINTS, CameraEvidence, EyeOptics, POPULATION_SIGMA_MM, Refined, estimate_optics,
+    refine, spread,
 };
 use crate::sigma::radial_sigma;
 use crate::stereo::{
@@ -62,7 +63,7 @@ pub struct Settings {
 pub struct OpticsWindow {
     /// Favourable: the linear planes meet at least at this angle.
     pub min_plane_angle_deg: f64,
-    /// One favourable sample in this many is fitted (a fit costs about 0.25 ms).
+    /// The favourable samples of one frame in this many are fitted (a fit costs about 0.25 ms).
     pub every: u32,
     /// The median of the last `len` estimates is used once `min` are in.
     pub len: usize,
@@ -146,10 +147,13 @@ pub struct Solver {
     settings: Settings,
     calibration_id: CalibrationId,
     reference: Option<Reference>,
+    /// The reference epoch of the features the reference was taken from.
+    epoch: u64,
+    /// The arbiter's newest announced epoch.
+    announced: u64,
     optics_source: OpticsSource,
     /// Estimates of (R, K) on favourable samples, newest last.
     optics_estimates: std::collections::VecDeque<[f64; 2]>,
-    favourable: u32,
     /// A favourable sample's evidence, for [`Solver::learn`] after it is published.
     pending: Option<(LinearSolution, [CameraEvidence; 2])>,
     /// The subject's visual axis, when a subject calibration gave it (point of gaze only).
@@ -302,13 +306,14 @@ impl Solver {
             },
             calibration_id: calibration.id(),
             reference: None,
+            epoch: 0,
+            announced: 0,
             optics_source: if calibration.eye.is_some() {
                 OpticsSource::Calibration
             } else {
                 OpticsSource::Defaults
             },
             optics_estimates: Default::default(),
-            favourable: 0,
             pending: None,
             visual_axis: calibration.subject,
         }
@@ -324,16 +329,15 @@ impl Solver {
         (self.settings.optics, self.optics_source)
     }
 
-    /// Whether this sample is one to learn the optics from: every `every`-th favourable one.
-    fn wants_optics(&mut self, linear: &LinearSolution) -> bool {
+    /// Whether this sample is one to learn the optics from: a favourable one whose frame id
+    /// is a multiple of `every`. By frame, not by a count of samples: a pair the live run
+    /// lost to timing (and a re-processing does not) changes no other frame's choice.
+    fn wants_optics(&self, linear: &LinearSolution, frame_id: u64) -> bool {
         let Some(window) = self.settings.estimate_optics else {
             return false;
         };
-        if linear.plane_angle_deg < window.min_plane_angle_deg {
-            return false;
-        }
-        self.favourable = self.favourable.wrapping_add(1);
-        self.favourable.is_multiple_of(window.every.max(1))
+        linear.plane_angle_deg >= window.min_plane_angle_deg
+            && frame_id.is_multiple_of(u64::from(window.every.max(1)))
     }
 
     /// Fits R and K on the last favourable sample [`Solver::solve`] kept, if any; once
@@ -393,8 +397,32 @@ impl Solver {
             Paired::Stereo { left, .. } => (left.stamp, left.calibration_id),
             Paired::Alone(f) => (f.stamp, f.calibration_id),
         };
+        let leds = self.rig.leds.len();
+        let mut epoch = 0;
         let solved = match paired {
-            Paired::Stereo { left, right } => self.solve(left, right),
+            // More glints than LEDs is no camera's: refused before any work (the refined
+            // model's cost grows with the square of the glints).
+            Paired::Stereo { left, right }
+                if left.glints.len() > leds || right.glints.len() > leds =>
+            {
+                Err(MissingReason::BadInput)
+            }
+            Paired::Stereo { left, right } => {
+                // The arbiter's newest epoch, once both cameras measure against it,
+                // re-bases; a sample says its epoch only when both cameras and this
+                // reference share it (else 0, and the arbiter inhibits). A restarted solver
+                // never adopts an epoch it did not see announced.
+                let common =
+                    (left.reference_epoch == right.reference_epoch).then_some(left.reference_epoch);
+                if common == Some(self.announced) && self.epoch != self.announced {
+                    self.retake_reference();
+                    self.epoch = self.announced;
+                }
+                if common == Some(self.epoch) {
+                    epoch = self.epoch;
+                }
+                self.solve(left, right)
+            }
             Paired::Alone(_) => Err(MissingReason::NoStereo),
         };
         let (pose, confidence) = match solved {
@@ -415,7 +443,19 @@ impl Solver {
             source: GazeSource::Stereo,
             pose,
             confidence,
+            reference_epoch: epoch,
+            optics_calibrated: self.optics_calibrated(),
         }
+    }
+
+    /// The arbiter announced a new reference epoch (`reference`, signed by it alone).
+    pub fn announce(&mut self, epoch: u64) {
+        self.announced = epoch;
+    }
+
+    /// Whether R and K are the subject's (calibrated, or learnt on favourable samples).
+    pub fn optics_calibrated(&self) -> bool {
+        !matches!(self.optics_source, OpticsSource::Defaults)
     }
 
     fn message_pose(&self, s: &Solution) -> EyePose {
@@ -453,7 +493,7 @@ impl Solver {
             Refine::Always => true,
             Refine::Below { plane_angle_deg } => linear.plane_angle_deg < plane_angle_deg,
         };
-        let learning = self.wants_optics(&linear);
+        let learning = self.wants_optics(&linear, left.stamp.frame_id);
         let evidence = (wanted || learning).then(|| self.evidence(left, right, &inputs));
         if learning {
             self.pending = evidence.clone().map(|e| (linear, e));
@@ -515,10 +555,40 @@ impl Solver {
             )
         };
         let pose_now = solve_pose(&chosen, torsion);
-        let covariances = match &refined {
+        let mut covariances = match &refined {
             Some(r) => refined_covariances(r, &pose_now, torsion_sigma, &solve_pose),
             None => self.propagate(&inputs, &pose_now, torsion_sigma, &solve_pose),
         };
+        // The linear method does not use R and K (the glints' planes meet at the corneal
+        // centre, the virtual pupil lies on the axis); the refined model does. Until they
+        // are the subject's, its sigmas carry the population's spread of both.
+        if let (Some(r), Some(evidence), false) =
+            (&refined, evidence.as_ref(), self.optics_calibrated())
+        {
+            for (k, sigma) in POPULATION_SIGMA_MM.iter().enumerate() {
+                let mut optics = self.settings.optics;
+                match k {
+                    0 => optics.cornea_radius_mm += sigma,
+                    _ => optics.pupil_to_cornea_mm += sigma,
+                }
+                // A fit that fails one sigma away is no evidence of a small effect: the
+                // sample is not solved.
+                let Ok(other) = refine(&self.rig, optics, &linear.cornea_centre, evidence) else {
+                    return Err(MissingReason::DegenerateGeometry);
+                };
+                let moved = LinearSolution {
+                    cornea_centre: other.cornea_centre,
+                    optic_axis: other.optic_axis,
+                    ..linear
+                };
+                let dc = other.cornea_centre - r.cornea_centre;
+                let ds = other.optic_axis.into_inner() - r.optic_axis.into_inner();
+                let dt = solve_pose(&moved, torsion).tumour - pose_now.tumour;
+                covariances.cornea += dc * dc.transpose();
+                covariances.axis += ds * ds.transpose();
+                covariances.tumour += dt * dt.transpose();
+            }
+        }
         // The displacement's covariance adds the reference position's (taken as independent).
         let reference_cov = match self.reference.as_mut() {
             Some(r) => *r.tumour_cov.get_or_insert(covariances.tumour),

@@ -43,6 +43,7 @@ fn exact_features(
     let t = &truth.cameras[camera];
     let cov = [0.05f64.powi(2), 0.0, 0.05f64.powi(2)];
     Features {
+        reference_epoch: 0,
         camera: if camera == 0 {
             CameraId::Left
         } else {
@@ -169,10 +170,28 @@ fn detect(rig: &Rig, starts: &[f64], burst: usize) -> Vec<Detected> {
         .collect()
 }
 
+/// The rig's calibration with the adult model's optics given as the subject's, as
+/// `eyegate calibrate subject` would say them for the treatment scenario's eye: the
+/// model's own accuracy, without the population's spread.
+fn told_the_adult_optics(rig: &Rig) -> Calibration {
+    let mut calibration = rig.layout.calibration();
+    calibration.eye = Some(calibration::EyeParameters {
+        cornea_radius_mm: 7.8,
+        pupil_to_cornea_centre_mm: 4.2,
+        refractive_index: 1.3375,
+    });
+    calibration
+}
+
 /// Solves detected frames in the given order with a fresh solver (its reference is the first
 /// frame it solves).
-fn solve(rig: &Rig, frames: &[&Detected], settings: Settings) -> Vec<Solved> {
-    let mut solver = Solver::new(&rig.layout.calibration(), settings);
+fn solve(
+    calibration: &Calibration,
+    rig: &Rig,
+    frames: &[&Detected],
+    settings: Settings,
+) -> Vec<Solved> {
+    let mut solver = Solver::new(calibration, settings);
     frames
         .iter()
         .map(|(index, t, [l, r])| {
@@ -192,7 +211,12 @@ fn solve(rig: &Rig, frames: &[&Detected], settings: Settings) -> Vec<Solved> {
 /// Renders bursts of consecutive frames, detects and solves them in order.
 fn run(rig: &Rig, starts: &[f64], burst: usize, settings: Settings) -> Vec<Solved> {
     let detected = detect(rig, starts, burst);
-    solve(rig, &detected.iter().collect::<Vec<_>>(), settings)
+    solve(
+        &rig.layout.calibration(),
+        rig,
+        &detected.iter().collect::<Vec<_>>(),
+        settings,
+    )
 }
 
 fn quantile(values: &[f64], q: f64) -> f64 {
@@ -206,7 +230,12 @@ fn quantile(values: &[f64], q: f64) -> f64 {
 fn check_accuracy(layout: &str, refine: Refine) {
     let mut scenario = Scenario::load("treatment").unwrap();
     scenario.layout = layout.to_owned();
+    assert!(
+        scenario.eye.cornea_radius_mm.is_none() && scenario.eye.pupil_to_cornea_centre_mm.is_none(),
+        "the treatment scenario's eye is the adult model"
+    );
     let rig = Rig::new(scenario);
+    let subject = told_the_adult_optics(&rig);
     // Fixation, the excursion (7° yaw), after the blink, the saccade's hold, the second
     // excursion (3° yaw, 6° pitch); 40 consecutive frames each.
     let settings = Settings {
@@ -248,7 +277,7 @@ fn check_accuracy(layout: &str, refine: Refine) {
             })
             .collect();
         let order: Vec<&Detected> = rebased.iter().collect();
-        let frames = solve(&rig, &order, settings);
+        let frames = solve(&subject, &rig, &order, settings);
         frames_solved += frames.len();
         let Some(reference) = frames.iter().find(|f| f.result.is_ok()) else {
             continue;
@@ -562,4 +591,91 @@ fn optics_learnt_on_favourable_samples_serve_the_degenerate_fixation() {
     assert!(quantile(&learnt, 0.99) <= 0.2);
     // Why the window exists: the adult model's optics miss this subject's axis.
     assert!(quantile(&adult, 0.5) > 2.0 * quantile(&learnt, 0.5));
+}
+
+/// Before the subject's optics are known, the refined model's sigmas carry the adult
+/// population's spread of R and K (`refine::POPULATION_SIGMA_MM`): for a subject whose R
+/// and K are 0.3 and 0.2 mm from the defaults, from the first sample on, the axis errors
+/// are within 2 sigma as often as a sigma promises; the samples the gate acts on by default
+/// (the optics calibrated or learnt: the arbiter inhibits on the others unless the plan
+/// allows) meet the accuracy bound.
+#[test]
+fn before_the_subjects_optics_are_known_the_sigma_carries_the_populations_spread() {
+    // Fixation first (degenerate in the thesis layout: the refined model answers it with the
+    // adult optics), then the excursion, after the blink, the saccade's hold, the second
+    // excursion.
+    let starts = [1.0, 9.0, 20.0, 27.2, 51.0];
+    let burst = 40;
+    for layout in ["default", "thesis"] {
+        let rig = other_subject(layout);
+        let detected = detect(&rig, &starts, burst);
+        let settings = Settings {
+            estimate_optics: Some(Default::default()),
+            ..Settings::default()
+        };
+        let mut solver = Solver::new(&rig.layout.calibration(), settings);
+        // The same frames with the adult optics given as the subject's (as a calibration
+        // would): the sigmas without the population's spread, for comparison.
+        let mut adult = Solver::new(&told_the_adult_optics(&rig), Settings::default());
+        let (mut errors, mut acted, mut before) = (vec![], vec![], vec![]);
+        let (mut within, mut widened, mut refined_before) = (0, vec![], 0);
+        for (index, t, [l, r]) in &detected {
+            let (left, right) = (features(0, *index, l), features(1, *index, r));
+            let solved = solver.solve(&left, &right);
+            // As published: the flag of the optics this sample was solved with.
+            let calibrated = solver.optics_calibrated();
+            solver.learn();
+            let told = adult.solve(&left, &right);
+            let Ok((s, _)) = solved else {
+                continue;
+            };
+            if let (false, Method::Refined, Ok((a, _))) = (calibrated, s.method, &told) {
+                refined_before += 1;
+                widened
+                    .push(s.uncertainty.optic_axis_sigma_deg / a.uncertainty.optic_axis_sigma_deg);
+            }
+            let a = angle_deg(&s.pose.optic_axis, &v(rig.truth(*index, *t).optic_axis));
+            errors.push(a);
+            within += usize::from(a <= 2.0 * s.uncertainty.optic_axis_sigma_deg);
+            if calibrated {
+                acted.push(a);
+            } else {
+                before.push((a, s.uncertainty.optic_axis_sigma_deg));
+            }
+        }
+        let share = within as f64 / errors.len() as f64;
+        let worst_before = before
+            .iter()
+            .fold((0.0, 0.0), |w, &(a, s)| if a > w.0 { (a, s) } else { w });
+        eprintln!(
+            "{layout} layout, subject R 7.5 / K 4.0 mm: {} of {} frames solved, {} before the optics were learnt ({refined_before} refined, their axis sigma {} the calibrated model's; worst axis error {:.3}° with sigma {:.3}°); within 2 sigma {share:.3}; samples the gate acts on: {}, axis p99 {:.4}°",
+            errors.len(),
+            detected.len(),
+            before.len(),
+            if widened.is_empty() {
+                "-".to_owned()
+            } else {
+                format!(
+                    "{:.2}-{:.2}x",
+                    widened.iter().copied().fold(f64::INFINITY, f64::min),
+                    widened.iter().copied().fold(0.0, f64::max)
+                )
+            },
+            worst_before.0,
+            worst_before.1,
+            acted.len(),
+            quantile(&acted, 0.99),
+        );
+        assert!(
+            (0.90..=0.99).contains(&share),
+            "{layout}: {share:.3} within 2 sigma"
+        );
+        assert!(!acted.is_empty(), "{layout}: the optics were never learnt");
+        // Every refined sample before the optics are known says so in its sigma.
+        assert!(
+            widened.iter().all(|w| *w > 1.0),
+            "{layout}: a refined sample without the population's spread: {widened:?}"
+        );
+        assert!(quantile(&acted, 0.99) <= 0.2, "{layout}");
+    }
 }

@@ -638,19 +638,44 @@ fn strongest_step(profile: &[f32], sign: f32) -> Option<f64> {
 /// Normalised cross-correlation of the `size` patch of `a` at `origin` with the patch of `b`
 /// shifted by `shift` (images `width` cells wide).
 fn ncc(a: &[f32], b: &[f32], width: usize, origin: [i64; 2], shift: [i64; 2], size: i64) -> f64 {
-    let (mut sa, mut sb, mut saa, mut sbb, mut sab) = (0f32, 0f32, 0f32, 0f32, 0f32);
+    // Eight lanes of sums: independent accumulators the compiler keeps in vector registers
+    // (one running sum per quantity would serialise every add).
+    const LANES: usize = 8;
+    let (mut sa, mut sb, mut saa, mut sbb, mut sab) = (
+        [0f32; LANES],
+        [0f32; LANES],
+        [0f32; LANES],
+        [0f32; LANES],
+        [0f32; LANES],
+    );
+    let (mut ta, mut tb, mut taa, mut tbb, mut tab) = (0f32, 0f32, 0f32, 0f32, 0f32);
     let size = size as usize;
     for y in 0..size {
         let ra = (origin[1] as usize + y) * width + origin[0] as usize;
         let rb = ((origin[1] + shift[1]) as usize + y) * width + (origin[0] + shift[0]) as usize;
-        for (&va, &vb) in a[ra..ra + size].iter().zip(&b[rb..rb + size]) {
-            sa += va;
-            sb += vb;
-            saa += va * va;
-            sbb += vb * vb;
-            sab += va * vb;
+        let (row_a, row_b) = (&a[ra..ra + size], &b[rb..rb + size]);
+        let (chunks_a, chunks_b) = (row_a.chunks_exact(LANES), row_b.chunks_exact(LANES));
+        for (&va, &vb) in chunks_a.remainder().iter().zip(chunks_b.remainder()) {
+            ta += va;
+            tb += vb;
+            taa += va * va;
+            tbb += vb * vb;
+            tab += va * vb;
+        }
+        for (ca, cb) in chunks_a.zip(chunks_b) {
+            for k in 0..LANES {
+                let (va, vb) = (ca[k], cb[k]);
+                sa[k] += va;
+                sb[k] += vb;
+                saa[k] += va * va;
+                sbb[k] += vb * vb;
+                sab[k] += va * vb;
+            }
         }
     }
+    let total = |lanes: [f32; LANES], rest: f32| lanes.iter().sum::<f32>() + rest;
+    let (sa, sb) = (total(sa, ta), total(sb, tb));
+    let (saa, sbb, sab) = (total(saa, taa), total(sbb, tbb), total(sab, tab));
     let n = (size * size) as f32;
     let cov = sab - sa * sb / n;
     let var = (saa - sa * sa / n) * (sbb - sb * sb / n);

@@ -27,6 +27,25 @@ fn settings() -> Settings {
         clock_skew_limit_ns: 50 * MS,
         calibration_id: CalibrationId(7),
         plan_id: PlanId(1),
+        heartbeat_deadline_ns: 1_000 * MS,
+        allow_uncalibrated_optics: false,
+    }
+}
+
+/// The reference epoch the tests' samples carry.
+const EPOCH: u64 = 0xe9;
+
+/// A node's signed heartbeat (the bus checked the signature).
+fn heartbeat(node: &str, t: i64) -> Health {
+    Health {
+        node: node.into(),
+        produced_ns: t,
+        state: messages::HealthState::Ok,
+        rate_hz: 1.0,
+        skipped_frames: 0,
+        latency_p50_ns: 0,
+        latency_max_ns: 0,
+        detail: String::new(),
     }
 }
 
@@ -54,13 +73,19 @@ fn gaze(t: i64, tumour_x: f64) -> Gaze {
             ..EyePose::default()
         }),
         confidence: 0.9,
+        reference_epoch: EPOCH,
+        optics_calibrated: true,
     }
 }
 
 fn motion(camera: CameraId, t: i64, flags: u32) -> Motion {
     Motion {
         camera,
-        stamp: FrameStamp::default(),
+        stamp: FrameStamp {
+            frame_id: t as u64,
+            capture_ns: t,
+            frame_published_ns: t,
+        },
         produced_ns: t,
         calibration_id: CalibrationId(7),
         eye_state: EyeState::Open,
@@ -91,9 +116,9 @@ fn steady(logic: &mut GateLogic, from: i64, ms: i64) -> Gate {
 
 fn enabled_logic() -> (GateLogic, i64) {
     let mut logic = GateLogic::new(settings());
-    logic.on_alive(solver(), true, 0, 0);
+    logic.on_health(&heartbeat("solver", 0), 0, 0);
     logic.arm();
-    logic.set_reference(-1);
+    logic.set_reference(EPOCH, -1);
     let gate = steady(&mut logic, 0, 40);
     assert_eq!(gate.state, GateState::Enable, "{}", gate.reasons);
     (logic, 40 * MS)
@@ -106,8 +131,8 @@ fn reasons(list: &[Reason]) -> ReasonSet {
 #[test]
 fn nothing_enables_before_arming() {
     let mut logic = GateLogic::new(settings());
-    logic.on_alive(solver(), true, 0, 0);
-    logic.set_reference(-1);
+    logic.on_health(&heartbeat("solver", 0), 0, 0);
+    logic.set_reference(EPOCH, -1);
     let gate = steady(&mut logic, 0, 100);
     assert_eq!(gate.state, GateState::Inhibit);
     assert_eq!(gate.reasons, reasons(&[Reason::NotArmed]));
@@ -117,7 +142,7 @@ fn nothing_enables_before_arming() {
 #[test]
 fn enable_waits_for_reference_and_settle_time() {
     let mut logic = GateLogic::new(settings());
-    logic.on_alive(solver(), true, 0, 0);
+    logic.on_health(&heartbeat("solver", 0), 0, 0);
     logic.arm();
     let gate = steady(&mut logic, 0, 5);
     assert_eq!(
@@ -125,7 +150,7 @@ fn enable_waits_for_reference_and_settle_time() {
         reasons(&[Reason::NoReference]),
         "no capture asked for"
     );
-    logic.set_reference(5 * MS - 1);
+    logic.set_reference(EPOCH, 5 * MS - 1);
     let gate = steady(&mut logic, 5 * MS, 2);
     assert!(gate.reasons.contains(Reason::NoReference));
     let gate = steady(&mut logic, 7 * MS, 10);
@@ -145,9 +170,9 @@ fn enable_waits_for_reference_and_settle_time() {
 #[test]
 fn reference_capture_takes_consecutive_good_samples_made_after_the_request() {
     let mut logic = GateLogic::new(settings());
-    logic.on_alive(solver(), true, 0, 0);
+    logic.on_health(&heartbeat("solver", 0), 0, 0);
     logic.arm();
-    logic.set_reference(10 * MS);
+    logic.set_reference(EPOCH, 10 * MS);
     // Produced before the request: not counted, whatever they say.
     for i in 0..5 {
         let t = 10 * MS + i * MS;
@@ -311,7 +336,7 @@ fn a_lost_node_latches_until_an_operator_reset() {
     let (mut logic, t) = enabled_logic();
     let (gate, _) = logic.on_alive(solver(), false, t, t).expect("immediate");
     assert!(gate.reasons.contains(Reason::NodeLost));
-    logic.on_alive(solver(), true, t, t);
+    logic.on_health(&heartbeat("solver", t), t, t);
     let gate = steady(&mut logic, t + MS, 100);
     assert_eq!(gate.mode, ArbiterMode::LatchedFault);
     assert_eq!(
@@ -337,13 +362,109 @@ fn a_lost_node_latches_until_an_operator_reset() {
 fn a_required_node_never_seen_inhibits_without_latching() {
     let mut logic = GateLogic::new(settings());
     logic.arm();
-    logic.set_reference(-1);
+    logic.set_reference(EPOCH, -1);
     let gate = steady(&mut logic, 0, 50);
     assert!(gate.reasons.contains(Reason::NodeLost));
     assert_ne!(gate.mode, ArbiterMode::LatchedFault);
+    // A liveliness token proves nothing: anyone may declare one.
     logic.on_alive(solver(), true, 50 * MS, 50 * MS);
     let gate = steady(&mut logic, 50 * MS, 40);
-    assert_eq!(gate.state, GateState::Enable);
+    assert!(gate.reasons.contains(Reason::NodeLost), "{}", gate.reasons);
+    // Nor does its loss latch a node never heard.
+    logic.on_alive(solver(), false, 90 * MS, 90 * MS);
+    logic.on_health(&heartbeat("solver", 91 * MS), 91 * MS, 91 * MS);
+    let gate = steady(&mut logic, 91 * MS, 40);
+    assert_eq!(gate.state, GateState::Enable, "{}", gate.reasons);
+}
+
+#[test]
+fn a_node_whose_heartbeat_stops_is_missing() {
+    let (mut logic, t) = enabled_logic();
+    // The heartbeat deadline is 1 s: 40 ms after start plus 1 s of samples.
+    let gate = steady(&mut logic, t, 1_000);
+    assert!(gate.reasons.contains(Reason::NodeLost), "{}", gate.reasons);
+    assert_ne!(
+        gate.mode,
+        ArbiterMode::LatchedFault,
+        "a stale heartbeat does not latch"
+    );
+}
+
+#[test]
+fn a_flagged_verdict_while_settling_restarts_the_settle_time() {
+    let (mut logic, t) = enabled_logic();
+    // A blink: inhibit, then clean frames begin to settle.
+    logic.on_motion(motion(CameraId::Left, t, MotionFlags::BLINK), t, t);
+    let t = t + MS;
+    steady(&mut logic, t, 15);
+    // 15 ms into the 20 ms settle, one flagged verdict, overwritten by a clean one before
+    // the next gaze sample.
+    let t = t + 15 * MS;
+    logic.on_motion(motion(CameraId::Right, t, MotionFlags::SACCADE), t, t);
+    logic.on_motion(motion(CameraId::Right, t, 0), t, t);
+    // 10 ms on: without the restart it would have enabled at 20 ms.
+    let t = t + MS;
+    let gate = steady(&mut logic, t, 10);
+    assert_eq!(gate.state, GateState::Inhibit, "{}", gate.reasons);
+    let gate = steady(&mut logic, t + 10 * MS, 15);
+    assert_eq!(gate.state, GateState::Enable, "{}", gate.reasons);
+}
+
+#[test]
+fn a_flagged_verdict_on_the_gaze_frame_counts_though_a_clean_one_followed() {
+    let (mut logic, t) = enabled_logic();
+    let mut flagged = motion(CameraId::Left, t, MotionFlags::BLINK);
+    flagged.stamp.frame_id = t as u64;
+    logic.on_motion(flagged, t, t);
+    let mut clean = motion(CameraId::Left, t, 0);
+    clean.stamp.frame_id = t as u64 + 1;
+    logic.on_motion(clean, t, t);
+    let (gate, _) = logic.on_gaze(gaze(t, 0.0), t, t);
+    assert!(gate.reasons.contains(Reason::Blink), "{}", gate.reasons);
+}
+
+#[test]
+fn enable_needs_each_cameras_verdict_on_the_gaze_frame() {
+    let (mut logic, t) = enabled_logic();
+    let mut gate = None;
+    for i in 0..5 {
+        let now = t + i * MS;
+        for camera in CameraId::BOTH {
+            // Fresh verdicts, but of frames long past.
+            let mut m = motion(camera, now, 0);
+            m.stamp.frame_id = 3;
+            logic.on_motion(m, now, now);
+        }
+        gate = Some(logic.on_gaze(gaze(now, 0.0), now, now).0);
+    }
+    let gate = gate.unwrap();
+    assert_eq!(
+        gate.reasons,
+        reasons(&[Reason::StaleMotion]),
+        "{}",
+        gate.reasons
+    );
+}
+
+#[test]
+fn samples_of_another_epoch_or_without_the_subjects_optics_inhibit() {
+    let (mut logic, t) = enabled_logic();
+    let mut other = gaze(t, 0.0);
+    other.reference_epoch = EPOCH + 1;
+    let (gate, _) = logic.on_gaze(other, t, t);
+    assert!(
+        gate.reasons.contains(Reason::OtherReference),
+        "{}",
+        gate.reasons
+    );
+    let mut uncalibrated = gaze(t + MS, 0.0);
+    uncalibrated.optics_calibrated = false;
+    let (gate, _) = logic.on_gaze(uncalibrated, t + MS, t + MS);
+    assert!(
+        gate.reasons.contains(Reason::UncalibratedOptics),
+        "{}",
+        gate.reasons
+    );
 }
 
 #[test]
@@ -391,7 +512,7 @@ fn mismatched_ids_clock_skew_and_drops_latch() {
             Reason::CalibrationMismatch,
         ),
         (|g| g.plan_id = PlanId(2), Reason::PlanMismatch),
-        (|g| g.produced_ns -= 100 * MS, Reason::ClockSkew),
+        (|g| g.produced_ns += 100 * MS, Reason::ClockSkew),
     ];
     for (spoil, reason) in cases {
         let (mut logic, t) = enabled_logic();
@@ -410,6 +531,37 @@ fn mismatched_ids_clock_skew_and_drops_latch() {
     let gate = steady(&mut logic, t, 50);
     assert!(gate.reasons.contains(Reason::FramesDropped));
     assert_eq!(gate.mode, ArbiterMode::LatchedFault);
+}
+
+#[test]
+fn a_late_delivery_is_stale_and_a_clock_behind_ours_latches_once_it_dates_a_run() {
+    let (mut logic, t) = enabled_logic();
+    // One sample delivered 100 ms after it was made (a busy machine): stale, no latch.
+    let mut g = gaze(t - 100 * MS, 0.0);
+    g.stamp.capture_ns = t - 101 * MS;
+    let (gate, _) = logic.on_gaze(g, t, t);
+    assert!(gate.reasons.contains(Reason::StaleGaze), "{}", gate.reasons);
+    assert_ne!(gate.mode, ArbiterMode::LatchedFault);
+    let gate = steady(&mut logic, t + MS, 250);
+    assert_eq!(
+        gate.state,
+        GateState::Enable,
+        "a late delivery does not latch"
+    );
+
+    // A producer whose clock runs 100 ms behind ours dates every message in our past: the
+    // run of them latches.
+    let (mut logic, t) = enabled_logic();
+    let mut mode = None;
+    for i in 0..i64::from(SKEW_RUN) {
+        let now = t + i * MS;
+        logic.on_motion(motion(CameraId::Left, now - 100 * MS, 0), now, now);
+        mode = Some(logic.on_tick(now, now, 0).expect("heartbeat").0.mode);
+        if i + 1 < i64::from(SKEW_RUN) {
+            assert_ne!(mode, Some(ArbiterMode::LatchedFault), "message {i}");
+        }
+    }
+    assert_eq!(mode, Some(ArbiterMode::LatchedFault));
 }
 
 #[test]
@@ -493,9 +645,9 @@ fn disarming_inhibits_and_every_mode_change_is_a_transition() {
 fn a_restarted_arbiter_waits_for_an_operator_reset() {
     let mut logic = GateLogic::new(settings());
     logic.latch_restart(1);
-    logic.on_alive(solver(), true, 0, 0);
+    logic.on_health(&heartbeat("solver", 0), 0, 0);
     logic.arm();
-    logic.set_reference(-1);
+    logic.set_reference(EPOCH, -1);
     let gate = steady(&mut logic, 0, 100);
     assert_eq!(gate.mode, ArbiterMode::LatchedFault);
     assert!(gate.reasons.contains(Reason::NodeFailed));
@@ -506,9 +658,9 @@ fn a_restarted_arbiter_waits_for_an_operator_reset() {
 #[test]
 fn an_eye_that_drifts_gives_no_reference_until_it_holds_still() {
     let mut logic = GateLogic::new(settings());
-    logic.on_alive(solver(), true, 0, 0);
+    logic.on_health(&heartbeat("solver", 0), 0, 0);
     logic.arm();
-    logic.set_reference(-1);
+    logic.set_reference(EPOCH, -1);
     // A slow turn (no saccade for the watchdog): 0.1 mm per sample.
     for i in 0..20 {
         let t = i * MS;

@@ -10,7 +10,7 @@ use anyhow::Context;
 use clap::Parser;
 
 use beamsim::interlock::{GpioLine, Heartbeat, Line};
-use nodekit::{NodeArgs, NodeContext, Shutdown};
+use nodekit::{NodeArgs, Shutdown};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -65,8 +65,8 @@ fn main() -> anyhow::Result<()> {
     if !(cli.rate_hz > 0.0 && cli.rate_hz <= 2000.0) {
         anyhow::bail!("--rate-hz {} is outside (0, 2000]", cli.rate_hz);
     }
-    if cli.node.keys.is_none() {
-        anyhow::bail!("interlock needs --keys DIR (the launch file's `keys`) for gate.key");
+    if cli.node.key.is_none() || cli.node.trust.is_none() {
+        anyhow::bail!("interlock needs --key and --trust (the launch file's `keys`)");
     }
     if cli.node.check_args {
         return Ok(());
@@ -85,11 +85,15 @@ fn main() -> anyhow::Result<()> {
         _ => anyhow::bail!("--chip needs --line"),
     };
     let shutdown = Shutdown::install();
-    let context = NodeContext::open(&cli.node, "interlock")?;
+    let context =
+        nodekit::NodeContext::open_trusting(&cli.node, "interlock", beamsim::node::arbiter_only)?;
     let beat = std::cell::RefCell::new(Heartbeat::new(output, cli.rate_hz));
+    // Woken every half period of the heartbeat, so that each edge comes on time.
+    let half_period = std::time::Duration::from_secs_f64(0.5 / cli.rate_hz);
     let result = beamsim::node::serve(
         &context,
         &shutdown,
+        Some(half_period),
         |beam_on, mono_ns| {
             beat.borrow_mut()
                 .tick(beam_on, mono_ns)

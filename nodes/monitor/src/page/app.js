@@ -31,6 +31,8 @@ const REASONS = {
   camera_fault: "Camera fault",
   bad_input: "Bad or forged input",
   node_failed: "A required node failed",
+  other_reference: "A sample of another reference epoch",
+  uncalibrated_optics: "Eye optics not calibrated",
 };
 
 const $ = (id) => document.getElementById(id);
