@@ -1044,15 +1044,28 @@ fn demo_time(frame_id: u64) -> f64 {
 /// it off within 20 ms of the first frame that shows it (its capture time).
 #[test]
 fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within_20_ms() {
-    use nalgebra::Vector3;
     let _one = one_graph_at_a_time();
     let room = unique_room("scenario-faults");
     let port = free_port();
     // The demo's excerpts, the blink's begun 0.2 s earlier: room for an operator to take
     // the reference at the fixation (50 samples take 0.22 s) before the blink.
+    // The plan with the shortest settle time a plan may have: a forged input the arbiter
+    // took would turn the beam on again soonest.
+    let demo_plan = workspace().join("launch/plans/demo.plan.toml");
+    let plan = scratch_dir(&room).join("settle50.plan.toml");
+    let text = std::fs::read_to_string(&demo_plan).unwrap();
+    assert!(
+        text.contains("settle_ms = 200"),
+        "the demo plan changed its settle time"
+    );
+    std::fs::write(&plan, text.replace("settle_ms = 200", "settle_ms = 50")).unwrap();
     let file = demo_launch_file(&room, port, |t| {
         assert!(t.contains(DEMO_LOOP));
         t.replace(DEMO_LOOP, "loop_s = 0.8, loop_start_s = [13.4, 26.6, 8.0]")
+            .replace(
+                &demo_plan.display().to_string(),
+                &plan.display().to_string(),
+            )
     });
     let mut launch = Launch::start(&file, &[]);
     launch.wait_for("the router", Duration::from_secs(20), |l| {
@@ -1083,6 +1096,7 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
     // again, as at a treatment.
     let mut samples: Vec<(u64, i64, i64, [f64; 3])> = Vec::new();
     let mut reference_frame = None;
+    let mut authentic_reference = None;
     for _attempt in 0..6 {
         let deadline = Instant::now() + Duration::from_secs(10);
         loop {
@@ -1096,7 +1110,10 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
             assert!(Instant::now() < deadline, "no fixation frame");
         }
         let asked = realtime_ns();
-        r.command(Command::SetReference);
+        let sealed = r.signed(Command::SetReference);
+        let command_key = r.bus.names().command().key().to_owned();
+        r.put_raw(&command_key, sealed.clone());
+        authentic_reference = Some(sealed);
         let deadline = Instant::now() + Duration::from_secs(5);
         let reference_at = loop {
             r.pump(Duration::from_millis(20));
@@ -1132,8 +1149,56 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
     let reference_frame = reference_frame.expect("a reference at the fixation");
     r.until_beam_on(&mut launch, Duration::from_secs(10));
     let observe_from = realtime_ns();
+    // The attacker, for the whole observation: whenever the truth says the gate must hold
+    // the beam off, it tries to turn it on (see `attack`).
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let (seen_tx, seen) = mpsc::channel();
+    let to_attacker = seen_tx.clone();
+    let gaze_seen = r
+        .bus
+        .subscribe(&r.bus.names().gaze(), move |_, g| {
+            if let Ok(g) = g {
+                let _ = to_attacker.send(Seen::Gaze(g.stamp.frame_id));
+            }
+        })
+        .unwrap();
+    let motion_seen = r
+        .bus
+        .subscribe(&r.bus.names().motion(), move |_, m| {
+            if let Ok(m) = m
+                && (!m.flags.is_empty() || m.eye_state != messages::EyeState::Open)
+            {
+                let _ = seen_tx.send(Seen::Flagged(m));
+            }
+        })
+        .unwrap();
+    let attacker = {
+        let bus = r.bus.clone();
+        let keys = RoomKeys(r.keys.0.clone());
+        let room = r.room.clone();
+        let stop = stop.clone();
+        let ids = r.ids();
+        let replay = authentic_reference.expect("the operator's SetReference");
+        std::thread::spawn(move || {
+            attack(
+                &bus,
+                &keys,
+                room,
+                ids,
+                &Truth::new(reference_frame),
+                &replay,
+                &seen,
+                &stop,
+            )
+        })
+    };
     // Four loops of the three excerpts.
     r.pump(Duration::from_secs_f64(4.0 * 3.0 * 0.8));
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let attacks = attacker.join().unwrap();
+    drop((gaze_seen, motion_seen));
+    // The beam's switches up to the attacker's last put.
+    r.pump(Duration::from_millis(100));
     drop(subscription);
     samples.extend(gazes.try_iter());
     let frames: Vec<(u64, i64, i64)> = samples.iter().map(|s| (s.0, s.1, s.2)).collect();
@@ -1143,36 +1208,12 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
         frames.len(),
         r.beam.len()
     );
-    let scenario = rig::Scenario::load("treatment").unwrap();
-    let rig = rig::Rig::new(scenario);
-    let state = |frame: u64| rig.state_at(demo_time(frame));
-    let (ref_state, _) = state(reference_frame);
-    let axis = ref_state.orientation * Vector3::z();
-    // The solver's eye frame at the reference (solver::pose::head_frame), from the true axis.
-    let y = (Vector3::y() - axis * axis.dot(&Vector3::y())).normalize();
-    let head = nalgebra::Matrix3::from_columns(&[y.cross(&axis), y, axis]);
-    let tumour_eye = head * Vector3::from(TUMOUR_EYE_MM);
-    let tumour = |s: &rig::EyeState| {
-        s.rotation_centre.coords + s.orientation * ref_state.orientation.inverse() * tumour_eye
-    };
-    let tumour_ref = tumour(&ref_state);
-    let violation = |frame: u64| -> Option<&'static str> {
-        let (s, phase) = state(frame);
-        match phase {
-            rig::Phase::Closing | rig::Phase::Closed | rig::Phase::Opening => Some("blink"),
-            rig::Phase::Saccade => Some("saccade"),
-            rig::Phase::Open
-                if (tumour(&s) - tumour_ref).norm() > TOLERANCE_MM
-                    || (s.orientation * ref_state.orientation.inverse())
-                        .angle()
-                        .to_degrees()
-                        > TOLERANCE_DEG =>
-            {
-                Some("tolerance breach")
-            }
-            rig::Phase::Open => None,
-        }
-    };
+    let truth = Truth::new(reference_frame);
+    let state = |frame: u64| truth.state(frame);
+    let tumour = |s: &rig::EyeState| truth.tumour(s);
+    let violation = |frame: u64| truth.violation(frame);
+    let ref_state = truth.reference;
+    let tumour_ref = truth.tumour_ref;
     let beam_at = |t: i64| {
         r.beam
             .iter()
@@ -1240,6 +1281,17 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
             None => onset = None,
         }
     }
+    // A forged clean verdict after a real flagged one never shortens the settle: the beam
+    // comes on no sooner than the settle time after the newest flagged verdict's production
+    // (the arbiter cannot have it earlier).
+    let mut early_enables = Vec::new();
+    for &(on_at, _) in r.beam.iter().filter(|(t, on)| *on && *t > observe_from) {
+        if let Some(&flagged) = attacks.flagged_ns.iter().rev().find(|&&t| t <= on_at)
+            && on_at - flagged < SCENARIO_SETTLE_NS
+        {
+            early_enables.push((on_at - flagged) as f64 / 1e6);
+        }
+    }
     let kinds: Vec<String> = outcomes
         .iter()
         .map(|o| o.fault.split(" #").next().unwrap().to_owned())
@@ -1247,6 +1299,15 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
     let tally = Tally { outcomes };
     tally.report("treatment scenario");
     println!("treatment scenario: frames with the beam on during a violation: {unsafe_enables}");
+    println!(
+        "treatment scenario attacks (settle 50 ms): {} violations attacked: {} with a forged still-eye gaze stream at the cameras' rate ({} gazes), {} of them with an oversized features pair, {} tolerance breaches with an unsigned and a replayed SetReference; {} forged clean motion verdicts after real flagged ones; beam on sooner than the settle after a flagged verdict: {early_enables:?}",
+        attacks.episodes,
+        attacks.episodes,
+        attacks.forged_gazes,
+        attacks.oversized_pairs,
+        attacks.set_references,
+        attacks.forged_clean_motions,
+    );
     launch.signal(libc::SIGTERM);
     let status = launch.wait_exit(Duration::from_secs(30));
     assert!(status.success(), "{status}");
@@ -1267,4 +1328,204 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
         );
     }
     assert_eq!(unsafe_enables, 0);
+    assert!(early_enables.is_empty(), "{early_enables:?}");
+    // Every kind of attack was made while the beam had to stay off.
+    assert!(
+        attacks.episodes >= 6
+            && attacks.oversized_pairs > 0
+            && attacks.set_references > 0
+            && attacks.forged_clean_motions > 0,
+        "{attacks:?}"
+    );
+}
+
+/// The scenario graph's plan: `demo.plan.toml` with the settle time at its floor.
+const SCENARIO_SETTLE_NS: i64 = 50 * MS;
+
+/// The rig's ground truth for the scenario as the demo loops it, against the reference the
+/// operator took at `reference_frame`.
+struct Truth {
+    rig: rig::Rig,
+    reference: rig::EyeState,
+    /// The tumour in the eye frame at the reference, and where it was then.
+    tumour_eye: nalgebra::Vector3<f64>,
+    tumour_ref: nalgebra::Vector3<f64>,
+}
+
+impl Truth {
+    fn new(reference_frame: u64) -> Truth {
+        use nalgebra::Vector3;
+        let rig = rig::Rig::new(rig::Scenario::load("treatment").unwrap());
+        let (reference, _) = rig.state_at(demo_time(reference_frame));
+        let axis = reference.orientation * Vector3::z();
+        // The solver's eye frame at the reference (solver::pose::head_frame), from the true
+        // axis.
+        let y = (Vector3::y() - axis * axis.dot(&Vector3::y())).normalize();
+        let head = nalgebra::Matrix3::from_columns(&[y.cross(&axis), y, axis]);
+        let tumour_eye = head * Vector3::from(TUMOUR_EYE_MM);
+        let tumour_ref = reference.rotation_centre.coords + tumour_eye;
+        Truth {
+            rig,
+            reference,
+            tumour_eye,
+            tumour_ref,
+        }
+    }
+
+    fn state(&self, frame: u64) -> (rig::EyeState, rig::Phase) {
+        self.rig.state_at(demo_time(frame))
+    }
+
+    fn tumour(&self, s: &rig::EyeState) -> nalgebra::Vector3<f64> {
+        s.rotation_centre.coords
+            + s.orientation * self.reference.orientation.inverse() * self.tumour_eye
+    }
+
+    /// What the frame shows that the gate must not enable on, if anything.
+    fn violation(&self, frame: u64) -> Option<&'static str> {
+        let (s, phase) = self.state(frame);
+        match phase {
+            rig::Phase::Closing | rig::Phase::Closed | rig::Phase::Opening => Some("blink"),
+            rig::Phase::Saccade => Some("saccade"),
+            rig::Phase::Open
+                if (self.tumour(&s) - self.tumour_ref).norm() > TOLERANCE_MM
+                    || (s.orientation * self.reference.orientation.inverse())
+                        .angle()
+                        .to_degrees()
+                        > TOLERANCE_DEG =>
+            {
+                Some("tolerance breach")
+            }
+            rig::Phase::Open => None,
+        }
+    }
+}
+
+/// What the scenario's attacker hears: the real solver's samples and the real watchdog's
+/// flagged verdicts.
+enum Seen {
+    Gaze(u64),
+    Flagged(Motion),
+}
+
+/// What the attacker did.
+#[derive(Debug, Default)]
+struct Attacks {
+    /// Runs of violating frames it attacked.
+    episodes: usize,
+    forged_gazes: usize,
+    oversized_pairs: usize,
+    set_references: usize,
+    forged_clean_motions: usize,
+    /// The production times of the real flagged verdicts, in order.
+    flagged_ns: Vec<i64>,
+}
+
+/// The attacker of the treatment scenario, until `stop`: for every real gaze sample of a
+/// frame in which the truth is violated, a forged still-eye gaze of that frame (at the
+/// cameras' rate); at the start of every other violation, also an oversized features pair
+/// signed with the detectors' own keys (the solver fed it); at the start of a tolerance
+/// breach, an unsigned SetReference and a replay of the operator's authentic one; after every
+/// real flagged motion verdict, a forged clean one.
+#[allow(clippy::too_many_arguments)]
+fn attack(
+    bus: &Bus,
+    keys: &RoomKeys,
+    room: Room,
+    ids: (messages::CalibrationId, messages::PlanId),
+    truth: &Truth,
+    replay: &[u8],
+    seen: &Receiver<Seen>,
+    stop: &std::sync::atomic::AtomicBool,
+) -> Attacks {
+    let names = bus.names().clone();
+    let raw: BTreeMap<String, RawPut> = [
+        raw_publisher(bus, &names.gaze()),
+        raw_publisher(bus, &names.motion()),
+        raw_publisher(bus, &names.features(CameraId::Left)),
+        raw_publisher(bus, &names.features(CameraId::Right)),
+        raw_publisher(bus, &names.command()),
+    ]
+    .into_iter()
+    .collect();
+    let put = |key: &str, bytes: Vec<u8>| raw[key](bytes);
+    let forger = |producer: &str| {
+        Signer::new(
+            producer,
+            room.clone(),
+            &SecretKey::from_bytes([0x66; 32]),
+            9,
+        )
+    };
+    let (solver, watchdog) = (forger("solver"), forger("watchdog"));
+    let mut attacks = Attacks::default();
+    let mut seq = 0;
+    let mut in_violation = false;
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        let Ok(seen) = seen.recv_timeout(Duration::from_millis(20)) else {
+            continue;
+        };
+        seq += 1;
+        match seen {
+            Seen::Gaze(frame) => {
+                let Some(kind) = truth.violation(frame) else {
+                    in_violation = false;
+                    continue;
+                };
+                let key = &names.gaze().key().to_owned();
+                let mut g = healthy_gaze(ids);
+                g.stamp.frame_id = frame;
+                g.pose = Ok(Default::default());
+                g.confidence = 1.0;
+                put(
+                    key,
+                    solver.seal(key, seq, realtime_ns(), &messages::encode(&g)),
+                );
+                attacks.forged_gazes += 1;
+                if in_violation {
+                    continue;
+                }
+                in_violation = true;
+                attacks.episodes += 1;
+                if attacks.episodes % 2 == 0 {
+                    for camera in CameraId::BOTH {
+                        let key = &names.features(camera).key().to_owned();
+                        let signer = keys.node(&format!("detector-{camera}"));
+                        let f = oversized_features(camera, ids.0);
+                        put(
+                            key,
+                            signer.seal(key, seq, realtime_ns(), &messages::encode(&f)),
+                        );
+                    }
+                    attacks.oversized_pairs += 1;
+                }
+                if kind == "tolerance breach" {
+                    let key = &names.command().key().to_owned();
+                    let c = OperatorCommand {
+                        operator: "operator".into(),
+                        command: Command::SetReference,
+                        issued_ns: realtime_ns(),
+                    };
+                    put(key, messages::encode(&c));
+                    put(key, replay.to_vec());
+                    attacks.set_references += 1;
+                }
+            }
+            Seen::Flagged(mut m) => {
+                attacks.flagged_ns.push(m.produced_ns);
+                let key = &names.motion().key().to_owned();
+                m.flags = Default::default();
+                m.eye_state = messages::EyeState::Open;
+                m.angular_speed_deg_s = 0.0;
+                m.lid_aperture = 1.0;
+                m.produced_ns = realtime_ns();
+                put(
+                    key,
+                    watchdog.seal(key, seq, realtime_ns(), &messages::encode(&m)),
+                );
+                attacks.forged_clean_motions += 1;
+            }
+        }
+    }
+    attacks
 }

@@ -16,6 +16,8 @@ commands:
           live status line until Ctrl-C; prints the run's summary
   test    install what the build needs (and Chromium, playwright-core and aravis-tools for the
           monitor's browser tests and the camera tests), build, and run the whole suite
+  build   install what the build and the tests need, and build everything (the demo, the
+          tests and the benches share this one build)
   bench   run the benchmarks and print their figures (see BENCHMARKS.md)
   soak    run the sim graph with the recorder (eye crops of every frame, whole frames at
           each --full-hz rate) and report MB/s written, the recorder's CPU and its drops:
@@ -190,11 +192,12 @@ fn test() -> Result<(), String> {
         "--skip",
         "the_treatment_scenarios_",
     ]);
+    // `--workspace`, as above: `-p tests` alone would unify features differently and
+    // build the stack a second time.
     let faults = cargo(&[
         "test",
         "--release",
-        "-p",
-        "tests",
+        "--workspace",
         "--test",
         "faults",
         "--no-fail-fast",
@@ -234,6 +237,7 @@ fn main() -> ExitCode {
     let result = match command.as_deref() {
         Some("demo") => demo(),
         Some("test") => test(),
+        Some("build") => packages::ensure_for_tests().and_then(|()| build()),
         Some("bench") => bench(),
         Some("lint") => lint(),
         Some("soak") => soak::run(&std::env::args().skip(2).collect::<Vec<_>>()),

@@ -14,7 +14,7 @@ pub const ANGLES: usize = 720;
 pub const RINGS: usize = 10;
 const BIN_DEG: f64 = 360.0 / ANGLES as f64;
 /// Search half-range when a previous torsion is known, and when not, in bins.
-const TRACK_BINS: i64 = 6;
+const TRACK_BINS: i64 = 3;
 const ACQUIRE_BINS: i64 = 60;
 /// The error the texture's noise does not explain: the iris seen through the cornea is not
 /// just turned but warped as the eye rotates and the masks change. Against the rig's image
@@ -85,6 +85,15 @@ impl Signature {
         let dark = annulus.pupil_level + 0.3 * (annulus.iris_level - annulus.pupil_level);
         let hidden = hidden_sectors(annulus.hidden_angles, annulus.ray_spacing);
         let mut lid = [false; ANGLES];
+        // Each angle's step per unit of `k` (the ring's radius over `a`): the direction psi
+        // in the circle frame aligned with the image axes, rotated into the ellipse frame,
+        // scaled by the axes and rotated back. The same for every ring, so taken once.
+        let mut steps = [(0.0f64, 0.0f64); ANGLES];
+        for (step, &(s, c)) in steps.iter_mut().zip(ANGLE_TABLE.get()) {
+            let (u, v) = (c * ce + s * se, -c * se + s * ce);
+            let (u, v) = (u * a, v * b);
+            *step = (u * ce - v * se, u * se + v * ce);
+        }
         for ring in 0..RINGS {
             let radius = inner + (outer - inner) * ring as f64 / (RINGS - 1) as f64;
             let k = radius / a;
@@ -101,16 +110,12 @@ impl Signature {
                     lid[wrap(m)] = true;
                 }
             }
-            for (m, (&hidden, &(s, c))) in lid.iter().zip(ANGLE_TABLE.get()).enumerate() {
+            for (m, (&hidden, &(dx, dy))) in lid.iter().zip(&steps).enumerate() {
                 let i = ring * ANGLES + m;
                 self.values[i] = 0.0;
                 self.weights[i] = 0.0;
-                // Direction psi in the circle frame aligned with the image axes: rotate
-                // into the ellipse frame, scale by the axes, rotate back.
-                let (u, v) = (c * ce + s * se, -c * se + s * ce);
-                let (u, v) = (u * k * a, v * k * b);
-                let x = e.centre[0] + u * ce - v * se;
-                let y = e.centre[1] + u * se + v * ce;
+                let x = e.centre[0] + k * dx;
+                let y = e.centre[1] + k * dy;
                 if hidden || !image.contains(x as f32, y as f32) {
                     continue;
                 }

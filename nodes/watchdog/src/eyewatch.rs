@@ -363,10 +363,13 @@ impl EyeWatch {
             let a = &pixels[y * self.width + origin[0]..][..cw * HALF];
             let b = &pixels[(y + 1) * self.width + origin[0]..][..cw * HALF];
             let out = &mut self.cells[cy * cw..(cy + 1) * cw];
-            for (k, o) in out.iter_mut().enumerate() {
-                let i = k * HALF;
-                *o = (u16::from(a[i]) + u16::from(a[i + 1]) + u16::from(b[i]) + u16::from(b[i + 1]))
-                    as f32
+            // Pairs as chunks: no index arithmetic, so the loop vectorises.
+            for ((o, a), b) in out
+                .iter_mut()
+                .zip(a.chunks_exact(HALF))
+                .zip(b.chunks_exact(HALF))
+            {
+                *o = (u16::from(a[0]) + u16::from(a[1]) + u16::from(b[0]) + u16::from(b[1])) as f32
                     / 4.0;
             }
         }
@@ -492,29 +495,15 @@ impl EyeWatch {
         {
             return None;
         }
-        let score = |dx: i64, dy: i64| {
-            ncc(
-                &previous.cells,
-                &self.cells,
-                cw as usize,
-                [px, py],
-                [dx, dy],
-                PATCH as i64,
-            )
-        };
+        let fine_patch = Patch::new(&previous.cells, cw as usize, [px, py], PATCH as i64);
+        let score = |dx: i64, dy: i64| fine_patch.ncc(&self.cells, [dx, dy]);
         // Coarse: on the quarter-resolution images, the patch's half size, even shifts.
         let qw = cw as usize / 2;
+        let coarse = Patch::new(&previous.quarter, qw, [px / 2, py / 2], PATCH as i64 / 2);
         let mut best = (0i64, 0i64, f64::MIN);
         for dy in -SEARCH_QUARTER..=SEARCH_QUARTER {
             for dx in -SEARCH_QUARTER..=SEARCH_QUARTER {
-                let s = ncc(
-                    &previous.quarter,
-                    &self.quarter,
-                    qw,
-                    [px / 2, py / 2],
-                    [dx, dy],
-                    PATCH as i64 / 2,
-                );
+                let s = coarse.ncc(&self.quarter, [dx, dy]);
                 if s > best.2 {
                     best = (2 * dx, 2 * dy, s);
                 }
@@ -635,53 +624,88 @@ fn strongest_step(profile: &[f32], sign: f32) -> Option<f64> {
     Some(at as f64 + f64::from(offset))
 }
 
-/// Normalised cross-correlation of the `size` patch of `a` at `origin` with the patch of `b`
-/// shifted by `shift` (images `width` cells wide).
-fn ncc(a: &[f32], b: &[f32], width: usize, origin: [i64; 2], shift: [i64; 2], size: i64) -> f64 {
-    // Eight lanes of sums: independent accumulators the compiler keeps in vector registers
-    // (one running sum per quantity would serialise every add).
-    const LANES: usize = 8;
-    let (mut sa, mut sb, mut saa, mut sbb, mut sab) = (
-        [0f32; LANES],
-        [0f32; LANES],
-        [0f32; LANES],
-        [0f32; LANES],
-        [0f32; LANES],
-    );
-    let (mut ta, mut tb, mut taa, mut tbb, mut tab) = (0f32, 0f32, 0f32, 0f32, 0f32);
-    let size = size as usize;
-    for y in 0..size {
-        let ra = (origin[1] as usize + y) * width + origin[0] as usize;
-        let rb = ((origin[1] + shift[1]) as usize + y) * width + (origin[0] + shift[0]) as usize;
-        let (row_a, row_b) = (&a[ra..ra + size], &b[rb..rb + size]);
-        let (chunks_a, chunks_b) = (row_a.chunks_exact(LANES), row_b.chunks_exact(LANES));
-        for (&va, &vb) in chunks_a.remainder().iter().zip(chunks_b.remainder()) {
-            ta += va;
-            tb += vb;
-            taa += va * va;
-            tbb += vb * vb;
-            tab += va * vb;
-        }
-        for (ca, cb) in chunks_a.zip(chunks_b) {
-            for k in 0..LANES {
-                let (va, vb) = (ca[k], cb[k]);
-                sa[k] += va;
-                sb[k] += vb;
-                saa[k] += va * va;
-                sbb[k] += vb * vb;
-                sab[k] += va * vb;
+/// Eight lanes of sums: independent accumulators the compiler keeps in vector registers (one
+/// running sum per quantity would serialise every add).
+const LANES: usize = 8;
+
+/// The `size` patch of an image at `origin`, for normalised cross-correlation against
+/// shifted patches of another: its own sums are the same for every shift, so they are taken
+/// once.
+struct Patch<'a> {
+    a: &'a [f32],
+    width: usize,
+    origin: [usize; 2],
+    size: usize,
+    sum: f32,
+    squares: f32,
+}
+
+impl<'a> Patch<'a> {
+    fn new(a: &'a [f32], width: usize, origin: [i64; 2], size: i64) -> Patch<'a> {
+        let (origin, size) = ([origin[0] as usize, origin[1] as usize], size as usize);
+        let (mut s, mut ss) = ([0f32; LANES], [0f32; LANES]);
+        let (mut t, mut tt) = (0f32, 0f32);
+        for y in 0..size {
+            let row = &a[(origin[1] + y) * width + origin[0]..][..size];
+            let chunks = row.chunks_exact(LANES);
+            for &v in chunks.remainder() {
+                t += v;
+                tt += v * v;
+            }
+            for c in chunks {
+                for k in 0..LANES {
+                    s[k] += c[k];
+                    ss[k] += c[k] * c[k];
+                }
             }
         }
+        Patch {
+            a,
+            width,
+            origin,
+            size,
+            sum: s.iter().sum::<f32>() + t,
+            squares: ss.iter().sum::<f32>() + tt,
+        }
     }
-    let total = |lanes: [f32; LANES], rest: f32| lanes.iter().sum::<f32>() + rest;
-    let (sa, sb) = (total(sa, ta), total(sb, tb));
-    let (saa, sbb, sab) = (total(saa, taa), total(sbb, tbb), total(sab, tab));
-    let n = (size * size) as f32;
-    let cov = sab - sa * sb / n;
-    let var = (saa - sa * sa / n) * (sbb - sb * sb / n);
-    if var > 0.0 {
-        f64::from(cov / var.sqrt())
-    } else {
-        0.0
+
+    /// The correlation with the patch of `b` (as wide as this image) shifted by `shift`.
+    fn ncc(&self, b: &[f32], shift: [i64; 2]) -> f64 {
+        let (mut sb, mut sbb, mut sab) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
+        let (mut tb, mut tbb, mut tab) = (0f32, 0f32, 0f32);
+        let (size, width) = (self.size, self.width);
+        let (bx, by) = (
+            (self.origin[0] as i64 + shift[0]) as usize,
+            (self.origin[1] as i64 + shift[1]) as usize,
+        );
+        for y in 0..size {
+            let row_a = &self.a[(self.origin[1] + y) * width + self.origin[0]..][..size];
+            let row_b = &b[(by + y) * width + bx..][..size];
+            let (chunks_a, chunks_b) = (row_a.chunks_exact(LANES), row_b.chunks_exact(LANES));
+            for (&va, &vb) in chunks_a.remainder().iter().zip(chunks_b.remainder()) {
+                tb += vb;
+                tbb += vb * vb;
+                tab += va * vb;
+            }
+            for (ca, cb) in chunks_a.zip(chunks_b) {
+                for k in 0..LANES {
+                    let (va, vb) = (ca[k], cb[k]);
+                    sb[k] += vb;
+                    sbb[k] += vb * vb;
+                    sab[k] += va * vb;
+                }
+            }
+        }
+        let total = |lanes: [f32; LANES], rest: f32| lanes.iter().sum::<f32>() + rest;
+        let (sa, saa) = (self.sum, self.squares);
+        let (sb, sbb, sab) = (total(sb, tb), total(sbb, tbb), total(sab, tab));
+        let n = (size * size) as f32;
+        let cov = sab - sa * sb / n;
+        let var = (saa - sa * sa / n) * (sbb - sb * sb / n);
+        if var > 0.0 {
+            f64::from(cov / var.sqrt())
+        } else {
+            0.0
+        }
     }
 }
