@@ -1077,7 +1077,11 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
     let subscription = r
         .bus
         .subscribe(&r.bus.names().gaze(), move |_, g| {
-            if let Ok(g) = g {
+            // The solver answers the attacker's oversized features pair (frame 0) with a
+            // missing sample of that stamp: not a camera frame.
+            if let Ok(g) = g
+                && g.stamp.frame_id != 0
+            {
                 let tumour = g
                     .pose
                     .as_ref()
@@ -1157,7 +1161,9 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
     let gaze_seen = r
         .bus
         .subscribe(&r.bus.names().gaze(), move |_, g| {
-            if let Ok(g) = g {
+            if let Ok(g) = g
+                && g.stamp.frame_id != 0
+            {
                 let _ = to_attacker.send(Seen::Gaze(g.stamp.frame_id));
             }
         })
