@@ -148,6 +148,9 @@ pub struct GateLogic {
     last_published_ns: i64,
     /// realtime - monotonic at the last call: a jump of our own clock.
     clock_offset_ns: Option<i64>,
+    /// Our own realtime clock jumped: every validity we sign is suspect, and the beam
+    /// interface refuses this run from then on.
+    own_clock_jumped: bool,
     /// Per [`Stream`]: how many of its newest messages in a row were dated beyond the skew
     /// limit in our past.
     dated_behind: [u32; 5],
@@ -188,6 +191,7 @@ impl GateLogic {
             seq: 0,
             last_published_ns: i64::MIN / 2,
             clock_offset_ns: None,
+            own_clock_jumped: false,
             dated_behind: [0; 5],
             notices: Vec::new(),
         }
@@ -388,12 +392,19 @@ impl GateLogic {
         (self.state == GateState::Enable).then(|| self.decide(mono_ns, real_ns))
     }
 
+    /// Whether our own realtime clock has jumped in this run: the run is over (the beam
+    /// interface, on the same host, refuses it), and only a new one can enable again.
+    pub fn own_clock_jumped(&self) -> bool {
+        self.own_clock_jumped
+    }
+
     /// Our own realtime clock against our monotonic one: a step is a clock jump.
     fn clock(&mut self, mono_ns: i64, real_ns: i64) {
         let offset = real_ns - mono_ns;
         if let Some(previous) = self.clock_offset_ns
             && (offset - previous).abs() > self.settings.clock_skew_limit_ns
         {
+            self.own_clock_jumped = true;
             self.latch(
                 Reason::ClockSkew,
                 format!(

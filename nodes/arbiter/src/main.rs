@@ -364,6 +364,15 @@ fn main() -> anyhow::Result<()> {
             eprintln!("arbiter: {text}");
             events.put(&event(kind, text))?;
         }
+        if logic.own_clock_jumped() {
+            // The INHIBIT that says so is out. This run is over: the beam interface refuses
+            // it after the same jump, and our validities are dated on a clock that stepped.
+            // The launcher's restart is a new run; the restart latches until an operator
+            // reset.
+            anyhow::bail!(
+                "this host's realtime clock jumped: exiting for a new run (the restart latches)"
+            );
+        }
         let state = if garbage + refused > 0 {
             HealthState::Degraded
         } else {

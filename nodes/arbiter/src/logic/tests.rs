@@ -571,6 +571,17 @@ fn a_jump_of_the_arbiters_own_clock_latches() {
     let decided = logic.on_tick(t + MS, t + MS + 1_000_000_000, 4 * MS);
     let (gate, _) = decided.expect("immediate");
     assert!(gate.reasons.contains(Reason::ClockSkew));
+    assert!(logic.own_clock_jumped());
+}
+
+#[test]
+fn a_slewed_clock_is_no_jump() {
+    let (mut logic, t) = enabled_logic();
+    // 5 ms/s of slew (seen on a VM catching up its realtime clock), ticked every 1 ms.
+    for k in 1..2000 {
+        logic.on_tick(t + k * MS, t + k * MS + k * 5_000, 4 * MS);
+    }
+    assert!(!logic.own_clock_jumped());
 }
 
 #[test]
