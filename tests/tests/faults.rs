@@ -818,14 +818,20 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
     // Inputs from another calibration or plan, and a producer whose clock jumped, signed
     // with the producer's own key (a node gone wrong): all latch until an operator reset.
     // The test's run then holds that producer's stream, so the node is restarted (its new
-    // run is taken again) before the reset.
+    // run is taken again) before the reset. Each from another producer: with the SIGKILLs
+    // below, no node is restarted more than the launcher's five quick restarts.
     let gaze_key = names.gaze().key().to_owned();
     let motion_key = names.motion().key().to_owned();
+    let camera_key = names.camera_state(CameraId::Right).key().to_owned();
     for round in 0..2 {
         for (fault, reason, node) in [
-            ("calibration id mismatch", "calibration_mismatch", "solver"),
+            (
+                "calibration id mismatch",
+                "calibration_mismatch",
+                "watchdog",
+            ),
             ("plan id mismatch", "plan_mismatch", "solver"),
-            ("clock jump of a producer", "clock_skew", "watchdog"),
+            ("clock jump of a producer", "clock_skew", "camera-right"),
         ] {
             outcomes.push(r.fault(
                 &mut launch,
@@ -833,19 +839,28 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
                 &[reason],
                 |r| {
                     let signer = r.keys.node(node);
-                    let (key, body) = match reason {
-                        "clock_skew" => {
+                    let (key, body) = match node {
+                        "watchdog" => {
                             let mut m = motion_now(r.ids().0);
-                            m.produced_ns += 1_000 * MS;
+                            m.calibration_id = messages::CalibrationId(0xbad);
                             (motion_key.clone(), messages::encode(&m))
+                        }
+                        "camera-right" => {
+                            let mut state = messages::CameraState::starting(
+                                CameraId::Right,
+                                "sim".into(),
+                                r.ids().0,
+                                (1280, 1024),
+                                224.0,
+                                1000,
+                                realtime_ns() + 1_000 * MS,
+                            );
+                            state.status = messages::CameraStatus::Streaming;
+                            (camera_key.clone(), messages::encode(&state))
                         }
                         _ => {
                             let mut g = healthy_gaze(r.ids());
-                            if reason == "calibration_mismatch" {
-                                g.calibration_id = messages::CalibrationId(0xbad);
-                            } else {
-                                g.plan_id = messages::PlanId(0xbad);
-                            }
+                            g.plan_id = messages::PlanId(0xbad);
                             (gaze_key.clone(), messages::encode(&g))
                         }
                     };
