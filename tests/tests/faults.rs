@@ -1,14 +1,15 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
 //! Fault injection against the whole graph (DESIGN §6, the arbiter issue). Each fault is
 //! injected while the beam is on; the beam must be reported off by the beam interface within
-//! 20 ms of the injection, for the right reason, and must not come on again while the fault
+//! 15 ms of the injection, for the right reason, and must not come on again while the fault
 //! lasts. Times come from the beam interface's own `events` (its realtime clock, the same
 //! host's as the injection's), never from log lines.
 //!
 //! One graph takes the process faults (SIGSTOP and SIGKILL of every node on the gating
 //! path), garbage on every topic the gate consumes, forged gate messages, forged and replayed
 //! operator commands, calibration and plan id mismatches and clock jumps; a second graph, the
-//! demo's, takes the treatment scenario's blinks, saccades and tolerance breaches.
+//! demo's on a 50 ms settle plan, takes the treatment scenario's blinks, saccades and tolerance
+//! breaches, each attacked while it lasts by forged inputs that would turn the beam on.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -280,7 +281,7 @@ impl Console {
     }
 
     /// Injects one fault with the beam on: `inject` runs at t0, `clear` removes the fault
-    /// and returns when it is gone. The beam must be off by t0 + 20 ms, for one of
+    /// and returns when it is gone. The beam must be off by t0 + 15 ms, for one of
     /// `reasons` (names of gate reasons, or words of the beam interface's why), and stay off
     /// until the fault is cleared.
     fn fault(
@@ -1056,9 +1057,9 @@ fn demo_time(frame_id: u64) -> f64 {
 
 /// The treatment scenario's own faults, as the demo streams them: each blink, saccade and
 /// tolerance breach (from the rig's ground truth) that begins while the beam is on must turn
-/// it off within 20 ms of the first frame that shows it (its capture time).
+/// it off within 15 ms of the first frame that shows it (its capture time).
 #[test]
-fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within_20_ms() {
+fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within_15_ms() {
     let _one = one_graph_at_a_time();
     let room = unique_room("scenario-faults");
     let port = free_port();
@@ -1288,7 +1289,7 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
         previous = now;
     }
     // The beam on while the truth says a condition is violated: an unsafe enable, unless
-    // within 20 ms of the violation's onset (the time allowed to switch off).
+    // within 15 ms of the violation's onset (the time allowed to switch off).
     let mut unsafe_enables = 0;
     let mut onset: Option<i64> = None;
     for &(frame, capture_ns, _) in frames.iter().filter(|f| f.1 >= observe_from) {
@@ -1342,7 +1343,7 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
     for o in &tally.outcomes {
         assert!(
             o.off_after_ns <= OFF_WITHIN_NS,
-            "{}: beam off {:.2} ms after its first frame (limit 20 ms): {}",
+            "{}: beam off {:.2} ms after its first frame (limit 15 ms): {}",
             o.fault,
             o.off_after_ns as f64 / 1e6,
             o.why
