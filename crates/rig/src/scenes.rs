@@ -6,7 +6,7 @@
 //!   LEDs lit. The rig's field of view is narrow (49 x 39 mm at 400 mm), so one mirror pose
 //!   shows one LED and its board: the scene has a view per LED, each with its own mirror.
 
-use nalgebra::{Point2, Point3, Rotation3, Unit};
+use nalgebra::{Point2, Point3, Rotation3};
 use serde::{Deserialize, Serialize};
 
 use crate::camera::{Camera, Vec3};
@@ -434,9 +434,4 @@ pub fn render_board_view(
         sensor,
         stream,
     )
-}
-
-/// Unit normal helper for callers that want the mirror as nalgebra types.
-pub fn mirror_normal(m: &Mirror) -> Unit<Vec3> {
-    Unit::new_normalize(m.n())
 }

@@ -387,10 +387,6 @@ impl Solver {
         self.reference = None;
     }
 
-    pub fn rig(&self) -> &RigGeometry {
-        &self.rig
-    }
-
     /// A gaze message for what pairing decided about one frame.
     pub fn gaze(&mut self, paired: &Paired, now_ns: i64) -> Gaze {
         let (stamp, features_id) = match paired {
