@@ -14,6 +14,19 @@ use messages::{
     Reason, ReasonSet,
 };
 
+/// The measurement's own uncertainty counted against a tolerance: a displacement plus two
+/// of its sigmas must stay within it (a one-sided 97.7 % bound for a normal error).
+pub const SIGMAS: f64 = 2.0;
+/// A gaze sample whose confidence is below this inhibits (the solver's confidence: residuals,
+/// conditioning, contour coverage).
+pub const MIN_CONFIDENCE: f32 = 0.3;
+/// More frames than this missing at once from one camera is a system fault that latches
+/// (fewer are a lost frame or two, which the deadlines already cover).
+pub const FRAME_DROP_LIMIT: u32 = 10;
+/// A producer's clock this far from ours, or a step of our own realtime clock this large
+/// against our monotonic one, is clock skew (PTP keeps a clinic's hosts within microseconds).
+pub const CLOCK_SKEW_LIMIT_NS: i64 = 50_000_000;
+
 #[derive(Clone, Debug)]
 pub struct Settings {
     /// Gaze older than this (arbiter's monotonic clock) inhibits.
