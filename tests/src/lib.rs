@@ -82,8 +82,8 @@ pub fn sim_launch_file(room: &str, port: u16, edit: impl FnOnce(String) -> Strin
 
 /// The camera rate of graph tests whose subject is not the gate's timing: half the clinical
 /// 224 fps, so that the graph, the test and the machine's other work fit two cores of a slow
-/// VM (there the 224 fps graph alone needs ~190 % of 200 %, BENCHMARKS.md, and the kernel's
-/// real-time throttling then stalls every node for 50 ms). The fault suite runs at 224 fps.
+/// VM (there the 224 fps graph alone needs 110–190 % of 200 % by the day, BENCHMARKS.md,
+/// and the kernel's real-time throttling then stalls every node for 50 ms). The fault suite runs at 224 fps.
 pub const FUNCTIONAL_FPS: u32 = 112;
 
 /// `text` (a launch file from [`sim_launch_file`] or its kin) with both cameras at `fps`, and
