@@ -73,6 +73,11 @@ struct Console {
     reason_changes: std::sync::Arc<std::sync::Mutex<Vec<(i64, ReasonSet)>>>,
 }
 
+/// A signer that claims to be `producer` with a key that is not theirs.
+fn forger(producer: &str, room: Room) -> Signer {
+    Signer::new(producer, room, &SecretKey::from_bytes([0x66; 32]), 9)
+}
+
 /// Puts raw bytes on one key.
 type RawPut = Box<dyn Fn(Vec<u8>)>;
 
@@ -264,13 +269,7 @@ impl Console {
 
     /// `message` on `key` sealed by `producer` with a key that is not theirs.
     fn forged<M: messages::Message>(&self, producer: &str, key: &str, message: &M) -> Vec<u8> {
-        Signer::new(
-            producer,
-            self.room.clone(),
-            &SecretKey::from_bytes([0x66; 32]),
-            9,
-        )
-        .seal(key, 1, realtime_ns(), &messages::encode(message))
+        forger(producer, self.room.clone()).seal(key, 1, realtime_ns(), &messages::encode(message))
     }
 
     fn put_raw(&self, key: &str, bytes: Vec<u8>) {
@@ -754,16 +753,7 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
             &format!("unsigned camera state #{round}"),
             &["bad_input"],
             |r| {
-                let mut state = messages::CameraState::starting(
-                    CameraId::Right,
-                    "sim".into(),
-                    r.ids().0,
-                    (1280, 1024),
-                    224.0,
-                    1000,
-                    realtime_ns(),
-                );
-                state.status = messages::CameraStatus::Streaming;
+                let state = streaming_camera(r.ids().0, realtime_ns());
                 r.put_raw(&camera_key, messages::encode(&state));
             },
             |_, _, t0| t0,
@@ -847,16 +837,7 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
                             (motion_key.clone(), messages::encode(&m))
                         }
                         "camera-right" => {
-                            let mut state = messages::CameraState::starting(
-                                CameraId::Right,
-                                "sim".into(),
-                                r.ids().0,
-                                (1280, 1024),
-                                224.0,
-                                1000,
-                                realtime_ns() + 1_000 * MS,
-                            );
-                            state.status = messages::CameraStatus::Streaming;
+                            let state = streaming_camera(r.ids().0, realtime_ns() + 1_000 * MS);
                             (camera_key.clone(), messages::encode(&state))
                         }
                         _ => {
@@ -1022,6 +1003,24 @@ fn healthy_gaze((calibration_id, plan_id): (messages::CalibrationId, messages::P
         reference_epoch: 0,
         optics_calibrated: true,
     }
+}
+
+/// The right camera's state as the sim camera reports it while streaming.
+fn streaming_camera(
+    calibration_id: messages::CalibrationId,
+    produced_ns: i64,
+) -> messages::CameraState {
+    let mut state = messages::CameraState::starting(
+        CameraId::Right,
+        "sim".into(),
+        calibration_id,
+        (1280, 1024),
+        224.0,
+        1000,
+        produced_ns,
+    );
+    state.status = messages::CameraStatus::Streaming;
+    state
 }
 
 fn motion_now(calibration_id: messages::CalibrationId) -> Motion {
@@ -1471,15 +1470,7 @@ fn attack(
     .into_iter()
     .collect();
     let put = |key: &str, bytes: Vec<u8>| raw[key](bytes);
-    let forger = |producer: &str| {
-        Signer::new(
-            producer,
-            room.clone(),
-            &SecretKey::from_bytes([0x66; 32]),
-            9,
-        )
-    };
-    let (solver, watchdog) = (forger("solver"), forger("watchdog"));
+    let (solver, watchdog) = (forger("solver", room.clone()), forger("watchdog", room));
     let mut attacks = Attacks::default();
     let mut seq = 0;
     let mut in_violation = false;
