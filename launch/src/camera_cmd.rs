@@ -135,8 +135,8 @@ pub fn capture(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
             );
         };
         let name = format!("{n:03}.pgm");
-        nodekit::images::write_pgm(&dir.join("left").join(&name), w, h, &left)?;
-        nodekit::images::write_pgm(&dir.join("right").join(&name), w, h, &right)?;
+        imaging::write_pgm(&dir.join("left").join(&name), w, h, &left)?;
+        imaging::write_pgm(&dir.join("right").join(&name), w, h, &right)?;
         println!("capture: pair {n}/{} (frame {frame_id})", args.pairs);
         if n < args.pairs {
             let wait = Duration::from_secs_f64(args.every_s.max(0.0));

@@ -40,7 +40,7 @@ pub struct CheckArgs {
     pub max_gap_mm: f64,
 }
 
-fn features(d: &detector::Detection) -> EyeFeatures {
+fn features(d: &pupil::Detection) -> EyeFeatures {
     EyeFeatures {
         pupil_px: d.pupil.found().map(|p| p.ellipse.centre_px),
         glints: d
@@ -62,16 +62,15 @@ fn folder_frames(
     let chosen: Vec<_> = (0..args.frames.min(pairs.len()))
         .map(|i| &pairs[((i as f64 * step) as usize).min(pairs.len() - 1)])
         .collect();
-    let mut detectors = [0, 1].map(|camera| {
-        detector::Detector::new(detector::Settings::default(), Some(calibration), camera)
-    });
+    let mut detectors = [0, 1]
+        .map(|camera| pupil::Detector::new(pupil::Settings::default(), Some(calibration), camera));
     let mut frames = Vec::with_capacity(chosen.len());
     for (i, pair) in chosen.iter().enumerate() {
         crate::calibrate_cmd::progress(i, chosen.len(), &pair.name);
         let mut both = [EyeFeatures::default(), EyeFeatures::default()];
         for (camera, path) in [&pair.left, &pair.right].iter().enumerate() {
             let image = Gray::read(path)?;
-            let view = detector::Image::new(&image.pixels, image.width, image.height)
+            let view = pupil::Image::new(&image.pixels, image.width, image.height)
                 .ok_or_else(|| anyhow::anyhow!("{}: image too small", path.display()))?;
             // Each frame on its own: the pairs are spread out, nothing to track between them.
             detectors[camera].lose_track();
@@ -106,9 +105,8 @@ fn live_frames(
             args.aoi.geometry(),
         )?);
     }
-    let mut detectors = [0, 1].map(|camera| {
-        detector::Detector::new(detector::Settings::default(), Some(calibration), camera)
-    });
+    let mut detectors = [0, 1]
+        .map(|camera| pupil::Detector::new(pupil::Settings::default(), Some(calibration), camera));
     // Frames wait here for their partner from the other camera, by frame id.
     let mut waiting: [HashMap<u64, EyeFeatures>; 2] = [HashMap::new(), HashMap::new()];
     let mut frames = Vec::new();
@@ -139,11 +137,8 @@ fn live_frames(
             if h.frame_id % 10 != 0 {
                 continue;
             }
-            let view =
-                detector::Image::new(frame.pixels(), h.width_px as usize, h.height_px as usize)
-                    .ok_or_else(|| {
-                        anyhow::anyhow!("a frame of {}x{} px", h.width_px, h.height_px)
-                    })?;
+            let view = pupil::Image::new(frame.pixels(), h.width_px as usize, h.height_px as usize)
+                .ok_or_else(|| anyhow::anyhow!("a frame of {}x{} px", h.width_px, h.height_px))?;
             detectors[camera].lose_track();
             let d = detectors[camera]
                 .detect(&view, [f64::from(h.offset_x_px), f64::from(h.offset_y_px)]);
@@ -202,9 +197,8 @@ fn recorded_frames(
     let chosen: BTreeSet<u64> = (0..args.frames.min(pairs.len()))
         .map(|i| pairs[((i as f64 * step) as usize).min(pairs.len() - 1)])
         .collect();
-    let mut detectors = [0, 1].map(|camera| {
-        detector::Detector::new(detector::Settings::default(), Some(calibration), camera)
-    });
+    let mut detectors = [0, 1]
+        .map(|camera| pupil::Detector::new(pupil::Settings::default(), Some(calibration), camera));
     let mut found: BTreeMap<u64, [EyeFeatures; 2]> = BTreeMap::new();
     let mut pending: [Option<FrameRecord>; 2] = [None, None];
     let images = [0, 1].map(|c| {
@@ -227,7 +221,7 @@ fn recorded_frames(
         {
             let image = recording::image::RawImage::decode(&data)?;
             let view =
-                detector::Image::new(image.data, image.width as usize, image.height as usize)
+                pupil::Image::new(image.data, image.width as usize, image.height as usize)
                     .ok_or_else(|| anyhow::anyhow!("frame {}: image too small", record.frame_id))?;
             detectors[camera].lose_track();
             let offset = [f64::from(record.offset_x_px), f64::from(record.offset_y_px)];

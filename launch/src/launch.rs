@@ -24,7 +24,36 @@ const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
 struct Prepared {
     checked: Checked,
     zenoh: ZenohSection,
+    /// The host's Zenoh router, a process of its own (it carries the gating path).
+    router: Plan,
     plans: Vec<Plan>,
+}
+
+/// The router of this host: listens where the nodes connect, joins the other hosts' routers,
+/// at the launch file's `[zenoh] realtime` priority, restarted whenever it stops.
+fn router_plan(file: &Path, room: &messages::Room, zenoh: &ZenohSection) -> anyhow::Result<Plan> {
+    let binary = bin_dir()?.join("router");
+    if !binary.is_file() {
+        anyhow::bail!(
+            "{}: no router binary {} (build the workspace first: cargo build --release)",
+            file.display(),
+            binary.display()
+        );
+    }
+    let mut args = vec!["--room".to_owned(), room.to_string()];
+    for endpoint in &zenoh.listen {
+        args.extend(["--listen".to_owned(), endpoint.clone()]);
+    }
+    for endpoint in &zenoh.connect {
+        args.extend(["--connect".to_owned(), endpoint.clone()]);
+    }
+    Ok(Plan {
+        name: "router".to_owned(),
+        binary,
+        args,
+        restart: launchfile::Restart::Always,
+        realtime: zenoh.realtime,
+    })
 }
 
 fn bin_dir() -> anyhow::Result<PathBuf> {
@@ -209,6 +238,7 @@ fn prepare(file: &Path, host: Option<&str>) -> anyhow::Result<Prepared> {
         anyhow::bail!("{}: no node to run on this host", file.display());
     }
     refuse_auto_arm_with_real_cameras(&checked)?;
+    let router = router_plan(file, &checked.room, &zenoh)?;
     if let (Some(keys), Some(entry)) = (key_dir(&checked)?, &checked.file.keys)
         && !checked.file.generate_keys
         && let Err(e) = crate::keys::check(&keys, &checked.file, host)
@@ -229,6 +259,7 @@ fn prepare(file: &Path, host: Option<&str>) -> anyhow::Result<Prepared> {
     Ok(Prepared {
         checked,
         zenoh,
+        router,
         plans,
     })
 }
@@ -348,23 +379,20 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
     }
     let identity = launcher_identity(keys.as_ref(), &prepared.checked.room)?;
     let shutdown = Shutdown::install();
-    let mut router_realtime_refused = false;
-    if let Some(priority) = prepared.zenoh.realtime {
-        let param = libc::sched_param {
-            sched_priority: i32::from(priority),
-        };
-        // SAFETY: plain syscall on this (main) thread, before the router's threads exist, so
-        // they inherit it.
-        router_realtime_refused =
-            unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0;
-    }
+    let (log_tx, log_rx) = mpsc::channel::<LogLine>();
+    // The router first: the launcher and the nodes are its clients (they retry their
+    // connection in the background until it listens).
+    let mut router = Supervised::new(prepared.router);
+    let router_started = router
+        .start(&log_tx)
+        .with_context(|| format!("starting the router ({})", router.plan.binary.display()))?;
     let room = prepared.checked.room.clone();
     let names = Names::new(room.clone());
     let bus = Bus::open(
         &BusConfig {
-            mode: transport::ZenohMode::Router,
-            listen: prepared.zenoh.listen.clone(),
-            connect: prepared.zenoh.connect.clone(),
+            mode: transport::ZenohMode::Client,
+            listen: Vec::new(),
+            connect: prepared.zenoh.listen.clone(),
             low_latency: true,
         },
         names.clone(),
@@ -398,12 +426,6 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
         args.file.display(),
         prepared.zenoh.listen.join(", ")
     ));
-    if router_realtime_refused {
-        terminal.log(
-            "[eyegate] warning: the router runs without SCHED_FIFO (needs root or CAP_SYS_NICE)",
-        );
-    }
-    let (log_tx, log_rx) = mpsc::channel::<LogLine>();
     let mut nodes: Vec<Supervised> = prepared.plans.into_iter().map(Supervised::new).collect();
     let started_at = Instant::now();
     let mut failures = 0usize;
@@ -445,6 +467,7 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
             }
         }
     };
+    handle(router_started, &mut terminal, &mut failures);
     for node in &mut nodes {
         let happening = node.start(&log_tx).with_context(|| {
             format!(
@@ -468,7 +491,7 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
         while let Ok(LogLine { node, line }) = log_rx.try_recv() {
             terminal.log(&format!("[{node}] {line}"));
         }
-        for node in &mut nodes {
+        for node in std::iter::once(&mut router).chain(&mut nodes) {
             for happening in node.poll(&log_tx, false) {
                 handle(happening, &mut terminal, &mut failures);
             }
@@ -489,7 +512,14 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
     };
     terminal.log(&format!("[eyegate] stopping ({why})"));
     let duration_s = started_at.elapsed().as_secs_f64();
-    for (node, status) in supervise::stop_all(&mut nodes, args.grace) {
+    // The router last: the nodes' final messages (the cameras' states on SIGTERM) still
+    // reach the launcher through it.
+    let mut stopped = supervise::stop_all(&mut nodes, args.grace);
+    stopped.extend(supervise::stop_all(
+        std::slice::from_mut(&mut router),
+        args.grace,
+    ));
+    for (node, status) in stopped {
         terminal.log(&format!("[eyegate] {node} stopped: {status}"));
     }
     // After the stop: the cameras' final states (sent on SIGTERM) are in.

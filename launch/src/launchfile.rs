@@ -37,13 +37,14 @@ pub struct LaunchFile {
 #[derive(Debug, Default, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ZenohSection {
-    /// Where the launcher's router listens; this host's nodes connect here as clients.
+    /// Where the host's router (a process the launcher starts first) listens; this host's
+    /// nodes and the launcher connect here as clients.
     #[serde(default)]
     pub listen: Vec<String>,
     /// Other hosts' launchers or routers to join.
     #[serde(default)]
     pub connect: Vec<String>,
-    /// SCHED_FIFO priority (1..=99) of the launcher's router: every message of the host
+    /// SCHED_FIFO priority (1..=99) of the router: every message of the host
     /// passes through it, so it belongs to the gating path.
     pub realtime: Option<u8>,
 }

@@ -4,6 +4,7 @@
 mod calibrate_cmd;
 mod camera_cmd;
 mod check_cmd;
+mod commands;
 mod keys;
 mod launch;
 mod launchfile;
@@ -70,6 +71,19 @@ enum Command {
     /// The GenICam cameras (GigE Vision, USB3 Vision) this host sees: device id, vendor,
     /// model, serial number, interface, address.
     Cameras,
+    /// Detect pupil, glints and torsion in image files (8-bit PGM) and print one JSON line
+    /// per image, as the detector node would publish them.
+    Detect(commands::detect::DetectArgs),
+    /// Solve `eyegate detect` output: one JSON line per frame with corneal centre, pupil
+    /// centre, optic axis, torsion, tumour, uncertainty and conditioning, or the reason there
+    /// is no pose. Input: --left and --right files paired line by line, or standard input
+    /// with one `{"left": LINE, "right": LINE}` per frame.
+    Solve(commands::solve::SolveArgs),
+    /// Watch a sequence of frames (8-bit PGM) as the watchdog does: one JSON line per frame
+    /// with an event or a change of eye state.
+    Watch(commands::watch::WatchArgs),
+    /// The sensitivity report of a rig (thesis ch. 5), with the curves as SVG.
+    Sensitivity(commands::sensitivity::SensitivityArgs),
     /// Save synchronised stereo pairs of a running graph's cameras (same host) into a dated
     /// folder of left/ and right/ PGM images, for `eyegate calibrate cameras --images`.
     Capture(camera_cmd::CaptureArgs),
@@ -178,6 +192,10 @@ fn main() -> ExitCode {
         Command::Calibrate(command) => calibrate_cmd::run(&command),
         Command::Recording(command) => recording_cmd::run(&command),
         Command::Play(args) => play_cmd::run(&args),
+        Command::Detect(args) => commands::detect::run(args).map(|_| ExitCode::SUCCESS),
+        Command::Solve(args) => commands::solve::run(args).map(|_| ExitCode::SUCCESS),
+        Command::Watch(args) => commands::watch::run(args).map(|_| ExitCode::SUCCESS),
+        Command::Sensitivity(args) => commands::sensitivity::run(args).map(|_| ExitCode::SUCCESS),
         Command::Cameras => camera_cmd::list(),
         Command::Capture(args) => camera_cmd::capture(&args),
         Command::Keys(KeysCommand::Generate {

@@ -37,7 +37,7 @@ pub struct RenderArgs {
     pub out: PathBuf,
 }
 
-use nodekit::images::write_pgm;
+use imaging::write_pgm;
 
 pub fn render(args: &RenderArgs) -> anyhow::Result<()> {
     if !(args.fps > 0.0) {

@@ -11,8 +11,8 @@ use calibration::subject::Targets;
 use calibration::{Calibration, EyeParameters};
 use calibrator::image::Gray;
 use calibrator::subject::{self, Fixation};
+use gaze::solve::{OpticsSource, OpticsWindow, Settings, Solver};
 use messages::CameraId;
-use solver::solve::{OpticsSource, OpticsWindow, Settings, Solver};
 
 #[derive(Args, Debug)]
 pub struct SubjectArgs {
@@ -54,9 +54,8 @@ pub fn run(args: &SubjectArgs) -> anyhow::Result<()> {
         ..Settings::default()
     };
     let mut solver = Solver::new(&rig_only, settings);
-    let mut detectors = [0, 1].map(|camera| {
-        detector::Detector::new(detector::Settings::default(), Some(&rig_only), camera)
-    });
+    let mut detectors = [0, 1]
+        .map(|camera| pupil::Detector::new(pupil::Settings::default(), Some(&rig_only), camera));
     // The solver wants the eye's torsion, which wants an iris reference: the first frame.
     for d in detectors.iter_mut() {
         d.set_reference();
@@ -77,7 +76,7 @@ pub fn run(args: &SubjectArgs) -> anyhow::Result<()> {
             for (camera, side) in [(CameraId::Left, "left"), (CameraId::Right, "right")] {
                 let path = args.images.join(side).join(image);
                 let gray = Gray::read(&path)?;
-                let view = detector::Image::new(&gray.pixels, gray.width, gray.height)
+                let view = pupil::Image::new(&gray.pixels, gray.width, gray.height)
                     .ok_or_else(|| anyhow::anyhow!("{}: image too small", path.display()))?;
                 let index = usize::from(camera == CameraId::Right);
                 both.push(

@@ -1,6 +1,5 @@
 //! The shared-memory frame: a `#[repr(C)]` header in front of the pixels.
 
-use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
@@ -100,13 +99,16 @@ impl FrameFlags {
     }
 }
 
+/// The frame header's type name in shared memory and recordings; a new layout is a new name.
+pub const FRAME_HEADER_TYPE: &str = "eyegate.FrameHeader.v1";
+
 /// Header in front of the pixels of every frame in shared memory. Plain old data: every field
 /// has a fixed size and the layout is pinned by a test, because peers map it directly.
 ///
-/// The iceoryx2 type name carries the wire version, so a peer built with another layout fails
-/// to open the service instead of misreading it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ZeroCopySend)]
-#[type_name("eyegate.FrameHeader.v1")]
+/// The shared-memory service names its type [`FRAME_HEADER_TYPE`], which carries the layout's
+/// version, so a peer built with another layout fails to open the service instead of
+/// misreading it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[repr(C)]
 pub struct FrameHeader {
     /// Shared hardware trigger counter: the stereo pairing key.

@@ -29,7 +29,7 @@ pub use features::{
     Ellipse, Features, Glint, MAX_BOUNDARY_POINTS, MAX_GLINTS, Missing, MissingReason, Pupil,
     TorsionSample,
 };
-pub use frame::{CameraId, FrameFlags, FrameHeader, PixelFormat};
+pub use frame::{CameraId, FRAME_HEADER_TYPE, FrameFlags, FrameHeader, PixelFormat};
 pub use gate::{ArbiterMode, Gate, GateState, Reason, ReasonSet};
 pub use gaze::{Conditioning, EyePose, Gaze, GazeSource, PoseUncertainty};
 pub use health::{Health, HealthState};

@@ -519,7 +519,11 @@ fn the_graph_runs_on_two_fake_rig_cameras_through_aravis_and_captures_stereo_pai
         let dir = dated[0].path().join(camera);
         let files: Vec<_> = std::fs::read_dir(&dir).unwrap().flatten().collect();
         assert_eq!(files.len(), 3, "{}: {text}", dir.display());
-        let (w, h, _) = nodekit::images::read_pgm(&files[0].path()).unwrap();
+        let imaging::Gray {
+            width: w,
+            height: h,
+            ..
+        } = imaging::read_pgm(&files[0].path()).unwrap();
         assert_eq!((w, h), (1280, 1024));
     }
     launch.signal(libc::SIGTERM);

@@ -1379,7 +1379,7 @@ impl Truth {
         let rig = rig::Rig::new(rig::Scenario::load("treatment").unwrap());
         let (reference, _) = rig.state_at(demo_time(reference_frame));
         let axis = reference.orientation * Vector3::z();
-        // The solver's eye frame at the reference (solver::pose::head_frame), from the true
+        // The solver's eye frame at the reference (gaze::pose::head_frame), from the true
         // axis.
         let y = (Vector3::y() - axis * axis.dot(&Vector3::y())).normalize();
         let head = nalgebra::Matrix3::from_columns(&[y.cross(&axis), y, axis]);

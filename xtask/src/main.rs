@@ -25,7 +25,8 @@ commands:
   camera-bench
           the camera node's aravis backend streaming from aravis' fake GigE Vision camera on
           loopback: frame rate achieved and CPU per frame (cargo xtask camera-bench [--for S])
-  lint    cargo fmt --check and clippy with -D warnings
+  lint    the dependency check (no zenoh or iceoryx2 under the algorithm, file and gate
+          crates, by cargo tree), cargo fmt --check and clippy with -D warnings
 ";
 
 pub fn workspace() -> PathBuf {
@@ -218,8 +219,70 @@ fn bench() -> Result<(), String> {
     cargo(&["bench", "--workspace"])
 }
 
+/// Crates that must stay free of transport: the algorithms, the files they read, and the
+/// gate's decisions, so each runs in a test, a tool or a re-processing without a bus.
+const TRANSPORT_FREE: &[&str] = &[
+    "messages",
+    "imaging",
+    "calibration",
+    "rig",
+    "pupil",
+    "gaze",
+    "eyewatch",
+    "gate",
+    "calibrator",
+    "recording",
+];
+const TRANSPORT: &[&str] = &["zenoh", "iceoryx2"];
+
+/// `cargo tree` of each transport-free crate's normal dependencies holds no transport.
+fn dependency_check() -> Result<(), String> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
+    let mut broken = Vec::new();
+    for package in TRANSPORT_FREE {
+        let output = Command::new(&cargo)
+            .args(["tree", "-p", package, "-e", "normal", "--prefix", "none"])
+            .args(["--format", "{p}"])
+            .current_dir(workspace())
+            .output()
+            .map_err(|e| format!("cannot run {cargo} tree: {e}"))?;
+        if !output.status.success() {
+            return Err(format!(
+                "cargo tree -p {package} failed: {}",
+                String::from_utf8_lossy(&output.stderr)
+            ));
+        }
+        let tree = String::from_utf8_lossy(&output.stdout);
+        let found: Vec<&str> = TRANSPORT
+            .iter()
+            .copied()
+            .filter(|t| {
+                tree.lines()
+                    .any(|l| l.split_whitespace().next() == Some(*t))
+            })
+            .collect();
+        if !found.is_empty() {
+            broken.push(format!("{package} depends on {}", found.join(" and ")));
+        }
+    }
+    if broken.is_empty() {
+        eprintln!(
+            "xtask: no transport in {} ({})",
+            TRANSPORT_FREE.join(", "),
+            TRANSPORT.join(", ")
+        );
+        Ok(())
+    } else {
+        Err(format!(
+            "crates that must not depend on transport do: {}",
+            broken.join("; ")
+        ))
+    }
+}
+
 fn lint() -> Result<(), String> {
     packages::ensure()?;
+    dependency_check()?;
     cargo(&["fmt", "--all", "--check"])?;
     cargo(&[
         "clippy",

@@ -14,15 +14,11 @@ pub struct Gray {
 
 impl Gray {
     pub fn read(path: &Path) -> Result<Gray, CalibrateError> {
-        let (width, height, pixels) =
-            nodekit::images::read_pgm(path).map_err(|e| CalibrateError::Image {
-                file: path.display().to_string(),
-                why: format!("{e:#}"),
-            })?;
+        let image = imaging::read_pgm(path)?;
         Ok(Gray {
-            width,
-            height,
-            pixels,
+            width: image.width,
+            height: image.height,
+            pixels: image.pixels,
         })
     }
 

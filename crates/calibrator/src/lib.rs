@@ -14,8 +14,8 @@ pub mod subject;
 /// What went wrong, in the words a physicist at the rig needs.
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrateError {
-    #[error("{file}: {why}")]
-    Image { file: String, why: String },
+    #[error(transparent)]
+    Image(#[from] imaging::PgmError),
     #[error("{0}")]
     Input(String),
     #[error("degenerate poses: {0}")]

@@ -5,7 +5,6 @@ mod args;
 mod clock;
 pub mod commands;
 mod health;
-pub mod images;
 pub mod preview;
 mod reference;
 pub mod sched;

@@ -4,55 +4,11 @@
 
 use std::sync::mpsc::{self, Receiver, SyncSender};
 
+use imaging::{downsample, jpeg};
 use messages::{CameraId, FrameStamp, Preview, PreviewEncoding};
 
 /// Zenoh's low-latency transport does not fragment: a preview must fit one batch.
 pub const MAX_PREVIEW_BYTES: usize = 60_000;
-
-/// The mean of each `scale` x `scale` block of a `width` x `height` image with rows `stride`
-/// bytes apart; edge pixels that do not fill a block are left out.
-pub fn downsample(
-    pixels: &[u8],
-    width: usize,
-    height: usize,
-    stride: usize,
-    scale: usize,
-) -> (Vec<u8>, usize, usize) {
-    let scale = scale.max(1);
-    let (w, h) = (width / scale, height / scale);
-    let mut out = vec![0u8; w * h];
-    let mut sums = vec![0u32; w];
-    let area = (scale * scale) as u32;
-    for (y, row_out) in out.chunks_exact_mut(w.max(1)).enumerate().take(h) {
-        sums.iter_mut().for_each(|s| *s = 0);
-        for dy in 0..scale {
-            let start = (y * scale + dy) * stride;
-            let Some(row) = pixels.get(start..start + w * scale) else {
-                break;
-            };
-            for (sum, block) in sums.iter_mut().zip(row.chunks_exact(scale)) {
-                *sum += block.iter().map(|&p| u32::from(p)).sum::<u32>();
-            }
-        }
-        for (o, s) in row_out.iter_mut().zip(&sums) {
-            *o = ((s + area / 2) / area) as u8;
-        }
-    }
-    (out, w, h)
-}
-
-/// A grey JPEG of `pixels` (`width` x `height`, tightly packed).
-pub fn jpeg(pixels: &[u8], width: usize, height: usize, quality: u8) -> anyhow::Result<Vec<u8>> {
-    let (w, h) = (u16::try_from(width)?, u16::try_from(height)?);
-    let mut out = Vec::with_capacity(width * height / 4);
-    jpeg_encoder::Encoder::new(&mut out, quality).encode(
-        pixels,
-        w,
-        h,
-        jpeg_encoder::ColorType::Luma,
-    )?;
-    Ok(out)
-}
 
 /// The preview of one frame: downsampled by `scale`, JPEG at the highest quality of 80, 60,
 /// 40 that fits [`MAX_PREVIEW_BYTES`].
@@ -159,21 +115,6 @@ impl Previewer {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn downsampling_averages_whole_blocks() {
-        // 5x4 image, stride 6: blocks of 2 leave out the last column and the padding.
-        let mut pixels = vec![255u8; 6 * 4];
-        for y in 0..4 {
-            for x in 0..4 {
-                pixels[y * 6 + x] = (10 * (y * 4 + x)) as u8;
-            }
-        }
-        let (out, w, h) = downsample(&pixels, 5, 4, 6, 2);
-        assert_eq!((w, h), (2, 2));
-        // Block (0,0): 0, 10, 40, 50 -> 25.
-        assert_eq!(out, vec![25, 45, 105, 125]);
-    }
 
     #[test]
     fn a_preview_is_a_small_jpeg() -> anyhow::Result<()> {

@@ -284,7 +284,7 @@ pub fn session_metadata(names: &Names, version: &str, started_ns: i64) -> Vec<(S
         ("room".into(), names.room().to_string()),
         ("software_version".into(), version.to_owned()),
         ("wire_version".into(), WIRE_VERSION.to_string()),
-        ("frame_header".into(), "eyegate.FrameHeader.v1".into()),
+        ("frame_header".into(), messages::FRAME_HEADER_TYPE.into()),
         ("started_ns".into(), started_ns.to_string()),
     ]
 }

@@ -23,12 +23,12 @@ use iceoryx2::service::builder::publish_subscribe::{
 };
 use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe};
 
-use messages::{CameraId, FrameHeader, Names, PixelFormat};
+use messages::{CameraId, FRAME_HEADER_TYPE, FrameHeader, Names, PixelFormat};
 
 use crate::geometry::FrameGeometry;
 
 pub type IpcNode = Node<ipc::Service>;
-type FrameService = publish_subscribe::PortFactory<ipc::Service, [u8], FrameHeader>;
+type FrameService = publish_subscribe::PortFactory<ipc::Service, [u8], ShmHeader>;
 type EventService = event_factory::PortFactory<ipc::Service>;
 
 /// Subscribers per camera: detector, watchdog, recorder, player checks, tests.
@@ -135,9 +135,9 @@ fn open_services(
                 .create_with_attributes(&specifier)
                 // Another process may have created it in between: then open it as usual.
                 .or_else(|_| frame_service_builder(node, &name).open_with_attributes(&verifier))
-                .map_err(|e| map_open_error(&service, geometry, format!("{e:?}")))?
+                .map_err(|e| map_open_error(&service, geometry, e))?
         }
-        Err(e) => return Err(map_open_error(&service, geometry, format!("{e:?}"))),
+        Err(e) => return Err(map_open_error(&service, geometry, e)),
     };
 
     let event_name = names.frames_event_service(camera);
@@ -161,10 +161,10 @@ fn open_services(
 fn frame_service_builder(
     node: &IpcNode,
     name: &ServiceName,
-) -> publish_subscribe_builder::Builder<[u8], FrameHeader, ipc::Service> {
+) -> publish_subscribe_builder::Builder<[u8], ShmHeader, ipc::Service> {
     node.service_builder(name)
         .publish_subscribe::<[u8]>()
-        .user_header::<FrameHeader>()
+        .user_header::<ShmHeader>()
         .max_publishers(1)
         .max_subscribers(MAX_SUBSCRIBERS)
         .history_size(0)
@@ -173,25 +173,43 @@ fn frame_service_builder(
         .enable_safe_overflow(true)
 }
 
-fn map_open_error(service: &str, geometry: FrameGeometry, detail: String) -> FrameError {
-    if detail.contains("IncompatibleAttributes") || detail.contains("IncompatibleTypes") {
-        FrameError::Incompatible {
+fn map_open_error(
+    service: &str,
+    geometry: FrameGeometry,
+    error: PublishSubscribeOpenError,
+) -> FrameError {
+    match error {
+        PublishSubscribeOpenError::IncompatibleAttributes
+        | PublishSubscribeOpenError::IncompatibleTypes => FrameError::Incompatible {
             service: service.to_owned(),
             width_px: geometry.width_px,
             height_px: geometry.height_px,
-            header: "eyegate.FrameHeader.v1",
-        }
-    } else {
-        FrameError::Service {
+            header: FRAME_HEADER_TYPE,
+        },
+        other => FrameError::Service {
             service: service.to_owned(),
-            detail,
-        }
+            detail: format!("{other:?}"),
+        },
+    }
+}
+
+/// The frame header as iceoryx2 sees it: the same bytes, named [`FRAME_HEADER_TYPE`].
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(transparent)]
+struct ShmHeader(FrameHeader);
+
+// SAFETY: `FrameHeader` is `#[repr(C)]` and holds only fixed-size integers (no pointers, no
+// references; its layout is pinned by a test in `messages`), so it means the same in every
+// process that maps it; `repr(transparent)` gives the wrapper the same layout.
+unsafe impl ZeroCopySend for ShmHeader {
+    unsafe fn type_name() -> &'static str {
+        FRAME_HEADER_TYPE
     }
 }
 
 /// One camera's side of the channel.
 pub struct FramePublisher {
-    publisher: IoxPublisher<ipc::Service, [u8], FrameHeader>,
+    publisher: IoxPublisher<ipc::Service, [u8], ShmHeader>,
     notifier: Notifier<ipc::Service>,
     geometry: FrameGeometry,
     camera: CameraId,
@@ -271,7 +289,7 @@ impl FramePublisher {
         header.pixel_format = PixelFormat::Mono8 as u32;
         header.camera = self.camera.index() as u8;
         header.published_ns = published_ns();
-        *sample.user_header_mut() = header;
+        *sample.user_header_mut() = ShmHeader(header);
         // SAFETY: see above; all bytes are initialised.
         let sample = unsafe { sample.assume_init() };
         sample.send().map_err(|e| FrameError::Port {
@@ -288,12 +306,12 @@ impl FramePublisher {
 
 /// A received frame; the pixels stay in shared memory until it is dropped.
 pub struct Frame {
-    sample: Sample<ipc::Service, [u8], FrameHeader>,
+    sample: Sample<ipc::Service, [u8], ShmHeader>,
 }
 
 impl Frame {
     pub fn header(&self) -> &FrameHeader {
-        self.sample.user_header()
+        &self.sample.user_header().0
     }
 
     pub fn pixels(&self) -> &[u8] {
@@ -303,7 +321,7 @@ impl Frame {
 
 /// One consumer's side of a camera's channel.
 pub struct FrameSubscriber {
-    subscriber: IoxSubscriber<ipc::Service, [u8], FrameHeader>,
+    subscriber: IoxSubscriber<ipc::Service, [u8], ShmHeader>,
     listener: Listener<ipc::Service>,
     node: IpcNode,
     geometry: FrameGeometry,
@@ -476,7 +494,7 @@ impl FrameSubscriber {
     }
 
     fn take_newest(&mut self) -> Result<Option<FrameWait>, FrameError> {
-        let mut newest: Option<Sample<ipc::Service, [u8], FrameHeader>> = None;
+        let mut newest: Option<Sample<ipc::Service, [u8], ShmHeader>> = None;
         let mut skipped = 0u64;
         loop {
             match self.subscriber.receive() {
@@ -504,8 +522,8 @@ impl FrameSubscriber {
         }))
     }
 
-    fn check(&self, sample: &Sample<ipc::Service, [u8], FrameHeader>) -> Result<(), FrameError> {
-        let header = sample.user_header();
+    fn check(&self, sample: &Sample<ipc::Service, [u8], ShmHeader>) -> Result<(), FrameError> {
+        let header = &sample.user_header().0;
         let got = sample.payload().len();
         let consistent = header.width_px == self.geometry.width_px
             && header.height_px == self.geometry.height_px

@@ -1,7 +1,5 @@
 //! `arbiter`: decides, sample by sample, whether the beam may be on (DESIGN §6).
 
-mod logic;
-
 use std::sync::mpsc;
 use std::time::Duration;
 
@@ -14,7 +12,7 @@ use messages::{
 };
 use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, monotonic_ns, realtime_ns};
 
-use logic::Notice;
+use gate::logic::{self, Notice};
 
 #[derive(Parser, Debug)]
 #[command(

@@ -1,34 +1,30 @@
 //! `detector`: one camera's frames in (iceoryx2), pupil, glints and torsion out (Zenoh).
-//! `detector detect` runs the same detector over image files and prints JSON lines.
+//! `eyegate detect` runs the same method over image files.
 
-use std::io::IsTerminal;
-use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::Context;
-use clap::{Parser, Subcommand};
+use clap::Parser;
 
-use calibration::Calibration;
-use detector::pace::Pace;
-use detector::{Detector, Image, Settings, offline};
+mod pace;
+
 use messages::{CameraId, Features, FrameStamp, HealthState, Missing, MissingReason};
 use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
+use pace::Pace;
+use pupil::{Detector, Image, Settings};
 use transport::{Aoi, FrameSubscriber, FrameWait};
 
 #[derive(Parser, Debug)]
 #[command(
     version,
-    about = "eyegate detector node: pupil, glints and iris torsion of one camera's frames",
-    args_conflicts_with_subcommands = true
+    about = "eyegate detector node: pupil, glints and iris torsion of one camera's frames"
 )]
 struct Cli {
-    #[command(subcommand)]
-    command: Option<Offline>,
     #[command(flatten)]
     node: NodeArgs,
     /// Which camera's frames to process.
     #[arg(long)]
-    camera: Option<CameraId>,
+    camera: CameraId,
     /// The camera's area of interest (must match the camera node's `--aoi`).
     #[arg(long, default_value = "1280x1024")]
     aoi: Aoi,
@@ -40,84 +36,12 @@ struct Cli {
     preview_scale: u32,
 }
 
-#[derive(Subcommand, Debug)]
-enum Offline {
-    /// Detect in image files (8-bit PGM; folders are expanded to their .pgm files in name
-    /// order) and print one JSON line per image. The images are a sequence: tracking and
-    /// the torsion reference carry from one to the next.
-    Detect {
-        /// The rig's calibration file: for undistorted positions and LED identities.
-        #[arg(long)]
-        calibration: PathBuf,
-        /// Which camera took the images.
-        #[arg(long)]
-        camera: CameraId,
-        /// An image to take the torsion reference from (default: the first steady frames).
-        #[arg(long)]
-        reference: Option<PathBuf>,
-        /// Sensor position of the images' top-left pixel, when they are an area of interest.
-        #[arg(long, default_value = "0,0", value_parser = parse_offset)]
-        offset: [f64; 2],
-        /// Images or folders of images.
-        #[arg(required = true)]
-        images: Vec<PathBuf>,
-    },
-}
-
-fn parse_offset(s: &str) -> Result<[f64; 2], String> {
-    let (x, y) = s
-        .split_once(',')
-        .ok_or_else(|| format!("{s:?}: expected X,Y in pixels"))?;
-    let n = |v: &str| {
-        v.trim()
-            .parse::<f64>()
-            .map_err(|_| format!("{v:?} is not a number"))
-    };
-    Ok([n(x)?, n(y)?])
-}
-
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    if let Some(Offline::Detect {
-        calibration,
-        camera,
-        reference,
-        offset,
-        images,
-    }) = cli.command
-    {
-        let calibration = Calibration::load(&calibration)?;
-        let mut detector = Detector::new(Settings::default(), Some(&calibration), camera.index());
-        if let Some(reference) = reference {
-            let (w, h, pixels) = nodekit::images::read_pgm(&reference)?;
-            let image = Image::new(&pixels, w, h).context("reference image too small")?;
-            detector.set_reference();
-            detector.detect(&image, offset);
-            if !detector.has_reference() {
-                anyhow::bail!(
-                    "{}: no fully visible pupil to take the torsion reference from",
-                    reference.display()
-                );
-            }
-        }
-        let images = nodekit::images::expand(&images)?;
-        let stdout = std::io::stdout();
-        let mut out = std::io::BufWriter::new(stdout.lock());
-        return offline::run(
-            &mut detector,
-            &images,
-            offset,
-            &mut out,
-            std::io::stderr().is_terminal(),
-        );
-    }
-    let Some(camera) = cli.camera else {
-        anyhow::bail!("--camera left|right is required (or use `detector detect`)");
-    };
     if cli.node.check_args {
         return Ok(());
     }
-    node(&cli, camera)
+    node(&cli, cli.camera)
 }
 
 fn node(cli: &Cli, camera: CameraId) -> anyhow::Result<()> {

@@ -6,21 +6,17 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use clap::Parser;
 
-use calibration::Calibration;
+use eyewatch::{EyeWatch, Settings};
 use messages::{CalibrationId, CameraId, FrameStamp, HealthState, Motion, MotionFlags};
 use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
 use transport::{Aoi, FrameGeometry, FrameSubscriber, FrameWait, Publisher};
-use watchdog::eyewatch::{EyeWatch, Settings};
 
 #[derive(Parser, Debug)]
 #[command(
-    args_conflicts_with_subcommands = true,
     version,
     about = "eyegate watchdog node: blinks, saccades and stalls from both cameras"
 )]
 struct Cli {
-    #[command(subcommand)]
-    command: Option<Offline>,
     #[command(flatten)]
     node: NodeArgs,
     /// Nominal frame period in ms: a camera silent for two periods is reported stalled.
@@ -31,61 +27,8 @@ struct Cli {
     aoi: Aoi,
 }
 
-#[derive(clap::Subcommand, Debug)]
-enum Offline {
-    /// Watch a sequence of frames (8-bit PGM files; folders are expanded to their .pgm files
-    /// in name order) and print one JSON line per frame with an event or a change of eye
-    /// state.
-    Watch {
-        /// The rig's calibration file (for the eye's magnification; nominal without it).
-        #[arg(long)]
-        calibration: Option<std::path::PathBuf>,
-        /// Which camera took the frames.
-        #[arg(long, default_value = "left")]
-        camera: CameraId,
-        /// The frames' rate.
-        #[arg(long, default_value_t = 224.0)]
-        fps: f64,
-        /// A line for every frame, not only for events.
-        #[arg(long)]
-        all: bool,
-        /// Images or folders of images.
-        #[arg(required = true)]
-        images: Vec<std::path::PathBuf>,
-    },
-}
-
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    if let Some(Offline::Watch {
-        calibration,
-        camera,
-        fps,
-        all,
-        images,
-    }) = cli.command
-    {
-        if !(fps > 0.0) {
-            anyhow::bail!("--fps must be positive");
-        }
-        let calibration = calibration.map(|p| Calibration::load(&p)).transpose()?;
-        let images = nodekit::images::expand(&images)?;
-        let (w, h, _) = nodekit::images::read_pgm(&images[0])?;
-        let settings = Settings {
-            frame_period_s: 1.0 / fps,
-            px_per_mm: calibration
-                .as_ref()
-                .and_then(|c| px_per_mm(c, camera))
-                .unwrap_or(Settings::default().px_per_mm),
-            ..Settings::default()
-        };
-        let mut watch = EyeWatch::new(settings, w, h);
-        let stdout = std::io::stdout();
-        let mut out = std::io::BufWriter::new(stdout.lock());
-        let lines = watchdog::offline::run(&mut watch, &images, all, &mut out)?;
-        eprintln!("watched {} frames, {lines} lines", images.len());
-        return Ok(());
-    }
     if cli.node.check_args {
         return Ok(());
     }
@@ -124,19 +67,6 @@ fn main() -> anyhow::Result<()> {
 
 /// Sensor pixels per mm at the eye: the focal length over the distance to where the two
 /// cameras' axes meet (where the rig puts the eye).
-fn px_per_mm(calibration: &Calibration, camera: CameraId) -> Option<f64> {
-    let eye = calibration.axes_meet_mm(camera.index())?;
-    let c = if camera.index() == 0 {
-        &calibration.cameras.left
-    } else {
-        &calibration.cameras.right
-    };
-    let o = c.centre_mm();
-    let distance =
-        ((eye[0] - o[0]).powi(2) + (eye[1] - o[1]).powi(2) + (eye[2] - o[2]).powi(2)).sqrt();
-    (distance > 50.0).then(|| c.camera_matrix[0][0] / distance)
-}
-
 fn watch(
     context: &NodeContext,
     camera: CameraId,
@@ -152,7 +82,7 @@ fn watch(
         px_per_mm: context
             .calibration
             .as_ref()
-            .and_then(|c| px_per_mm(c, camera))
+            .and_then(|c| eyewatch::px_per_mm(c, camera.index()))
             .unwrap_or(Settings::default().px_per_mm),
         ..Settings::default()
     };

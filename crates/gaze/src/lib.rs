@@ -1,0 +1,10 @@
+//! The gaze solver (DESIGN §1, §4–§6): both cameras' features of a frame to the eye's pose,
+//! the tumour's position and the uncertainty of both.
+
+pub mod offline;
+pub mod pairing;
+pub mod pose;
+pub mod refine;
+pub mod sigma;
+pub mod solve;
+pub mod stereo;
