@@ -221,10 +221,10 @@ fn a_fake_gige_camera_streams_into_shared_memory_and_lost_packets_never_make_a_f
         let room = unique_room("aravis");
         let port = free_port();
 
-        // Discovery: `eyegate cameras` lists it with vendor, model, serial and interface.
+        // Discovery: `eyegate cameras list` lists it with vendor, model, serial and interface.
         if n == 0 {
             let listed = Command::new(bin_dir().join("eyegate"))
-                .arg("cameras")
+                .args(["cameras", "list"])
                 .output()
                 .unwrap();
             let text = String::from_utf8_lossy(&listed.stdout).into_owned();
@@ -494,10 +494,11 @@ fn the_graph_runs_on_two_fake_rig_cameras_through_aravis_and_captures_stereo_pai
         }
     }
 
-    // `eyegate capture`: stereo pairs from the running graph into a dated folder.
+    // `eyegate cameras capture`: stereo pairs from the running graph into a dated folder.
     let out = scratch_dir(&room).join("captures");
     let captured = Command::new(bin_dir().join("eyegate"))
         .args([
+            "cameras",
             "capture",
             "--room",
             &room,

@@ -54,7 +54,10 @@ fn angle_deg(a: &Value, b: &Value) -> f64 {
     let (a, b) = (v(a), v(b));
     let dot: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
     let norm = |x: &[f64]| x.iter().map(|c| c * c).sum::<f64>().sqrt();
-    (dot / (norm(&a) * norm(&b))).clamp(-1.0, 1.0).acos().to_degrees()
+    (dot / (norm(&a) * norm(&b)))
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees()
 }
 
 fn distance_mm(a: &Value, b: &Value) -> f64 {
@@ -206,7 +209,11 @@ fn bad_input_is_refused_with_the_file_named() {
     std::fs::create_dir_all(&empty).unwrap();
     let o = eyegate(&["watch", s(&empty)]);
     assert!(!o.status.success());
-    assert!(text(&o).contains("no .pgm images in the folder"), "{}", text(&o));
+    assert!(
+        text(&o).contains("no .pgm images in the folder"),
+        "{}",
+        text(&o)
+    );
 
     let left = dir.0.join("left.jsonl");
     let right = dir.0.join("right.jsonl");
@@ -222,7 +229,11 @@ fn bad_input_is_refused_with_the_file_named() {
         s(&right),
     ]);
     assert!(!o.status.success());
-    assert!(text(&o).contains("different numbers of lines"), "{}", text(&o));
+    assert!(
+        text(&o).contains("different numbers of lines"),
+        "{}",
+        text(&o)
+    );
 
     // The node binaries run nodes only: the tools live in `eyegate`.
     let o = Command::new(bin_dir().join("detector"))

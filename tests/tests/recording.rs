@@ -69,9 +69,9 @@ fn topic_count(info: &recording::Info, topic: &str) -> u64 {
 /// Re-processes `file` and returns the report and the re-made results.
 fn reprocess(file: &Path, outputs: &Path) -> (String, Vec<u8>) {
     let output = eyegate(&[
-        "play",
+        "recording",
+        "reprocess",
         file.to_str().unwrap(),
-        "--reprocess",
         "--outputs",
         outputs.to_str().unwrap(),
     ]);
@@ -196,6 +196,7 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
     );
     let empty_port = free_port().to_string();
     let played = eyegate(&[
+        "recording",
         "play",
         cut.to_str().unwrap(),
         "--speed",
@@ -227,7 +228,7 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
     other[at] = b'1';
     let old = scratch.join("old-wire.mcap");
     std::fs::write(&old, &other).unwrap();
-    let refused = eyegate(&["play", old.to_str().unwrap(), "--reprocess"]);
+    let refused = eyegate(&["recording", "reprocess", old.to_str().unwrap()]);
     let refused_text = text(&refused);
     assert_eq!(refused.status.code(), Some(2), "{refused_text}");
     assert!(refused_text.contains("wire version 1"), "{refused_text}");

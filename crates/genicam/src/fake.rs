@@ -76,13 +76,13 @@ impl FakeCamera {
             return Err(CameraError::Device {
                 device: format!("fake {serial} on {address}"),
                 what: "start".into(),
-                detail: "the fake camera did not start (address in use or not local?)".into(),
+                source: "the fake camera did not start (address in use or not local?)".into(),
             });
         }
         let fake = camera.fake_camera().ok_or_else(|| CameraError::Device {
             device: format!("fake {serial} on {address}"),
             what: "start".into(),
-            detail: "no fake device inside".into(),
+            source: "no fake device inside".into(),
         })?;
         let painter = Box::into_raw(Box::new(Painter { fill, frames: 0 }));
         // SAFETY: `painter` stays valid until `Drop` has dropped the fake camera.

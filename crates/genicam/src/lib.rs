@@ -23,10 +23,12 @@ pub use session::{
 pub enum CameraError {
     #[error("no GenICam camera matches {wanted:?} (visible: {visible})")]
     NotFound { wanted: String, visible: String },
-    #[error("camera {device}: {what}: {detail}")]
+    /// aravis' (GLib's) error, or what went wrong, is the source.
+    #[error("camera {device}: {what}")]
     Device {
         device: String,
         what: String,
-        detail: String,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
     },
 }

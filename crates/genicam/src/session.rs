@@ -149,11 +149,15 @@ pub struct Session {
     pub incomplete_frames: u64,
 }
 
-fn device_error(device: &str, what: &str, e: impl fmt::Display) -> CameraError {
+fn device_error(
+    device: &str,
+    what: &str,
+    e: impl Into<Box<dyn std::error::Error + Send + Sync>>,
+) -> CameraError {
     CameraError::Device {
         device: device.to_owned(),
         what: what.to_owned(),
-        detail: e.to_string(),
+        source: e.into(),
     }
 }
 

@@ -1,24 +1,4 @@
-/// Time as the nodes see it. Logic structs take instants as arguments; only the event loop
-/// reads a clock, so tests can drive a scenario faster than real time.
-pub trait Clock {
-    /// Shared clock (CLOCK_REALTIME, PTP-disciplined across hosts), ns.
-    fn realtime_ns(&self) -> i64;
-    /// This host's monotonic clock, ns: the one deadlines are measured on.
-    fn monotonic_ns(&self) -> i64;
-}
-
-#[derive(Clone, Copy, Debug, Default)]
-pub struct SystemClock;
-
-impl Clock for SystemClock {
-    fn realtime_ns(&self) -> i64 {
-        realtime_ns()
-    }
-
-    fn monotonic_ns(&self) -> i64 {
-        monotonic_ns()
-    }
-}
+//! This host's clocks, read by the nodes' event loops only: the logic takes time as an argument.
 
 fn read(clock: libc::clockid_t) -> i64 {
     let mut ts = libc::timespec {

@@ -5,6 +5,7 @@ mod args;
 mod clock;
 pub mod commands;
 mod health;
+mod inbox;
 pub mod preview;
 mod reference;
 pub mod sched;
@@ -12,8 +13,9 @@ mod shutdown;
 mod throttle;
 
 pub use args::{NodeArgs, NodeContext};
-pub use clock::{Clock, SystemClock, monotonic_ns, realtime_ns, thread_cpu_ns, utc_stamp};
+pub use clock::{monotonic_ns, realtime_ns, thread_cpu_ns, utc_stamp};
 pub use health::{HealthReporter, LatencyWindow};
+pub use inbox::{Inbox, InboxSender, Next};
 pub use reference::ReferenceWatch;
 pub use shutdown::Shutdown;
 pub use throttle::Throttle;

@@ -90,8 +90,13 @@ pub fn info(recording: &Recording) -> Info {
 
 #[derive(Debug, thiserror::Error)]
 pub enum RecoverError {
-    #[error("{path}: {detail}")]
-    Io { path: PathBuf, detail: String },
+    /// The file could not be read or written: the I/O or MCAP error is its source.
+    #[error("{}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
     #[error("{0} is the file to recover: name another output")]
     SameFile(PathBuf),
 }
@@ -110,19 +115,19 @@ pub fn recover(recording: &Recording, output: &Path) -> Result<Recovered, Recove
     if output == recording.path() {
         return Err(RecoverError::SameFile(output.to_owned()));
     }
-    let io = |detail: String| RecoverError::Io {
+    let io = |source: Box<dyn std::error::Error + Send + Sync>| RecoverError::Io {
         path: output.to_owned(),
-        detail,
+        source,
     };
     let partial = output.with_extension("mcap.partial");
-    let file = std::fs::File::create(&partial).map_err(|e| io(e.to_string()))?;
+    let file = std::fs::File::create(&partial).map_err(|e| io(e.into()))?;
     let mut writer = WriteOptions::new()
         .profile(layout::PROFILE)
         .library("eyegate recording recover")
         .compression(Some(mcap::Compression::Zstd))
         .compression_level(1)
         .create(BufWriter::new(file))
-        .map_err(|e| io(e.to_string()))?;
+        .map_err(|e| io(e.into()))?;
     let mut channel_ids: HashMap<u16, u16> = HashMap::new();
     let mut recovered = Recovered {
         output: output.to_owned(),
@@ -148,7 +153,7 @@ pub fn recover(recording: &Recording, output: &Path) -> Result<Recovered, Recove
                                 &channel.schema_encoding,
                                 &channel.schema,
                             )
-                            .map_err(|e| io(e.to_string()))?;
+                            .map_err(|e| io(e.into()))?;
                         let id = writer
                             .add_channel(
                                 schema,
@@ -156,7 +161,7 @@ pub fn recover(recording: &Recording, output: &Path) -> Result<Recovered, Recove
                                 &channel.message_encoding,
                                 &BTreeMap::new(),
                             )
-                            .map_err(|e| io(e.to_string()))?;
+                            .map_err(|e| io(e.into()))?;
                         channel_ids.insert(channel.id, id);
                         id
                     }
@@ -171,7 +176,7 @@ pub fn recover(recording: &Recording, output: &Path) -> Result<Recovered, Recove
                         },
                         &data,
                     )
-                    .map_err(|e| io(e.to_string()))?;
+                    .map_err(|e| io(e.into()))?;
                 recovered.messages += 1;
             }
             Ok(Entry::Attachment {
@@ -187,7 +192,7 @@ pub fn recover(recording: &Recording, output: &Path) -> Result<Recovered, Recove
                         media_type,
                         data,
                     })
-                    .map_err(|e| io(e.to_string()))?;
+                    .map_err(|e| io(e.into()))?;
                 recovered.attachments += 1;
             }
             Ok(Entry::Metadata { name, map }) => writer
@@ -195,7 +200,7 @@ pub fn recover(recording: &Recording, output: &Path) -> Result<Recovered, Recove
                     name,
                     metadata: map,
                 })
-                .map_err(|e| io(e.to_string()))?,
+                .map_err(|e| io(e.into()))?,
             Err(damage) => recovered.damage.push(damage),
         }
     }
@@ -216,9 +221,9 @@ pub fn recover(recording: &Recording, output: &Path) -> Result<Recovered, Recove
             name: "eyegate.recovered".into(),
             metadata: note,
         })
-        .map_err(|e| io(e.to_string()))?;
-    writer.finish().map_err(|e| io(e.to_string()))?;
+        .map_err(|e| io(e.into()))?;
+    writer.finish().map_err(|e| io(e.into()))?;
     drop(writer);
-    std::fs::rename(&partial, output).map_err(|e| io(e.to_string()))?;
+    std::fs::rename(&partial, output).map_err(|e| io(e.into()))?;
     Ok(recovered)
 }

@@ -21,8 +21,13 @@ const RECORD_HEAD: usize = 9;
 
 #[derive(Debug, thiserror::Error)]
 pub enum OpenError {
-    #[error("{path}: {detail}")]
-    Io { path: PathBuf, detail: String },
+    /// The file could not be read or written: the I/O or MCAP error is its source.
+    #[error("{}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
     #[error("{path}: not an MCAP file (no magic at offset 0)")]
     NotMcap { path: PathBuf },
     #[error(
@@ -93,20 +98,20 @@ pub struct Recording {
 impl Recording {
     /// Opens a file and reads its session metadata; refuses another wire version.
     pub fn open(path: &Path) -> Result<Recording, OpenError> {
-        let io = |detail: String| OpenError::Io {
+        let io = |source: Box<dyn std::error::Error + Send + Sync>| OpenError::Io {
             path: path.to_owned(),
-            detail,
+            source,
         };
-        let file = std::fs::File::open(path).map_err(|e| io(e.to_string()))?;
+        let file = std::fs::File::open(path).map_err(|e| io(e.into()))?;
         // SAFETY: the map is read-only; a recorder still appending to the file only adds
         // bytes past the length mapped here.
-        let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| io(e.to_string()))?;
+        let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| io(e.into()))?;
         if map.len() < MAGIC.len() || &map[..MAGIC.len()] != MAGIC {
             return Err(OpenError::NotMcap {
                 path: path.to_owned(),
             });
         }
-        let placeholder = Names::new(Room::new("unknown").map_err(|e| io(e.to_string()))?);
+        let placeholder = Names::new(Room::new("unknown").map_err(|e| io(e.into()))?);
         let mut recording = Recording {
             path: path.to_owned(),
             map,

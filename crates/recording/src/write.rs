@@ -67,8 +67,13 @@ pub struct Session {
 
 #[derive(Debug, thiserror::Error)]
 pub enum WriteError {
-    #[error("{path}: {detail}")]
-    Io { path: PathBuf, detail: String },
+    /// The file could not be read or written: the I/O or MCAP error is its source.
+    #[error("{}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
 }
 
 /// One open MCAP file of a room's recording.
@@ -91,11 +96,11 @@ impl RecordingWriter {
         options: &WriterOptions,
         session: &Session,
     ) -> Result<RecordingWriter, WriteError> {
-        let io = |detail: String| WriteError::Io {
+        let io = |source: Box<dyn std::error::Error + Send + Sync>| WriteError::Io {
             path: path.to_owned(),
-            detail,
+            source,
         };
-        let file = File::create(path).map_err(|e| io(e.to_string()))?;
+        let file = File::create(path).map_err(|e| io(e.into()))?;
         let compression = match options.compression {
             Compressor::Zstd => Some(Compression::Zstd),
             Compressor::Lz4 => Some(Compression::Lz4),
@@ -110,7 +115,7 @@ impl RecordingWriter {
             .compression_level(1)
             .chunk_size(Some(options.chunk_bytes))
             .create(BufWriter::with_capacity(1 << 20, file))
-            .map_err(|e| io(e.to_string()))?;
+            .map_err(|e| io(e.into()))?;
         let mut metadata: BTreeMap<String, String> =
             layout::session_metadata(names, &session.software_version, session.started_ns)
                 .into_iter()
@@ -120,7 +125,7 @@ impl RecordingWriter {
             name: layout::SESSION_METADATA.into(),
             metadata,
         })
-        .map_err(|e| io(e.to_string()))?;
+        .map_err(|e| io(e.into()))?;
         for (name, media_type, data) in [
             (
                 layout::CALIBRATION_ATTACHMENT,
@@ -142,7 +147,7 @@ impl RecordingWriter {
                 media_type: media_type.into(),
                 data: std::borrow::Cow::Borrowed(data),
             })
-            .map_err(|e| io(e.to_string()))?;
+            .map_err(|e| io(e.into()))?;
         }
         let image_schema = mcap
             .add_schema(
@@ -150,7 +155,7 @@ impl RecordingWriter {
                 image::SCHEMA_ENCODING,
                 &image::schema_descriptor(),
             )
-            .map_err(|e| io(e.to_string()))?;
+            .map_err(|e| io(e.into()))?;
         let mut writer = RecordingWriter {
             mcap,
             path: path.to_owned(),
@@ -175,10 +180,10 @@ impl RecordingWriter {
         self.payload_bytes
     }
 
-    fn io(&self, error: impl std::fmt::Display) -> WriteError {
+    fn io(&self, error: impl std::error::Error + Send + Sync + 'static) -> WriteError {
         WriteError::Io {
             path: self.path.clone(),
-            detail: error.to_string(),
+            source: Box::new(error),
         }
     }
 

@@ -25,20 +25,26 @@ pub enum BusError {
         value: String,
         detail: String,
     },
-    #[error("opening the zenoh session (listen {listen:?}, connect {connect:?}): {detail}")]
+    #[error("opening the zenoh session (listen {listen:?}, connect {connect:?})")]
     Open {
         listen: Vec<String>,
         connect: Vec<String>,
-        detail: String,
+        #[source]
+        source: zenoh::Error,
     },
-    #[error("{what} on {key}: {detail}")]
+    #[error("{what} on {key}")]
     Declare {
         what: &'static str,
         key: String,
-        detail: String,
+        #[source]
+        source: zenoh::Error,
     },
-    #[error("put on {key}: {detail}")]
-    Put { key: String, detail: String },
+    #[error("put on {key}")]
+    Put {
+        key: String,
+        #[source]
+        source: zenoh::Error,
+    },
     #[error("query {key}: {detail}")]
     Query { key: String, detail: String },
     #[error("put on {key}: this process has no signing key (every message is signed)")]
@@ -160,7 +166,7 @@ impl Bus {
             .map_err(|e| BusError::Open {
                 listen: config.listen.clone(),
                 connect: config.connect.clone(),
-                detail: e.to_string(),
+                source: e,
             })?;
         Ok(Bus {
             session,
@@ -252,7 +258,7 @@ impl Bus {
             .map_err(|e| BusError::Declare {
                 what: "publisher",
                 key: key.to_owned(),
-                detail: e.to_string(),
+                source: e,
             })?;
         Ok(Publisher {
             publisher,
@@ -309,7 +315,7 @@ impl Bus {
             .map_err(|e| BusError::Declare {
                 what: "subscriber",
                 key: topic.key().to_owned(),
-                detail: e.to_string(),
+                source: e,
             })?;
         Ok(Subscription {
             _subscriber: subscriber,
@@ -332,7 +338,7 @@ impl Bus {
             .map_err(|e| BusError::Declare {
                 what: "subscriber",
                 key: key_expr.to_owned(),
-                detail: e.to_string(),
+                source: e,
             })?;
         Ok(Subscription {
             _subscriber: subscriber,
@@ -350,7 +356,7 @@ impl Bus {
             .map_err(|e| BusError::Declare {
                 what: "liveliness token",
                 key,
-                detail: e.to_string(),
+                source: e,
             })?;
         Ok(AliveToken { _token: token })
     }
@@ -378,7 +384,7 @@ impl Bus {
             .map_err(|e| BusError::Declare {
                 what: "liveliness subscriber",
                 key,
-                detail: e.to_string(),
+                source: e,
             })?;
         Ok(Subscription {
             _subscriber: subscriber,
@@ -399,7 +405,7 @@ impl Bus {
             .map_err(|e| BusError::Declare {
                 what: "queryable",
                 key: key.to_owned(),
-                detail: e.to_string(),
+                source: e,
             })?;
         Ok(Queryable {
             _queryable: queryable,
@@ -472,7 +478,7 @@ impl<M> Publisher<M> {
     pub fn put_bytes(&self, bytes: Vec<u8>) -> Result<(), BusError> {
         self.publisher.put(bytes).wait().map_err(|e| BusError::Put {
             key: self.key.clone(),
-            detail: e.to_string(),
+            source: e,
         })
     }
 

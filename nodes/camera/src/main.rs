@@ -50,7 +50,7 @@ struct Cli {
     /// one, so that no consumer (the recorder above all) misses the start.
     #[arg(long, default_value_t = 0)]
     wait_subscribers: usize,
-    /// aravis: the camera, by serial number, aravis device id (`eyegate cameras` lists
+    /// aravis: the camera, by serial number, aravis device id (`eyegate cameras list` lists
     /// them) or a GigE Vision camera's IP address.
     #[arg(long, required_if_eq("backend", "aravis"))]
     device: Option<String>,

@@ -1,15 +1,12 @@
 //! `watchdog`: blinks, fast eye motion and camera stalls from the frames themselves, by a
-//! method independent of the detector (DESIGN §2: a detector bug must not blind it too).
+//! method independent of the detector (docs/design.md §2: a detector bug must not blind it too).
 
-use std::time::{Duration, Instant};
+mod node;
 
-use anyhow::Context;
 use clap::Parser;
 
-use eyewatch::{EyeWatch, Settings};
-use messages::{CalibrationId, CameraId, FrameStamp, HealthState, Motion, MotionFlags};
-use nodekit::{HealthReporter, NodeArgs, NodeContext, Shutdown, realtime_ns};
-use transport::{Aoi, FrameGeometry, FrameSubscriber, FrameWait, Publisher};
+use nodekit::{NodeArgs, NodeContext, Shutdown};
+use transport::Aoi;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -34,131 +31,5 @@ fn main() -> anyhow::Result<()> {
     }
     let shutdown = Shutdown::install();
     let context = NodeContext::open(&cli.node, "watchdog")?;
-    let publisher = context.bus.publisher(&context.names.motion())?;
-    let stall_after = Duration::from_secs_f64(2.0 * cli.frame_period_ms / 1000.0);
-    let geometry = cli.aoi.geometry();
-    // One thread per camera: the two streams are independent and must not delay each other.
-
-    std::thread::scope(|scope| {
-        let workers: Vec<_> = CameraId::BOTH
-            .into_iter()
-            .map(|camera| {
-                let context = &context;
-                let publisher = &publisher;
-                scope.spawn(move || {
-                    watch(context, camera, publisher, geometry, stall_after, shutdown)
-                })
-            })
-            .collect();
-        let mut health = HealthReporter::new(&context.bus, &context.name)?;
-        while !shutdown.requested() && workers.iter().all(|w| !w.is_finished()) {
-            std::thread::sleep(Duration::from_millis(50));
-            health.maybe_report(realtime_ns(), HealthState::Ok, String::new)?;
-        }
-        for worker in workers {
-            match worker.join() {
-                Ok(result) => result?,
-                Err(_) => anyhow::bail!("watchdog: a camera thread panicked"),
-            }
-        }
-        Ok(())
-    })
-}
-
-/// Sensor pixels per mm at the eye: the focal length over the distance to where the two
-/// cameras' axes meet (where the rig puts the eye).
-fn watch(
-    context: &NodeContext,
-    camera: CameraId,
-    publisher: &Publisher<Motion>,
-    geometry: FrameGeometry,
-    stall_after: Duration,
-    shutdown: Shutdown,
-) -> anyhow::Result<()> {
-    let mut frames = FrameSubscriber::open(context.ipc_node()?, &context.names, camera, geometry)
-        .with_context(|| format!("watchdog {camera}: frame channel"))?;
-    let settings = Settings {
-        frame_period_s: stall_after.as_secs_f64() / 2.0,
-        px_per_mm: context
-            .calibration
-            .as_ref()
-            .and_then(|c| eyewatch::px_per_mm(c, camera.index()))
-            .unwrap_or(Settings::default().px_per_mm),
-        ..Settings::default()
-    };
-    let mut eye = EyeWatch::new(
-        settings,
-        geometry.width_px as usize,
-        geometry.height_px as usize,
-    );
-    let mut last: Option<(FrameStamp, CalibrationId)> = None;
-    let mut stalled = false;
-    // Two periods from when the last frame arrived (or the last stall report), by this
-    // process's clock: the time spent on that frame counts against the deadline.
-    let mut deadline = Instant::now() + stall_after;
-    while !shutdown.requested() {
-        let left = deadline.saturating_duration_since(Instant::now());
-        match frames.wait_newest(left)? {
-            FrameWait::Frame { frame, .. } => {
-                deadline = Instant::now() + stall_after;
-                let header = *frame.header();
-                let verdict = eye.step(header.frame_id, frame.pixels());
-                drop(frame);
-                let stamp = FrameStamp {
-                    frame_id: header.frame_id,
-                    capture_ns: header.capture_ns,
-                    frame_published_ns: header.published_ns,
-                };
-                if stalled {
-                    eprintln!(
-                        "watchdog: camera {camera} streams again (frame {})",
-                        header.frame_id
-                    );
-                }
-                stalled = false;
-                last = Some((stamp, header.calibration()));
-                publisher.put(&Motion {
-                    camera,
-                    stamp,
-                    produced_ns: realtime_ns(),
-                    calibration_id: header.calibration(),
-                    eye_state: verdict.eye_state,
-                    flags: verdict.flags,
-                    angular_speed_deg_s: verdict.angular_speed_deg_s,
-                    lid_aperture: verdict.lid_aperture,
-                    frames_dropped: verdict.frames_dropped,
-                    confidence: verdict.confidence,
-                })?;
-            }
-            FrameWait::Interrupted => {}
-            FrameWait::Timeout => {
-                // Reported once per stall and again each stall period while it lasts.
-                deadline = Instant::now() + stall_after;
-                if let Some((stamp, calibration)) = last {
-                    let produced_ns = realtime_ns();
-                    publisher.put(&Motion {
-                        camera,
-                        stamp,
-                        produced_ns,
-                        calibration_id: calibration,
-                        eye_state: messages::EyeState::Unknown,
-                        flags: MotionFlags(MotionFlags::CAMERA_STALLED),
-                        angular_speed_deg_s: 0.0,
-                        lid_aperture: 0.0,
-                        frames_dropped: 0,
-                        confidence: 0.0,
-                    })?;
-                    if !stalled {
-                        eprintln!(
-                            "watchdog: camera {camera} stalled: no frame for {:.1} ms since frame {} (limit {stall_after:?})",
-                            (produced_ns - stamp.frame_published_ns) as f64 / 1e6,
-                            stamp.frame_id
-                        );
-                    }
-                    stalled = true;
-                }
-            }
-        }
-    }
-    Ok(())
+    node::run(&context, cli.frame_period_ms, cli.aoi, shutdown)
 }

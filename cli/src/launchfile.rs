@@ -179,6 +179,17 @@ pub struct Checked {
     pub source: Source,
 }
 
+impl Checked {
+    /// A path the launch file names, relative to the launch file's folder.
+    pub fn relative(&self, path: impl AsRef<Path>) -> PathBuf {
+        self.source
+            .path
+            .parent()
+            .unwrap_or(Path::new("."))
+            .join(path)
+    }
+}
+
 pub fn load(path: &Path) -> Result<Checked, LaunchError> {
     let source = Source::read(path)?;
     let file = source.parse()?;
@@ -264,6 +275,27 @@ fn scalar(value: &toml::Value) -> String {
         toml::Value::String(s) => s.clone(),
         other => other.to_string(),
     }
+}
+
+/// Where a host's router listens when the launch file does not say.
+pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
+
+/// The room, this host's router endpoints and the keys directory of a launch file, for a
+/// console that joins the room (`eyegate command`).
+pub fn room_endpoints_keys(
+    file: &Path,
+) -> anyhow::Result<(messages::Room, Vec<String>, Option<std::path::PathBuf>)> {
+    let checked = load(file)?;
+    let mut listen = checked.file.zenoh.listen.clone();
+    if listen.is_empty() {
+        listen.push(DEFAULT_LISTEN.to_owned());
+    }
+    let keys = checked
+        .file
+        .keys
+        .as_ref()
+        .map(|k| checked.relative(k.get_ref()));
+    Ok((checked.room, listen, keys))
 }
 
 #[cfg(test)]

@@ -525,7 +525,7 @@ pub fn collect(bus: &Bus, shared: &Shared) -> Result<Vec<Subscription>, BusError
         .map_err(|e| BusError::Declare {
             what: "summary thread",
             key: String::new(),
-            detail: e.to_string(),
+            source: Box::new(e),
         })?;
     Ok(vec![subscription])
 }

@@ -233,7 +233,7 @@ mod tests {
     fn a_demo_launch_file_gets_a_key_per_node_and_a_trust_file_that_lists_them() {
         let dir = std::env::temp_dir().join(format!("eyegate-keys-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        let launch = Path::new(env!("CARGO_MANIFEST_DIR")).join("sim.toml");
+        let launch = Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/sim.toml");
         let checked = crate::launchfile::load(&launch).unwrap();
         let keys = KeyDir(dir.clone());
         let made = ensure(&keys, &checked.file, &[]).unwrap();

@@ -55,7 +55,7 @@ pub struct CommandArgs {
 pub fn run(args: &CommandArgs) -> anyhow::Result<std::process::ExitCode> {
     let (room, connect, keys) = match &args.launch {
         Some(file) => {
-            let (room, listen, keys) = crate::launch::room_endpoints_keys(file)?;
+            let (room, listen, keys) = crate::launchfile::room_endpoints_keys(file)?;
             (room, listen, args.keys.clone().or(keys))
         }
         None => (

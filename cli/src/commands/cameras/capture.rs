@@ -1,6 +1,6 @@
-//! `eyegate cameras`: the GenICam cameras this host sees. `eyegate capture`: synchronised
-//! stereo pairs from a running graph's shared memory into a dated folder that `eyegate
-//! calibrate --images` reads (the thesis's "Capture Stereo Images").
+//! `eyegate cameras capture`: synchronised stereo pairs from a running graph's shared memory
+//! into a dated folder that `eyegate calibrate cameras --images` reads (the thesis's "Capture
+//! Stereo Images").
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -11,29 +11,6 @@ use clap::Args;
 
 use messages::{CameraId, Names, Room};
 use transport::{Aoi, FrameSubscriber, FrameWait};
-
-pub fn list() -> anyhow::Result<ExitCode> {
-    let devices = genicam::list();
-    if devices.is_empty() {
-        println!(
-            "no GenICam camera visible. USB3 Vision: is the camera plugged into a USB 3 port, \
-             and do the udev rules give you access (README, \"Cameras\")? GigE Vision: is the \
-             camera on this PC's subnet and the firewall open for UDP 3956?"
-        );
-        return Ok(ExitCode::SUCCESS);
-    }
-    println!(
-        "{:<32} {:<12} {:<20} {:<16} {:<11} address",
-        "device id", "vendor", "model", "serial", "interface"
-    );
-    for d in devices {
-        println!(
-            "{:<32} {:<12} {:<20} {:<16} {:<11} {}",
-            d.id, d.vendor, d.model, d.serial, d.protocol, d.address
-        );
-    }
-    Ok(ExitCode::SUCCESS)
-}
 
 #[derive(Args, Debug)]
 pub struct CaptureArgs {
@@ -85,9 +62,9 @@ fn pair(
     Ok(None)
 }
 
-pub fn capture(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
+pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
     let room = match (&args.launch, &args.room) {
-        (Some(file), _) => crate::launch::room_endpoints_keys(file)?.0,
+        (Some(file), _) => crate::launchfile::room_endpoints_keys(file)?.0,
         (None, Some(room)) => Room::new(room)?,
         (None, None) => anyhow::bail!("--launch FILE or --room ROOM: which graph's cameras?"),
     };

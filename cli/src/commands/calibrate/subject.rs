@@ -71,7 +71,7 @@ pub fn run(args: &SubjectArgs) -> anyhow::Result<()> {
         }
         let mut samples = Vec::new();
         for image in &target.images {
-            crate::calibrate_cmd::progress(done, total, image);
+            super::progress(done, total, image);
             let mut both = Vec::with_capacity(2);
             for (camera, side) in [(CameraId::Left, "left"), (CameraId::Right, "right")] {
                 let path = args.images.join(side).join(image);
@@ -102,7 +102,7 @@ pub fn run(args: &SubjectArgs) -> anyhow::Result<()> {
             samples,
         });
     }
-    crate::calibrate_cmd::progress(total, total, "frames solved");
+    super::progress(total, total, "frames solved");
     for r in &refused {
         eprintln!("not solved: {r}");
     }
@@ -150,10 +150,10 @@ pub fn run(args: &SubjectArgs) -> anyhow::Result<()> {
             refractive_index: optics.refractive_index,
         });
     }
-    let kept = crate::calibrate_cmd::earlier_notes(
+    let kept = super::earlier_notes(
         &args.calibration,
         &["# eyegate calibrate subject", "# subject optics"],
     );
     let out = args.out.clone().unwrap_or_else(|| args.calibration.clone());
-    crate::calibrate_cmd::write_calibration(&out, &format!("{kept}{header}"), &calibration)
+    super::write_calibration(&out, &format!("{kept}{header}"), &calibration)
 }

@@ -17,12 +17,12 @@ pub struct CheckArgs {
     #[arg(long)]
     pub calibration: PathBuf,
     #[command(flatten)]
-    pub folders: crate::calibrate_cmd::StereoFolders,
+    pub folders: super::StereoFolders,
     /// Take live frames from the running graph of this launch file (its room's shared
     /// memory) instead of images.
     #[arg(long, conflicts_with_all = ["images", "left", "right"])]
     pub launch: Option<PathBuf>,
-    /// Take the whole frames of a recording (`eyegate play`'s .mcap; the recorder keeps a few
+    /// Take the whole frames of a recording (a recorder's .mcap; the recorder keeps a few
     /// a second of each camera) instead of images.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["images", "left", "right", "launch"])]
     pub recording: Option<PathBuf>,
@@ -66,7 +66,7 @@ fn folder_frames(
         .map(|camera| pupil::Detector::new(pupil::Settings::default(), Some(calibration), camera));
     let mut frames = Vec::with_capacity(chosen.len());
     for (i, pair) in chosen.iter().enumerate() {
-        crate::calibrate_cmd::progress(i, chosen.len(), &pair.name);
+        super::progress(i, chosen.len(), &pair.name);
         let mut both = [EyeFeatures::default(), EyeFeatures::default()];
         for (camera, path) in [&pair.left, &pair.right].iter().enumerate() {
             let image = Gray::read(path)?;
@@ -78,7 +78,7 @@ fn folder_frames(
         }
         frames.push(both);
     }
-    crate::calibrate_cmd::progress(chosen.len(), chosen.len(), "frames detected");
+    super::progress(chosen.len(), chosen.len(), "frames detected");
     Ok(frames)
 }
 
@@ -93,7 +93,7 @@ fn live_frames(
     use std::time::{Duration, Instant};
     use transport::{FrameSubscriber, FrameWait};
 
-    let (room, _, _) = crate::launch::room_endpoints_keys(launch_file)?;
+    let (room, _, _) = crate::launchfile::room_endpoints_keys(launch_file)?;
     let names = Names::new(room);
     let mut subscribers = Vec::new();
     for camera in [messages::CameraId::Left, messages::CameraId::Right] {
@@ -150,7 +150,7 @@ fn live_frames(
                 } else {
                     [other, mine]
                 });
-                crate::calibrate_cmd::progress(frames.len(), args.frames, "live stereo pairs");
+                super::progress(frames.len(), args.frames, "live stereo pairs");
             }
             // Forget frames whose partner can no longer come.
             waiting[camera].retain(|id, _| id + 100 > h.frame_id);
@@ -228,7 +228,7 @@ fn recorded_frames(
             found.entry(record.frame_id).or_default()[camera] =
                 features(&detectors[camera].detect(&view, offset));
             done += 1;
-            crate::calibrate_cmd::progress(done, 2 * chosen.len(), "whole frames detected");
+            super::progress(done, 2 * chosen.len(), "whole frames detected");
         }
     }
     Ok(found.into_values().collect())

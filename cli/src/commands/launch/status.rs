@@ -4,7 +4,7 @@ use std::io::{IsTerminal, Write};
 
 use messages::GateState;
 
-use crate::summary::{Status, Summary};
+use super::summary::{Status, Summary};
 
 pub struct Terminal {
     live: bool,

@@ -12,13 +12,38 @@ use messages::{Event, EventKind, Names};
 use nodekit::{Shutdown, realtime_ns};
 use transport::{Bus, BusConfig};
 
-use crate::LaunchArgs;
-use crate::launchfile::{self, Checked, LaunchError, NodeSpec, ZenohSection};
-use crate::status::{self, Terminal};
-use crate::summary::{self, Collector, NodeExit};
-use crate::supervise::{self, Happening, LogLine, Plan, Supervised};
+mod shm;
+mod status;
+mod summary;
+mod supervise;
 
-const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
+use clap::Args;
+
+use crate::launchfile::{self, Checked, LaunchError, NodeSpec, ZenohSection};
+use status::Terminal;
+use summary::{Collector, NodeExit};
+use supervise::{Happening, LogLine, Plan, Supervised};
+
+#[derive(Args, Debug)]
+pub struct LaunchArgs {
+    /// The launch file, e.g. launch/sim.toml.
+    pub file: PathBuf,
+    /// Stop the graph after this long (e.g. 10s, 500ms, 2m).
+    #[arg(long = "for", value_name = "DURATION", value_parser = super::parse_duration)]
+    pub run_for: Option<Duration>,
+    /// Write a JSON summary of the run here when it stops.
+    #[arg(long, value_name = "FILE")]
+    pub summary: Option<PathBuf>,
+    /// Show a live one-line status (gate, frame rates, latency) and the summary at the end.
+    #[arg(long)]
+    pub status: bool,
+    /// Run the nodes of this host (as named by `host = ...`); default: nodes without a host.
+    #[arg(long)]
+    pub host: Option<String>,
+    /// Time between SIGTERM and SIGKILL when stopping.
+    #[arg(long, value_name = "DURATION", default_value = "3s", value_parser = super::parse_duration)]
+    pub grace: Duration,
+}
 
 /// The launch file, checked, with the plans of this host's nodes.
 struct Prepared {
@@ -64,8 +89,7 @@ fn bin_dir() -> anyhow::Result<PathBuf> {
 fn resolve_binary(checked: &Checked, node: &NodeSpec) -> Result<PathBuf, LaunchError> {
     let run = node.run.get_ref();
     let candidate = if run.contains('/') {
-        let base = checked.source.path.parent().unwrap_or(Path::new("."));
-        base.join(run)
+        checked.relative(run)
     } else {
         bin_dir()
             .map_err(|e| {
@@ -162,7 +186,7 @@ fn prepare(file: &Path, host: Option<&str>) -> anyhow::Result<Prepared> {
         }
     }
     if zenoh.listen.is_empty() {
-        zenoh.listen.push(DEFAULT_LISTEN.to_owned());
+        zenoh.listen.push(launchfile::DEFAULT_LISTEN.to_owned());
     }
     if zenoh.listen.iter().any(|l| l.ends_with(":0")) {
         anyhow::bail!(
@@ -189,8 +213,7 @@ fn prepare(file: &Path, host: Option<&str>) -> anyhow::Result<Prepared> {
             args.extend(["--connect".to_owned(), endpoint.clone()]);
         }
         if let Some(calibration) = &checked.file.calibration {
-            let base = checked.source.path.parent().unwrap_or(Path::new("."));
-            let path = base.join(calibration.get_ref());
+            let path = checked.relative(calibration.get_ref());
             let path = path.canonicalize().map_err(|e| {
                 checked.source.error_at(
                     calibration.span().start,
@@ -201,8 +224,7 @@ fn prepare(file: &Path, host: Option<&str>) -> anyhow::Result<Prepared> {
             args.extend(["--calibration".to_owned(), path.display().to_string()]);
         }
         if let Some(entry) = &checked.file.plan {
-            let base = checked.source.path.parent().unwrap_or(Path::new("."));
-            let path = base.join(entry.get_ref());
+            let path = checked.relative(entry.get_ref());
             let path = path.canonicalize().map_err(|e| {
                 checked.source.error_at(
                     entry.span().start,
@@ -321,15 +343,13 @@ pub fn key_dir(checked: &Checked) -> anyhow::Result<Option<crate::keys::KeyDir>>
     let Some(entry) = &checked.file.keys else {
         return Ok(None);
     };
-    let base = checked.source.path.parent().unwrap_or(Path::new("."));
     Ok(Some(crate::keys::KeyDir(std::path::absolute(
-        base.join(entry.get_ref()),
+        checked.relative(entry.get_ref()),
     )?)))
 }
 
 /// Serves the calibration and plan files named by the launch file on their queryables.
 fn serve_files(bus: &Bus, checked: &Checked) -> anyhow::Result<Vec<transport::Queryable>> {
-    let base = checked.source.path.parent().unwrap_or(Path::new("."));
     let mut served = Vec::new();
     let files = [
         (
@@ -341,7 +361,7 @@ fn serve_files(bus: &Bus, checked: &Checked) -> anyhow::Result<Vec<transport::Qu
     ];
     for (entry, key, what) in files {
         let Some(path) = entry else { continue };
-        let full = base.join(path.get_ref());
+        let full = checked.relative(path.get_ref());
         let text = std::fs::read(&full).map_err(|e| {
             checked.source.error_at(
                 path.span().start,
@@ -528,14 +548,14 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
         terminal.log(&format!("[{node}] {line}"));
     }
     let prefix = names.shm_prefix();
-    match crate::shm::clean(&prefix) {
+    match shm::clean(&prefix) {
         Ok(0) => {}
         Ok(n) => terminal.log(&format!(
             "[eyegate] removed {n} stale shared-memory files of {prefix}*"
         )),
         Err(e) => terminal.log(&format!("[eyegate] warning: shared-memory cleanup: {e:#}")),
     }
-    let left = crate::shm::leftovers(&prefix);
+    let left = shm::leftovers(&prefix);
     if !left.is_empty() {
         terminal.log(&format!(
             "[eyegate] warning: shared memory left behind: {}",
@@ -557,19 +577,4 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::from(1)
     })
-}
-
-/// The room, this host's router endpoints and the keys directory of a launch file, for a
-/// console that joins the room (`eyegate command`).
-pub fn room_endpoints_keys(
-    file: &Path,
-) -> anyhow::Result<(messages::Room, Vec<String>, Option<std::path::PathBuf>)> {
-    let checked = launchfile::load(file)?;
-    let mut listen = checked.file.zenoh.listen.clone();
-    if listen.is_empty() {
-        listen.push(DEFAULT_LISTEN.to_owned());
-    }
-    let base = checked.source.path.parent().unwrap_or(Path::new("."));
-    let keys = checked.file.keys.as_ref().map(|k| base.join(k.get_ref()));
-    Ok((checked.room, listen, keys))
 }

@@ -1,52 +1,11 @@
-//! `eyegate recording info | recover`: what a recording holds, and a complete copy of one
-//! whose recorder was killed.
+//! `eyegate recording info`: a recording's topics, counts, duration, drops, attachments and
+//! damage.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
-
-use clap::Subcommand;
 
 use recording::Recording;
 
-#[derive(Subcommand, Debug)]
-pub enum RecordingCommand {
-    /// Topics, message counts, duration, drops, attachments and any damage of a recording
-    /// (exit 1 if it is damaged or was not closed cleanly).
-    Info { file: PathBuf },
-    /// Write a complete, indexed copy of every readable message of a recording whose recorder
-    /// died (or of a damaged file), with a summary.
-    Recover {
-        file: PathBuf,
-        /// The new file (default: FILE with `.recovered.mcap`).
-        #[arg(long, short)]
-        output: Option<PathBuf>,
-    },
-}
-
-pub fn run(command: &RecordingCommand) -> anyhow::Result<ExitCode> {
-    match command {
-        RecordingCommand::Info { file } => info(file),
-        RecordingCommand::Recover { file, output } => {
-            let recording = Recording::open(file)?;
-            let output = output
-                .clone()
-                .unwrap_or_else(|| file.with_extension("recovered.mcap"));
-            let recovered = recording::recover(&recording, &output)?;
-            for damage in &recovered.damage {
-                eprintln!("{}: {damage}", file.display());
-            }
-            println!(
-                "{}: {} messages and {} attachments kept; summary written",
-                recovered.output.display(),
-                recovered.messages,
-                recovered.attachments
-            );
-            Ok(ExitCode::SUCCESS)
-        }
-    }
-}
-
-fn info(file: &std::path::Path) -> anyhow::Result<ExitCode> {
+pub fn run(file: &std::path::Path) -> anyhow::Result<ExitCode> {
     let recording = Recording::open(file)?;
     let info = recording::info(&recording);
     let session = &info.session;

@@ -1,4 +1,4 @@
-//! `eyegate play --reprocess`: the recorded frames and operator commands through today's
+//! `eyegate recording reprocess`: the recorded frames and operator commands through today's
 //! detector, watchdog, solver and arbiter, in a graph of their own built from the recorded
 //! launch file, and every difference from the recorded results.
 //!
@@ -23,7 +23,7 @@ use messages::{CameraState, Names, NodeName, OperatorCommand, Reason, Room, Topi
 use recording::layout::{self, CALIBRATION_ATTACHMENT, LAUNCH_ATTACHMENT, PLAN_ATTACHMENT};
 use recording::{Entry, Recording};
 
-use crate::play_cmd::{self, Output, Pace, PlayArgs, Progress};
+use super::replay::{self, Output, Pace, Progress};
 
 /// The nodes whose results are re-made; everything else of the recorded graph stays out.
 const REPROCESSED: [&str; 4] = ["detector", "watchdog", "solver", "arbiter"];
@@ -156,10 +156,35 @@ fn rewrite_launch(
     Ok((toml::to_string(&doc)?, names, cameras))
 }
 
-pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
+#[derive(clap::Args, Debug)]
+pub struct ReprocessArgs {
+    /// The recording (.mcap).
+    pub file: std::path::PathBuf,
+    /// Feed the frames N times faster than recorded (0.5 = half speed).
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// Largest numeric difference that is not a difference.
+    #[arg(long, default_value_t = 1e-9)]
+    pub tolerance: f64,
+    /// A gate verdict may differ within this many frames of a change of the recorded verdict
+    /// (state, mode or reasons): the arbiter's deadlines and settle time run on its own clock.
+    #[arg(long, default_value_t = 2)]
+    pub gate_frames: u64,
+    /// Write the re-processed results as JSON lines here.
+    #[arg(long, value_name = "FILE")]
+    pub outputs: Option<std::path::PathBuf>,
+}
+
+pub fn run(args: &ReprocessArgs) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(
+        args.speed.is_finite() && args.speed > 0.0,
+        "--speed must be a positive number"
+    );
+    let recording = Recording::open(&args.file)?;
+    let recording = &recording;
     let file = recording.path();
-    let found = play_cmd::attachments(recording);
-    let launch_text = String::from_utf8(play_cmd::need(&found, LAUNCH_ATTACHMENT, file)?)
+    let found = replay::attachments(recording);
+    let launch_text = String::from_utf8(replay::need(&found, LAUNCH_ATTACHMENT, file)?)
         .context("the recorded launch file is not UTF-8")?;
     let dir = std::env::temp_dir().join(format!("eyegate-reprocess-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
@@ -215,7 +240,7 @@ pub fn run(recording: &Recording, args: &PlayArgs) -> anyhow::Result<ExitCode> {
         );
     }
     let names = Names::new(room.clone());
-    let bus = play_cmd::open_bus(&names, vec![endpoint], false)?;
+    let bus = replay::open_bus(&names, vec![endpoint], false)?;
     // The player is the graph's cameras: the arbiter requires them alive.
     let _alive: Vec<_> = cameras
         .iter()
@@ -535,7 +560,7 @@ impl Lockstep {
                     skipped_frames: 0,
                     latency_p50_ns: 0,
                     latency_max_ns: 0,
-                    detail: "played by eyegate play --reprocess".into(),
+                    detail: "played by eyegate recording reprocess".into(),
                 };
                 out.publish(&TopicKind::Health(node), messages::encode(&health))?;
             }

@@ -1,0 +1,137 @@
+//! `eyegate calibrate cameras|leds|subject|check`: the physicist's calibration at the rig,
+//! with the numbers that say whether to trust it. The verbs' shared helpers live here.
+
+mod cameras;
+mod check;
+mod leds;
+mod subject;
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, bail};
+use clap::{Args, Subcommand, ValueEnum};
+
+use calibration::{Calibration, FORMAT, Led};
+use calibrator::board::{BoardSpec, Seen, find_corners};
+use calibrator::cameras::{self, Distortion, ViewCorners};
+use calibrator::image::{Gray, PairPaths, pair_folders};
+use calibrator::leds::{self, MirrorMeasurement, MirrorScene};
+
+#[derive(Subcommand, Debug)]
+pub enum CalibrateCommand {
+    /// Both cameras from stereo pairs of checkerboard images (Zhang, then stereo): writes a
+    /// calibration file with the cameras (LEDs kept from --leds-from, or left for `leds`).
+    Cameras(cameras::CamerasArgs),
+    /// The LED positions, by the mirror method from stereo images of the rig in a flat
+    /// mirror, or typed in (--led) for machined holders; completes a calibration file.
+    Leds(leds::LedsArgs),
+    /// The subject's visual axis (alpha, beta) from fixations on known targets, and with
+    /// --optics the corneal radius R and pupil distance K; for the point of gaze, never
+    /// needed for gating.
+    Subject(subject::SubjectArgs),
+    /// Whether a calibration still fits the rig: epipolar error of the pupil and glints
+    /// matched in stereo frames and the LED planes' agreement. Exits 1 when it does not fit.
+    Check(check::CheckArgs),
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum DistortionArg {
+    /// k1 only.
+    K1,
+    /// k1 k2.
+    K1k2,
+    /// k1 k2 p1 p2 (default).
+    K1k2p,
+    /// k1 k2 p1 p2 k3, for wide lenses.
+    Full,
+}
+
+#[derive(Args, Debug)]
+pub struct StereoFolders {
+    /// A folder with left/ and right/ subfolders of 8-bit PGM images paired by file name (as
+    /// `eyegate rig checkerboard|mirror|render|subject` write them).
+    #[arg(long, conflicts_with_all = ["left", "right"])]
+    pub images: Option<PathBuf>,
+    /// The left camera's images (with --right).
+    #[arg(long, requires = "right")]
+    pub left: Option<PathBuf>,
+    /// The right camera's images (with --left).
+    #[arg(long, requires = "left")]
+    pub right: Option<PathBuf>,
+}
+
+impl StereoFolders {
+    pub fn dirs(&self) -> anyhow::Result<(PathBuf, PathBuf)> {
+        match (&self.images, &self.left, &self.right) {
+            (Some(dir), _, _) => Ok((dir.join("left"), dir.join("right"))),
+            (None, Some(l), Some(r)) => Ok((l.clone(), r.clone())),
+            _ => {
+                bail!("give the images: --images DIR (with left/ and right/) or --left L --right R")
+            }
+        }
+    }
+}
+
+pub fn run(command: &CalibrateCommand) -> anyhow::Result<ExitCode> {
+    match command {
+        CalibrateCommand::Cameras(args) => cameras::run(args).map(|_| ExitCode::SUCCESS),
+        CalibrateCommand::Leds(args) => leds::run(args).map(|_| ExitCode::SUCCESS),
+        CalibrateCommand::Subject(args) => subject::run(args).map(|_| ExitCode::SUCCESS),
+        CalibrateCommand::Check(args) => check::run(args),
+    }
+}
+
+/// A one-line progress bar on stderr.
+pub fn progress(done: usize, total: usize, what: &str) {
+    let width = 30;
+    let filled = (done * width).checked_div(total).unwrap_or(width);
+    eprint!(
+        "\r[{}{}] {done}/{total} {what:<24}",
+        "=".repeat(filled),
+        " ".repeat(width - filled)
+    );
+    if done == total {
+        eprintln!();
+    }
+    let _ = std::io::stderr().flush();
+}
+
+/// The comment lines above a calibration file's data that a new step keeps: all but the id
+/// and the lines starting with one of `replaced` (that step's own earlier notes).
+pub fn earlier_notes(path: &Path, replaced: &[&str]) -> String {
+    let previous = std::fs::read_to_string(path).unwrap_or_default();
+    previous
+        .lines()
+        .take_while(|l| l.starts_with('#'))
+        .filter(|l| {
+            !l.starts_with("# id ")
+                && !l.starts_with("# No LEDs yet")
+                && !replaced.iter().any(|r| l.starts_with(r))
+        })
+        .map(|l| format!("{l}\n"))
+        .collect()
+}
+
+pub fn write_calibration(
+    path: &Path,
+    header: &str,
+    calibration: &Calibration,
+) -> anyhow::Result<()> {
+    let text = format!(
+        "{header}# id {}\n{}",
+        calibration.id(),
+        calibration.to_toml()
+    );
+    // Written whole, then renamed: a node never reads half a calibration.
+    let tmp = path.with_extension("toml.partial");
+    std::fs::write(&tmp, &text).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
+    println!(
+        "wrote {} (calibration id {})",
+        path.display(),
+        calibration.id()
+    );
+    Ok(())
+}

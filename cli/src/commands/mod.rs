@@ -1,0 +1,134 @@
+//! The `eyegate` command's verbs, grouped by noun. Each group's shared helpers live inside
+//! its group; what several groups need (launch files, keys) is in the crate's root.
+
+pub mod calibrate;
+pub mod cameras;
+pub mod command;
+pub mod detect;
+pub mod keys;
+pub mod launch;
+pub mod recording;
+pub mod rig;
+pub mod sensitivity;
+pub mod solve;
+pub mod watch;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::Subcommand;
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Run a launch file's nodes on this host until Ctrl-C, SIGTERM or --for.
+    Launch(launch::LaunchArgs),
+    /// Check a launch file (keys, values, node binaries and their arguments) and exit.
+    Check {
+        /// The launch file, e.g. launch/sim.toml.
+        file: PathBuf,
+        /// Check the nodes of this host (as named by `host = ...` in the file).
+        #[arg(long)]
+        host: Option<String>,
+    },
+    /// The synthetic eye rig: scenes with their ground truth.
+    #[command(subcommand)]
+    Rig(rig::RigCommand),
+    /// Calibrate the rig (cameras, LEDs), the subject (visual axis), and check a calibration
+    /// before treatment.
+    #[command(subcommand)]
+    Calibrate(calibrate::CalibrateCommand),
+    /// Detect pupil, glints and torsion in image files (8-bit PGM) and print one JSON line
+    /// per image, as the detector node would publish them.
+    Detect(detect::DetectArgs),
+    /// Solve `eyegate detect` output: one JSON line per frame with corneal centre, pupil
+    /// centre, optic axis, torsion, tumour, uncertainty and conditioning, or the reason there
+    /// is no pose. Input: --left and --right files paired line by line, or standard input
+    /// with one `{"left": LINE, "right": LINE}` per frame.
+    Solve(solve::SolveArgs),
+    /// Watch a sequence of frames (8-bit PGM) as the watchdog does: one JSON line per frame
+    /// with an event or a change of eye state.
+    Watch(watch::WatchArgs),
+    /// The sensitivity report of a rig (thesis ch. 5), with the curves as SVG.
+    Sensitivity(sensitivity::SensitivityArgs),
+    /// Inspect, recover, play or re-process an MCAP recording.
+    #[command(subcommand)]
+    Recording(recording::RecordingCommand),
+    /// The GenICam cameras this host sees, and stereo pairs of a running graph's cameras.
+    #[command(subcommand)]
+    Cameras(cameras::CamerasCommand),
+    /// Authentication keys.
+    #[command(subcommand)]
+    Keys(keys::KeysCommand),
+    /// An operator's command to the arbiter (arm, disarm, set-reference, reset), signed with
+    /// the operator key; prints the arbiter's answer, exits non-zero on a refusal.
+    Command(command::CommandArgs),
+}
+
+impl Command {
+    pub fn run(self) -> anyhow::Result<ExitCode> {
+        let done = |()| ExitCode::SUCCESS;
+        match self {
+            Command::Launch(args) => launch::run(&args),
+            Command::Check { file, host } => launch::check(&file, host.as_deref()).map(|()| {
+                println!("{}: ok", file.display());
+                ExitCode::SUCCESS
+            }),
+            Command::Rig(command) => rig::run(&command).map(done),
+            Command::Calibrate(command) => calibrate::run(&command),
+            Command::Detect(args) => detect::run(args).map(done),
+            Command::Solve(args) => solve::run(args).map(done),
+            Command::Watch(args) => watch::run(args).map(done),
+            Command::Sensitivity(args) => sensitivity::run(args).map(done),
+            Command::Recording(command) => recording::run(&command),
+            Command::Cameras(command) => cameras::run(&command),
+            Command::Keys(command) => keys::run(command).map(done),
+            Command::Command(args) => command::run(&args),
+        }
+    }
+}
+
+/// A duration argument: 10s, 500ms, 2m, 1h (a bare number is seconds).
+pub fn parse_duration(text: &str) -> Result<Duration, String> {
+    let text = text.trim();
+    let split = text
+        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .unwrap_or(text.len());
+    let (number, unit) = text.split_at(split);
+    let value: f64 = number
+        .parse()
+        .map_err(|_| format!("{text:?} is not a duration like 10s, 500ms or 2m"))?;
+    let seconds = match unit {
+        "" | "s" => value,
+        "ms" => value / 1e3,
+        "m" | "min" => value * 60.0,
+        "h" => value * 3600.0,
+        other => {
+            return Err(format!(
+                "unknown unit {other:?} in {text:?}; use ms, s, m or h"
+            ));
+        }
+    };
+    if seconds.is_finite() && seconds > 0.0 {
+        Ok(Duration::from_secs_f64(seconds))
+    } else {
+        Err(format!("{text:?} must be a positive duration"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_duration;
+    use std::time::Duration;
+
+    #[test]
+    fn durations_parse() {
+        assert_eq!(parse_duration("10s"), Ok(Duration::from_secs(10)));
+        assert_eq!(parse_duration("500ms"), Ok(Duration::from_millis(500)));
+        assert_eq!(parse_duration("2m"), Ok(Duration::from_secs(120)));
+        assert_eq!(parse_duration("3"), Ok(Duration::from_secs(3)));
+        assert!(parse_duration("10 parsecs").is_err());
+        assert!(parse_duration("0s").is_err());
+        assert!(parse_duration("").is_err());
+    }
+}

@@ -1,0 +1,63 @@
+//! `eyegate recording info|recover|play|reprocess`: what a recording holds, a complete copy of
+//! one whose recorder was killed, playing it into a live graph, and re-processing it through
+//! today's methods.
+
+mod info;
+mod play;
+mod replay;
+mod reprocess;
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::Subcommand;
+
+use recording::Recording;
+
+#[derive(Subcommand, Debug)]
+pub enum RecordingCommand {
+    /// Topics, message counts, duration, drops, attachments and any damage of a recording
+    /// (exit 1 if it is damaged or was not closed cleanly).
+    Info { file: PathBuf },
+    /// Write a complete, indexed copy of every readable message of a recording whose recorder
+    /// died (or of a damaged file), with a summary.
+    Recover {
+        file: PathBuf,
+        /// The new file (default: FILE with `.recovered.mcap`).
+        #[arg(long, short)]
+        output: Option<PathBuf>,
+    },
+    /// Play a recording into a live graph (frames to shared memory, results to Zenoh) at its
+    /// pace, faster, or a frame at a time.
+    Play(play::PlayArgs),
+    /// Re-process the recorded frames and operator commands through today's detector,
+    /// watchdog, solver and arbiter, and report every difference from the recorded results.
+    Reprocess(reprocess::ReprocessArgs),
+}
+
+pub fn run(command: &RecordingCommand) -> anyhow::Result<ExitCode> {
+    match command {
+        RecordingCommand::Info { file } => info::run(file),
+        RecordingCommand::Recover { file, output } => recover(file, output.as_deref()),
+        RecordingCommand::Play(args) => play::run(args),
+        RecordingCommand::Reprocess(args) => reprocess::run(args),
+    }
+}
+
+fn recover(file: &Path, output: Option<&Path>) -> anyhow::Result<ExitCode> {
+    let recording = Recording::open(file)?;
+    let output = output
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| file.with_extension("recovered.mcap"));
+    let recovered = recording::recover(&recording, &output)?;
+    for damage in &recovered.damage {
+        eprintln!("{}: {damage}", file.display());
+    }
+    println!(
+        "{}: {} messages and {} attachments kept; summary written",
+        recovered.output.display(),
+        recovered.messages,
+        recovered.attachments
+    );
+    Ok(ExitCode::SUCCESS)
+}

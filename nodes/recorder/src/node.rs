@@ -1,0 +1,437 @@
+//! The recorder's threads: the bus callback queues every message, a thread per camera copies
+//! each frame's eye crop (and whole frames at `--full-hz`), the writer compresses and writes,
+//! rotating files by size and time.
+
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{self, RecvTimeoutError, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+
+use messages::{CameraId, Features, Gate, HealthState, Names, TopicKind};
+use nodekit::{HealthReporter, NodeContext, Shutdown, realtime_ns};
+use recording::{FrameKind, FrameRecord, RecorderStats, RecordingWriter, Session, WriterOptions};
+use transport::{FrameGeometry, FrameSubscriber, FrameWait};
+
+use crate::Cli;
+use crate::crop::CropWindow;
+
+/// A frame's copy on its way to the disk.
+struct FrameCopy {
+    record: FrameRecord,
+    pixels: Vec<u8>,
+    received_ns: i64,
+}
+
+/// What the frame threads and the bus callback share with the writer.
+struct Shared {
+    /// The newest pupil centre of each camera (sensor pixels), for the crop.
+    pupils: [Mutex<Option<[f64; 2]>>; 2],
+    dropped: [AtomicU64; 2],
+    stop: AtomicBool,
+}
+
+pub fn run(context: &NodeContext, cli: &Cli, shutdown: Shutdown) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&cli.dir)
+        .with_context(|| format!("recorder: creating {}", cli.dir.display()))?;
+    let session = session(context, cli);
+    let shared = Arc::new(Shared {
+        pupils: [Mutex::new(None), Mutex::new(None)],
+        dropped: [AtomicU64::new(0), AtomicU64::new(0)],
+        stop: AtomicBool::new(false),
+    });
+
+    let (bus_tx, bus_rx) = mpsc::channel::<(String, Vec<u8>, i64)>();
+    let names = context.names.clone();
+    let pupils = shared.clone();
+    let _subscription = context
+        .bus
+        .subscribe_raw(&names.everything(), move |key, bytes| {
+            let received_ns = realtime_ns();
+            // Only where to crop: the signature is checked by the writer, off this thread.
+            let body = messages::open(bytes).map(|o| o.body).unwrap_or(bytes);
+            if let Some(TopicKind::Features(camera)) = names.classify(key)
+                && let Ok(features) = messages::decode::<Features>(body)
+                && let Some(pupil) = features.pupil.found()
+                && let Ok(mut slot) = pupils.pupils[camera.index()].lock()
+            {
+                *slot = Some(pupil.ellipse.centre_px);
+            }
+            // The receiver lives until the writer has drained it: a send cannot fail before.
+            let _ = bus_tx.send((key.to_owned(), bytes.to_vec(), received_ns));
+        })?;
+
+    let (frame_tx, frame_rx) = mpsc::sync_channel::<FrameCopy>(cli.queue_frames);
+    // Under a real-time launch the node starts at the gating path's priority, which its
+    // Zenoh threads (opened above) keep: they only queue each message, and a recorder slow to
+    // read its socket would hold up the router that feeds the gate. Frames and the writer
+    // run below.
+    let realtime = current_policy_is_realtime();
+    let geometry = cli.aoi.geometry();
+    std::thread::scope(|scope| {
+        let workers: Vec<_> = CameraId::BOTH
+            .into_iter()
+            .map(|camera| {
+                let frame_tx = frame_tx.clone();
+                let shared = &shared;
+                scope.spawn(move || {
+                    if realtime {
+                        lower_to(Some(cli.frames_priority));
+                    }
+                    let result =
+                        take_frames(context, camera, geometry, cli, shared, &frame_tx, shutdown);
+                    if result.is_err() {
+                        shared.stop.store(true, Ordering::SeqCst);
+                    }
+                    result
+                })
+            })
+            .collect();
+        drop(frame_tx);
+        // Compressing and writing runs below the frame threads (each must take its frame
+        // within two frame periods), real-time only if the node is.
+        lower_to(realtime.then_some(cli.writer_priority));
+        let written = write(
+            context, cli, &session, &shared, &bus_rx, &frame_rx, shutdown,
+        );
+        shared.stop.store(true, Ordering::SeqCst);
+        for worker in workers {
+            match worker.join() {
+                Ok(result) => result?,
+                Err(_) => anyhow::bail!("recorder: a camera thread panicked"),
+            }
+        }
+        written
+    })
+}
+
+fn current_policy_is_realtime() -> bool {
+    nodekit::sched::policy_of_this_thread() != 0
+}
+
+fn lower_to(priority: Option<u8>) {
+    if let Err(e) = nodekit::sched::this_thread(priority) {
+        eprintln!("recorder: cannot set the thread's scheduling to {priority:?}: {e}");
+    }
+}
+
+/// The files the graph runs with, from the launcher's queryables (none when run alone).
+fn session(context: &NodeContext, cli: &Cli) -> Session {
+    let fetch = |key: String, what: &str| match context.bus.fetch(&key, Duration::from_secs(2)) {
+        Ok(bytes) => Some(bytes),
+        Err(e) => {
+            eprintln!("recorder: no {what} to attach ({e})");
+            None
+        }
+    };
+    let names = &context.names;
+    Session {
+        software_version: env!("CARGO_PKG_VERSION").to_owned(),
+        started_ns: realtime_ns(),
+        calibration: fetch(names.calibration(), "calibration"),
+        plan: fetch(names.plan(), "plan"),
+        launch: fetch(names.launch_file(), "launch file"),
+        extra: vec![
+            (
+                "crop_px".into(),
+                format!("{}x{}", cli.crop_px.width_px, cli.crop_px.height_px),
+            ),
+            ("full_hz".into(), cli.full_hz.to_string()),
+            ("compression".into(), format!("{:?}", cli.compression)),
+            ("host".into(), hostname()),
+        ],
+    }
+}
+
+fn hostname() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_owned())
+        .unwrap_or_default()
+}
+
+/// `room-YYYYMMDDTHHMMSSZ-NNN.mcap`, UTC.
+fn file_name(names: &Names, started_ns: i64, index: u32) -> String {
+    format!(
+        "{}-{}-{index:03}.mcap",
+        names.room(),
+        nodekit::utc_stamp(started_ns)
+    )
+}
+
+fn take_frames(
+    context: &NodeContext,
+    camera: CameraId,
+    geometry: FrameGeometry,
+    cli: &Cli,
+    shared: &Shared,
+    out: &mpsc::SyncSender<FrameCopy>,
+    shutdown: Shutdown,
+) -> anyhow::Result<()> {
+    let mut frames =
+        FrameSubscriber::open_archiving(context.ipc_node()?, &context.names, camera, geometry)
+            .with_context(|| format!("recorder {camera}: frame channel"))?;
+    let mut window = CropWindow::new(cli.crop_px, geometry.width_px, geometry.height_px);
+    let full_period_ns = if cli.full_hz > 0.0 {
+        (1e9 / cli.full_hz) as i64
+    } else {
+        i64::MAX
+    };
+    // Whole frames on a grid of the shared capture clock: both cameras keep the same frames
+    // (the first of each period), so whole frames come in stereo pairs.
+    let mut last_full_period: Option<i64> = None;
+    let mut last_frame_id: Option<u64> = None;
+    let dropped = &shared.dropped[camera.index()];
+    let send = |copy: FrameCopy| match out.try_send(copy) {
+        Ok(()) => Ok(()),
+        Err(TrySendError::Full(_)) => {
+            dropped.fetch_add(1, Ordering::Relaxed);
+            Ok(())
+        }
+        Err(TrySendError::Disconnected(_)) => Err(()),
+    };
+    while !shutdown.requested() && !shared.stop.load(Ordering::SeqCst) {
+        let FrameWait::Frame { frame, .. } = frames.wait_next(Duration::from_millis(100))? else {
+            continue;
+        };
+        let received_ns = realtime_ns();
+        let header = *frame.header();
+        // Frames overwritten in shared memory before this thread took them (it fell more
+        // than the buffer behind) were never recorded: the trigger counter shows the gap.
+        if let Some(last) = last_frame_id
+            && header.frame_id > last + 1
+        {
+            dropped.fetch_add(header.frame_id - last - 1, Ordering::Relaxed);
+        }
+        last_frame_id = Some(header.frame_id);
+        let pupil = shared.pupils[camera.index()]
+            .lock()
+            .ok()
+            .and_then(|p| *p)
+            .map(|p| {
+                [
+                    p[0] - f64::from(header.offset_x_px),
+                    p[1] - f64::from(header.offset_y_px),
+                ]
+            });
+        window.follow(pupil);
+        let record = |kind: FrameKind, window_px: [u32; 4]| FrameRecord {
+            camera,
+            kind,
+            frame_id: header.frame_id,
+            capture_ns: header.capture_ns,
+            published_ns: header.published_ns,
+            calibration_id: header.calibration_id,
+            exposure_us: header.exposure_us,
+            gain_cdb: header.gain_cdb,
+            flags: header.flags,
+            frame_width_px: header.width_px,
+            frame_height_px: header.height_px,
+            offset_x_px: header.offset_x_px,
+            offset_y_px: header.offset_y_px,
+            window_px,
+        };
+        let mut pixels = Vec::new();
+        window.copy(frame.pixels(), header.stride_bytes as usize, &mut pixels);
+        let period = header.capture_ns.div_euclid(full_period_ns);
+        let full = cli.full_hz > 0.0 && last_full_period != Some(period);
+        let full_pixels = full.then(|| frame.pixels().to_vec());
+        drop(frame);
+        // The whole frame first: the player lays each crop over the newest whole frame.
+        if let Some(pixels) = full_pixels {
+            last_full_period = Some(period);
+            let whole = [0, 0, header.width_px, header.height_px];
+            let copy = FrameCopy {
+                record: record(FrameKind::Full, whole),
+                pixels,
+                received_ns,
+            };
+            if send(copy).is_err() {
+                break;
+            }
+        }
+        let crop = FrameCopy {
+            record: record(FrameKind::Crop, window.window()),
+            pixels,
+            received_ns,
+        };
+        if send(crop).is_err() {
+            break;
+        }
+    }
+    Ok(())
+}
+
+/// The writer: every bus message first, then frames; rotates files; writes the counts and
+/// closes the chunk every `--flush-ms`.
+fn write(
+    context: &NodeContext,
+    cli: &Cli,
+    session: &Session,
+    shared: &Shared,
+    bus: &mpsc::Receiver<(String, Vec<u8>, i64)>,
+    frames: &mpsc::Receiver<FrameCopy>,
+    shutdown: Shutdown,
+) -> anyhow::Result<()> {
+    let names = &context.names;
+    let trust = context.bus.trust().cloned();
+    let options = WriterOptions {
+        compression: cli.compression,
+        ..WriterOptions::default()
+    };
+    let open = |index: u32| -> anyhow::Result<(RecordingWriter, Instant)> {
+        let path = cli.dir.join(file_name(names, realtime_ns(), index));
+        let writer = RecordingWriter::create(&path, names, &options, session)?;
+        eprintln!("recorder: writing {}", path.display());
+        Ok((writer, Instant::now()))
+    };
+    let mut stats = RecorderStats::default();
+    let (mut writer, mut opened) = open(0)?;
+    let mut health = HealthReporter::new(&context.bus, &context.name)?;
+    let flush_every = Duration::from_millis(cli.flush_ms.max(10));
+    let rotate_after = Duration::from_secs_f64(cli.rotate_min * 60.0);
+    let mut last_flush = Instant::now();
+    let mut bytes_before = 0u64;
+    let mut frames_open = true;
+    let mut last_gate_seq: Option<u64> = None;
+    loop {
+        while let Ok((key, sealed, received_ns)) = bus.try_recv() {
+            stats.bus_messages += 1;
+            // What its producer signed is recorded as that message; anything else as the
+            // bytes that came (kept, counted as undecodable).
+            let bytes = match trust.as_ref().map(|t| t.verify(&key, &sealed)) {
+                Some(Ok(opened)) => opened.body.to_vec(),
+                _ => sealed,
+            };
+            if !writer.write_bus(&key, &bytes, received_ns)? {
+                stats.undecodable += 1;
+            }
+            // The gate numbers its messages: a gap is a result lost on the way here (Zenoh
+            // drops under congestion), which the recorder itself never does.
+            if names.classify(&key) == Some(TopicKind::Gate)
+                && let Ok(gate) = messages::decode::<Gate>(&bytes)
+            {
+                if let Some(last) = last_gate_seq
+                    && gate.seq > last + 1
+                {
+                    stats.results_dropped += gate.seq - last - 1;
+                }
+                last_gate_seq = Some(gate.seq);
+            }
+        }
+        let stopping = shutdown.requested() || shared.stop.load(Ordering::SeqCst);
+        if frames_open {
+            let wait = if stopping {
+                Duration::ZERO
+            } else {
+                Duration::from_millis(2)
+            };
+            match frames.recv_timeout(wait) {
+                Ok(copy) => {
+                    writer.write_frame(&copy.record, &copy.pixels, copy.received_ns)?;
+                    health.handled(realtime_ns() - copy.record.published_ns);
+                    match copy.record.kind {
+                        FrameKind::Crop => stats.crops_written += 1,
+                        FrameKind::Full => stats.full_frames_written += 1,
+                    }
+                    // Drain what is queued before looking at the bus again only if the bus is
+                    // quiet; results always go first.
+                    continue;
+                }
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => frames_open = false,
+            }
+        }
+        if stopping && !frames_open {
+            // Both camera threads ended and their queue is empty; the bus queue was drained
+            // just above.
+            break;
+        }
+        if stopping && frames_open && shared.stop.load(Ordering::SeqCst) {
+            // Wait for the camera threads to notice and drop their queue ends.
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        if last_flush.elapsed() >= flush_every {
+            last_flush = Instant::now();
+            write_counts(&mut stats, shared, bytes_before, &mut writer)?;
+            writer.flush()?;
+            let state = if stats.frames_dropped.iter().any(|d| *d > 0) {
+                HealthState::Degraded
+            } else {
+                HealthState::Ok
+            };
+            let path = writer.path().to_owned();
+            health.skipped_frames = stats.frames_dropped.iter().sum();
+            health.maybe_report(stats.produced_ns, state, || {
+                format!(
+                    "{}: {:.1} MB; frames dropped left {} right {}; results lost on the way {}",
+                    file_label(&path),
+                    stats.bytes_written as f64 / 1e6,
+                    stats.frames_dropped[0],
+                    stats.frames_dropped[1],
+                    stats.results_dropped
+                )
+            })?;
+            if writer.payload_bytes() >= cli.rotate_mb << 20 || opened.elapsed() >= rotate_after {
+                bytes_before += writer.payload_bytes();
+                stats.file_index += 1;
+                let (next, at) = open(stats.file_index)?;
+                let done = std::mem::replace(&mut writer, next);
+                opened = at;
+                let path = done.finish(&stats)?;
+                eprintln!("recorder: closed {}", path.display());
+            }
+        }
+    }
+    write_counts(&mut stats, shared, bytes_before, &mut writer)?;
+    let path = writer.finish(&stats)?;
+    eprintln!(
+        "recorder: closed {} ({} bus messages, {} crops, {} full frames, frames dropped left {} right {})",
+        path.display(),
+        stats.bus_messages,
+        stats.crops_written,
+        stats.full_frames_written,
+        stats.frames_dropped[0],
+        stats.frames_dropped[1]
+    );
+    Ok(())
+}
+
+/// Brings the counts up to date (drops from the camera threads, bytes of every file so far)
+/// and writes them into the file.
+fn write_counts(
+    stats: &mut RecorderStats,
+    shared: &Shared,
+    bytes_before: u64,
+    writer: &mut RecordingWriter,
+) -> anyhow::Result<()> {
+    stats.produced_ns = realtime_ns();
+    stats.frames_dropped = [
+        shared.dropped[0].load(Ordering::Relaxed),
+        shared.dropped[1].load(Ordering::Relaxed),
+    ];
+    stats.bytes_written = bytes_before + writer.payload_bytes();
+    writer.write_stats(stats)?;
+    Ok(())
+}
+
+fn file_label(path: &Path) -> String {
+    path.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn file_names_carry_room_utc_time_and_index() {
+        let names = Names::new(messages::Room::new("room1").unwrap());
+        // 2026-12-14 02:04:02 UTC
+        let ns = 1_797_213_842_i64 * 1_000_000_000;
+        assert_eq!(file_name(&names, ns, 7), "room1-20261214T020402Z-007.mcap");
+        assert_eq!(file_name(&names, 0, 0), "room1-19700101T000000Z-000.mcap");
+    }
+}
