@@ -176,7 +176,7 @@ impl Session {
             .iter()
             .find(|s| s.feature == "PixelFormat" && s.outcome != SettingOutcome::Accepted)
         {
-            return Err(device_error(device, "configure", failed));
+            return Err(device_error(device, "configure", failed.to_string()));
         }
         let (_, _, width, height) = camera
             .region()

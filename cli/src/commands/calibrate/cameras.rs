@@ -1,19 +1,16 @@
 //! `eyegate calibrate cameras`: both cameras from stereo pairs of checkerboard images.
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::process::ExitCode;
+use std::path::PathBuf;
 
-use anyhow::{Context, bail};
-use clap::{Args, Subcommand, ValueEnum};
+use anyhow::bail;
+use clap::Args;
 
-use calibration::{Calibration, FORMAT, Led};
+use calibration::{Calibration, FORMAT};
 use calibrator::board::{BoardSpec, Seen, find_corners};
 use calibrator::cameras::{self, Distortion, ViewCorners};
-use calibrator::image::{Gray, PairPaths, pair_folders};
-use calibrator::leds::{self, MirrorMeasurement, MirrorScene};
+use calibrator::image::pair_folders;
 
-use super::{DistortionArg, StereoFolders, earlier_notes, progress, write_calibration};
+use super::{DistortionArg, StereoFolders, progress, read_pair, write_calibration};
 
 #[derive(Args, Debug)]
 pub struct CamerasArgs {
@@ -178,24 +175,4 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
         }
     );
     write_calibration(&args.out, &header, &calibration)
-}
-
-fn read_pair(pair: &PairPaths, resolution: &mut Option<[u32; 2]>) -> anyhow::Result<[Gray; 2]> {
-    let images = [Gray::read(&pair.left)?, Gray::read(&pair.right)?];
-    for (image, path) in images.iter().zip([&pair.left, &pair.right]) {
-        let size = [image.width as u32, image.height as u32];
-        match resolution {
-            None => *resolution = Some(size),
-            Some(r) if *r != size => bail!(
-                "{}: {}x{} px, but the first image is {}x{}: one resolution for both cameras",
-                path.display(),
-                size[0],
-                size[1],
-                r[0],
-                r[1]
-            ),
-            _ => {}
-        }
-    }
-    Ok(images)
 }

@@ -1,19 +1,16 @@
 //! `eyegate calibrate leds`: the LED positions by the mirror method, or typed in.
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::process::ExitCode;
+use std::path::PathBuf;
 
-use anyhow::{Context, bail};
-use clap::{Args, Subcommand, ValueEnum};
+use anyhow::bail;
+use clap::Args;
 
-use calibration::{Calibration, FORMAT, Led};
-use calibrator::board::{BoardSpec, Seen, find_corners};
-use calibrator::cameras::{self, Distortion, ViewCorners};
-use calibrator::image::{Gray, PairPaths, pair_folders};
+use calibration::{Calibration, Led};
+use calibrator::board::{Seen, find_corners};
+use calibrator::image::PairPaths;
 use calibrator::leds::{self, MirrorMeasurement, MirrorScene};
 
-use super::{StereoFolders, earlier_notes, progress, write_calibration};
+use super::{StereoFolders, earlier_notes, progress, read_pair, write_calibration};
 
 #[derive(Args, Debug)]
 pub struct LedsArgs {

@@ -13,11 +13,8 @@ use std::process::ExitCode;
 use anyhow::{Context, bail};
 use clap::{Args, Subcommand, ValueEnum};
 
-use calibration::{Calibration, FORMAT, Led};
-use calibrator::board::{BoardSpec, Seen, find_corners};
-use calibrator::cameras::{self, Distortion, ViewCorners};
-use calibrator::image::{Gray, PairPaths, pair_folders};
-use calibrator::leds::{self, MirrorMeasurement, MirrorScene};
+use calibration::Calibration;
+use calibrator::image::{Gray, PairPaths};
 
 #[derive(Subcommand, Debug)]
 pub enum CalibrateCommand {
@@ -134,4 +131,25 @@ pub fn write_calibration(
         calibration.id()
     );
     Ok(())
+}
+
+/// A stereo pair of images, both of the resolution of the first pair read.
+pub fn read_pair(pair: &PairPaths, resolution: &mut Option<[u32; 2]>) -> anyhow::Result<[Gray; 2]> {
+    let images = [Gray::read(&pair.left)?, Gray::read(&pair.right)?];
+    for (image, path) in images.iter().zip([&pair.left, &pair.right]) {
+        let size = [image.width as u32, image.height as u32];
+        match resolution {
+            None => *resolution = Some(size),
+            Some(r) if *r != size => bail!(
+                "{}: {}x{} px, but the first image is {}x{}: one resolution for both cameras",
+                path.display(),
+                size[0],
+                size[1],
+                r[0],
+                r[1]
+            ),
+            _ => {}
+        }
+    }
+    Ok(images)
 }

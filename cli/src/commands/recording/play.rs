@@ -1,22 +1,16 @@
 //! `eyegate recording play`: a recording back into a live graph (frames to shared memory,
 //! results to Zenoh) at its pace, faster, or a frame at a time.
 
-use std::collections::{BTreeMap, HashMap};
 use std::io::BufRead;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use clap::Args;
 
-use messages::{CameraId, FrameFlags, FrameHeader, Names, Room, TopicKind};
-use recording::image::RawImage;
-use recording::layout::{self, FrameRecord};
+use messages::{CameraId, Names, Room};
 use recording::{Entry, Recording};
-use transport::{Bus, BusConfig, FrameGeometry, FramePublisher, Publisher, RawPayload, ZenohMode};
 
-use super::replay::{Output, Pace, Progress, open_bus};
+use super::replay::{Output, Pace, Progress, Replayed, open_bus};
 
 #[derive(Args, Debug)]
 pub struct PlayArgs {

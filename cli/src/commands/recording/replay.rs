@@ -2,15 +2,12 @@
 //! a graph (publishers per key, frame publishers per camera), its pace and its progress bar.
 
 use std::collections::{BTreeMap, HashMap};
-use std::io::BufRead;
-use std::path::{Path, PathBuf};
-use std::process::ExitCode;
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use clap::Args;
 
-use messages::{CameraId, FrameFlags, FrameHeader, Names, Room, TopicKind};
+use messages::{CameraId, FrameFlags, FrameHeader, Names, TopicKind};
 use recording::image::RawImage;
 use recording::layout::{self, FrameRecord};
 use recording::{Entry, Recording};

@@ -1,14 +1,5 @@
 //! `eyegate rig calibration`: the true calibration file of a rig layout.
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
-
-use anyhow::Context;
-use clap::Args;
-
-use imaging::write_pgm;
-use rig::{Rig, SensorSettings};
-
 pub fn run(layout: &str) -> anyhow::Result<()> {
     let layout = rig::Layout::named(layout).ok_or_else(|| {
         anyhow::anyhow!(

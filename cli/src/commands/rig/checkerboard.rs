@@ -1,13 +1,6 @@
 //! `eyegate rig checkerboard`: checkerboard views for camera calibration.
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
-
-use anyhow::Context;
-use clap::Args;
-
 use imaging::write_pgm;
-use rig::{Rig, SensorSettings};
 
 use super::{SceneArgs, noise_stream, scene_setup};
 

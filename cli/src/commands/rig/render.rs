@@ -2,7 +2,7 @@
 //! rig's calibration, written to a folder for tests, benchmarks and detector evaluation.
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;

@@ -1,13 +1,11 @@
 //! `eyegate rig subject`: the 9-point fixation scene for the subject calibration.
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
 
 use imaging::write_pgm;
-use rig::{Rig, SensorSettings};
 
 use super::{prepare_out, sensor_settings};
 
