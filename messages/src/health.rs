@@ -9,6 +9,17 @@ pub enum HealthState {
     Failed,
 }
 
+impl HealthState {
+    /// Degraded once anything went wrong (inputs refused, frames dropped), Ok otherwise.
+    pub fn degraded_if(faults: bool) -> HealthState {
+        if faults {
+            HealthState::Degraded
+        } else {
+            HealthState::Ok
+        }
+    }
+}
+
 /// A node's periodic report of itself, published on `health/<node>` about once a second.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Health {

@@ -234,49 +234,60 @@ const TRANSPORT_FREE: &[&str] = &[
     "recording",
 ];
 const TRANSPORT: &[&str] = &["zenoh", "iceoryx2"];
+/// The process on the gating path that every message passes through links only transport.
+const ROUTER_FREE_OF: &[&str] = &["opencv", "aravis", "calibrator", "pupil", "gaze", "rig"];
 
-/// `cargo tree` of each transport-free crate's normal dependencies holds no transport.
-fn dependency_check() -> Result<(), String> {
+/// The packages in `package`'s normal dependency tree.
+fn dependencies(package: &str) -> Result<Vec<String>, String> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
+    let output = Command::new(&cargo)
+        .args(["tree", "-p", package, "-e", "normal", "--prefix", "none"])
+        .args(["--format", "{p}"])
+        .current_dir(workspace())
+        .output()
+        .map_err(|e| format!("cannot run {cargo} tree: {e}"))?;
+    if !output.status.success() {
+        return Err(format!(
+            "cargo tree -p {package} failed: {}",
+            String::from_utf8_lossy(&output.stderr)
+        ));
+    }
+    Ok(String::from_utf8_lossy(&output.stdout)
+        .lines()
+        .filter_map(|l| l.split_whitespace().next().map(str::to_owned))
+        .collect())
+}
+
+/// `cargo tree` of each transport-free crate holds no transport, and the router's holds no
+/// OpenCV, aravis or algorithm.
+fn dependency_check() -> Result<(), String> {
     let mut broken = Vec::new();
-    for package in TRANSPORT_FREE {
-        let output = Command::new(&cargo)
-            .args(["tree", "-p", package, "-e", "normal", "--prefix", "none"])
-            .args(["--format", "{p}"])
-            .current_dir(workspace())
-            .output()
-            .map_err(|e| format!("cannot run {cargo} tree: {e}"))?;
-        if !output.status.success() {
-            return Err(format!(
-                "cargo tree -p {package} failed: {}",
-                String::from_utf8_lossy(&output.stderr)
-            ));
-        }
-        let tree = String::from_utf8_lossy(&output.stdout);
-        let found: Vec<&str> = TRANSPORT
+    let mut check = |package: &str, forbidden: &[&str]| -> Result<(), String> {
+        let tree = dependencies(package)?;
+        let found: Vec<&str> = forbidden
             .iter()
             .copied()
-            .filter(|t| {
-                tree.lines()
-                    .any(|l| l.split_whitespace().next() == Some(*t))
-            })
+            .filter(|f| tree.iter().any(|d| d == f))
             .collect();
         if !found.is_empty() {
             broken.push(format!("{package} depends on {}", found.join(" and ")));
         }
+        Ok(())
+    };
+    for package in TRANSPORT_FREE {
+        check(package, TRANSPORT)?;
     }
+    check("router", ROUTER_FREE_OF)?;
     if broken.is_empty() {
         eprintln!(
-            "xtask: no transport in {} ({})",
+            "xtask: no {} under {}; no {} under router",
+            TRANSPORT.join(" or "),
             TRANSPORT_FREE.join(", "),
-            TRANSPORT.join(", ")
+            ROUTER_FREE_OF.join(", ")
         );
         Ok(())
     } else {
-        Err(format!(
-            "crates that must not depend on transport do: {}",
-            broken.join("; ")
-        ))
+        Err(format!("dependency check: {}", broken.join("; ")))
     }
 }
 

@@ -62,7 +62,8 @@ pub enum Command {
     Keys(keys::KeysCommand),
     /// An operator's command to the arbiter (arm, disarm, set-reference, reset), signed with
     /// the operator key; prints the arbiter's answer, exits non-zero on a refusal.
-    Command(command::CommandArgs),
+    #[command(name = "command")]
+    Operator(command::CommandArgs),
 }
 
 impl Command {
@@ -83,7 +84,7 @@ impl Command {
             Command::Recording(command) => recording::run(&command),
             Command::Cameras(command) => cameras::run(&command),
             Command::Keys(command) => keys::run(command).map(done),
-            Command::Command(args) => command::run(&args),
+            Command::Operator(args) => command::run(&args),
         }
     }
 }

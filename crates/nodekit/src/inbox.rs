@@ -5,7 +5,7 @@
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender};
 use std::time::Duration;
 
-use messages::{Message, NodeName, Topic};
+use messages::{Accepted, Message, NodeName, Topic};
 use transport::{Bus, BusError, Subscription};
 
 use crate::Shutdown;
@@ -92,6 +92,23 @@ impl<T: Send + 'static> Inbox<T> {
         })
     }
 
+    /// [`Inbox::subscribe`] with the producer and its run id of each accepted message.
+    pub fn subscribe_accepted<M>(
+        &self,
+        bus: &Bus,
+        topic: &Topic<M>,
+        wrap: impl Fn(Accepted<M>) -> T + Send + Sync + 'static,
+    ) -> Result<Subscription, BusError>
+    where
+        M: Message + Send + 'static,
+    {
+        let tx = self.sender();
+        bus.subscribe_accepted(topic, move |key, message| match message {
+            Ok(message) => tx.offer(wrap(message)),
+            Err(error) => tx.garbage(format!("{key}: {error}")),
+        })
+    }
+
     /// Liveliness changes of the room's nodes as `wrap(node, alive)`; never dropped.
     pub fn watch_alive(
         &self,
@@ -104,10 +121,15 @@ impl<T: Send + 'static> Inbox<T> {
 
     /// The next input, or a tick after the tick's time without one, or the stop.
     pub fn next(&self) -> Next<T> {
+        self.next_within(self.tick)
+    }
+
+    /// [`Inbox::next`] with a tick of `timeout` this once (a deadline the loop knows).
+    pub fn next_within(&self, timeout: Duration) -> Next<T> {
         if self.shutdown.requested() {
             return Next::Stop;
         }
-        match self.rx.recv_timeout(self.tick) {
+        match self.rx.recv_timeout(timeout) {
             Ok(Item::Input(input)) => Next::Input(input),
             Ok(Item::Garbage(what)) => Next::Garbage(what),
             Err(RecvTimeoutError::Timeout) => Next::Tick,

@@ -217,11 +217,7 @@ pub fn run(
                 "this host's realtime clock jumped: exiting for a new run (the restart latches)"
             );
         }
-        let state = if garbage + refused > 0 {
-            HealthState::Degraded
-        } else {
-            HealthState::Ok
-        };
+        let state = HealthState::degraded_if(garbage + refused > 0);
         health.maybe_report(real, state, || {
             format!("{garbage} refused inputs, {refused} refused commands")
         })?;

@@ -1,25 +1,18 @@
 //! The loop both beam-side processes run: `gate` in, the dead-man rule applied at every
 //! input and at the held ENABLE's expiry, each switch published on `events`.
 
-use std::sync::mpsc;
 use std::time::Duration;
 
 use messages::{Accepted, Event, EventKind, Gate, HealthState};
-use nodekit::{HealthReporter, NodeContext, Shutdown, Throttle, monotonic_ns, realtime_ns};
+use nodekit::{
+    HealthReporter, Inbox, Next, NodeContext, Shutdown, Throttle, monotonic_ns, realtime_ns,
+};
 
 use gate::dead_man::{DeadMan, Now};
 
 /// An ENABLE is held no longer than this after its arrival, on our own clock (the arbiter
 /// sends one at least every 5 ms and makes each valid for 8 ms).
 pub const MAX_HOLD_NS: i64 = 10_000_000;
-
-// Inputs move by value through a bounded channel: a few hundred bytes copied beat an
-// allocation per sample.
-#[allow(clippy::large_enum_variant)]
-enum Input {
-    Gate(Accepted<Gate>),
-    Refused(String),
-}
 
 /// A test's step of this host's realtime clock: the offset (ns) in this file, re-read
 /// every millisecond (`EYEGATE_TEST_CLOCK_OFFSET_FILE`; a time namespace moves only the
@@ -90,30 +83,26 @@ pub fn serve(
 ) -> anyhow::Result<()> {
     let mut dead_man = DeadMan::new(MAX_HOLD_NS);
     let mut clock = TestClock::from_env();
-    let (tx, rx) = mpsc::sync_channel::<Input>(1024);
-    let _gate = context
-        .bus
-        .subscribe_accepted(&context.names.gate(), move |key, m| {
-            let input = m
-                .map(Input::Gate)
-                .unwrap_or_else(|e| Input::Refused(format!("{key}: {e}")));
-            let _ = tx.try_send(input);
-        })?;
+    // Inputs move by value through the bounded inbox: a few hundred bytes copied beat an
+    // allocation per sample.
+    let inbox = Inbox::<Accepted<Gate>>::new(1024, OFF_WAKE, *shutdown);
+    let _gate = inbox.subscribe_accepted(&context.bus, &context.names.gate(), |g| g)?;
     let events = context.bus.publisher(&context.names.events())?;
     let mut health = HealthReporter::new(&context.bus, &context.name)?;
     let name = context.name.as_str();
 
     let mut wake = Duration::ZERO;
     let (mut out_of_order_log, mut refused_log) = (Throttle::new(), Throttle::new());
-    while !shutdown.requested() {
-        let input = match rx.recv_timeout(wake) {
-            Ok(input) => Some(input),
-            Err(mpsc::RecvTimeoutError::Timeout) => None,
-            Err(mpsc::RecvTimeoutError::Disconnected) => break,
+    loop {
+        let input = match inbox.next_within(wake) {
+            Next::Input(gate) => Some(Ok(gate)),
+            Next::Garbage(what) => Some(Err(what)),
+            Next::Tick => None,
+            Next::Stop => break,
         };
         let now = clock.now();
         let change = match input {
-            Some(Input::Gate(gate)) => {
+            Some(Ok(gate)) => {
                 let refused = dead_man.refused;
                 let change = dead_man.on_gate(gate.message, gate.run_id, now);
                 if dead_man.refused > refused
@@ -125,7 +114,7 @@ pub fn serve(
                 }
                 change
             }
-            Some(Input::Refused(what)) => {
+            Some(Err(what)) => {
                 if let Some(n) = refused_log.occurred() {
                     eprintln!("{name}: refused a gate message ({n} so far): {what}");
                 }
@@ -170,11 +159,7 @@ pub fn serve(
         let beam = if dead_man.beam_on() { "on" } else { "off" };
         let (received, forged, garbage) =
             (dead_man.gates_received, dead_man.refused, dead_man.garbage);
-        let state = if forged + garbage > 0 {
-            HealthState::Degraded
-        } else {
-            HealthState::Ok
-        };
+        let state = HealthState::degraded_if(forged + garbage > 0);
         health.maybe_report(now.real_ns, state, || {
             format!(
                 "beam {beam}, on {:.1}% of the time, {received} gates, {forged} out of order, {garbage} refused{}",

@@ -122,11 +122,7 @@ pub fn run(context: &NodeContext, config: &Config, shutdown: Shutdown) -> anyhow
             }
         }
         let skipped = health.skipped_frames;
-        let state = if bad_frames > 0 {
-            HealthState::Degraded
-        } else {
-            HealthState::Ok
-        };
+        let state = HealthState::degraded_if(bad_frames > 0);
         let stride = pace.stride();
         health.maybe_report(realtime_ns(), state, || {
             format!(

@@ -92,11 +92,7 @@ impl Feed {
             (inner.undecodable, inner.forged_gates, inner.late)
         };
         let pages = self.updates.receiver_count();
-        let state = if undecodable + forged > 0 {
-            messages::HealthState::Degraded
-        } else {
-            messages::HealthState::Ok
-        };
+        let state = messages::HealthState::degraded_if(undecodable + forged > 0);
         let mut reporter = self.reporter.lock().unwrap_or_else(|e| e.into_inner());
         match reporter.as_mut() {
             Some(r) => r.maybe_report(nodekit::realtime_ns(), state, || {

@@ -356,11 +356,7 @@ fn write(
             last_flush = Instant::now();
             write_counts(&mut stats, shared, bytes_before, &mut writer)?;
             writer.flush()?;
-            let state = if stats.frames_dropped.iter().any(|d| *d > 0) {
-                HealthState::Degraded
-            } else {
-                HealthState::Ok
-            };
+            let state = HealthState::degraded_if(stats.frames_dropped.iter().any(|d| *d > 0));
             let path = writer.path().to_owned();
             health.skipped_frames = stats.frames_dropped.iter().sum();
             health.maybe_report(stats.produced_ns, state, || {

@@ -87,11 +87,7 @@ pub fn run(context: &NodeContext, mut solver: Solver, shutdown: Shutdown) -> any
             Next::Tick => {}
             Next::Stop => break,
         }
-        let state = if garbage > 0 {
-            HealthState::Degraded
-        } else {
-            HealthState::Ok
-        };
+        let state = HealthState::degraded_if(garbage > 0);
         let unpaired = pairing.unpaired();
         health.maybe_report(realtime_ns(), state, || {
             format!("{unpaired} unpaired, {garbage} refused inputs, {over_budget} over budget")

@@ -845,6 +845,7 @@ fn compare(
                 report.excused += 1;
             } else if (topic == "gate" && timing_alone(fields, &again))
                 || (topic == "gaze" && pairing_alone(fields, &again))
+                || (topic.starts_with("motion/") && after_a_skipped_frame(fields, &again))
             {
                 report.timing += 1;
             } else {
@@ -891,6 +892,8 @@ fn compare(
                 )
             } else if topic == "gaze" {
                 format!(" (+{} paired in one run only)", r.timing)
+            } else if topic.starts_with("motion/") {
+                format!(" (+{} after a frame one run skipped)", r.timing)
             } else {
                 String::new()
             }
@@ -971,6 +974,19 @@ fn pairing_alone(old: &[(String, Value)], new: &HashMap<&str, &Value>) -> bool {
     let old_unpaired = no_stereo(old.iter().find(|(p, _)| p == "pose.Err").map(|(_, v)| v));
     let new_unpaired = no_stereo(new.get("pose.Err").copied());
     old_unpaired != new_unpaired
+}
+
+/// Whether one run's watchdog skipped the frame before this one (it takes the newest frame;
+/// the live one can fall a frame behind, the lockstep one never does): its motion was then
+/// measured against another previous frame, and `frames_dropped` says so.
+fn after_a_skipped_frame(old: &[(String, Value)], new: &HashMap<&str, &Value>) -> bool {
+    let dropped = |v: Option<&Value>| v.and_then(Value::as_u64).unwrap_or(0) > 0;
+    let old_dropped = dropped(
+        old.iter()
+            .find(|(p, _)| p == "frames_dropped")
+            .map(|(_, v)| v),
+    );
+    old_dropped || dropped(new.get("frames_dropped").copied())
 }
 
 /// Whether a gate verdict differs only in its timing reasons (and so in its state and mode):
