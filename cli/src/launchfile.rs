@@ -1,4 +1,4 @@
-//! Launch files (DESIGN §9): the room, the Zenoh endpoints and the nodes of each host.
+//! Launch files (docs/design.md §9): the room, the Zenoh endpoints and the nodes of each host.
 //! Unknown keys and bad values are refused with the file, the line and the key.
 
 use std::collections::BTreeMap;

@@ -1,4 +1,4 @@
-//! Keys of a room (DESIGN §6, the gate-integrity contract): every producer on the bus holds
+//! Keys of a room (docs/design.md §6, the gate-integrity contract): every producer on the bus holds
 //! its own Ed25519 private key, and every consumer only the room's trust file of public
 //! keys (`trust.rs`). A private key file holds the 32-byte seed as 64 hexadecimal digits on
 //! one line and must not be readable by group or others.

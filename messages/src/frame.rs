@@ -5,7 +5,7 @@ use std::fmt;
 
 use crate::ids::CalibrationId;
 
-/// Which camera of the stereo pair. World frame = left camera frame (DESIGN §5).
+/// Which camera of the stereo pair. World frame = left camera frame (docs/design.md §5).
 #[derive(
     Clone,
     Copy,

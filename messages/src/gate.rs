@@ -1,4 +1,4 @@
-//! The gate: the arbiter's verdict, with the reasons behind an inhibit (DESIGN §6).
+//! The gate: the arbiter's verdict, with the reasons behind an inhibit (docs/design.md §6).
 
 use serde::{Deserialize, Serialize};
 use std::fmt;

@@ -1,5 +1,5 @@
 //! Every type that crosses a process boundary in eyegate, the names it travels under, and the
-//! one encode/decode pair (DESIGN §3, §4).
+//! one encode/decode pair (docs/design.md §3, §4).
 //!
 //! Nodes never format a key expression or a service name themselves: they ask [`Names`].
 //! Nodes never call postcard themselves: they call [`encode`] and [`decode`], which add and

@@ -1,4 +1,4 @@
-//! Every name on the bus (DESIGN §3), built here and nowhere else.
+//! Every name on the bus (docs/design.md §3), built here and nowhere else.
 
 use std::fmt;
 use std::marker::PhantomData;

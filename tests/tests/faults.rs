@@ -1,5 +1,5 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // Tests and benches: a failed setup is a failure.
-//! Fault injection against the whole graph (DESIGN §6, the arbiter issue). Each fault is
+//! Fault injection against the whole graph (docs/design.md §6, the arbiter issue). Each fault is
 //! injected while the beam is on; the beam must be reported off by the beam interface within
 //! 15 ms of the injection, for the right reason, and must not come on again while the fault
 //! lasts. Times come from the beam interface's own `events` (its realtime clock, the same

@@ -1,4 +1,4 @@
-//! The calibration file (DESIGN §5): both cameras (intrinsics, distortion, resolution, pixel
+//! The calibration file (docs/design.md §5): both cameras (intrinsics, distortion, resolution, pixel
 //! size, pose in the world), the LED positions and optional subject eye parameters, in TOML.
 //! It is identified by a content hash, [`CalibrationId`], that every message carries.
 //!

@@ -1,4 +1,4 @@
-//! The treatment plan file (DESIGN §5): where the tumour is in the eye and how far it may
+//! The treatment plan file (docs/design.md §5): where the tumour is in the eye and how far it may
 //! move, in TOML, identified by a content hash ([`PlanId`]) like the calibration.
 //!
 //! ```toml

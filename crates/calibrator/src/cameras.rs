@@ -1,5 +1,5 @@
 //! `eyegate calibrate cameras`: Zhang's method per camera, then a stereo calibration that
-//! refines both cameras and their relative pose together (DESIGN §1, §5).
+//! refines both cameras and their relative pose together (docs/design.md §1, §5).
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use opencv::calib3d;

@@ -1,4 +1,4 @@
-//! The gaze solver (DESIGN §1, §4–§6): both cameras' features of a frame to the eye's pose,
+//! The gaze solver (docs/design.md §1, §4–§6): both cameras' features of a frame to the eye's pose,
 //! the tumour's position and the uncertainty of both.
 
 pub mod offline;

@@ -6,7 +6,7 @@
 //! reflected on the sphere and must pass through its LED; a contour pixel's ray is refracted
 //! into the eye and must meet the pupil plane on the pupil's rim. Unlike the linear method,
 //! the pupil seen through a known cornea fixes the axis from each camera alone, so the fit
-//! does not degenerate when the gaze lies in the cameras' baseline plane (DESIGN §1).
+//! does not degenerate when the gaze lies in the cameras' baseline plane (docs/design.md §1).
 //! Residuals are scaled to image pixels and weighted by each measurement's noise, so the
 //! inverse of the normal matrix is the parameters' covariance.
 

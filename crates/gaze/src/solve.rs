@@ -58,7 +58,7 @@ pub struct Settings {
 }
 
 /// The subject's R and K measured where the two cameras' planes fix the axis, for the
-/// refined model where they do not (DESIGN §1: the thesis layout's fixation).
+/// refined model where they do not (docs/design.md §1: the thesis layout's fixation).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct OpticsWindow {
     /// Favourable: the linear planes meet at least at this angle.

@@ -30,10 +30,10 @@ pub struct NodeArgs {
     /// Zenoh mode: `client` of the host's launcher (the default), or `peer`.
     #[arg(long = "zenoh-mode", value_enum, default_value_t = Mode::Client)]
     pub zenoh_mode: Mode,
-    /// The rig's calibration file (DESIGN §5); its id is checked against every input.
+    /// The rig's calibration file (docs/design.md §5); its id is checked against every input.
     #[arg(long, value_name = "FILE")]
     pub calibration: Option<std::path::PathBuf>,
-    /// The treatment plan file (DESIGN §5): tumour position, tolerances, settle time.
+    /// The treatment plan file (docs/design.md §5): tumour position, tolerances, settle time.
     #[arg(long, value_name = "FILE")]
     pub plan: Option<std::path::PathBuf>,
     /// This node's own private key (the launcher hands each node its own, from the launch

@@ -1,4 +1,4 @@
-//! eyegate's recordings (DESIGN §8): the MCAP layout, the writer the recorder uses, a reader
+//! eyegate's recordings (docs/design.md §8): the MCAP layout, the writer the recorder uses, a reader
 //! that survives a killed recorder and reports damage by offset, `info` and `recover`.
 
 pub mod image;

@@ -1,4 +1,4 @@
-//! The eye model (DESIGN §1, §7): rotation centre d, corneal sphere (radius R, centre c in
+//! The eye model (docs/design.md §1, §7): rotation centre d, corneal sphere (radius R, centre c in
 //! front of d), pupil centre p at K from c on the optic axis, a pupil disc in the iris plane,
 //! an iris annulus, the eyeball (sclera) sphere, and two eyelids.
 

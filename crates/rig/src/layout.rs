@@ -2,7 +2,7 @@
 //!
 //! - `thesis`: cameras side by side on a horizontal rail, the eye looking at the rig. The gaze
 //!   then lies in the plane through the baseline and the eye, where the Guestrin–Eizenman
-//!   stereo solution degenerates (DESIGN §1).
+//!   stereo solution degenerates (docs/design.md §1).
 //! - `default`: the right camera sits lower and the fixation light above the rig's axis, so
 //!   the treatment gaze stays more than 10° out of that plane.
 

@@ -1,4 +1,4 @@
-//! The synthetic stereo eye rig (DESIGN §7): the default camera backend and the ground truth
+//! The synthetic stereo eye rig (docs/design.md §7): the default camera backend and the ground truth
 //! every accuracy claim is measured against.
 //!
 //! A [`Rig`] is a scenario played on a layout: [`Rig::truth`] gives the exact geometry of a

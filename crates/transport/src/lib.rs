@@ -1,4 +1,4 @@
-//! The two transports of eyegate (DESIGN §2): frames over iceoryx2 shared memory on one host,
+//! The two transports of eyegate (docs/design.md §2): frames over iceoryx2 shared memory on one host,
 //! everything else as typed messages over Zenoh.
 
 mod bus;

@@ -1,4 +1,4 @@
-//! The interlock output: a dynamic heartbeat, never a static level (DESIGN §6). The line
+//! The interlock output: a dynamic heartbeat, never a static level (docs/design.md §6). The line
 //! toggles at a fixed rate only while the dead-man holds a fresh, authentic ENABLE; an
 //! external retriggerable watchdog relay (a monostable retriggered by each edge, its
 //! timeout a few half-periods) permits the beam only while the edges keep coming. A process

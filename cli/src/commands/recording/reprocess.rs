@@ -6,7 +6,7 @@
 //! features and motion for the previous one have arrived, and a new pair only when the gaze
 //! of the previous pair has. No node skips a frame for being late, so the same file gives
 //! the same detector, watchdog and solver outputs every time. The arbiter's deadlines and
-//! settle time run on its own clock (DESIGN §6), so its verdict may move by a frame around a
+//! settle time run on its own clock (docs/design.md §6), so its verdict may move by a frame around a
 //! transition: `--gate-frames` says how far.
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
@@ -910,7 +910,7 @@ fn compare(
 }
 
 /// Reasons that come from when inputs arrived, not from what the frames show: two runs over
-/// the same frames may differ in them (DESIGN §6: deadlines run on the arbiter's clock).
+/// the same frames may differ in them (docs/design.md §6: deadlines run on the arbiter's clock).
 fn timing_reasons() -> u32 {
     bits(&[
         Reason::StaleGaze,
