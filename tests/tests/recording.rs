@@ -62,6 +62,39 @@ fn python_read(file: &Path) -> serde_json::Value {
     serde_json::from_slice(&output.stdout).unwrap()
 }
 
+/// Per camera, for the frames the detector did not answer: the frames it had skipped by its
+/// last health report (a detector that cannot keep up processes every 2^k-th frame, and one
+/// a frame behind takes the newest), and the crops recorded after that report.
+fn unanswered_frames(recording: &Recording, room: &str, camera: &str) -> (u64, u64) {
+    let health = format!("eyegate/{room}/health/detector-{camera}");
+    let crop = format!("eyegate/{room}/frames/{camera}/crop");
+    let mut last: Option<(i64, u64)> = None;
+    let mut crops = Vec::new();
+    for entry in recording.entries() {
+        let Ok(recording::Entry::Message {
+            channel,
+            log_ns,
+            data,
+            ..
+        }) = entry
+        else {
+            continue;
+        };
+        if channel.topic == health {
+            let report: serde_json::Value = serde_json::from_slice(&data).unwrap();
+            last = Some((
+                report["produced_ns"].as_i64().unwrap(),
+                report["skipped_frames"].as_u64().unwrap(),
+            ));
+        } else if channel.topic == crop {
+            crops.push(log_ns);
+        }
+    }
+    let (reported_at, skipped) = last.unwrap_or((i64::MIN, 0));
+    let after = crops.iter().filter(|&&t| t > reported_at).count() as u64;
+    (skipped, after)
+}
+
 fn topic_count(info: &recording::Info, topic: &str) -> u64 {
     info.topics.get(topic).map_or(0, |t| t.messages)
 }
@@ -110,7 +143,15 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
         let crops = topic_count(&info, &key(&format!("frames/{camera}/crop")));
         assert!(crops >= 200, "{camera}: {crops} crops");
         assert!(topic_count(&info, &key(&format!("frames/{camera}/full"))) >= 2);
-        assert!(topic_count(&info, &key(&format!("features/{camera}"))) + 5 >= crops);
+        // Every frame is answered by features, or was skipped by its detector (counted in its
+        // health), or came after the detector's last report: under load the detectors shed
+        // frames by design, and the recording must still hold every answer they gave.
+        let features = topic_count(&info, &key(&format!("features/{camera}")));
+        let (skipped, after) = unanswered_frames(&recording, &room, camera);
+        assert!(
+            features + skipped + after + 5 >= crops,
+            "{camera}: {features} features, {skipped} skipped, {after} after the last health, {crops} crops"
+        );
     }
     assert!(topic_count(&info, &key("gaze")) >= 200);
     assert!(topic_count(&info, &key("gate")) >= 200);

@@ -48,12 +48,17 @@ pub fn run(args: DetectArgs) -> anyhow::Result<()> {
     let images = imaging::expand(&args.images)?;
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
+    let shown = std::io::stderr().is_terminal();
     offline::run(
         &mut detector,
         &images,
         args.offset,
         &mut out,
-        std::io::stderr().is_terminal(),
+        &mut |done, total| {
+            if shown && (done % 100 == 0 || done == total) {
+                crate::progress::line(done, total, "images detected");
+            }
+        },
     )?;
     Ok(())
 }

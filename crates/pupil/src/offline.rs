@@ -58,13 +58,14 @@ pub struct Record<'a> {
 }
 
 /// Runs the detector over `images` in order (a sequence: tracking and the torsion
-/// reference carry over), writing a JSON line per image to `out`.
+/// reference carry over), writing a JSON line per image to `out` and telling `progress`
+/// (images done, images) after each.
 pub fn run(
     detector: &mut Detector,
     images: &[PathBuf],
     offset: [f64; 2],
     out: &mut dyn Write,
-    progress: bool,
+    progress: &mut dyn FnMut(usize, usize),
 ) -> Result<(), OfflineError> {
     for (n, path) in images.iter().enumerate() {
         let gray = read_pgm(path)?;
@@ -85,12 +86,7 @@ pub fn run(
         };
         serde_json::to_writer(&mut *out, &record)?;
         out.write_all(b"\n")?;
-        if progress && ((n + 1) % 100 == 0 || n + 1 == images.len()) {
-            eprint!("\rdetected {}/{} images", n + 1, images.len());
-            if n + 1 == images.len() {
-                eprintln!();
-            }
-        }
+        progress(n + 1, images.len());
     }
     out.flush()?;
     Ok(())

@@ -46,10 +46,18 @@ const PUBLISHER_DEAD: EventId = EventId::new(2);
 
 #[derive(Debug, thiserror::Error)]
 pub enum FrameError {
-    #[error("iceoryx2 node {name:?}: {detail}")]
-    Node { name: String, detail: String },
-    #[error("frame service {service:?}: {detail}")]
-    Service { service: String, detail: String },
+    #[error("iceoryx2 node {name:?}")]
+    Node {
+        name: String,
+        #[source]
+        source: Source,
+    },
+    #[error("frame service {service:?}")]
+    Service {
+        service: String,
+        #[source]
+        source: Source,
+    },
     #[error(
         "frame service {service:?} exists with another frame size or header version than \
          {width_px}x{height_px} Mono8 / {header}: is a peer from another build or launch file \
@@ -61,8 +69,13 @@ pub enum FrameError {
         height_px: u32,
         header: &'static str,
     },
-    #[error("frame service {service:?}: {detail}")]
-    Port { service: String, detail: String },
+    #[error("frame service {service:?}: {what}")]
+    Port {
+        service: String,
+        what: &'static str,
+        #[source]
+        source: Source,
+    },
     #[error(
         "{service:?}: sample of {got} bytes with header {width_px}x{height_px}/{stride} (camera {camera})"
     )]
@@ -76,26 +89,30 @@ pub enum FrameError {
     },
 }
 
+/// What iceoryx2 (or the kernel) said.
+pub type Source = Box<dyn std::error::Error + Send + Sync>;
+
 /// Creates this process's iceoryx2 node. `prefix` isolates one launch's shared-memory files
 /// (tests and the launcher use it to prove nothing is left behind).
 pub fn open_ipc_node(name: &str, prefix: Option<&str>) -> Result<IpcNode, FrameError> {
-    let node_error = |detail: String| FrameError::Node {
+    let node_error = |source: Source| FrameError::Node {
         name: name.to_owned(),
-        detail,
+        source,
     };
     let mut config = iceoryx2::config::Config::default();
     if let Some(prefix) = prefix {
-        config.global.prefix = FileName::new(prefix.as_bytes())
-            .map_err(|e| node_error(format!("prefix {prefix:?} is not a file name: {e:?}")))?;
+        config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| {
+            node_error(format!("prefix {prefix:?} is not a file name: {e:?}").into())
+        })?;
     }
-    let node_name = NodeName::new(name).map_err(|e| node_error(format!("{e:?}")))?;
+    let node_name = NodeName::new(name).map_err(|e| node_error(Box::new(e)))?;
     NodeBuilder::new()
         .name(&node_name)
         .config(&config)
         // Our own signal handling decides when to stop; iceoryx2 must not swallow SIGTERM.
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| node_error(format!("{e:?}")))
+        .map_err(|e| node_error(Box::new(e)))
 }
 
 fn attribute_key() -> Result<AttributeKey, String> {
@@ -109,28 +126,28 @@ fn open_services(
     geometry: FrameGeometry,
 ) -> Result<(FrameService, EventService, String), FrameError> {
     let service = names.frames_service(camera);
-    let service_error = |detail: String| FrameError::Service {
+    let service_error = |source: Source| FrameError::Service {
         service: service.clone(),
-        detail,
+        source,
     };
     // Frees the ports of peers that died without closing them, so a restarted camera can
     // take the single publisher slot again. It scans every node of the machine (milliseconds):
     // only here and when a peer is reported dead, never periodically in a frame loop.
     node.try_cleanup_dead_nodes();
 
-    let name = ServiceName::new(&service).map_err(|e| service_error(format!("{e:?}")))?;
-    let key = attribute_key().map_err(&service_error)?;
+    let name = ServiceName::new(&service).map_err(|e| service_error(Box::new(e)))?;
+    let key = attribute_key().map_err(|e| service_error(e.into()))?;
     let value = AttributeValue::try_from(geometry.attribute().as_str())
-        .map_err(|e| service_error(format!("{e:?}")))?;
+        .map_err(|e| service_error(Box::new(e)))?;
     let verifier = AttributeVerifier::new()
         .require(&key, &value)
-        .map_err(|e| service_error(format!("{e:?}")))?;
+        .map_err(|e| service_error(Box::new(e)))?;
     let frames = match frame_service_builder(node, &name).open_with_attributes(&verifier) {
         Ok(frames) => frames,
         Err(PublishSubscribeOpenError::DoesNotExist) => {
             let specifier = AttributeSpecifier::new()
                 .define(&key, &value)
-                .map_err(|e| service_error(format!("{e:?}")))?;
+                .map_err(|e| service_error(Box::new(e)))?;
             frame_service_builder(node, &name)
                 .create_with_attributes(&specifier)
                 // Another process may have created it in between: then open it as usual.
@@ -141,8 +158,7 @@ fn open_services(
     };
 
     let event_name = names.frames_event_service(camera);
-    let event_service =
-        ServiceName::new(&event_name).map_err(|e| service_error(format!("{e:?}")))?;
+    let event_service = ServiceName::new(&event_name).map_err(|e| service_error(Box::new(e)))?;
     let events = node
         .service_builder(&event_service)
         .event()
@@ -152,7 +168,7 @@ fn open_services(
         .open_or_create()
         .map_err(|e| FrameError::Service {
             service: event_name.clone(),
-            detail: format!("{e:?}"),
+            source: Box::new(e),
         })?;
     Ok((frames, events, service))
 }
@@ -188,7 +204,7 @@ fn map_open_error(
         },
         other => FrameError::Service {
             service: service.to_owned(),
-            detail: format!("{other:?}"),
+            source: Box::new(other),
         },
     }
 }
@@ -226,21 +242,22 @@ impl FramePublisher {
         geometry: FrameGeometry,
     ) -> Result<FramePublisher, FrameError> {
         let (frames, events, service) = open_services(node, names, camera, geometry)?;
-        let port_error = |detail: String| FrameError::Port {
+        let port_error = |what: &'static str, source: Source| FrameError::Port {
             service: service.clone(),
-            detail,
+            what,
+            source,
         };
         let publisher = frames
             .publisher_builder()
             .initial_max_slice_len(geometry.frame_bytes())
             .max_loaned_samples(2)
             .create()
-            .map_err(|e| port_error(format!("publisher: {e:?}")))?;
+            .map_err(|e| port_error("publisher", Box::new(e)))?;
         let notifier = events
             .notifier_builder()
             .default_event_id(FRAME_READY)
             .create()
-            .map_err(|e| port_error(format!("notifier: {e:?}")))?;
+            .map_err(|e| port_error("notifier", Box::new(e)))?;
         Ok(FramePublisher {
             publisher,
             notifier,
@@ -275,7 +292,8 @@ impl FramePublisher {
             .loan_slice_uninit(len)
             .map_err(|e| FrameError::Port {
                 service: self.service.clone(),
-                detail: format!("loan: {e:?}"),
+                what: "loan",
+                source: Box::new(e),
             })?;
         let pixels: &mut [MaybeUninit<u8>] = sample.payload_mut();
         // SAFETY: the slice lies in a shared-memory segment that the kernel zero-filled when it
@@ -294,11 +312,13 @@ impl FramePublisher {
         let sample = unsafe { sample.assume_init() };
         sample.send().map_err(|e| FrameError::Port {
             service: self.service.clone(),
-            detail: format!("send: {e:?}"),
+            what: "send",
+            source: Box::new(e),
         })?;
         self.notifier.notify().map_err(|e| FrameError::Port {
             service: self.service.clone(),
-            detail: format!("notify: {e:?}"),
+            what: "notify",
+            source: Box::new(e),
         })?;
         Ok(())
     }
@@ -371,19 +391,20 @@ impl FrameSubscriber {
         buffer: usize,
     ) -> Result<FrameSubscriber, FrameError> {
         let (frames, events, service) = open_services(&node, names, camera, geometry)?;
-        let port_error = |detail: String| FrameError::Port {
+        let port_error = |what: &'static str, source: Source| FrameError::Port {
             service: service.clone(),
-            detail,
+            what,
+            source,
         };
         let subscriber = frames
             .subscriber_builder()
             .buffer_size(buffer)
             .create()
-            .map_err(|e| port_error(format!("subscriber: {e:?}")))?;
+            .map_err(|e| port_error("subscriber", Box::new(e)))?;
         let listener = events
             .listener_builder()
             .create()
-            .map_err(|e| port_error(format!("listener: {e:?}")))?;
+            .map_err(|e| port_error("listener", Box::new(e)))?;
         Ok(FrameSubscriber {
             subscriber,
             listener,
@@ -424,7 +445,8 @@ impl FrameSubscriber {
         loop {
             let received = self.subscriber.receive().map_err(|e| FrameError::Port {
                 service: self.service.clone(),
-                detail: format!("receive: {e:?}"),
+                what: "receive",
+                source: Box::new(e),
             })?;
             if let Some(sample) = received {
                 self.check(&sample)?;
@@ -454,7 +476,8 @@ impl FrameSubscriber {
             .try_wait(|activation| publisher_died |= activation.id == PUBLISHER_DEAD)
             .map_err(|e| FrameError::Port {
                 service: self.service.clone(),
-                detail: format!("wait: {e:?}"),
+                what: "wait",
+                source: Box::new(e),
             })?;
         if publisher_died {
             self.node.try_cleanup_dead_nodes();
@@ -489,7 +512,8 @@ impl FrameSubscriber {
         }
         Err(FrameError::Port {
             service: self.service.clone(),
-            detail: format!("poll: {error}"),
+            what: "poll",
+            source: Box::new(error),
         })
     }
 
@@ -507,7 +531,8 @@ impl FrameSubscriber {
                 Err(e) => {
                     return Err(FrameError::Port {
                         service: self.service.clone(),
-                        detail: format!("receive: {e:?}"),
+                        what: "receive",
+                        source: Box::new(e),
                     });
                 }
             }

@@ -6,7 +6,6 @@ mod check;
 mod leds;
 mod subject;
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -80,20 +79,7 @@ pub fn run(command: &CalibrateCommand) -> anyhow::Result<ExitCode> {
     }
 }
 
-/// A one-line progress bar on stderr.
-pub fn progress(done: usize, total: usize, what: &str) {
-    let width = 30;
-    let filled = (done * width).checked_div(total).unwrap_or(width);
-    eprint!(
-        "\r[{}{}] {done}/{total} {what:<24}",
-        "=".repeat(filled),
-        " ".repeat(width - filled)
-    );
-    if done == total {
-        eprintln!();
-    }
-    let _ = std::io::stderr().flush();
-}
+pub use crate::progress::line as progress;
 
 /// The comment lines above a calibration file's data that a new step keeps: all but the id
 /// and the lines starting with one of `replaced` (that step's own earlier notes).

@@ -119,7 +119,7 @@ pub fn run(args: &PlayArgs) -> anyhow::Result<ExitCode> {
             _ => {}
         }
         played += 1;
-        progress.show(entries.offset(), played);
+        progress.show(entries.offset(), &format!("{played} messages"));
     }
     while out.next_frame(true)?.is_some() {}
     progress.clear();

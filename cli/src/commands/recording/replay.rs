@@ -66,45 +66,7 @@ impl Pace {
     }
 }
 
-/// A progress bar on stderr: bytes of the file read.
-pub struct Progress {
-    total: u64,
-    shown: Instant,
-    visible: bool,
-}
-
-impl Progress {
-    pub fn new(total: u64) -> Progress {
-        Progress {
-            total: total.max(1),
-            shown: Instant::now(),
-            visible: false,
-        }
-    }
-
-    pub fn show(&mut self, at: u64, messages: u64) {
-        if self.shown.elapsed() < Duration::from_millis(200) {
-            return;
-        }
-        self.shown = Instant::now();
-        let fraction = at as f64 / self.total as f64;
-        let filled = (fraction * 30.0) as usize;
-        eprint!(
-            "\r[{}{}] {:5.1} %  {messages} messages",
-            "#".repeat(filled.min(30)),
-            " ".repeat(30 - filled.min(30)),
-            fraction * 100.0
-        );
-        self.visible = true;
-    }
-
-    pub fn clear(&mut self) {
-        if self.visible {
-            eprint!("\r{}\r", " ".repeat(60));
-            self.visible = false;
-        }
-    }
-}
+pub use crate::progress::Progress;
 
 /// What one recorded message became.
 pub enum Replayed {

@@ -378,7 +378,7 @@ pub fn run(args: &ReprocessArgs) -> anyhow::Result<ExitCode> {
                     }
                 }
             }
-            progress.show(offset, step.frames);
+            progress.show(offset, &format!("{} frames", step.frames));
         }
         Ok(())
     })?;
