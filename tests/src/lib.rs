@@ -5,11 +5,29 @@
 use std::io::{BufRead, BufReader};
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::mpsc::{self, Receiver};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
+
+/// Runs `eyegate` with `args` to its end, with nothing on its standard input.
+pub fn eyegate(args: &[&str]) -> Output {
+    Command::new(bin_dir().join("eyegate"))
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .expect("run eyegate")
+}
+
+/// What a command printed, standard output then standard error.
+pub fn text(output: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    )
+}
 
 /// Whole graphs share the machine's two cores: one at a time keeps their timing honest.
 static GRAPH: Mutex<()> = Mutex::new(());

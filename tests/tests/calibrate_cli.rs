@@ -4,26 +4,10 @@
 //! rig's truth is asserted in `crates/calibrator/tests/rig.rs`; here the commands.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use std::sync::OnceLock;
 
 use calibration::Calibration;
 use tests::*;
-
-fn eyegate(args: &[&str]) -> Output {
-    Command::new(bin_dir().join("eyegate"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
 
 fn ok(args: &[&str]) -> String {
     let o = eyegate(args);

@@ -5,26 +5,10 @@
 //! methods' accuracy is asserted in the algorithm crates' own tests; here the commands.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Output};
 
 use serde_json::Value;
 use tests::*;
-
-fn eyegate(args: &[&str]) -> Output {
-    Command::new(bin_dir().join("eyegate"))
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .unwrap()
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
 
 fn ok(args: &[&str]) -> Output {
     let o = eyegate(args);

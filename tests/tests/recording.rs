@@ -4,33 +4,18 @@
 //! a recording through today's nodes gives no difference, twice the same.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use recording::Recording;
 use tests::{
-    DEMO_LOOP, FUNCTIONAL_FPS, Launch, at_rate, bin_dir, free_port, one_graph_at_a_time,
-    recording_launch_file, scratch_dir, unique_room,
+    DEMO_LOOP, FUNCTIONAL_FPS, Launch, at_rate, eyegate, free_port, one_graph_at_a_time,
+    recording_launch_file, scratch_dir, text, unique_room,
 };
 
 /// A short loop of steady fixation (pre-rendering the demo's loop takes too long for a test).
 fn short_loop(text: String) -> String {
     at_rate(text, FUNCTIONAL_FPS).replace(DEMO_LOOP, "loop_s = 0.3, loop_start_s = [13.5]")
-}
-
-fn eyegate(args: &[&str]) -> Output {
-    Command::new(bin_dir().join("eyegate"))
-        .args(args)
-        .output()
-        .expect("run eyegate")
-}
-
-fn text(output: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&output.stdout),
-        String::from_utf8_lossy(&output.stderr)
-    )
 }
 
 fn recordings_in(dir: &Path) -> Vec<PathBuf> {
