@@ -28,6 +28,28 @@ pub struct OperatorCommand {
 
 wire_message!(OperatorCommand);
 
+/// How far a command's `issued_ns` may be from the receiver's realtime clock: the bus
+/// refuses a forged, unknown or replayed command; what is left for the receiver (the
+/// arbiter, a camera) is that it was issued within this window of its own clock.
+pub const COMMAND_WINDOW_NS: i64 = 2_000_000_000;
+
+impl OperatorCommand {
+    /// Ok if issued within ±[`COMMAND_WINDOW_NS`] of `real_ns`, or why it is refused.
+    pub fn check_issued(&self, real_ns: i64) -> Result<(), String> {
+        let age = real_ns - self.issued_ns;
+        if age.abs() > COMMAND_WINDOW_NS {
+            return Err(format!(
+                "{:?} from {:?}: issued {:.1} s from now, outside ±{} s (a replay, or a clock off)",
+                self.command,
+                self.operator,
+                -age as f64 / 1e9,
+                COMMAND_WINDOW_NS / 1_000_000_000
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl crate::wire::Bounded for OperatorCommand {
     fn check_bounds(&self) -> Result<(), crate::signed::InputError> {
         crate::wire::check_text("operator", &self.operator)
@@ -54,5 +76,31 @@ wire_message!(ReferenceEpoch);
 impl crate::wire::Bounded for ReferenceEpoch {
     fn check_bounds(&self) -> Result<(), crate::signed::InputError> {
         crate::wire::check_text("operator", &self.operator)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn commands_outside_the_window_are_refused() {
+        let c = |issued_ns| OperatorCommand {
+            operator: "therapist".into(),
+            command: Command::Arm,
+            issued_ns,
+        };
+        let now = 100 * COMMAND_WINDOW_NS;
+        assert!(c(now - COMMAND_WINDOW_NS).check_issued(now).is_ok());
+        assert!(c(now + COMMAND_WINDOW_NS).check_issued(now).is_ok());
+        let old = c(now - 3 * COMMAND_WINDOW_NS / 2)
+            .check_issued(now)
+            .unwrap_err();
+        assert!(old.contains("outside"), "{old}");
+        assert!(
+            c(now + 3 * COMMAND_WINDOW_NS / 2)
+                .check_issued(now)
+                .is_err()
+        );
     }
 }

@@ -23,7 +23,7 @@ mod wire;
 
 pub use auth::{KeyError, SecretKey, random_bytes, to_hex};
 pub use camera::{CameraState, CameraStatus, StrobeState};
-pub use command::{Command, OperatorCommand, ReferenceEpoch};
+pub use command::{COMMAND_WINDOW_NS, Command, OperatorCommand, ReferenceEpoch};
 pub use event::{Event, EventKind};
 pub use features::{
     Ellipse, Features, Glint, MAX_BOUNDARY_POINTS, MAX_GLINTS, Missing, MissingReason, Pupil,

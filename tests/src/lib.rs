@@ -358,6 +358,17 @@ impl Launch {
     /// first, for seconds on a loaded machine), then stops it with SIGTERM and returns the
     /// launcher's exit status.
     pub fn stream_for(&mut self, time: Duration) -> ExitStatus {
+        self.stream_until(None, time)
+    }
+
+    /// Like [`Launch::stream_for`], but the time starts once a line matching `first` (what it
+    /// waits for, and the line) has come, within a minute of both cameras streaming: a busy
+    /// machine takes longer to get there, never less far.
+    pub fn stream_until(
+        &mut self,
+        first: Option<(&str, &dyn Fn(&str) -> bool)>,
+        time: Duration,
+    ) -> ExitStatus {
         // From the launch's first line: a camera may have started before this call.
         let mark = 0;
         for side in ["left", "right"] {
@@ -369,6 +380,9 @@ impl Launch {
                 Duration::from_secs(180),
                 |l| l.contains(&streaming),
             );
+        }
+        if let Some((what, matches)) = first {
+            self.wait_for_since(mark, what, Duration::from_secs(60), matches);
         }
         let end = Instant::now() + time;
         while Instant::now() < end {

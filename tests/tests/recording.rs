@@ -84,6 +84,38 @@ fn topic_count(info: &recording::Info, topic: &str) -> u64 {
     info.topics.get(topic).map_or(0, |t| t.messages)
 }
 
+/// A thread spinning on one core until dropped.
+struct Hog {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Hog {
+    fn start() -> Hog {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let spinning = stop.clone();
+        let thread = std::thread::spawn(move || {
+            let mut x = 0u64;
+            while !spinning.load(std::sync::atomic::Ordering::Relaxed) {
+                x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+            }
+        });
+        Hog {
+            stop,
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for Hog {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
+}
+
 /// Re-processes `file` and returns the report and the re-made results.
 fn reprocess(file: &Path, outputs: &Path) -> (String, Vec<u8>) {
     let output = eyegate(&[
@@ -112,8 +144,13 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
     let dir = scratch_dir(&room).join("recordings");
     let file = recording_launch_file(&room, free_port(), Some(&dir), short_loop);
     let mut launch = Launch::start(&file, &[]);
-    // 4 s of both cameras at 112 fps, once their loops are pre-rendered.
-    let status = launch.stream_for(Duration::from_secs(4));
+    // 3 s of both cameras at 112 fps once the arbiter has its reference (an event), which
+    // it takes from the first 50 steady samples after the loops are pre-rendered.
+    let reference_set = |l: &str| l.contains("arbiter: reference set from");
+    let status = launch.stream_until(
+        Some(("the arbiter's reference", &reference_set)),
+        Duration::from_secs(3),
+    );
     assert!(status.success(), "{}", launch.seen.join("\n"));
     let files = recordings_in(&dir);
     assert_eq!(files.len(), 1, "{files:?}");
@@ -203,7 +240,11 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
     ] {
         assert!(report.contains(topic), "{topic}:\n{report}");
     }
+    // Again with a CPU hog beside it: the re-processing runs on the recorded times, so a
+    // busy machine changes nothing.
+    let hog = Hog::start();
     let (_, second) = reprocess(path, &scratch.join("outputs-2.jsonl"));
+    drop(hog);
     assert!(!first.is_empty());
     assert!(first == second, "two re-processings of one file differ");
 

@@ -232,6 +232,7 @@ const TRANSPORT_FREE: &[&str] = &[
     "gate",
     "calibrator",
     "recording",
+    "pipeline",
 ];
 const TRANSPORT: &[&str] = &["zenoh", "iceoryx2"];
 /// The process on the gating path that every message passes through links only transport.

@@ -11,7 +11,7 @@
 pub mod offline;
 
 use calibration::Calibration;
-use messages::{EyeState, MotionFlags};
+use messages::{CalibrationId, CameraId, EyeState, FrameStamp, Motion, MotionFlags};
 
 /// The eye's magnification in camera `index` (0 left, 1 right), in pixels per mm at the
 /// point where the cameras' axes meet; `None` when they do not meet in front of it.
@@ -69,6 +69,25 @@ impl Default for Settings {
     }
 }
 
+impl Settings {
+    /// The settings for camera `index` (0 left) of `calibration` at a frame period: its
+    /// scale at the eye from the calibration where it gives one.
+    pub fn for_camera(
+        calibration: Option<&Calibration>,
+        index: usize,
+        frame_period_s: f64,
+    ) -> Settings {
+        let default = Settings::default();
+        Settings {
+            frame_period_s,
+            px_per_mm: calibration
+                .and_then(|c| px_per_mm(c, index))
+                .unwrap_or(default.px_per_mm),
+            ..default
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Verdict {
     pub eye_state: EyeState,
@@ -81,6 +100,51 @@ pub struct Verdict {
     pub lid_speed_px: f32,
     /// Upper and lower lid margins on the sensor (row, px); NaN where not found.
     pub lid_margins_px: [f32; 2],
+}
+
+impl Verdict {
+    /// The motion message of this verdict on `camera`'s frame `stamp`.
+    pub fn motion(
+        &self,
+        camera: CameraId,
+        stamp: FrameStamp,
+        calibration_id: CalibrationId,
+        produced_ns: i64,
+    ) -> Motion {
+        Motion {
+            camera,
+            stamp,
+            produced_ns,
+            calibration_id,
+            eye_state: self.eye_state,
+            flags: self.flags,
+            angular_speed_deg_s: self.angular_speed_deg_s,
+            lid_aperture: self.lid_aperture,
+            frames_dropped: self.frames_dropped,
+            confidence: self.confidence,
+        }
+    }
+}
+
+/// The motion message of a camera that stopped streaming after frame `stamp`: it inhibits.
+pub fn stalled(
+    camera: CameraId,
+    stamp: FrameStamp,
+    calibration_id: CalibrationId,
+    produced_ns: i64,
+) -> Motion {
+    Motion {
+        camera,
+        stamp,
+        produced_ns,
+        calibration_id,
+        eye_state: EyeState::Unknown,
+        flags: MotionFlags(MotionFlags::CAMERA_STALLED),
+        angular_speed_deg_s: 0.0,
+        lid_aperture: 0.0,
+        frames_dropped: 0,
+        confidence: 0.0,
+    }
 }
 
 #[derive(Clone, Copy, Debug)]

@@ -394,15 +394,18 @@ impl GateLogic {
         self.worsened(mono_ns, real_ns)
     }
 
-    /// A decision now if the gate is enabled and something forbids it. Whatever the state,
-    /// anything adverse restarts the settle time: a blink seen while settling must not be
-    /// forgotten because a clean verdict followed it before the next gaze sample.
+    /// A decision now if something forbids enabling and the gate is enabled or settling.
+    /// Whatever the state, anything adverse restarts the settle time: a blink seen while
+    /// settling must not be forgotten because a clean verdict followed it before the next
+    /// gaze sample. A restarted settle time is published too, so that every change of the
+    /// gate's course is in the record, at the instant it was decided (re-processing runs the
+    /// gate again on those instants).
     fn worsened(&mut self, mono_ns: i64, real_ns: i64) -> Option<Decision> {
         if self.eye_reasons(mono_ns, real_ns).is_empty() {
             return None;
         }
-        self.clear_since_ns = None;
-        (self.state == GateState::Enable).then(|| self.decide(mono_ns, real_ns))
+        let was_settling = self.clear_since_ns.take().is_some();
+        (self.state == GateState::Enable || was_settling).then(|| self.decide(mono_ns, real_ns))
     }
 
     /// Whether our own realtime clock has jumped in this run: the run is over (the beam

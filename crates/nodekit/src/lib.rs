@@ -3,7 +3,6 @@
 
 mod args;
 mod clock;
-pub mod commands;
 mod health;
 mod inbox;
 pub mod preview;

@@ -87,6 +87,50 @@ impl Detection {
     }
 }
 
+/// What is known of a frame besides its pixels, for its features message.
+#[derive(Clone, Copy, Debug)]
+pub struct Origin {
+    pub camera: messages::CameraId,
+    pub stamp: messages::FrameStamp,
+    pub calibration_id: messages::CalibrationId,
+    /// The reference epoch the torsion is measured against.
+    pub reference_epoch: u64,
+}
+
+/// The features message of one frame: its detection, or (`None`) a frame that was no image
+/// of the size expected, every value then missing as a bad frame.
+pub fn features(
+    origin: &Origin,
+    detection: Option<Detection>,
+    produced_ns: i64,
+    processing_ns: u32,
+) -> messages::Features {
+    let (pupil, glints, glints_missing, torsion) = match detection {
+        Some(d) => (d.pupil, d.glints, d.glints_missing, d.torsion),
+        None => {
+            let bad = MissingReason::BadFrame;
+            (
+                Missing::Missing(bad),
+                Vec::new(),
+                Some(bad),
+                Missing::Missing(bad),
+            )
+        }
+    };
+    messages::Features {
+        camera: origin.camera,
+        stamp: origin.stamp,
+        produced_ns,
+        processing_ns,
+        calibration_id: origin.calibration_id,
+        pupil,
+        glints,
+        glints_missing,
+        torsion,
+        reference_epoch: origin.reference_epoch,
+    }
+}
+
 struct Track {
     ellipse: fit::EllipseParams,
     glints: Vec<([f64; 2], u8)>,

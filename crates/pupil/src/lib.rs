@@ -18,5 +18,5 @@ pub mod leds;
 pub mod offline;
 pub mod torsion;
 
-pub use detect::{Detection, Detector, Mode, Settings};
+pub use detect::{Detection, Detector, Mode, Origin, Settings, features};
 pub use image::Image;

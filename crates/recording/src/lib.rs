@@ -1,6 +1,7 @@
 //! eyegate's recordings (docs/design.md §8): the MCAP layout, the writer the recorder uses, a reader
 //! that survives a killed recorder and reports damage by offset, `info` and `recover`.
 
+pub mod frames;
 pub mod image;
 mod inspect;
 pub mod layout;

@@ -1,16 +1,15 @@
 //! `arbiter`: decides, sample by sample, whether the beam may be on (docs/design.md §6).
-//! The arguments and the plan make the [`gate::GateLogic`]; `node` runs it on the bus.
+//! The arguments and the plan make the [`gate::GateLogic`]; `node` runs [`gate::Arbiter`]
+//! on the bus.
 
 mod node;
 
 use anyhow::Context;
 use clap::Parser;
 
-use gate::logic;
+use gate::{GateLogic, Options};
 use messages::NodeName;
 use nodekit::{NodeArgs, NodeContext, Shutdown};
-
-use node::HEARTBEAT_NS;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -27,26 +26,39 @@ struct Cli {
     #[command(flatten)]
     node: NodeArgs,
     /// Camera frame period in ms; the gaze deadline defaults to two of them.
-    #[arg(long, default_value_t = 1000.0 / 224.0)]
+    #[arg(long, default_value_t = Options::default().frame_period_ms)]
     frame_period_ms: f64,
     /// Gaze (and each camera's watchdog verdict) older than this inhibits, on the arbiter's
     /// own clock (default two frame periods; at most 15 ms).
     #[arg(long, value_parser = parse_deadline)]
     deadline_ms: Option<f64>,
     /// A sample captured longer ago than this is stale however fresh its delivery.
-    #[arg(long, default_value_t = 15.0, value_parser = parse_deadline)]
+    #[arg(long, default_value_t = Options::default().max_latency_ms, value_parser = parse_deadline)]
     max_latency_ms: f64,
     /// Samples averaged into a reference.
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = Options::default().reference_samples)]
     reference_samples: usize,
     /// A reference is taken only when none of its samples' tumour positions lies further
     /// than this from their mean (mm): the eye must hold still.
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = Options::default().reference_spread_mm)]
     reference_spread_mm: f64,
     /// Arm at start and take the reference from the first stable samples. For the synthetic
     /// rig's demo only: in the clinic, operators arm through authenticated commands.
     #[arg(long)]
     auto_arm: bool,
+}
+
+impl Cli {
+    fn options(&self) -> Options {
+        Options {
+            frame_period_ms: self.frame_period_ms,
+            deadline_ms: self.deadline_ms,
+            max_latency_ms: self.max_latency_ms,
+            reference_samples: self.reference_samples,
+            reference_spread_mm: self.reference_spread_mm,
+            auto_arm: self.auto_arm,
+        }
+    }
 }
 
 fn parse_deadline(text: &str) -> Result<f64, String> {
@@ -59,10 +71,6 @@ fn parse_deadline(text: &str) -> Result<f64, String> {
         Err(format!("{ms} ms is outside (0, 15]"))
     }
 }
-
-/// A required node without a signed heartbeat for this long is missing (they report once
-/// a second).
-const HEARTBEAT_DEADLINE_NS: i64 = 3_000_000_000;
 
 /// Every producer of the trust file that feeds the gate (cameras, detectors, watchdog,
 /// solver) must be a required node: a chain the plan does not watch is no chain.
@@ -108,31 +116,14 @@ fn main() -> anyhow::Result<()> {
     if let Some(trust) = context.bus.trust() {
         check_required(trust, &required)?;
     }
-    let frame_period_ns = (cli.frame_period_ms * 1e6) as i64;
-    let deadline_ns = cli
-        .deadline_ms
-        .map(|ms| (ms * 1e6) as i64)
-        .unwrap_or((2 * frame_period_ns).min(15_000_000));
-    let mut logic = logic::GateLogic::new(logic::Settings {
-        gaze_deadline_ns: deadline_ns,
-        motion_deadline_ns: deadline_ns,
-        max_latency_ns: (cli.max_latency_ms * 1e6) as i64,
-        validity_ns: 2 * HEARTBEAT_NS,
-        settle_ns: i64::from(plan.settle_ms) * 1_000_000,
-        tolerance_mm: plan.tolerance_mm,
-        tolerance_deg: plan.tolerance_deg,
-        sigmas: logic::SIGMAS,
-        min_confidence: logic::MIN_CONFIDENCE,
-        reference_samples: cli.reference_samples.max(1),
-        reference_spread_mm: cli.reference_spread_mm,
-        required_nodes: required,
-        frame_drop_limit: logic::FRAME_DROP_LIMIT,
-        clock_skew_limit_ns: logic::CLOCK_SKEW_LIMIT_NS,
-        calibration_id: context.calibration_id(),
-        plan_id: context.plan_id(),
-        heartbeat_deadline_ns: HEARTBEAT_DEADLINE_NS,
-        allow_uncalibrated_optics: plan.allow_uncalibrated_optics,
-    });
+    let options = cli.options();
+    let deadline_ns = options.deadline_ns();
+    let mut logic = GateLogic::new(options.settings(
+        &plan,
+        required,
+        context.calibration_id(),
+        context.plan_id(),
+    ));
     eprintln!(
         "arbiter: plan {} (tolerance {} mm, {}°, settle {} ms), calibration {}, gaze deadline {:.2} ms",
         context.plan_id(),
@@ -151,5 +142,5 @@ fn main() -> anyhow::Result<()> {
     if restarts > 0 {
         logic.latch_restart(restarts);
     }
-    node::run(&context, logic, cli.auto_arm, shutdown)
+    node::run(&context, logic, options.auto_arm, shutdown)
 }

@@ -103,7 +103,7 @@ impl StrobeCommands {
             else {
                 continue;
             };
-            if let Err(why) = nodekit::commands::check_issued(&command, realtime_ns()) {
+            if let Err(why) = command.check_issued(realtime_ns()) {
                 self.answer(
                     EventKind::CommandRejected { why: why.clone() },
                     format!("strobe of camera {camera} refused: {why}"),

@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 
-use messages::{CameraId, Features, FrameStamp, HealthState, Missing, MissingReason};
+use messages::{CameraId, FrameStamp, HealthState};
 use nodekit::{HealthReporter, NodeContext, Shutdown, realtime_ns};
 use pupil::{Detector, Image, Settings};
 use transport::{Aoi, FrameSubscriber, FrameWait};
@@ -82,31 +82,16 @@ pub fn run(context: &NodeContext, config: &Config, shutdown: Shutdown) -> anyhow
 
                 pace.processed(produced_ns - started);
                 let processing_ns = (produced_ns - started).clamp(0, i64::from(u32::MAX)) as u32;
-                let (pupil, glints, glints_missing, torsion) = match detection {
-                    Some(d) => (d.pupil, d.glints, d.glints_missing, d.torsion),
-                    None => {
-                        bad_frames += 1;
-                        let bad = MissingReason::BadFrame;
-                        (
-                            Missing::Missing(bad),
-                            Vec::new(),
-                            Some(bad),
-                            Missing::Missing(bad),
-                        )
-                    }
-                };
-                let features = Features {
+                if detection.is_none() {
+                    bad_frames += 1;
+                }
+                let origin = pupil::Origin {
                     camera,
                     stamp,
-                    produced_ns,
-                    processing_ns,
                     calibration_id: header.calibration(),
-                    pupil,
-                    glints,
-                    glints_missing,
-                    torsion,
                     reference_epoch: epoch,
                 };
+                let features = pupil::features(&origin, detection, produced_ns, processing_ns);
                 publisher.put(&features)?;
                 // After the result is out, so a preview's copy never delays it.
                 if let Some(previews) = previews.as_mut() {

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 
 use eyewatch::{EyeWatch, Settings};
-use messages::{CalibrationId, CameraId, FrameStamp, HealthState, Motion, MotionFlags};
+use messages::{CalibrationId, CameraId, FrameStamp, HealthState, Motion};
 use nodekit::{HealthReporter, NodeContext, Shutdown, realtime_ns};
 use transport::{Aoi, FrameGeometry, FrameSubscriber, FrameWait, Publisher};
 
@@ -27,7 +27,20 @@ pub fn run(
             .map(|camera| {
                 let publisher = &publisher;
                 scope.spawn(move || {
-                    watch(context, camera, publisher, geometry, stall_after, shutdown)
+                    let settings = Settings::for_camera(
+                        context.calibration.as_ref(),
+                        camera.index(),
+                        frame_period_ms / 1000.0,
+                    );
+                    watch(
+                        context,
+                        camera,
+                        publisher,
+                        geometry,
+                        settings,
+                        stall_after,
+                        shutdown,
+                    )
                 })
             })
             .collect();
@@ -51,20 +64,12 @@ fn watch(
     camera: CameraId,
     publisher: &Publisher<Motion>,
     geometry: FrameGeometry,
+    settings: Settings,
     stall_after: Duration,
     shutdown: Shutdown,
 ) -> anyhow::Result<()> {
     let mut frames = FrameSubscriber::open(context.ipc_node()?, &context.names, camera, geometry)
         .with_context(|| format!("watchdog {camera}: frame channel"))?;
-    let settings = Settings {
-        frame_period_s: stall_after.as_secs_f64() / 2.0,
-        px_per_mm: context
-            .calibration
-            .as_ref()
-            .and_then(|c| eyewatch::px_per_mm(c, camera.index()))
-            .unwrap_or(Settings::default().px_per_mm),
-        ..Settings::default()
-    };
     let mut eye = EyeWatch::new(
         settings,
         geometry.width_px as usize,
@@ -96,18 +101,12 @@ fn watch(
                 }
                 stalled = false;
                 last = Some((stamp, header.calibration()));
-                publisher.put(&Motion {
+                publisher.put(&verdict.motion(
                     camera,
                     stamp,
-                    produced_ns: realtime_ns(),
-                    calibration_id: header.calibration(),
-                    eye_state: verdict.eye_state,
-                    flags: verdict.flags,
-                    angular_speed_deg_s: verdict.angular_speed_deg_s,
-                    lid_aperture: verdict.lid_aperture,
-                    frames_dropped: verdict.frames_dropped,
-                    confidence: verdict.confidence,
-                })?;
+                    header.calibration(),
+                    realtime_ns(),
+                ))?;
             }
             FrameWait::Interrupted => {}
             FrameWait::Timeout => {
@@ -115,18 +114,7 @@ fn watch(
                 deadline = Instant::now() + stall_after;
                 if let Some((stamp, calibration)) = last {
                     let produced_ns = realtime_ns();
-                    publisher.put(&Motion {
-                        camera,
-                        stamp,
-                        produced_ns,
-                        calibration_id: calibration,
-                        eye_state: messages::EyeState::Unknown,
-                        flags: MotionFlags(MotionFlags::CAMERA_STALLED),
-                        angular_speed_deg_s: 0.0,
-                        lid_aperture: 0.0,
-                        frames_dropped: 0,
-                        confidence: 0.0,
-                    })?;
+                    publisher.put(&eyewatch::stalled(camera, stamp, calibration, produced_ns))?;
                     if !stalled {
                         eprintln!(
                             "watchdog: camera {camera} stalled: no frame for {:.1} ms since frame {} (limit {stall_after:?})",

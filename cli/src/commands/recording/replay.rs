@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 
 use messages::{CameraId, FrameFlags, FrameHeader, Names, TopicKind};
-use recording::image::RawImage;
-use recording::layout::{self, FrameRecord};
+use recording::frames::Frames;
+use recording::layout;
 use recording::{Entry, Recording};
 use transport::{Bus, BusConfig, FrameGeometry, FramePublisher, Publisher, RawPayload, ZenohMode};
 
@@ -32,10 +32,6 @@ pub fn open_bus(names: &Names, connect: Vec<String>, peer: bool) -> anyhow::Resu
     )
     .context("zenoh session of the player")
 }
-
-/// Frames held back to put both cameras in trigger order: more than the recorder's two
-/// camera threads can be apart.
-const REORDER_FRAMES: usize = 16;
 
 /// Sleeps so that recorded times pass `speed` times faster than they did.
 pub struct Pace {
@@ -75,15 +71,6 @@ pub enum Replayed {
     Nothing,
 }
 
-/// The frames of one camera as the player rebuilds them: the newest whole frame, with each
-/// eye crop laid over it.
-struct Canvas {
-    pixels: Vec<u8>,
-    width: u32,
-    height: u32,
-    last_frame_id: Option<u64>,
-}
-
 /// The player's side of the graph: Zenoh publishers per key and a frame publisher per camera.
 pub struct Output<'a> {
     bus: &'a Bus,
@@ -97,10 +84,9 @@ pub struct Output<'a> {
     /// Messages not replayed: no key of their producer.
     pub unsigned: u64,
     frames: [Option<FramePublisher>; 2],
-    canvases: [Option<Canvas>; 2],
-    headers: [Option<FrameRecord>; 2],
-    /// Frames read but not yet published, by (frame_id, camera, crop after whole).
-    reorder: BTreeMap<(u64, usize, bool), (FrameRecord, Vec<u8>)>,
+    /// The recorded frames rebuilt, in trigger order; made at the first frame (it needs the
+    /// recording's names).
+    rebuilt: Option<Frames>,
     /// Re-processing runs on today's clock: each frame is captured as long before it is
     /// published now as it was then.
     pub retime: bool,
@@ -118,9 +104,7 @@ impl<'a> Output<'a> {
             trust: None,
             unsigned: 0,
             frames: [None, None],
-            canvases: [None, None],
-            headers: [None, None],
-            reorder: BTreeMap::new(),
+            rebuilt: None,
             retime: false,
         })
     }
@@ -225,101 +209,29 @@ impl<'a> Output<'a> {
     /// skipped. The recorder writes each camera's frames as they come: within a few frames,
     /// a camera may be ahead of the other, but two frames of one `frame_id` were one trigger.
     pub fn frame(&mut self, topic: &str, data: &[u8], recorded: &Names) -> anyhow::Result<()> {
-        let channels = layout::Channels::new(recorded);
-        for camera in CameraId::BOTH {
-            let i = camera.index();
-            if topic == channels.frame_header(camera) {
-                let record: FrameRecord =
-                    layout::json_to(data).map_err(|e| anyhow::anyhow!("{topic}: {e}"))?;
-                self.headers[i] = Some(record);
-                return Ok(());
-            }
-            let full = topic == channels.frame_image(camera, layout::FrameKind::Full);
-            let crop = topic == channels.frame_image(camera, layout::FrameKind::Crop);
-            if !(full || crop) {
-                continue;
-            }
-            if let Some(record) = self.headers[i].take() {
-                let key = (record.frame_id, i, record.kind == layout::FrameKind::Crop);
-                self.reorder.insert(key, (record, data.to_vec()));
-            }
-        }
+        self.rebuilt
+            .get_or_insert_with(|| Frames::new(recorded))
+            .push(topic, data)?;
         Ok(())
-    }
-
-    /// The camera of the frame [`Output::next_frame`] would publish now.
-    /// Returns the camera, the frame and when it was published as recorded.
-    pub fn next_camera(&self, all: bool) -> Option<(CameraId, u64, i64)> {
-        let due = self.reorder.len() > REORDER_FRAMES || (all && !self.reorder.is_empty());
-        due.then(|| {
-            self.reorder
-                .first_key_value()
-                .map(|(_, (r, _))| (r.camera, r.frame_id, r.published_ns))
-        })
-        .flatten()
     }
 
     /// The next frame in trigger order, once enough later ones are read (or `all`: at the
     /// end of the file), published into shared memory.
     /// Returns the camera, the frame and when it was published as recorded.
     pub fn next_frame(&mut self, all: bool) -> anyhow::Result<Option<(CameraId, u64, i64)>> {
-        while self.reorder.len() > REORDER_FRAMES || (all && !self.reorder.is_empty()) {
-            let Some(((_, i, _), (record, data))) = self.reorder.pop_first() else {
-                break;
-            };
-            let image = RawImage::decode(&data)
-                .with_context(|| format!("image of frame {}", record.frame_id))?;
-            let camera = record.camera;
-            debug_assert_eq!(camera.index(), i);
-            if let Replayed::Frame(camera, frame_id) =
-                self.publish_frame(camera, &record, &image)?
-            {
-                return Ok(Some((camera, frame_id, record.published_ns)));
-            }
-        }
-        Ok(None)
-    }
-
-    fn publish_frame(
-        &mut self,
-        camera: CameraId,
-        record: &FrameRecord,
-        image: &RawImage<'_>,
-    ) -> anyhow::Result<Replayed> {
+        let Some(rebuilt) = self.rebuilt.as_mut() else {
+            return Ok(None);
+        };
+        let Some(frame) = rebuilt.next(all)? else {
+            return Ok(None);
+        };
+        let record = &frame.record;
+        let camera = record.camera;
         let i = camera.index();
-        let (width, height) = (record.frame_width_px, record.frame_height_px);
-        let canvas = self.canvases[i].get_or_insert_with(|| Canvas {
-            // Mid grey until the first whole frame: the recorder writes one first.
-            pixels: vec![128; width as usize * height as usize],
-            width,
-            height,
-            last_frame_id: None,
-        });
-        anyhow::ensure!(
-            canvas.width == width && canvas.height == height,
-            "camera {camera}: frame size changed within the recording"
-        );
-        let [x, y, w, h] = record.window_px.map(|v| v as usize);
-        anyhow::ensure!(
-            x + w <= width as usize && y + h <= height as usize && image.width as usize == w,
-            "camera {camera}: frame {} window {:?} outside its {width}x{height} frame",
-            record.frame_id,
-            record.window_px
-        );
-        for row in 0..h {
-            let src = &image.data[row * image.step as usize..][..w];
-            let start = (y + row) * width as usize + x;
-            canvas.pixels[start..start + w].copy_from_slice(src);
-        }
-        // A whole frame and the crop of the same frame are one frame.
-        if canvas.last_frame_id == Some(record.frame_id) {
-            return Ok(Replayed::Nothing);
-        }
-        canvas.last_frame_id = Some(record.frame_id);
         if self.frames[i].is_none() {
             let geometry = FrameGeometry {
-                width_px: width,
-                height_px: height,
+                width_px: record.frame_width_px,
+                height_px: record.frame_height_px,
             };
             self.frames[i] = Some(FramePublisher::create(
                 &self.ipc,
@@ -346,12 +258,12 @@ impl<'a> Output<'a> {
             ..FrameHeader::default()
         };
         if let Some(publisher) = &self.frames[i] {
-            let pixels = &canvas.pixels;
+            let pixels = frame.pixels;
             publisher.publish(header, nodekit::realtime_ns, |out| {
                 out.copy_from_slice(pixels)
             })?;
         }
-        Ok(Replayed::Frame(camera, record.frame_id))
+        Ok(Some((camera, record.frame_id, record.published_ns)))
     }
 }
 

@@ -411,6 +411,24 @@ fn a_flagged_verdict_while_settling_restarts_the_settle_time() {
 }
 
 #[test]
+fn a_settle_time_restarted_between_samples_is_published_at_once() {
+    let (mut logic, t) = enabled_logic();
+    logic.on_motion(motion(CameraId::Left, t, MotionFlags::BLINK), t, t);
+    let t = t + MS;
+    steady(&mut logic, t, 5);
+    // Settling: a flagged verdict between two samples restarts it, and says so now (the
+    // record then holds the instant the gate's course changed).
+    let t = t + 5 * MS;
+    let restarted = logic.on_motion(motion(CameraId::Right, t, MotionFlags::SACCADE), t, t);
+    let (gate, _) = restarted.expect("the restart is published");
+    assert_eq!(gate.state, GateState::Inhibit);
+    assert!(gate.reasons.contains(Reason::Saccade), "{}", gate.reasons);
+    // Once restarted and inhibited, the same again is no news.
+    let again = logic.on_motion(motion(CameraId::Right, t, MotionFlags::SACCADE), t, t);
+    assert!(again.is_none());
+}
+
+#[test]
 fn a_flagged_verdict_on_the_gaze_frame_counts_though_a_clean_one_followed() {
     let (mut logic, t) = enabled_logic();
     let mut flagged = motion(CameraId::Left, t, MotionFlags::BLINK);

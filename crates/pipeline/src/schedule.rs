@@ -1,0 +1,250 @@
+//! What the recorded graph did, and when: the recording's first pass. Which frames each
+//! detector and the watchdog took (the newest-frame channels and the detectors' pacing
+//! choose them by timing), the order in which the solver decided its pairs, and the
+//! arbiter's timeline of inputs on the recorded times.
+
+use std::collections::BTreeMap;
+
+use messages::{
+    CameraId, CameraState, Features, Gate, Gaze, Health, MissingReason, Motion, MotionFlags,
+    OperatorCommand, ReferenceEpoch, TopicKind,
+};
+use recording::{Damage, Entry, RecorderStats, Recording};
+
+/// A recorded result of one frame: when it was produced, and what re-processing must
+/// carry over from it (the reference epoch a detector measured against).
+#[derive(Clone, Copy, Debug)]
+pub struct Live {
+    pub produced_ns: i64,
+    pub reference_epoch: u64,
+}
+
+/// One pair decision of the recorded solver, in the order it made them.
+#[derive(Clone, Copy, Debug)]
+pub struct Pair {
+    pub frame_id: u64,
+    /// The partner never came (`NoStereo`): the camera whose features stood alone.
+    pub alone: Option<CameraId>,
+    pub produced_ns: i64,
+}
+
+/// One input of the recorded arbiter. Where it arrived is known exactly for a gaze sample
+/// (the arbiter answers each at once); the others are taken at their production on this
+/// host's clock: the recorder, below the gating priorities, may get them much later than
+/// the arbiter did. An operator's command, from another host's clock, at the recorder's
+/// arrival.
+#[derive(Clone, Debug)]
+pub enum Arrival {
+    /// The gaze of this frame, when the arbiter answered it.
+    Gaze(u64),
+    /// A camera's watchdog verdict on this frame.
+    Motion(CameraId, u64),
+    /// The watchdog's report that a camera stopped streaming after this frame (timing
+    /// alone decides it: no frame for two periods).
+    Stall {
+        camera: CameraId,
+        stamp: messages::FrameStamp,
+        calibration_id: messages::CalibrationId,
+        produced_ns: i64,
+    },
+    Health(Health),
+    Camera(CameraState),
+    Command(OperatorCommand),
+    /// A moment the arbiter published a gate message. Its ticks in between changed nothing:
+    /// every tick that inhibits or restarts the settle time publishes.
+    Tick,
+}
+
+/// The recorded run's schedule, from every message but the frames.
+#[derive(Default)]
+pub struct Schedule {
+    /// Per camera, the frames its detector took.
+    pub features: [BTreeMap<u64, Live>; 2],
+    /// Per camera, the frames the watchdog judged (its stall reports repeat a frame: not
+    /// counted).
+    pub motion: [BTreeMap<u64, Live>; 2],
+    /// The solver's decisions in order.
+    pub pairs: Vec<Pair>,
+    /// The arbiter's inputs and publications by their time.
+    pub timeline: Vec<(i64, Arrival)>,
+    /// Every reference epoch the arbiter announced, by time, and the distinct ones in the
+    /// order they came.
+    pub announced: Vec<(i64, u64)>,
+    pub epochs: Vec<u64>,
+    /// The recorded results, as JSON, for comparing.
+    pub recorded: Vec<(TopicKind, serde_json::Value)>,
+    pub damage: Vec<Damage>,
+    /// The recording's first and last message time.
+    pub span_ns: Option<(i64, i64)>,
+    /// Which file of its session the recording is (0: the first, begun with the graph).
+    pub file_index: Option<u32>,
+}
+
+impl Schedule {
+    /// Reads every message of `recording` but its frames; `progress` gets the bytes read.
+    pub fn read(recording: &Recording, progress: &mut dyn FnMut(u64)) -> Schedule {
+        let mut s = Schedule::default();
+        // The first gate message of each frame's gaze: when the arbiter answered it.
+        let mut answered: BTreeMap<u64, i64> = BTreeMap::new();
+        let mut gaze_logged: Vec<(i64, u64)> = Vec::new();
+        let stats_topic = recording::layout::Channels::new(recording.names()).stats();
+        let mut entries = recording.entries();
+        while let Some(entry) = entries.next() {
+            progress(entries.offset());
+            let entry = match entry {
+                Ok(entry) => entry,
+                Err(damage) => {
+                    s.damage.push(damage);
+                    continue;
+                }
+            };
+            let Entry::Message {
+                channel,
+                log_ns,
+                data,
+                ..
+            } = entry
+            else {
+                continue;
+            };
+            let Some(kind) = &channel.kind else {
+                if s.file_index.is_none()
+                    && channel.topic == stats_topic
+                    && let Ok(stats) = serde_json::from_slice::<RecorderStats>(&data)
+                {
+                    s.file_index = Some(stats.file_index);
+                }
+                continue;
+            };
+            s.span_ns = Some(match s.span_ns {
+                Some((first, last)) => (first.min(log_ns), last.max(log_ns)),
+                None => (log_ns, log_ns),
+            });
+            // Results go to `recorded` as they are; the schedule takes what it needs.
+            let mut recorded: Option<serde_json::Value> = None;
+            match kind {
+                TopicKind::Features(camera) => {
+                    let Ok(f) = serde_json::from_slice::<Features>(&data) else {
+                        continue;
+                    };
+                    s.features[camera.index()]
+                        .entry(f.stamp.frame_id)
+                        .or_insert(Live {
+                            produced_ns: f.produced_ns,
+                            reference_epoch: f.reference_epoch,
+                        });
+                    recorded = serde_json::from_slice(&data).ok();
+                }
+                TopicKind::Motion => {
+                    let Ok(m) = serde_json::from_slice::<Motion>(&data) else {
+                        continue;
+                    };
+                    recorded = serde_json::from_slice(&data).ok();
+                    if m.flags.contains(MotionFlags::CAMERA_STALLED) {
+                        let stall = Arrival::Stall {
+                            camera: m.camera,
+                            stamp: m.stamp,
+                            calibration_id: m.calibration_id,
+                            produced_ns: m.produced_ns,
+                        };
+                        s.timeline.push((m.produced_ns, stall));
+                        if let Some(value) = recorded.take() {
+                            s.recorded.push((kind.clone(), value));
+                        }
+                        continue;
+                    }
+                    let first = s.motion[m.camera.index()]
+                        .insert(
+                            m.stamp.frame_id,
+                            Live {
+                                produced_ns: m.produced_ns,
+                                reference_epoch: 0,
+                            },
+                        )
+                        .is_none();
+                    if first {
+                        s.timeline
+                            .push((m.produced_ns, Arrival::Motion(m.camera, m.stamp.frame_id)));
+                    }
+                }
+                TopicKind::Gaze => {
+                    let Ok(g) = serde_json::from_slice::<Gaze>(&data) else {
+                        continue;
+                    };
+                    recorded = serde_json::from_slice(&data).ok();
+                    let frame_id = g.stamp.frame_id;
+                    // A missing sample for a refused input names no frame of a camera.
+                    if frame_id == 0 {
+                        continue;
+                    }
+                    let alone = (g.pose == Err(MissingReason::NoStereo)).then(|| {
+                        if s.features[0].contains_key(&frame_id) {
+                            CameraId::Left
+                        } else {
+                            CameraId::Right
+                        }
+                    });
+                    s.pairs.push(Pair {
+                        frame_id,
+                        alone,
+                        produced_ns: g.produced_ns,
+                    });
+                    gaze_logged.push((log_ns, frame_id));
+                }
+                TopicKind::Gate => {
+                    let Ok(g) = serde_json::from_slice::<Gate>(&data) else {
+                        continue;
+                    };
+                    recorded = serde_json::from_slice(&data).ok();
+                    if let Some(stamp) = g.stamp {
+                        answered.entry(stamp.frame_id).or_insert(g.produced_ns);
+                    }
+                    s.timeline.push((g.produced_ns, Arrival::Tick));
+                }
+                TopicKind::Health(_) => {
+                    if let Ok(h) = serde_json::from_slice::<Health>(&data) {
+                        s.timeline.push((h.produced_ns, Arrival::Health(h)));
+                    }
+                }
+                TopicKind::CameraState(_) => {
+                    if let Ok(c) = serde_json::from_slice::<CameraState>(&data) {
+                        s.timeline.push((c.produced_ns, Arrival::Camera(c)));
+                    }
+                }
+                TopicKind::Command => {
+                    if let Ok(c) = serde_json::from_slice::<OperatorCommand>(&data) {
+                        s.timeline.push((log_ns, Arrival::Command(c)));
+                    }
+                }
+                TopicKind::Reference => {
+                    if let Ok(r) = serde_json::from_slice::<ReferenceEpoch>(&data) {
+                        s.announced.push((r.produced_ns, r.epoch));
+                        if s.epochs.last() != Some(&r.epoch) && !s.epochs.contains(&r.epoch) {
+                            s.epochs.push(r.epoch);
+                        }
+                    }
+                }
+                TopicKind::Preview(_) | TopicKind::Events => {}
+            }
+            if let Some(value) = recorded {
+                s.recorded.push((kind.clone(), value));
+            }
+        }
+        // Each gaze sample reached the arbiter when it answered it (the recorder's arrival
+        // where no answer was recorded).
+        for (logged, frame_id) in gaze_logged {
+            let at = answered.get(&frame_id).copied().unwrap_or(logged);
+            s.timeline.push((at, Arrival::Gaze(frame_id)));
+        }
+        // By time; at one instant the gaze first (the arbiter answered it at that instant),
+        // then the gate messages it published; otherwise as recorded (the sort is stable).
+        let rank = |a: &Arrival| match a {
+            Arrival::Gaze(_) => 0,
+            Arrival::Tick => 2,
+            _ => 1,
+        };
+        s.timeline.sort_by_key(|(at, a)| (*at, rank(a)));
+        s.announced.sort_by_key(|(at, _)| *at);
+        s
+    }
+}
