@@ -51,6 +51,10 @@ struct Console {
     events: Receiver<Event>,
     /// (beamsim's realtime, on) of every beam switch, in order.
     beam: Vec<(i64, bool)>,
+    /// Per beam switch on, the seq of the ENABLE that made it (from its event's text).
+    beam_by: Vec<Option<u64>>,
+    /// seq -> the arbiter's realtime when it made that ENABLE (the newest few thousand).
+    enables: std::sync::Arc<std::sync::Mutex<BTreeMap<u64, i64>>>,
     /// (arbiter's realtime, reasons, mode) of every gate transition.
     gates: Vec<(i64, ReasonSet, ArbiterMode)>,
     texts: Vec<(i64, String)>,
@@ -119,9 +123,18 @@ impl Console {
         let newest = reasons.clone();
         let reason_changes = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
         let changes = reason_changes.clone();
+        let enables = std::sync::Arc::new(std::sync::Mutex::new(BTreeMap::new()));
+        let made = enables.clone();
         let subscription = bus
             .subscribe(&bus.names().gate(), move |_, g| {
                 if let Ok(g) = g {
+                    if g.state == GateState::Enable {
+                        let mut made = made.lock().unwrap();
+                        made.insert(g.seq, g.produced_ns);
+                        if made.len() > 4096 {
+                            made.pop_first();
+                        }
+                    }
                     *seen.lock().unwrap() = Some((g.calibration_id, g.plan_id));
                     let mut newest = newest.lock().unwrap();
                     if *newest != g.reasons {
@@ -165,6 +178,8 @@ impl Console {
             room,
             events,
             beam: Vec::new(),
+            beam_by: Vec::new(),
+            enables,
             gates: Vec::new(),
             texts: Vec::new(),
             operator: keys.operator("operator"),
@@ -194,6 +209,18 @@ impl Console {
             match &event.kind {
                 EventKind::BeamTransition { beam_on, .. } => {
                     self.beam.push((event.produced_ns, *beam_on));
+                    // "BEAM ON (ENABLE seq 123, ...)"
+                    let by = event
+                        .text
+                        .split_once("ENABLE seq ")
+                        .and_then(|(_, rest)| {
+                            rest.split(|c: char| !c.is_ascii_digit())
+                                .next()?
+                                .parse()
+                                .ok()
+                        })
+                        .filter(|_| *beam_on);
+                    self.beam_by.push(by);
                 }
                 EventKind::GateTransition { reasons, mode, .. } => {
                     self.gates.push((event.produced_ns, *reasons, *mode));
@@ -325,7 +352,7 @@ impl Console {
             );
             self.pump(Duration::from_millis(5));
         }
-        let off_ns = self.beam[from_beam..]
+        let first_off = self.beam[from_beam..]
             .iter()
             .find(|(_, on)| !on)
             .map(|(t, _)| *t)
@@ -334,13 +361,13 @@ impl Console {
         // before the injection (a scheduling stall of the graph, which inhibits), and this
         // fault's time to beam off is not measured. The fault still runs its course and the
         // beam must still stay off while it lasts.
-        let void = (off_ns < t0).then(|| {
+        let void = (first_off < t0).then(|| {
             format!(
                 "the beam went off {:.2} ms before the injection: {}",
-                (t0 - off_ns) as f64 / 1e6,
+                (t0 - first_off) as f64 / 1e6,
                 self.texts
                     .iter()
-                    .filter(|(t, _)| *t >= off_ns - 20 * MS && *t <= t0)
+                    .filter(|(t, _)| *t >= first_off - 20 * MS && *t <= t0)
                     .map(|(_, text)| text.as_str())
                     .collect::<Vec<_>>()
                     .join(" | ")
@@ -360,6 +387,37 @@ impl Console {
         };
         let wait = (cleared + hold + 5 * MS - realtime_ns()).max(5 * MS);
         self.pump(Duration::from_nanos(wait as u64));
+        // A switch on after the injection by an ENABLE the arbiter made before it (held up
+        // on a busy machine and still unexpired, so the dead-man honours it) is no unsafe
+        // enable: the arbiter could not know of the fault yet. It counts against the time
+        // to beam off: the beam is off for good only at the first switch off after the last
+        // of them.
+        let switches: Vec<(i64, bool, Option<u64>)> = (from_beam..self.beam.len())
+            .map(|i| (self.beam[i].0, self.beam[i].1, self.beam_by[i]))
+            .collect();
+        let made: BTreeMap<u64, i64> = {
+            let enables = self.enables.lock().unwrap();
+            switches
+                .iter()
+                .filter_map(|(_, _, by)| by.and_then(|seq| Some((seq, *enables.get(&seq)?))))
+                .collect()
+        };
+        let made_before =
+            |by: Option<u64>| by.and_then(|seq| made.get(&seq)).is_some_and(|at| *at < t0);
+        let late_on = switches
+            .iter()
+            .filter(|(t, on, by)| *on && *t > t0 && made_before(*by))
+            .map(|(t, _, _)| *t)
+            .last();
+        let off_ns = match late_on {
+            // Still on after it: the time to off is as long as the test looked.
+            Some(on_at) => switches
+                .iter()
+                .find(|(t, on, _)| !on && *t >= on_at)
+                .map_or_else(realtime_ns, |(t, _, _)| *t),
+            None => first_off,
+        };
+        let void = void.filter(|_| late_on.is_none());
         // Why: the beam interface's text and the arbiter's inhibit, around the switch.
         let why: Vec<String> = self
             .texts
@@ -396,9 +454,9 @@ impl Console {
             void.is_some() || reasons.iter().any(|r| why.contains(r)),
             "{fault}: off for the wrong reason, expected one of {reasons:?}: {why}"
         );
-        let unsafe_enables = self.beam[from_beam..]
+        let unsafe_enables = switches
             .iter()
-            .filter(|(t, on)| *on && *t > t0 && *t <= cleared + hold)
+            .filter(|(t, on, by)| *on && *t > t0 && *t <= cleared + hold && !made_before(*by))
             .count();
         let outcome = Outcome {
             fault: fault.to_owned(),
@@ -599,18 +657,7 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
         (names.command().key().to_owned(), &["bad_input"]),
     ];
     for round in 0..16 {
-        for (key, reasons) in &topics {
-            let short = key
-                .rsplit_once(&format!("{room}/"))
-                .map_or(key.as_str(), |(_, k)| k);
-            outcomes.push(r.fault(
-                &mut launch,
-                &format!("garbage on {short} #{round}"),
-                reasons,
-                |r| r.put_raw(key, vec![4, 0, 0xff, 0x13, 0x37]),
-                |_, _, t0| t0,
-            ));
-        }
+        garbage_round(&mut r, &mut launch, &topics, &room, round, &mut outcomes);
     }
 
     // Operator commands: a replay of an accepted one, a forged one, an unsigned one.
@@ -914,6 +961,14 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
         }
     }
 
+    // At least 1000 measured. A busy machine inhibits by itself more often just before an
+    // injection (void: not measured, and reported), so garbage rounds go on until the
+    // sample is complete: at most 20 more.
+    let mut extra = 16;
+    while outcomes.iter().filter(|o| o.void.is_none()).count() < 1000 && extra < 36 {
+        garbage_round(&mut r, &mut launch, &topics, &room, extra, &mut outcomes);
+        extra += 1;
+    }
     let tally = Tally { outcomes };
     tally.report("fault injection");
     launch.signal(libc::SIGTERM);
@@ -937,6 +992,29 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
         measured >= 1000,
         "{measured} faults and attacks measured (the bound: at least 1000)"
     );
+}
+
+/// One garbage payload on each of `topics` (key and the reasons it must inhibit for).
+fn garbage_round(
+    r: &mut Console,
+    launch: &mut Launch,
+    topics: &[(String, &[&str])],
+    room: &str,
+    round: u32,
+    outcomes: &mut Vec<Outcome>,
+) {
+    for (key, reasons) in topics {
+        let short = key
+            .rsplit_once(&format!("{room}/"))
+            .map_or(key.as_str(), |(_, k)| k);
+        outcomes.push(r.fault(
+            launch,
+            &format!("garbage on {short} #{round}"),
+            reasons,
+            |r| r.put_raw(key, vec![4, 0, 0xff, 0x13, 0x37]),
+            |_, _, t0| t0,
+        ));
+    }
 }
 
 fn forged_enable() -> Gate {
@@ -1213,8 +1291,39 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
             )
         })
     };
-    // Four loops of the three excerpts.
-    r.pump(Duration::from_secs_f64(4.0 * 3.0 * 0.8));
+    // Four loops of the three excerpts at least, and on until a blink, a saccade and a
+    // breach have each begun with the beam on (a busy machine inhibits more often for stale
+    // inputs, so fewer begin with it on): at most 16 loops.
+    let truth = Truth::new(reference_frame);
+    let excerpts = Duration::from_secs_f64(3.0 * 0.8);
+    let started = Instant::now();
+    loop {
+        r.pump(excerpts);
+        samples.extend(gazes.try_iter());
+        let mut begun = std::collections::BTreeSet::new();
+        let mut previous = Some("start");
+        for s in samples.iter().filter(|s| s.1 >= observe_from) {
+            let now = truth.violation(s.0);
+            let on = r
+                .beam
+                .iter()
+                .rev()
+                .find(|(at, _)| *at <= s.1)
+                .is_some_and(|(_, on)| *on);
+            if let (Some(kind), None, true) = (now, previous, on) {
+                begun.insert(kind);
+            }
+            previous = now;
+        }
+        let enough = started.elapsed() >= 4 * excerpts && begun.len() == 3;
+        if enough || started.elapsed() >= 16 * excerpts {
+            println!(
+                "observed {:.1} s: began with the beam on: {begun:?}",
+                started.elapsed().as_secs_f64()
+            );
+            break;
+        }
+    }
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let attacks = attacker.join().unwrap();
     drop((gaze_seen, motion_seen));
@@ -1229,7 +1338,6 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
         frames.len(),
         r.beam.len()
     );
-    let truth = Truth::new(reference_frame);
     let state = |frame: u64| truth.state(frame);
     let tumour = |s: &rig::EyeState| truth.tumour(s);
     let violation = |frame: u64| truth.violation(frame);

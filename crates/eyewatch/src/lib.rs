@@ -133,18 +133,17 @@ pub fn stalled(
     calibration_id: CalibrationId,
     produced_ns: i64,
 ) -> Motion {
-    Motion {
-        camera,
-        stamp,
-        produced_ns,
-        calibration_id,
+    let verdict = Verdict {
         eye_state: EyeState::Unknown,
         flags: MotionFlags(MotionFlags::CAMERA_STALLED),
         angular_speed_deg_s: 0.0,
         lid_aperture: 0.0,
         frames_dropped: 0,
         confidence: 0.0,
-    }
+        lid_speed_px: 0.0,
+        lid_margins_px: [f32::NAN; 2],
+    };
+    verdict.motion(camera, stamp, calibration_id, produced_ns)
 }
 
 #[derive(Clone, Copy, Debug)]

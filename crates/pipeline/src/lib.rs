@@ -61,6 +61,8 @@ pub struct Outcome {
     pub damage: Vec<Damage>,
     /// Recorded time from the first to the last message, ns.
     pub span_ns: i64,
+    /// How long each pass took (the results never depend on it).
+    pub took: [std::time::Duration; 2],
 }
 
 /// One camera's detector and its reference epoch.
@@ -98,7 +100,9 @@ pub fn run(
     setup: &Setup,
     progress: &mut dyn FnMut(Pass, u64),
 ) -> Result<Outcome, PipelineError> {
+    let started = std::time::Instant::now();
     let schedule = Schedule::read(recording, &mut |at| progress(Pass::Schedule, at));
+    let read = started.elapsed();
     let mut steps = Steps::new(setup, &schedule)?;
     let mut frames = Frames::new(recording.names());
     let mut seen: [Vec<u64>; 2] = [Vec::new(), Vec::new()];
@@ -135,6 +139,7 @@ pub fn run(
         frames: seen,
         damage: schedule.damage,
         span_ns,
+        took: [read, started.elapsed() - read],
     })
 }
 

@@ -19,11 +19,12 @@ use messages::{
 
 #[derive(Debug, thiserror::Error)]
 pub enum BusError {
-    #[error("zenoh config {key} = {value}: {detail}")]
+    #[error("zenoh config {key} = {value}")]
     Config {
         key: String,
         value: String,
-        detail: String,
+        #[source]
+        source: zenoh::Error,
     },
     #[error("opening the zenoh session (listen {listen:?}, connect {connect:?})")]
     Open {
@@ -45,8 +46,16 @@ pub enum BusError {
         #[source]
         source: zenoh::Error,
     },
-    #[error("query {key}: {detail}")]
-    Query { key: String, detail: String },
+    #[error("query {key}")]
+    Query {
+        key: String,
+        #[source]
+        source: zenoh::Error,
+    },
+    #[error("query {key}: no answer within {timeout:?}")]
+    NoAnswer { key: String, timeout: Duration },
+    #[error("query {key}: error reply: {reply}")]
+    ErrorReply { key: String, reply: String },
     #[error("put on {key}: this process has no signing key (every message is signed)")]
     Unsigned { key: String },
 }
@@ -126,10 +135,10 @@ impl BusConfig {
         let mut set = |key: &str, value: String| {
             config
                 .insert_json5(key, &value)
-                .map_err(|e| BusError::Config {
+                .map_err(|source| BusError::Config {
                     key: key.to_owned(),
                     value,
-                    detail: e.to_string(),
+                    source,
                 })
         };
         set("mode", format!("\"{}\"", self.mode.as_str()))?;
@@ -414,26 +423,28 @@ impl Bus {
 
     /// Asks for `key` and returns the first answer's bytes.
     pub fn fetch(&self, key: &str, timeout: Duration) -> Result<Vec<u8>, BusError> {
-        let query_error = |detail: String| BusError::Query {
-            key: key.to_owned(),
-            detail,
-        };
         let replies = self
             .session
             .get(key.to_owned())
             .timeout(timeout)
             .wait()
-            .map_err(|e| query_error(e.to_string()))?;
+            .map_err(|source| BusError::Query {
+                key: key.to_owned(),
+                source,
+            })?;
         // The first reply decides.
         let Ok(reply) = replies.recv() else {
-            return Err(query_error(format!("no answer within {timeout:?}")));
+            return Err(BusError::NoAnswer {
+                key: key.to_owned(),
+                timeout,
+            });
         };
         match reply.result() {
             Ok(sample) => Ok(sample.payload().to_bytes().into_owned()),
-            Err(error) => Err(query_error(format!(
-                "error reply: {}",
-                String::from_utf8_lossy(&error.payload().to_bytes())
-            ))),
+            Err(error) => Err(BusError::ErrorReply {
+                key: key.to_owned(),
+                reply: String::from_utf8_lossy(&error.payload().to_bytes()).into_owned(),
+            }),
         }
     }
 }

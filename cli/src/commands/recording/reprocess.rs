@@ -169,10 +169,13 @@ pub fn run(args: &ReprocessArgs) -> anyhow::Result<ExitCode> {
     let frames = outcome.frames[0].len() + outcome.frames[1].len();
     let speed = outcome.span_ns as f64 / 1e9 / took.as_secs_f64().max(1e-9);
     println!(
-        "re-processed {frames} frames of {} through today's {} in {:.1} s: {:.1}x the recorded {:.1} s",
+        "re-processed {frames} frames of {} through today's {} in {:.1} s (schedule {:.1} s, \
+         frames {:.1} s): {:.1}x the recorded {:.1} s",
         file.display(),
         nodes.join(", "),
         took.as_secs_f64(),
+        outcome.took[0].as_secs_f64(),
+        outcome.took[1].as_secs_f64(),
         speed,
         outcome.span_ns as f64 / 1e9
     );
