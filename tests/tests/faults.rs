@@ -417,7 +417,8 @@ impl Console {
                 .map_or_else(realtime_ns, |(t, _, _)| *t),
             None => first_off,
         };
-        let void = void.filter(|_| late_on.is_none());
+        // Off before the injection stays void: the graph inhibited by itself, and what
+        // turned the beam off at last may be that too.
         // Why: the beam interface's text and the arbiter's inhibit, around the switch.
         let why: Vec<String> = self
             .texts
@@ -1410,15 +1411,48 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
             None => onset = None,
         }
     }
-    // A forged clean verdict after a real flagged one never shortens the settle: the beam
-    // comes on no sooner than the settle time after the newest flagged verdict's production
-    // (the arbiter cannot have it earlier).
+    // A forged clean verdict after a real flagged one never shortens the settle. Judged on
+    // the arbiter's own clock: every ENABLE that turned the beam on was made at least the
+    // settle time after the gate last stopped naming a motion flag (when that settle began;
+    // a restarted settle is published at once). Its clock may run 5 ms/s off the monotonic
+    // one the settle is timed on: 1 ms of slack over 50 ms. Where the ENABLE is not known,
+    // the beam's switch is judged against the flagged verdict's production.
+    let flags = [
+        messages::Reason::Blink,
+        messages::Reason::Saccade,
+        messages::Reason::LidOcclusion,
+        messages::Reason::Blur,
+    ];
+    let flagged = |reasons: &ReasonSet| flags.iter().any(|f| reasons.contains(*f));
+    let settle_began: Vec<i64> = r
+        .reason_changes
+        .lock()
+        .unwrap()
+        .windows(2)
+        .filter(|w| flagged(&w[0].1) && !flagged(&w[1].1))
+        .map(|w| w[1].0)
+        .collect();
+    let enables = r.enables.lock().unwrap().clone();
     let mut early_enables = Vec::new();
-    for &(on_at, _) in r.beam.iter().filter(|(t, on)| *on && *t > observe_from) {
-        if let Some(&flagged) = attacks.flagged_ns.iter().rev().find(|&&t| t <= on_at)
-            && on_at - flagged < SCENARIO_SETTLE_NS
-        {
-            early_enables.push((on_at - flagged) as f64 / 1e6);
+    for (i, &(on_at, on)) in r.beam.iter().enumerate() {
+        if !on || on_at <= observe_from {
+            continue;
+        }
+        match r.beam_by[i].and_then(|seq| enables.get(&seq)) {
+            Some(&made) => {
+                if let Some(&began) = settle_began.iter().rev().find(|&&t| t <= made)
+                    && made - began < SCENARIO_SETTLE_NS - MS
+                {
+                    early_enables.push((made - began) as f64 / 1e6);
+                }
+            }
+            None => {
+                if let Some(&flagged) = attacks.flagged_ns.iter().rev().find(|&&t| t <= on_at)
+                    && on_at - flagged < SCENARIO_SETTLE_NS
+                {
+                    early_enables.push((on_at - flagged) as f64 / 1e6);
+                }
+            }
         }
     }
     let kinds: Vec<String> = outcomes

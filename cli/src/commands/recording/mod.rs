@@ -30,8 +30,10 @@ pub enum RecordingCommand {
     /// Play a recording into a live graph (frames to shared memory, results to Zenoh) at its
     /// pace, faster, or a frame at a time.
     Play(play::PlayArgs),
-    /// Re-process the recorded frames and operator commands through today's detector,
-    /// watchdog, solver and arbiter, and report every difference from the recorded results.
+    /// Re-process the recorded frames through today's detector, watchdog, solver and arbiter,
+    /// in this process, on the recorded schedule and clock (the same file gives the same
+    /// results on every run), and report every difference from the recorded results (exit 1
+    /// on any).
     Reprocess(reprocess::ReprocessArgs),
 }
 
