@@ -387,11 +387,11 @@ impl Console {
         };
         let wait = (cleared + hold + 5 * MS - realtime_ns()).max(5 * MS);
         self.pump(Duration::from_nanos(wait as u64));
-        // A switch on after the injection by an ENABLE the arbiter made before it (held up
-        // on a busy machine and still unexpired, so the dead-man honours it) is no unsafe
-        // enable: the arbiter could not know of the fault yet. It counts against the time
-        // to beam off: the beam is off for good only at the first switch off after the last
-        // of them.
+        // A switch on after the injection by an ENABLE the arbiter made within the time it
+        // has to switch off (before it could know of the fault: a late delivery after the
+        // beam went off on its own, still unexpired, so the dead-man honours it) is no unsafe
+        // enable. It counts against the time to beam off: the beam is off for good only at
+        // the first switch off after the last of them, and that must be within 15 ms too.
         let switches: Vec<(i64, bool, Option<u64>)> = (from_beam..self.beam.len())
             .map(|i| (self.beam[i].0, self.beam[i].1, self.beam_by[i]))
             .collect();
@@ -402,8 +402,10 @@ impl Console {
                 .filter_map(|(_, _, by)| by.and_then(|seq| Some((seq, *enables.get(&seq)?))))
                 .collect()
         };
-        let made_before =
-            |by: Option<u64>| by.and_then(|seq| made.get(&seq)).is_some_and(|at| *at < t0);
+        let made_before = |by: Option<u64>| {
+            by.and_then(|seq| made.get(&seq))
+                .is_some_and(|at| *at < t0 + OFF_WITHIN_NS)
+        };
         let late_on = switches
             .iter()
             .filter(|(t, on, by)| *on && *t > t0 && made_before(*by))
