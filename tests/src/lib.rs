@@ -128,6 +128,9 @@ pub fn at_rate(text: String, fps: u32) -> String {
         )
 }
 
+/// A test of one line of a graph's output.
+pub type LineMatch<'a> = &'a dyn Fn(&str) -> bool;
+
 /// The recorder's block of `launch/sim.toml` (its last node).
 const RECORDER_BLOCK: &str = "\n[[node]]\nname = \"recorder\"";
 const MONITOR_BLOCK: &str = "\n[[node]]\nname = \"monitor\"";
@@ -366,7 +369,7 @@ impl Launch {
     /// machine takes longer to get there, never less far.
     pub fn stream_until(
         &mut self,
-        first: Option<(&str, &dyn Fn(&str) -> bool)>,
+        first: Option<(&str, LineMatch<'_>)>,
         time: Duration,
     ) -> ExitStatus {
         // From the launch's first line: a camera may have started before this call.

@@ -410,7 +410,7 @@ impl Console {
             .iter()
             .filter(|(t, on, by)| *on && *t > t0 && made_before(*by))
             .map(|(t, _, _)| *t)
-            .last();
+            .next_back();
         let off_ns = match late_on {
             // Still on after it: the time to off is as long as the test looked.
             Some(on_at) => switches
