@@ -400,12 +400,14 @@ impl Steps {
                 continue;
             };
             arbiter.step(input, *at, *at, &mut self.gate_out);
-            let outs: Vec<Output> = self.gate_out.drain(..).collect();
-            for out in outs {
+            // Taken and given back: no allocation per input.
+            let mut outs = std::mem::take(&mut self.gate_out);
+            for out in outs.drain(..) {
                 if let Output::Gate(gate) = out {
                     self.emit(TopicKind::Gate, &gate);
                 }
             }
+            self.gate_out = outs;
         }
         // What the steps after a frame no longer need.
         if let Some(m) = made_through {

@@ -55,6 +55,13 @@ pub enum Arrival {
     Tick,
 }
 
+/// A recorded result, parsed once: as it was recorded (for comparing) and as its message.
+fn result<T: serde::de::DeserializeOwned>(data: &[u8]) -> Option<(serde_json::Value, T)> {
+    let value: serde_json::Value = serde_json::from_slice(data).ok()?;
+    let message = T::deserialize(&value).ok()?;
+    Some((value, message))
+}
+
 /// The recorded run's schedule, from every message but the frames.
 #[derive(Default)]
 pub struct Schedule {
@@ -120,11 +127,9 @@ impl Schedule {
                 Some((first, last)) => (first.min(log_ns), last.max(log_ns)),
                 None => (log_ns, log_ns),
             });
-            // Results go to `recorded` as they are; the schedule takes what it needs.
-            let mut recorded: Option<serde_json::Value> = None;
             match kind {
                 TopicKind::Features(camera) => {
-                    let Ok(f) = serde_json::from_slice::<Features>(&data) else {
+                    let Some((value, f)) = result::<Features>(&data) else {
                         continue;
                     };
                     s.features[camera.index()]
@@ -133,13 +138,13 @@ impl Schedule {
                             produced_ns: f.produced_ns,
                             reference_epoch: f.reference_epoch,
                         });
-                    recorded = serde_json::from_slice(&data).ok();
+                    s.recorded.push((kind.clone(), value));
                 }
                 TopicKind::Motion => {
-                    let Ok(m) = serde_json::from_slice::<Motion>(&data) else {
+                    let Some((value, m)) = result::<Motion>(&data) else {
                         continue;
                     };
-                    recorded = serde_json::from_slice(&data).ok();
+                    s.recorded.push((kind.clone(), value));
                     if m.flags.contains(MotionFlags::CAMERA_STALLED) {
                         let stall = Arrival::Stall {
                             camera: m.camera,
@@ -148,9 +153,6 @@ impl Schedule {
                             produced_ns: m.produced_ns,
                         };
                         s.timeline.push((m.produced_ns, stall));
-                        if let Some(value) = recorded.take() {
-                            s.recorded.push((kind.clone(), value));
-                        }
                         continue;
                     }
                     let first = s.motion[m.camera.index()]
@@ -168,15 +170,15 @@ impl Schedule {
                     }
                 }
                 TopicKind::Gaze => {
-                    let Ok(g) = serde_json::from_slice::<Gaze>(&data) else {
+                    let Some((value, g)) = result::<Gaze>(&data) else {
                         continue;
                     };
-                    recorded = serde_json::from_slice(&data).ok();
                     let frame_id = g.stamp.frame_id;
                     // A missing sample for a refused input names no frame of a camera.
                     if frame_id == 0 {
                         continue;
                     }
+                    s.recorded.push((kind.clone(), value));
                     let alone = (g.pose == Err(MissingReason::NoStereo)).then(|| {
                         if s.features[0].contains_key(&frame_id) {
                             CameraId::Left
@@ -192,10 +194,10 @@ impl Schedule {
                     gaze_logged.push((log_ns, frame_id));
                 }
                 TopicKind::Gate => {
-                    let Ok(g) = serde_json::from_slice::<Gate>(&data) else {
+                    let Some((value, g)) = result::<Gate>(&data) else {
                         continue;
                     };
-                    recorded = serde_json::from_slice(&data).ok();
+                    s.recorded.push((kind.clone(), value));
                     if let Some(stamp) = g.stamp {
                         answered.entry(stamp.frame_id).or_insert(g.produced_ns);
                     }
@@ -219,15 +221,12 @@ impl Schedule {
                 TopicKind::Reference => {
                     if let Ok(r) = serde_json::from_slice::<ReferenceEpoch>(&data) {
                         s.announced.push((r.produced_ns, r.epoch));
-                        if s.epochs.last() != Some(&r.epoch) && !s.epochs.contains(&r.epoch) {
+                        if !s.epochs.contains(&r.epoch) {
                             s.epochs.push(r.epoch);
                         }
                     }
                 }
                 TopicKind::Preview(_) | TopicKind::Events => {}
-            }
-            if let Some(value) = recorded {
-                s.recorded.push((kind.clone(), value));
             }
         }
         // Each gaze sample reached the arbiter when it answered it (the recorder's arrival
