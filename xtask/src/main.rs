@@ -194,23 +194,33 @@ fn test() -> Result<(), String> {
         "the_treatment_scenarios_",
     ]);
     // `--workspace`, as above: `-p tests` alone would unify features differently and
-    // build the stack a second time.
-    let faults = cargo(&[
-        "test",
-        "--release",
-        "--workspace",
-        "--test",
-        "faults",
-        "--no-fail-fast",
-        "--",
-        "--nocapture",
-        "--test-threads",
-        "1",
-    ]);
-    match (suite, faults) {
-        (Ok(()), Ok(())) => Ok(()),
-        (Err(a), Err(b)) => Err(format!("{a}; {b}")),
-        (Err(e), Ok(())) | (Ok(()), Err(e)) => Err(e),
+    // build the stack a second time. The injected faults last, so that a log cut to its end
+    // still shows their report and what failed.
+    let fault_test = |name: &str| {
+        cargo(&[
+            "test",
+            "--release",
+            "--workspace",
+            "--test",
+            "faults",
+            "--no-fail-fast",
+            "--",
+            name,
+            "--nocapture",
+            "--test-threads",
+            "1",
+        ])
+    };
+    let results = [
+        suite,
+        fault_test("the_treatment_scenarios_"),
+        fault_test("injected_faults_"),
+    ];
+    let failed: Vec<String> = results.into_iter().filter_map(Result::err).collect();
+    if failed.is_empty() {
+        Ok(())
+    } else {
+        Err(failed.join("; "))
     }
 }
 

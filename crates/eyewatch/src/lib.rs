@@ -307,10 +307,13 @@ impl EyeWatch {
 
         // Frame quality against the reference.
         let (sharpness, _) = self.quality(centre);
-        let mean =
-            self.quarter.iter().map(|&v| f64::from(v)).sum::<f64>() / self.quarter.len() as f64;
-        let saturated =
-            self.cells.iter().filter(|&&v| v >= 250.0).count() as f64 / self.cells.len() as f64;
+        let mean = exact_sum(&self.quarter) / self.quarter.len() as f64;
+        let saturated = self
+            .cells
+            .iter()
+            .map(|&v| u32::from(v >= 250.0))
+            .sum::<u32>() as f64
+            / self.cells.len() as f64;
         if let Some(r) = self.reference {
             if sharpness < 0.5 * r.sharpness && state == EyeState::Open {
                 flags.insert(MotionFlags::BLUR);
@@ -451,16 +454,7 @@ impl EyeWatch {
             let y = origin[1] + cy * HALF;
             let a = &pixels[y * self.width + origin[0]..][..cw * HALF];
             let b = &pixels[(y + 1) * self.width + origin[0]..][..cw * HALF];
-            let out = &mut self.cells[cy * cw..(cy + 1) * cw];
-            // Pairs as chunks: no index arithmetic, so the loop vectorises.
-            for ((o, a), b) in out
-                .iter_mut()
-                .zip(a.chunks_exact(HALF))
-                .zip(b.chunks_exact(HALF))
-            {
-                *o = (u16::from(a[0]) + u16::from(a[1]) + u16::from(b[0]) + u16::from(b[1])) as f32
-                    / 4.0;
-            }
+            halve_rows(a, b, &mut self.cells[cy * cw..(cy + 1) * cw]);
         }
     }
 
@@ -491,16 +485,20 @@ impl EyeWatch {
         // Below the dark limbus ring and the lashes: the pupil alone.
         let threshold = dark + 0.25 * (median - dark);
         let qw = self.cw() / 2;
-        let (mut n, mut sx, mut sy) = (0f64, 0f64, 0f64);
+        // Counts and coordinate sums in integers: exactly what f64 sums of them would be.
+        let (mut n, mut sx, mut sy) = (0usize, 0usize, 0usize);
         for (y, row) in self.quarter.chunks_exact(qw).enumerate() {
+            let (mut count, mut xs) = (0usize, 0usize);
             for (x, &v) in row.iter().enumerate() {
-                if v < threshold {
-                    n += 1.0;
-                    sx += x as f64;
-                    sy += y as f64;
-                }
+                let dark = usize::from(v < threshold);
+                count += dark;
+                xs += dark * x;
             }
+            n += count;
+            sx += xs;
+            sy += count * y;
         }
+        let (n, sx, sy) = (n as f64, sx as f64, sy as f64);
         // At least a small pupil's worth of cells; quarter cells to half cells.
         (n >= 10.0).then(|| {
             (
@@ -663,6 +661,33 @@ impl EyeWatch {
     }
 }
 
+/// Cells of the half-resolution image per block of the loops below: fixed-size blocks let
+/// the compiler turn the pairwise sums into vector shuffles.
+const BLOCK: usize = 16;
+
+/// The 2x2 means of two rows of pixels into `out` (as wide as half a row).
+fn halve_rows(a: &[u8], b: &[u8], out: &mut [f32]) {
+    let mean = |a0: u8, a1: u8, b0: u8, b1: u8| {
+        (u16::from(a0) + u16::from(a1) + u16::from(b0) + u16::from(b1)) as f32 / 4.0
+    };
+    let mut blocks = out.chunks_exact_mut(BLOCK);
+    let (mut ra, mut rb) = (a.chunks_exact(2 * BLOCK), b.chunks_exact(2 * BLOCK));
+    for ((o, a), b) in (&mut blocks).zip(&mut ra).zip(&mut rb) {
+        // Column sums first (one vector add), then the pairs.
+        let mut s = [0u16; 2 * BLOCK];
+        for k in 0..2 * BLOCK {
+            s[k] = u16::from(a[k]) + u16::from(b[k]);
+        }
+        for k in 0..BLOCK {
+            o[k] = (s[2 * k] + s[2 * k + 1]) as f32 / 4.0;
+        }
+    }
+    let (a, b) = (ra.remainder(), rb.remainder());
+    for (k, o) in blocks.into_remainder().iter_mut().enumerate() {
+        *o = mean(a[2 * k], a[2 * k + 1], b[2 * k], b[2 * k + 1]);
+    }
+}
+
 /// 2x2 means of a `width`-wide cell image (odd edges dropped).
 fn quarter(cells: &[f32], width: usize, out: &mut Vec<f32>) {
     let (qw, qh) = (width / 2, cells.len() / width / 2);
@@ -671,7 +696,22 @@ fn quarter(cells: &[f32], width: usize, out: &mut Vec<f32>) {
     for y in 0..qh {
         let a = &cells[2 * y * width..][..2 * qw];
         let b = &cells[(2 * y + 1) * width..][..2 * qw];
-        for (x, o) in out[y * qw..(y + 1) * qw].iter_mut().enumerate() {
+        let row = &mut out[y * qw..(y + 1) * qw];
+        let mut blocks = row.chunks_exact_mut(BLOCK);
+        let (mut ra, mut rb) = (a.chunks_exact(2 * BLOCK), b.chunks_exact(2 * BLOCK));
+        for ((o, a), b) in (&mut blocks).zip(&mut ra).zip(&mut rb) {
+            // Every sum here is exact (cells are quarters of integers below 256), so the
+            // order of the adds does not change the result.
+            let mut s = [0f32; 2 * BLOCK];
+            for k in 0..2 * BLOCK {
+                s[k] = a[k] + b[k];
+            }
+            for k in 0..BLOCK {
+                o[k] = 0.25 * (s[2 * k] + s[2 * k + 1]);
+            }
+        }
+        let (a, b) = (ra.remainder(), rb.remainder());
+        for (x, o) in blocks.into_remainder().iter_mut().enumerate() {
             *o = 0.25 * (a[2 * x] + a[2 * x + 1] + b[2 * x] + b[2 * x + 1]);
         }
     }
@@ -711,6 +751,26 @@ fn strongest_step(profile: &[f32], sign: f32) -> Option<f64> {
         0.0
     };
     Some(at as f64 + f64::from(offset))
+}
+
+/// The sum of quarter-resolution cells (sixteenths of integers below 4096): exact in any
+/// order while a partial sum stays below 2^20, so blocks of 1024 are summed in f32 lanes and
+/// the blocks in f64, the same value as one f64 sum in order.
+fn exact_sum(values: &[f32]) -> f64 {
+    values
+        .chunks(1024)
+        .map(|block| {
+            let mut lanes = [0f32; LANES];
+            let chunks = block.chunks_exact(LANES);
+            let rest: f32 = chunks.remainder().iter().sum();
+            for c in chunks {
+                for k in 0..LANES {
+                    lanes[k] += c[k];
+                }
+            }
+            f64::from(lanes.iter().sum::<f32>() + rest)
+        })
+        .sum()
 }
 
 /// Eight lanes of sums: independent accumulators the compiler keeps in vector registers (one

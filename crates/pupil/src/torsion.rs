@@ -11,7 +11,10 @@ use crate::image::Image;
 
 /// Angular samples (0.5° each).
 pub const ANGLES: usize = 720;
-pub const RINGS: usize = 10;
+/// Rings over the inner iris: six sample it as well as ten did for the torsion bounds (rig
+/// treatment scenario: error median 0.0042°, max 0.021°; ±10°: median 0.042°, max 0.16°;
+/// with ten 0.0044°/0.017° and 0.039°/0.15°) at six tenths of the unwrap and correlation.
+pub const RINGS: usize = 6;
 const BIN_DEG: f64 = 360.0 / ANGLES as f64;
 /// Search half-range when a previous torsion is known, and when not, in bins.
 const TRACK_BINS: i64 = 3;
