@@ -12,6 +12,7 @@ use messages::{Event, EventKind, Names};
 use nodekit::{Shutdown, realtime_ns};
 use transport::{Bus, BusConfig};
 
+mod awake;
 mod shm;
 mod status;
 mod summary;
@@ -446,6 +447,11 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
         args.file.display(),
         prepared.zenoh.listen.join(", ")
     ));
+    let _awake = prepared
+        .checked
+        .file
+        .keep_cpus_awake
+        .then(|| awake::Awake::start(&mut |line| terminal.log(&line)));
     let mut nodes: Vec<Supervised> = prepared.plans.into_iter().map(Supervised::new).collect();
     let started_at = Instant::now();
     let mut failures = 0usize;
