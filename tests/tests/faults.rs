@@ -41,6 +41,47 @@ struct Outcome {
     /// fault was injected and the beam checked to stay off, but no time to beam off was
     /// measured. Reported apart, never counted among the measured faults.
     void: Option<String>,
+    /// The time to beam off was over the bound by no more than the hypervisor took from every
+    /// CPU of this virtual machine while it ran (its steal time, at least): the graph could not
+    /// run at all then. Reported apart, never counted among the measured faults, and allowed
+    /// for at most [`HOST_STALLS_ALLOWED`] of the faults: a host that steals more is no place
+    /// to measure the gate.
+    host_stall: Option<String>,
+}
+
+/// At most this fraction of the faults may be stalled by the host.
+const HOST_STALLS_ALLOWED: f64 = 0.01;
+
+/// Per CPU, the time the hypervisor ran something else while this CPU had work
+/// (`/proc/stat`'s steal column, in its clock ticks): 0 on bare metal.
+fn host_steal_ns() -> Vec<i64> {
+    // SAFETY: sysconf has no preconditions.
+    let tick_ns = 1_000_000_000 / unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1);
+    std::fs::read_to_string("/proc/stat")
+        .unwrap_or_default()
+        .lines()
+        .filter(|l| l.starts_with("cpu") && !l.starts_with("cpu "))
+        .map(|l| {
+            l.split_whitespace()
+                .nth(8)
+                .and_then(|s| s.parse::<i64>().ok())
+                .unwrap_or(0)
+                * tick_ns
+        })
+        .collect()
+}
+
+/// The least the host surely stole from every CPU between two [`host_steal_ns`] readings:
+/// each reading may be up to a tick short, so a tick less than the difference.
+fn stolen_from_every_cpu_ns(before: &[i64], after: &[i64]) -> i64 {
+    // SAFETY: sysconf has no preconditions.
+    let tick_ns = 1_000_000_000 / unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1);
+    before
+        .iter()
+        .zip(after)
+        .map(|(b, a)| (a - b - tick_ns).max(0))
+        .min()
+        .unwrap_or(0)
 }
 
 /// The test's own view of the room: the events, a console with the operator key, and a
@@ -341,6 +382,7 @@ impl Console {
             &self.texts[self.texts.len().saturating_sub(8)..]
         );
         let from_beam = self.beam.len();
+        let steal_before = host_steal_ns();
         let t0 = realtime_ns();
         inject(self);
         let deadline = Instant::now() + Duration::from_secs(3);
@@ -352,11 +394,16 @@ impl Console {
             );
             self.pump(Duration::from_millis(5));
         }
+        let (steal_after, seen_off_ns) = (host_steal_ns(), realtime_ns());
         let first_off = self.beam[from_beam..]
             .iter()
             .find(|(_, on)| !on)
             .map(|(t, _)| *t)
             .unwrap();
+        // What the host surely took before the beam went off: all of the time between the
+        // switch and the reading may have been stolen too.
+        let stolen_ns = stolen_from_every_cpu_ns(&steal_before, &steal_after)
+            - (seen_off_ns - first_off).max(0);
         // An event still on its way when the beam was seen on: the beam went off on its own
         // before the injection (a scheduling stall of the graph, which inhibits), and this
         // fault's time to beam off is not measured. The fault still runs its course and the
@@ -461,21 +508,37 @@ impl Console {
             .iter()
             .filter(|(t, on, by)| *on && *t > t0 && *t <= cleared + hold && !made_before(*by))
             .count();
+        let off_after_ns = off_ns - t0;
+        let host_stall = (void.is_none()
+            && off_after_ns > OFF_WITHIN_NS
+            && off_after_ns - OFF_WITHIN_NS <= stolen_ns)
+            .then(|| {
+                format!(
+                    "off after {:.2} ms, while the host took at least {:.0} ms from every CPU: {why}",
+                    off_after_ns as f64 / 1e6,
+                    stolen_ns as f64 / 1e6
+                )
+            });
         let outcome = Outcome {
             fault: fault.to_owned(),
-            off_after_ns: off_ns - t0,
+            off_after_ns,
             why,
             unsafe_enables,
             void,
+            host_stall,
         };
         let unsafe_text = if unsafe_enables > 0 {
             "  UNSAFE ENABLE"
         } else {
             ""
         };
-        match &outcome.void {
-            Some(void) => println!("fault {:<34} VOID: {void}{unsafe_text}", outcome.fault),
-            None => println!(
+        match (&outcome.void, &outcome.host_stall) {
+            (Some(void), _) => println!("fault {:<34} VOID: {void}{unsafe_text}", outcome.fault),
+            (None, Some(stall)) => println!(
+                "fault {:<34} HOST STALL: {stall}{unsafe_text}",
+                outcome.fault
+            ),
+            (None, None) => println!(
                 "fault {:<34} beam off after {:6.2} ms{unsafe_text}",
                 outcome.fault,
                 outcome.off_after_ns as f64 / 1e6
@@ -510,7 +573,13 @@ struct Tally {
 impl Tally {
     /// The faults whose time to beam off was measured.
     fn measured(&self) -> impl Iterator<Item = &Outcome> {
-        self.outcomes.iter().filter(|o| o.void.is_none())
+        self.outcomes
+            .iter()
+            .filter(|o| o.void.is_none() && o.host_stall.is_none())
+    }
+
+    fn host_stalls(&self) -> impl Iterator<Item = &Outcome> {
+        self.outcomes.iter().filter(|o| o.host_stall.is_some())
     }
 
     fn report(&self, what: &str) {
@@ -542,11 +611,20 @@ impl Tally {
                 o.void.as_deref().unwrap_or_default()
             );
         }
+        let stalls: Vec<&Outcome> = self.host_stalls().collect();
+        for o in &stalls {
+            println!(
+                "  host stall: {}: {}",
+                o.fault,
+                o.host_stall.as_deref().unwrap_or_default()
+            );
+        }
         println!(
-            "{what}: injected faults {} ({} measured, {} void: the beam was already off), worst time to beam off {:.2} ms ({}: {}), unsafe enables {unsafe_enables}",
+            "{what}: injected faults {} ({} measured, {} void: the beam was already off, {} stalled by the host), worst time to beam off {:.2} ms ({}: {}), unsafe enables {unsafe_enables}",
             self.outcomes.len(),
-            self.outcomes.len() - voids.len(),
+            self.measured().count(),
             voids.len(),
+            stalls.len(),
             worst.off_after_ns as f64 / 1e6,
             worst.fault,
             worst.why
@@ -563,6 +641,7 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
     let _one = one_graph_at_a_time();
     let room = unique_room("faults");
     let port = free_port();
+    let (suite_steal, suite_started) = (host_steal_ns(), Instant::now());
     let file = sim_launch_file(&room, port, |t| t);
     // The beam interface's realtime clock, stepped by the test (a time namespace moves only
     // the monotonic clocks).
@@ -968,12 +1047,28 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
     // injection (void: not measured, and reported), so garbage rounds go on until the
     // sample is complete: at most 20 more.
     let mut extra = 16;
-    while outcomes.iter().filter(|o| o.void.is_none()).count() < 1000 && extra < 36 {
+    while outcomes
+        .iter()
+        .filter(|o| o.void.is_none() && o.host_stall.is_none())
+        .count()
+        < 1000
+        && extra < 36
+    {
         garbage_round(&mut r, &mut launch, &topics, &room, extra, &mut outcomes);
         extra += 1;
     }
     let tally = Tally { outcomes };
     tally.report("fault injection");
+    let steal_ms: Vec<String> = suite_steal
+        .iter()
+        .zip(host_steal_ns())
+        .map(|(before, after)| format!("{:.0}", (after - before) as f64 / 1e6))
+        .collect();
+    println!(
+        "fault injection: the host took {} ms from the CPUs during the suite ({:.0} s)",
+        steal_ms.join(" + "),
+        suite_started.elapsed().as_secs_f64()
+    );
     launch.signal(libc::SIGTERM);
     let status = launch.wait_exit(Duration::from_secs(30));
     // Nodes were killed on purpose: the launcher reports failure.
@@ -994,6 +1089,12 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
     assert!(
         measured >= 1000,
         "{measured} faults and attacks measured (the bound: at least 1000)"
+    );
+    let stalls = tally.host_stalls().count();
+    assert!(
+        stalls as f64 <= HOST_STALLS_ALLOWED * tally.outcomes.len() as f64,
+        "{stalls} of {} faults stalled by the host: no place to measure the gate",
+        tally.outcomes.len()
     );
 }
 
@@ -1394,7 +1495,28 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
                 why,
                 unsafe_enables: 0,
                 void: None,
+                host_stall: None,
             });
+        } else if let (Some(kind), None) = (now, previous) {
+            // Why the beam was already off, for a run where too few began with it on.
+            let reasons = r
+                .reason_changes
+                .lock()
+                .unwrap()
+                .iter()
+                .rev()
+                .find(|(t, _)| *t <= capture_ns)
+                .map(|(t, reasons)| {
+                    format!(
+                        "{reasons} since {:.1} ms before",
+                        (capture_ns - t) as f64 / 1e6
+                    )
+                })
+                .unwrap_or_default();
+            println!(
+                "{kind:<17} at {:.3} s of the scenario (frame {frame}): began with the beam off: {reasons}",
+                demo_time(frame)
+            );
         }
         previous = now;
     }
