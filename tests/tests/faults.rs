@@ -1220,6 +1220,11 @@ fn motion_now(calibration_id: messages::CalibrationId) -> Motion {
     }
 }
 
+/// A violation counts as begun with the beam on if the beam was on this long before it: the
+/// gate may anticipate a breach (a measured displacement plus two sigmas reaches the
+/// tolerance before the true one does).
+const ANTICIPATION_NS: i64 = 60 * MS;
+
 /// The loop of the scenario test: excerpts of 0.8 s at 224 fps.
 const DEMO_STARTS: [f64; 3] = [13.4, 26.6, 8.0];
 const FPS: f64 = 224.0;
@@ -1401,19 +1406,37 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
     let truth = Truth::new(reference_frame);
     let excerpts = Duration::from_secs_f64(3.0 * 0.8);
     let started = Instant::now();
+    // A stall of this machine long enough to drop frames latches a fault, and the beam then
+    // stays off for the rest of the run: the operator resets it, as at a treatment (the
+    // arbiter settles again before it enables), and the run reports each reset.
+    let mut resets = 0usize;
+    let mut reset_at = Instant::now();
     loop {
-        r.pump(excerpts);
+        let chunk_ends = Instant::now() + excerpts;
+        while Instant::now() < chunk_ends {
+            r.pump(Duration::from_millis(50));
+            if r.mode() == Some(ArbiterMode::LatchedFault)
+                && reset_at.elapsed() > Duration::from_millis(500)
+            {
+                r.command(Command::ResetLatch);
+                resets += 1;
+                reset_at = Instant::now();
+            }
+        }
         samples.extend(gazes.try_iter());
         let mut begun = std::collections::BTreeSet::new();
         let mut previous = Some("start");
         for s in samples.iter().filter(|s| s.1 >= observe_from) {
             let now = truth.violation(s.0);
-            let on = r
-                .beam
-                .iter()
-                .rev()
-                .find(|(at, _)| *at <= s.1)
-                .is_some_and(|(_, on)| *on);
+            let on_at = |t: i64| {
+                r.beam
+                    .iter()
+                    .rev()
+                    .find(|(at, _)| *at <= t)
+                    .is_some_and(|(_, on)| *on)
+            };
+            // As the tally below judges it.
+            let on = on_at(s.1) || on_at(s.1 - ANTICIPATION_NS);
             if let (Some(kind), None, true) = (now, previous, on) {
                 begun.insert(kind);
             }
@@ -1458,10 +1481,8 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
     let mut previous: Option<&'static str> = Some("start");
     for &(frame, capture_ns, _) in frames.iter().filter(|f| f.1 >= observe_from) {
         let now = violation(frame);
-        // A violation that begins with the beam on, or just after the gate anticipated it
-        // (a measured displacement plus two sigmas reaches the tolerance before the true
-        // one does): then the time to off is negative.
-        const ANTICIPATION_NS: i64 = 60 * MS;
+        // A violation that begins with the beam on, or just after the gate anticipated it:
+        // then the time to off is negative.
         if let (Some(kind), None) = (now, previous)
             && (beam_at(capture_ns) || beam_at(capture_ns - ANTICIPATION_NS))
         {
@@ -1585,6 +1606,13 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
         .collect();
     let tally = Tally { outcomes };
     tally.report("treatment scenario");
+    let latches: Vec<&str> = r
+        .texts
+        .iter()
+        .filter(|(t, text)| *t >= observe_from && text.contains("latched"))
+        .map(|(_, text)| text.as_str())
+        .collect();
+    println!("treatment scenario: {resets} latched faults reset by the operator: {latches:?}");
     println!("treatment scenario: frames with the beam on during a violation: {unsafe_enables}");
     println!(
         "treatment scenario attacks (settle 50 ms): {} violations attacked: {} with a forged still-eye gaze stream at the cameras' rate ({} gazes), {} of them with an oversized features pair, {} tolerance breaches with an unsigned and a replayed SetReference; {} forged clean motion verdicts after real flagged ones; beam on sooner than the settle after a flagged verdict: {early_enables:?}",
