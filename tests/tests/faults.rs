@@ -71,32 +71,6 @@ fn host_steal_ns() -> Vec<i64> {
         .collect()
 }
 
-/// The gating path's processes whose waits for a CPU explain a late beam off.
-const WATCHED: [&str; 5] = ["router", "arbiter", "beamsim", "solver", "watchdog"];
-
-/// Per node of [`WATCHED`], the time its threads have spent runnable but waiting for a CPU
-/// (`/proc/<pid>/task/*/schedstat`), by the newest pid the launcher reported; 0 where unknown.
-fn run_queue_waits_ns(launch: &Launch) -> [i64; WATCHED.len()] {
-    WATCHED.map(|node| {
-        let needle = format!("[eyegate] started {node} (pid ");
-        let Some(pid) = launch.seen.iter().rev().find_map(|l| {
-            l.strip_prefix(&needle)?
-                .trim_end_matches(')')
-                .parse::<u32>()
-                .ok()
-        }) else {
-            return 0;
-        };
-        std::fs::read_dir(format!("/proc/{pid}/task"))
-            .into_iter()
-            .flatten()
-            .flatten()
-            .filter_map(|task| std::fs::read_to_string(task.path().join("schedstat")).ok())
-            .filter_map(|s| s.split_whitespace().nth(1)?.parse::<i64>().ok())
-            .sum()
-    })
-}
-
 /// The least the host surely stole from every CPU between two [`host_steal_ns`] readings:
 /// each reading may be up to a tick short, so a tick less than the difference.
 fn stolen_from_every_cpu_ns(before: &[i64], after: &[i64]) -> i64 {
@@ -409,7 +383,6 @@ impl Console {
         );
         let from_beam = self.beam.len();
         let steal_before = host_steal_ns();
-        let waits_before = run_queue_waits_ns(launch);
         let t0 = realtime_ns();
         inject(self);
         let deadline = Instant::now() + Duration::from_secs(3);
@@ -422,7 +395,6 @@ impl Console {
             self.pump(Duration::from_millis(5));
         }
         let (steal_after, seen_off_ns) = (host_steal_ns(), realtime_ns());
-        let waits_after = run_queue_waits_ns(launch);
         let first_off = self.beam[from_beam..]
             .iter()
             .find(|(_, on)| !on)
@@ -537,21 +509,6 @@ impl Console {
             .filter(|(t, on, by)| *on && *t > t0 && *t <= cleared + hold && !made_before(*by))
             .count();
         let off_after_ns = off_ns - t0;
-        // Over the bound: whether the gating path was kept from the CPUs meanwhile (a node
-        // restarted in the window shows its new threads' waits only).
-        let why = if off_after_ns > OFF_WITHIN_NS {
-            let waits: Vec<String> = WATCHED
-                .iter()
-                .zip(waits_before.iter().zip(&waits_after))
-                .map(|(node, (b, a))| format!("{node} {:.1}", (a - b).max(0) as f64 / 1e6))
-                .collect();
-            format!(
-                "{why} | waits for a CPU from the injection until the off was seen, ms: {}",
-                waits.join(", ")
-            )
-        } else {
-            why
-        };
         let host_stall = (void.is_none()
             && off_after_ns > OFF_WITHIN_NS
             && off_after_ns - OFF_WITHIN_NS <= stolen_ns)
