@@ -888,15 +888,17 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
             |_, _, t0| t0,
         ));
         // Oversized features pair, signed by the detector's own key (a node gone wrong):
-        // refused before any work, the solver says so at once.
+        // refused before any work, the solver says so at once. The keys are read before
+        // the injection: reading and parsing files took up to 50 ms on a busy machine, and
+        // that time is the test's, not the gate's.
+        let detectors = CameraId::BOTH.map(|camera| r.keys.node(&format!("detector-{camera}")));
         outcomes.push(r.fault(
             &mut launch,
             &format!("oversized features pair #{round}"),
             &["bad_input"],
             |r| {
-                for camera in CameraId::BOTH {
+                for (camera, signer) in CameraId::BOTH.into_iter().zip(&detectors) {
                     let key = r.bus.names().features(camera).key().to_owned();
-                    let signer = r.keys.node(&format!("detector-{camera}"));
                     let f = oversized_features(camera, r.ids().0);
                     let bytes = signer.seal(&key, 1, realtime_ns(), &messages::encode(&f));
                     r.put_raw(&key, bytes);
@@ -953,12 +955,13 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
             ("plan id mismatch", "plan_mismatch", "solver"),
             ("clock jump of a producer", "clock_skew", "camera-right"),
         ] {
+            // A new run of the producer's key for each fault, read before the injection.
+            let signer = r.keys.node(node);
             outcomes.push(r.fault(
                 &mut launch,
                 &format!("{fault} #{round}"),
                 &[reason],
                 |r| {
-                    let signer = r.keys.node(node);
                     let (key, body) = match node {
                         "watchdog" => {
                             let mut m = motion_now(r.ids().0);
