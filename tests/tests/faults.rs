@@ -978,7 +978,11 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
                             (gaze_key.clone(), messages::encode(&g))
                         }
                     };
-                    r.put_raw(&key, signer.seal(&key, 1, realtime_ns(), &body));
+                    // A new run is taken only if sent after the newest message admitted from
+                    // the producer, and the live node keeps sending (the watchdog every 2 ms):
+                    // sealed 20 ms ahead, this run is the newer one however long its way,
+                    // as a restarted node's would be.
+                    r.put_raw(&key, signer.seal(&key, 1, realtime_ns() + 20 * MS, &body));
                 },
                 |r, launch, _| {
                     launch.drain();
