@@ -49,14 +49,26 @@ struct Outcome {
     host_stall: Option<String>,
 }
 
+impl Outcome {
+    /// Its time to beam off counts: neither void nor stalled by the host.
+    fn measured(&self) -> bool {
+        self.void.is_none() && self.host_stall.is_none()
+    }
+}
+
 /// At most this fraction of the faults may be stalled by the host.
 const HOST_STALLS_ALLOWED: f64 = 0.01;
+
+/// `/proc/stat`'s clock tick.
+fn clock_tick_ns() -> i64 {
+    // SAFETY: sysconf has no preconditions.
+    1_000_000_000 / unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1)
+}
 
 /// Per CPU, the time the hypervisor ran something else while this CPU had work
 /// (`/proc/stat`'s steal column, in its clock ticks): 0 on bare metal.
 fn host_steal_ns() -> Vec<i64> {
-    // SAFETY: sysconf has no preconditions.
-    let tick_ns = 1_000_000_000 / unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1);
+    let tick_ns = clock_tick_ns();
     std::fs::read_to_string("/proc/stat")
         .unwrap_or_default()
         .lines()
@@ -74,8 +86,7 @@ fn host_steal_ns() -> Vec<i64> {
 /// The least the host surely stole from every CPU between two [`host_steal_ns`] readings:
 /// each reading may be up to a tick short, so a tick less than the difference.
 fn stolen_from_every_cpu_ns(before: &[i64], after: &[i64]) -> i64 {
-    // SAFETY: sysconf has no preconditions.
-    let tick_ns = 1_000_000_000 / unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1);
+    let tick_ns = clock_tick_ns();
     before
         .iter()
         .zip(after)
@@ -573,9 +584,7 @@ struct Tally {
 impl Tally {
     /// The faults whose time to beam off was measured.
     fn measured(&self) -> impl Iterator<Item = &Outcome> {
-        self.outcomes
-            .iter()
-            .filter(|o| o.void.is_none() && o.host_stall.is_none())
+        self.outcomes.iter().filter(|o| o.measured())
     }
 
     fn host_stalls(&self) -> impl Iterator<Item = &Outcome> {
@@ -889,8 +898,8 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
         ));
         // Oversized features pair, signed by the detector's own key (a node gone wrong):
         // refused before any work, the solver says so at once. The keys are read before
-        // the injection: reading and parsing files took up to 50 ms on a busy machine, and
-        // that time is the test's, not the gate's.
+        // the injection: reading and parsing the key files there took the console up to
+        // 9.6 ms beside two CPU hogs, time that is the test's, not the gate's.
         let detectors = CameraId::BOTH.map(|camera| r.keys.node(&format!("detector-{camera}")));
         outcomes.push(r.fault(
             &mut launch,
@@ -1054,13 +1063,7 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
     // injection (void: not measured, and reported), so garbage rounds go on until the
     // sample is complete: at most 20 more.
     let mut extra = 16;
-    while outcomes
-        .iter()
-        .filter(|o| o.void.is_none() && o.host_stall.is_none())
-        .count()
-        < 1000
-        && extra < 36
-    {
+    while outcomes.iter().filter(|o| o.measured()).count() < 1000 && extra < 36 {
         garbage_round(&mut r, &mut launch, &topics, &room, extra, &mut outcomes);
         extra += 1;
     }
@@ -1231,6 +1234,14 @@ fn motion_now(calibration_id: messages::CalibrationId) -> Motion {
 /// gate may anticipate a breach (a measured displacement plus two sigmas reaches the
 /// tolerance before the true one does).
 const ANTICIPATION_NS: i64 = 60 * MS;
+
+/// Whether the beam was on at `t`, by the beam interface's switches in order.
+fn beam_on_at(beam: &[(i64, bool)], t: i64) -> bool {
+    beam.iter()
+        .rev()
+        .find(|(at, _)| *at <= t)
+        .is_some_and(|(_, on)| *on)
+}
 
 /// The loop of the scenario test: excerpts of 0.8 s at 224 fps.
 const DEMO_STARTS: [f64; 3] = [13.4, 26.6, 8.0];
@@ -1435,15 +1446,8 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
         let mut previous = Some("start");
         for s in samples.iter().filter(|s| s.1 >= observe_from) {
             let now = truth.violation(s.0);
-            let on_at = |t: i64| {
-                r.beam
-                    .iter()
-                    .rev()
-                    .find(|(at, _)| *at <= t)
-                    .is_some_and(|(_, on)| *on)
-            };
             // As the tally below judges it.
-            let on = on_at(s.1) || on_at(s.1 - ANTICIPATION_NS);
+            let on = beam_on_at(&r.beam, s.1) || beam_on_at(&r.beam, s.1 - ANTICIPATION_NS);
             if let (Some(kind), None, true) = (now, previous, on) {
                 begun.insert(kind);
             }
@@ -1477,13 +1481,7 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
     let violation = |frame: u64| truth.violation(frame);
     let ref_state = truth.reference;
     let tumour_ref = truth.tumour_ref;
-    let beam_at = |t: i64| {
-        r.beam
-            .iter()
-            .rev()
-            .find(|(at, _)| *at <= t)
-            .is_some_and(|(_, on)| *on)
-    };
+    let beam_at = |t: i64| beam_on_at(&r.beam, t);
     let mut outcomes = Vec::new();
     let mut previous: Option<&'static str> = Some("start");
     for &(frame, capture_ns, _) in frames.iter().filter(|f| f.1 >= observe_from) {
