@@ -107,13 +107,26 @@ pub fn trace(image: &Image, blob: &Blob, rays: usize) -> BoundaryPoints {
         let (theta, dx, dy, r0, r1) = ray(k);
         profile.clear();
         let n = ((r1 - r0) / STEP) as usize;
-        for i in 0..n {
+        let at = |i: usize| {
             let r = r0 + i as f32 * STEP;
-            let (x, y) = (cx + r * dx, cy + r * dy);
-            if !image.contains(x, y) {
-                break;
+            (cx + r * dx, cy + r * dy)
+        };
+        // The samples lie on a segment and the image is convex: both ends inside, every
+        // sample is, and the loop needs no test per sample.
+        let (first, last) = (at(0), at(n.saturating_sub(1)));
+        if n > 0 && image.contains(first.0, first.1) && image.contains(last.0, last.1) {
+            profile.extend((0..n).map(|i| {
+                let (x, y) = at(i);
+                image.bilinear(x, y)
+            }));
+        } else {
+            for i in 0..n {
+                let (x, y) = at(i);
+                if !image.contains(x, y) {
+                    break;
+                }
+                profile.push(image.bilinear(x, y));
             }
-            profile.push(image.bilinear(x, y));
         }
         let Some((edge, iris)) = edge_in(&profile, pupil) else {
             continue;

@@ -47,6 +47,64 @@ impl EllipseParams {
         }
     }
 
+    /// [`Self::distance_with`] and its gradient with respect to the parameters (centre x,
+    /// centre y, semi-axis a, semi-axis b, angle), by the chain rule through each step: one
+    /// pass instead of a difference quotient per parameter. The value is computed by the
+    /// same operations as [`Self::distance_with`], so it is the same number.
+    fn distance_and_gradient(&self, (s, c): (f64, f64), p: [f64; 2]) -> (f64, [f64; 5]) {
+        let (dx, dy) = (p[0] - self.centre[0], p[1] - self.centre[1]);
+        let (u, v) = (dx * c + dy * s, -dx * s + dy * c);
+        let (a, b) = (self.semi_axes[0], self.semi_axes[1]);
+        let (a2, b2) = (a.powi(2), b.powi(2));
+        let f = u * u / a2 + v * v / b2 - 1.0;
+        let (ua, vb) = (u / a2, v / b2);
+        let norm = (ua.powi(2) + vb.powi(2)).sqrt();
+        let g = 2.0 * norm;
+        let r = (u * u + v * v).sqrt();
+        let guarded = g.max(1e-12);
+        let linear = f / guarded;
+        // d(u, v) by parameter: the centre moves the point the other way in the ellipse's
+        // frame, the angle turns it (u, v) -> (v, -u); the axes leave it.
+        let du = [-c, -s, 0.0, 0.0, v];
+        let dv = [s, -c, 0.0, 0.0, -u];
+        let (ia2, ib2) = (1.0 / a2, 1.0 / b2);
+        let flat = !(g > 1e-12 && norm > 0.0);
+        let inorm = if flat { 0.0 } else { 1.0 / norm };
+        let mut df = [0.0; 5];
+        let mut dg = [0.0; 5];
+        for k in [0, 1, 4] {
+            df[k] = 2.0 * (ua * du[k] + vb * dv[k]);
+            dg[k] = 2.0 * (ua * ia2 * du[k] + vb * ib2 * dv[k]) * inorm;
+        }
+        df[2] = -2.0 * u * ua / a;
+        df[3] = -2.0 * v * vb / b;
+        dg[2] = -4.0 * ua * ua / a * inorm;
+        dg[3] = -4.0 * vb * vb / b * inorm;
+        let iguarded = 1.0 / guarded;
+        let dlinear: [f64; 5] = std::array::from_fn(|k| (df[k] - linear * dg[k]) * iguarded);
+        if !(r > 0.0) {
+            return (linear, dlinear);
+        }
+        let root2 = r * r - 2.0 * r * linear;
+        let root = root2.max(0.0).sqrt();
+        let den = r + root;
+        let value = linear * 2.0 * r / den;
+        // A turn keeps r; the axes do not move the point.
+        let ir = 1.0 / r;
+        let dr = [(-u * c + v * s) * ir, (-u * s - v * c) * ir, 0.0, 0.0, 0.0];
+        let iroot = if root2 > 0.0 && root > 0.0 {
+            1.0 / root
+        } else {
+            0.0
+        };
+        let iden = 1.0 / den;
+        let gradient = std::array::from_fn(|k| {
+            let droot = (r * dr[k] - dr[k] * linear - r * dlinear[k]) * iroot;
+            (2.0 * (dlinear[k] * r + linear * dr[k]) - value * (dr[k] + droot)) * iden
+        });
+        (value, gradient)
+    }
+
     /// The outward unit normal of the ellipse's level curve through `p`.
     pub fn normal_at(&self, p: [f64; 2]) -> [f64; 2] {
         let (s, c) = self.angle.sin_cos();
@@ -330,8 +388,9 @@ fn refine(
         if abs.len() < 5 {
             return None;
         }
-        abs.sort_by(f64::total_cmp);
-        scale = (1.4826 * abs[abs.len() / 2]).clamp(0.02, RANSAC_INLIER_PX);
+        let middle = abs.len() / 2;
+        let (_, median, _) = abs.select_nth_unstable_by(middle, f64::total_cmp);
+        scale = (1.4826 * *median).clamp(0.02, RANSAC_INLIER_PX);
         let c = 4.685 * scale;
         let weight = |v: f64| {
             let u = v / c;
@@ -343,20 +402,14 @@ fn refine(
         };
         let mut jtj = Matrix5::zeros();
         let mut jtr = Vector5::zeros();
-        let h = [1e-4, 1e-4, 1e-4, 1e-4, 1e-6];
-        let shifted: Vec<Vec<f64>> = (0..5)
-            .map(|k| {
-                let mut qk = q;
-                qk[k] += h[k];
-                residuals(&qk)
-            })
-            .collect();
-        for (i, &ri) in r.iter().enumerate() {
+        let e = with_params(&q);
+        let sc = e.angle.sin_cos();
+        for (&ri, p) in r.iter().zip(points) {
             let w = weight(ri);
             if w == 0.0 {
                 continue;
             }
-            let j = Jacobian::from_fn(|_, k| (shifted[k][i] - ri) / h[k]);
+            let j = Jacobian::from(e.distance_and_gradient(sc, *p).1);
             if !j.iter().all(|v| v.is_finite()) {
                 continue;
             }
@@ -499,6 +552,41 @@ mod tests {
                 "{a} {b}"
             );
             assert!(a * b < 0.0);
+        }
+    }
+
+    #[test]
+    fn the_distance_gradient_is_the_derivative_of_the_distance() {
+        let e = ellipse();
+        let q = [
+            e.centre[0],
+            e.centre[1],
+            e.semi_axes[0],
+            e.semi_axes[1],
+            e.angle,
+        ];
+        // Points on, inside and outside the curve, and one at the centre (no gradient there).
+        for (k, scale) in [(0, 1.0), (3, 0.97), (7, 1.04), (11, 0.5), (13, 1.6)] {
+            let on = e.point(k as f64 * 0.55);
+            let p = [
+                e.centre[0] + scale * (on[0] - e.centre[0]),
+                e.centre[1] + scale * (on[1] - e.centre[1]),
+            ];
+            let (value, gradient) = e.distance_and_gradient(e.angle.sin_cos(), p);
+            assert_eq!(value, e.distance(p));
+            for (i, g) in gradient.iter().enumerate() {
+                let h = 1e-6;
+                let at = |delta: f64| {
+                    let mut qi = q;
+                    qi[i] += delta;
+                    with_params(&qi).distance(p)
+                };
+                let numeric = (at(h) - at(-h)) / (2.0 * h);
+                assert!(
+                    (g - numeric).abs() < 1e-6,
+                    "point {k}, parameter {i}: {g} vs {numeric}"
+                );
+            }
         }
     }
 

@@ -37,10 +37,11 @@ impl<'a> Image<'a> {
         let (xi, yi) = (x as usize, y as usize);
         let (fx, fy) = (x - xi as f32, y - yi as f32);
         let i = yi * self.width + xi;
-        let p = self.pixels;
-        let top = f32::from(p[i]) + (f32::from(p[i + 1]) - f32::from(p[i])) * fx;
-        let bottom = f32::from(p[i + self.width])
-            + (f32::from(p[i + self.width + 1]) - f32::from(p[i + self.width])) * fx;
+        // One bounds check for the four neighbours.
+        let p = &self.pixels[i..i + self.width + 2];
+        let top = f32::from(p[0]) + (f32::from(p[1]) - f32::from(p[0])) * fx;
+        let bottom = f32::from(p[self.width])
+            + (f32::from(p[self.width + 1]) - f32::from(p[self.width])) * fx;
         top + (bottom - top) * fy
     }
 }
