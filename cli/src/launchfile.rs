@@ -52,6 +52,8 @@ pub struct ZenohSection {
     /// SCHED_FIFO priority (1..=99) of the router: every message of the host
     /// passes through it, so it belongs to the gating path.
     pub realtime: Option<u8>,
+    /// The CPUs the router may run on (all of the launcher's when absent).
+    pub cpus: Option<Spanned<Vec<usize>>>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -74,6 +76,10 @@ pub struct NodeSpec {
     pub restart: Restart,
     /// SCHED_FIFO priority (1..=99) for the gating path.
     pub realtime: Option<Spanned<u8>>,
+    /// The CPUs this node may run on (all of the launcher's when absent): nodes that hand
+    /// each message to one another on one CPU wake each other without an interrupt to the
+    /// other CPU (docs/launch.md).
+    pub cpus: Option<Spanned<Vec<usize>>>,
     /// The host that runs this node; none = every host without `--host`.
     pub host: Option<String>,
 }
@@ -227,6 +233,9 @@ pub fn load(path: &Path) -> Result<Checked, LaunchError> {
                 ),
             ));
         }
+        if let Some(cpus) = &node.cpus {
+            check_cpus(&source, cpus)?;
+        }
         for (key, value) in &node.args {
             if let toml::Value::Table(_) | toml::Value::Datetime(_) = value.get_ref() {
                 return Err(source.error_at(
@@ -238,6 +247,9 @@ pub fn load(path: &Path) -> Result<Checked, LaunchError> {
         }
     }
     for section in std::iter::once(&file.zenoh).chain(file.hosts.values()) {
+        if let Some(cpus) = &section.cpus {
+            check_cpus(&source, cpus)?;
+        }
         for endpoint in section.listen.iter().chain(&section.connect) {
             if !endpoint.contains('/') {
                 return Err(LaunchError {
@@ -253,6 +265,28 @@ pub fn load(path: &Path) -> Result<Checked, LaunchError> {
         }
     }
     Ok(Checked { file, room, source })
+}
+
+/// A CPU list names at least one CPU, each once, each one a CPU set can hold; whether this
+/// host has them is checked when it launches.
+fn check_cpus(source: &Source, cpus: &Spanned<Vec<usize>>) -> Result<(), LaunchError> {
+    let list = cpus.get_ref();
+    let refuse = |message: String| Err(source.error_at(cpus.span().start, Some("cpus"), message));
+    if list.is_empty() {
+        return refuse("an empty CPU list: name at least one CPU, or leave `cpus` out".into());
+    }
+    if let Some(cpu) = list.iter().find(|&&c| c >= libc::CPU_SETSIZE as usize) {
+        return refuse(format!(
+            "CPU {cpu} is beyond the {} a CPU set holds",
+            libc::CPU_SETSIZE
+        ));
+    }
+    let mut sorted = list.clone();
+    sorted.sort_unstable();
+    if let Some(pair) = sorted.windows(2).find(|w| w[0] == w[1]) {
+        return refuse(format!("CPU {} is listed twice", pair[0]));
+    }
+    Ok(())
 }
 
 /// Command-line arguments for a node from its `args` table: `key = v` becomes `--key v`.
@@ -365,6 +399,26 @@ realtime = 50
         let text = GOOD.replace("room = \"room1\"", "room = \"Room 1\"");
         let e = check(&text).err().unwrap();
         assert_eq!((e.line, e.key.as_deref()), (1, Some("room")));
+    }
+
+    #[test]
+    fn a_cpu_list_names_cpus_once_each() {
+        let with =
+            |cpus: &str| GOOD.replace("realtime = 50", &format!("realtime = 50\ncpus = {cpus}"));
+        let node = check(&with("[1, 0]")).unwrap().file.nodes.remove(0);
+        assert_eq!(node.cpus.map(Spanned::into_inner), Some(vec![1, 0]));
+        for (bad, says) in [
+            ("[]", "an empty CPU list"),
+            ("[1, 1]", "CPU 1 is listed twice"),
+            ("[4096]", "CPU 4096 is beyond"),
+        ] {
+            let e = check(&with(bad)).err().unwrap();
+            assert_eq!((e.line, e.key.as_deref()), (10, Some("cpus")), "{bad}");
+            assert!(e.message.contains(says), "{bad}: {e}");
+        }
+        let router = GOOD.replace("listen = [", "cpus = []\nlisten = [");
+        let e = check(&router).err().unwrap();
+        assert_eq!((e.line, e.key.as_deref()), (3, Some("cpus")));
     }
 
     #[test]

@@ -49,6 +49,28 @@ fn an_unknown_key_is_named_with_its_line() {
 }
 
 #[test]
+fn a_cpu_this_host_does_not_have_is_named_with_its_line() {
+    let (e, text) = refuse(|t| {
+        assert!(
+            t.contains("realtime = 48\ncpus = [1]\n"),
+            "launch/sim.toml moved its solver"
+        );
+        t.replacen(
+            "realtime = 48\ncpus = [1]\n",
+            "realtime = 48\ncpus = [1000]\n",
+            1,
+        )
+    });
+    assert!(
+        e.contains(&format!(
+            ":{}: key `cpus`: CPU 1000 is not one this launcher may run on",
+            line_of(&text, "cpus = [1000]")
+        )),
+        "{e}"
+    );
+}
+
+#[test]
 fn a_bad_node_argument_is_named_with_its_line() {
     let (e, text) = refuse(|t| t.replacen("fps = 224", "fps = 5000", 1));
     assert!(

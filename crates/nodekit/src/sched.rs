@@ -27,10 +27,17 @@ pub fn policy_of_this_thread() -> i32 {
 
 /// The CPUs the calling thread may run on.
 pub fn allowed_cpus() -> std::io::Result<Vec<usize>> {
+    allowed_cpus_of(0)
+}
+
+/// The CPUs process (or thread) `pid` may run on; 0 is the calling thread.
+pub fn allowed_cpus_of(pid: u32) -> std::io::Result<Vec<usize>> {
     // SAFETY: a zeroed cpu_set_t is the empty set; the kernel writes at most its size.
     let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
-    // SAFETY: plain syscall on the calling thread with a buffer of the size given.
-    if unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) } != 0
+    let pid = libc::pid_t::try_from(pid).map_err(std::io::Error::other)?;
+    // SAFETY: plain syscall with a buffer of the size given.
+    if unsafe { libc::sched_getaffinity(pid, std::mem::size_of::<libc::cpu_set_t>(), &mut set) }
+        != 0
     {
         return Err(std::io::Error::last_os_error());
     }
@@ -38,6 +45,36 @@ pub fn allowed_cpus() -> std::io::Result<Vec<usize>> {
     Ok((0..libc::CPU_SETSIZE as usize)
         .filter(|&cpu| unsafe { libc::CPU_ISSET(cpu, &set) })
         .collect())
+}
+
+/// A set of CPUs, made before a fork so that the child only makes the syscall.
+pub struct CpuSet(libc::cpu_set_t);
+
+impl CpuSet {
+    /// The set of `cpus`; those beyond `CPU_SETSIZE` are left out (the launch file refuses
+    /// them).
+    pub fn of(cpus: &[usize]) -> CpuSet {
+        // SAFETY: a zeroed cpu_set_t is the empty set.
+        let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+        for &cpu in cpus.iter().filter(|&&c| c < libc::CPU_SETSIZE as usize) {
+            // SAFETY: CPU_SET writes within the set for a CPU below CPU_SETSIZE.
+            unsafe { libc::CPU_SET(cpu, &mut set) };
+        }
+        CpuSet(set)
+    }
+
+    /// Restricts the calling thread (and the threads it starts) to this set; async-signal
+    /// safe (one syscall), so a child may call it between fork and exec.
+    pub fn apply_to_this_thread(&self) -> std::io::Result<()> {
+        // SAFETY: plain syscall on the calling thread with a set of the size given.
+        if unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &self.0) }
+            == 0
+        {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error())
+        }
+    }
 }
 
 /// Pins the calling thread to `cpu` under SCHED_IDLE: it then runs only when nothing else

@@ -10,6 +10,7 @@ use anyhow::Context;
 
 use messages::{Event, EventKind, Names};
 use nodekit::{Shutdown, realtime_ns};
+use toml::Spanned;
 use transport::{Bus, BusConfig};
 
 mod awake;
@@ -57,7 +58,8 @@ struct Prepared {
 
 /// The router of this host: listens where the nodes connect, joins the other hosts' routers,
 /// at the launch file's `[zenoh] realtime` priority, restarted whenever it stops.
-fn router_plan(file: &Path, room: &messages::Room, zenoh: &ZenohSection) -> anyhow::Result<Plan> {
+fn router_plan(checked: &Checked, zenoh: &ZenohSection, here: bool) -> anyhow::Result<Plan> {
+    let (file, room) = (checked.source.path.as_path(), &checked.room);
     let binary = bin_dir()?.join("router");
     if !binary.is_file() {
         anyhow::bail!(
@@ -79,7 +81,39 @@ fn router_plan(file: &Path, room: &messages::Room, zenoh: &ZenohSection) -> anyh
         args,
         restart: launchfile::Restart::Always,
         realtime: zenoh.realtime,
+        cpus: cpu_list(checked, zenoh.cpus.as_ref(), here)?,
     })
+}
+
+/// A `cpus` list, sorted; `here` (launching on this host): checked against the CPUs this
+/// launcher may use, since the file may be written for a host with more.
+fn cpu_list(
+    checked: &Checked,
+    cpus: Option<&Spanned<Vec<usize>>>,
+    here: bool,
+) -> Result<Option<Vec<usize>>, LaunchError> {
+    let Some(cpus) = cpus else {
+        return Ok(None);
+    };
+    let mut sorted = cpus.get_ref().clone();
+    sorted.sort_unstable();
+    if !here {
+        return Ok(Some(sorted));
+    }
+    let refuse = |message: String| {
+        checked
+            .source
+            .error_at(cpus.span().start, Some("cpus"), message)
+    };
+    let allowed = nodekit::sched::allowed_cpus()
+        .map_err(|e| refuse(format!("cannot read the CPUs this launcher may use: {e}")))?;
+    match cpus.get_ref().iter().find(|c| !allowed.contains(c)) {
+        Some(cpu) => Err(refuse(format!(
+            "CPU {cpu} is not one this launcher may run on ({allowed:?} here): name CPUs of \
+             this host, or leave `cpus` out"
+        ))),
+        None => Ok(Some(sorted)),
+    }
 }
 
 fn bin_dir() -> anyhow::Result<PathBuf> {
@@ -168,7 +202,9 @@ fn check_arguments(
     ))
 }
 
-fn prepare(file: &Path, host: Option<&str>) -> anyhow::Result<Prepared> {
+/// The plans of `host`'s part of the launch file; `here`: for launching them on this machine
+/// (not only checking the file).
+fn prepare(file: &Path, host: Option<&str>, here: bool) -> anyhow::Result<Prepared> {
     let checked = launchfile::load(file)?;
     let mut zenoh = checked.file.zenoh.clone();
     if let Some(host) = host {
@@ -255,13 +291,14 @@ fn prepare(file: &Path, host: Option<&str>) -> anyhow::Result<Prepared> {
             args,
             restart: node.restart,
             realtime: node.realtime.as_ref().map(|p| *p.get_ref()),
+            cpus: cpu_list(&checked, node.cpus.as_ref(), here)?,
         });
     }
     if plans.is_empty() {
         anyhow::bail!("{}: no node to run on this host", file.display());
     }
     refuse_auto_arm_with_real_cameras(&checked)?;
-    let router = router_plan(file, &checked.room, &zenoh)?;
+    let router = router_plan(&checked, &zenoh, here)?;
     if let (Some(keys), Some(entry)) = (key_dir(&checked)?, &checked.file.keys)
         && !checked.file.generate_keys
         && let Err(e) = crate::keys::check(&keys, &checked.file, host)
@@ -381,11 +418,11 @@ fn serve_files(bus: &Bus, checked: &Checked) -> anyhow::Result<Vec<transport::Qu
 }
 
 pub fn check(file: &Path, host: Option<&str>) -> anyhow::Result<()> {
-    prepare(file, host).map(|_| ())
+    prepare(file, host, false).map(|_| ())
 }
 
 pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
-    let prepared = prepare(&args.file, args.host.as_deref())?;
+    let prepared = prepare(&args.file, args.host.as_deref(), true)?;
     let keys = key_dir(&prepared.checked)?;
     if let (Some(keys), true) = (&keys, prepared.checked.file.generate_keys) {
         let made = crate::keys::ensure(keys, &prepared.checked.file, &[])?;
@@ -461,12 +498,18 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
                 node,
                 pid,
                 realtime_refused,
+                cpus_refused,
             } => {
                 terminal.log(&format!("[eyegate] started {node} (pid {pid})"));
                 if realtime_refused {
                     terminal.log(&format!(
                     "[eyegate] warning: {node} runs without SCHED_FIFO (needs root or CAP_SYS_NICE); latency will suffer under load"
                 ));
+                }
+                if let Some(running_on) = cpus_refused {
+                    terminal.log(&format!(
+                        "[eyegate] warning: {node} runs on CPUs {running_on:?}, not on its `cpus` (a CPU set of this host's cgroup may forbid them)"
+                    ));
                 }
                 announce(EventKind::NodeStarted { pid }, format!("{node} started"));
             }

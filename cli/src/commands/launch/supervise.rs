@@ -18,6 +18,8 @@ pub struct Plan {
     pub args: Vec<String>,
     pub restart: Restart,
     pub realtime: Option<u8>,
+    /// The CPUs it runs on; all of the launcher's when `None`.
+    pub cpus: Option<Vec<usize>>,
 }
 
 /// A line a child wrote, or its end of output.
@@ -41,6 +43,8 @@ pub enum Happening {
         node: String,
         pid: u32,
         realtime_refused: bool,
+        /// The CPUs it runs on when they are not its `cpus`.
+        cpus_refused: Option<Vec<usize>>,
     },
     Exited {
         node: String,
@@ -82,9 +86,15 @@ fn spawn(plan: &Plan, restarts: u32, logs: &Sender<LogLine>) -> std::io::Result<
         // children in order, instead of hitting every process at once.
         .process_group(0);
     let realtime = plan.realtime;
+    let cpus = plan.cpus.as_deref().map(nodekit::sched::CpuSet::of);
     // SAFETY: only async-signal-safe calls between fork and exec.
     unsafe {
         command.pre_exec(move || {
+            // Before exec, like the priority: every thread of the node inherits it. A refusal
+            // is detected after spawn and reported.
+            if let Some(cpus) = &cpus {
+                let _ = cpus.apply_to_this_thread();
+            }
             // Dies with the launcher, even if the launcher is SIGKILLed.
             libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
             // Before exec, so every thread the node starts (Zenoh's too) inherits it; a node
@@ -165,6 +175,10 @@ impl Supervised {
         let child = spawn(&self.plan, self.restarts, logs)?;
         let pid = child.id();
         let realtime_refused = self.plan.realtime.is_some() && !runs_realtime(pid);
+        let cpus_refused = self.plan.cpus.as_ref().and_then(|cpus| {
+            let running_on = nodekit::sched::allowed_cpus_of(pid).ok()?;
+            (running_on != *cpus).then_some(running_on)
+        });
         self.child = Some(child);
         self.started = Instant::now();
         self.restart_at = None;
@@ -172,6 +186,7 @@ impl Supervised {
             node: self.plan.name.clone(),
             pid,
             realtime_refused,
+            cpus_refused,
         })
     }
 
