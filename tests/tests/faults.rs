@@ -511,9 +511,23 @@ impl Console {
                 (judged - t0) as f64 / 1e6
             ))
         });
+        // The fault is named when the switch off or the arbiter's transition around it says
+        // so, or when the arbiter's gate messages add it to their reasons within 30 ms of the
+        // off: when another inhibit comes first (beside two CPU hogs, once, `no_gaze` from a
+        // gaze sample without a pose 9 ms after an oversized features pair), the fault is
+        // named a message later, the beam already off. A gate that never names it still
+        // fails here.
+        let named_by_gate = || {
+            self.reason_changes.lock().unwrap().iter().any(|(t, r)| {
+                *t >= t0
+                    && *t <= off_ns + 30 * MS
+                    && r.iter().any(|x| reasons.contains(&x.as_str()))
+            })
+        };
         assert!(
-            void.is_some() || reasons.iter().any(|r| why.contains(r)),
-            "{fault}: off for the wrong reason, expected one of {reasons:?}: {why}"
+            void.is_some() || reasons.iter().any(|r| why.contains(r)) || named_by_gate(),
+            "{fault}: off for the wrong reason, expected one of {reasons:?} within 30 ms of \
+             the off: {why}"
         );
         let unsafe_enables = switches
             .iter()
