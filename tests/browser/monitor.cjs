@@ -42,6 +42,7 @@ const look = (page) => page.evaluate(() => {
 // For the error line: what the page showed and threw when a wait ran out.
 let current = null;
 const errors = [];
+const ACTION_TIMEOUT_MS = 20000;
 
 async function main() {
   const browser = await chromium.launch({
@@ -50,6 +51,9 @@ async function main() {
       "--disable-background-networking", "--disable-component-update", "--disable-sync"],
   });
   const page = await browser.newPage({ viewport: { width: 1600, height: 1300 } });
+  // Every action's own bound (fill, click, screenshot, evaluate): a step that runs out fails
+  // with its name; the test's bounds per phase are past the sum of its steps' bounds.
+  page.setDefaultTimeout(ACTION_TIMEOUT_MS);
   current = page;
   page.on("pageerror", (e) => errors.push(e.message));
   const started = Date.now();

@@ -194,7 +194,10 @@ fn the_page_shows_the_live_room_turns_to_no_data_and_reviews_the_recording() {
     );
     assert!(later["healthRows"].as_u64().unwrap() >= 9, "{live}");
 
-    let operator = browser.phase("operator", Duration::from_secs(60));
+    // The script bounds its waits and actions itself (20 s an action) and names the step
+    // that runs out; this bound is the backstop. Beside two CPU hogs the phase took over
+    // 60 s with no step over its own bound.
+    let operator = browser.phase("operator", Duration::from_secs(240));
     assert_eq!(
         operator["readOnly"]["controls"], 0,
         "controls without sign-in: {operator}"

@@ -80,14 +80,9 @@ impl CpuSet {
 /// Pins the calling thread to `cpu` under SCHED_IDLE: it then runs only when nothing else
 /// on that CPU wants to.
 pub fn this_thread_idle_on(cpu: usize) -> std::io::Result<()> {
-    // SAFETY: a zeroed cpu_set_t is the empty set; CPU_SET writes within it.
-    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
-    unsafe { libc::CPU_SET(cpu, &mut set) };
-    // SAFETY: plain syscalls on the calling thread with valid arguments.
-    if unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) } != 0 {
-        return Err(std::io::Error::last_os_error());
-    }
+    CpuSet::of(&[cpu]).apply_to_this_thread()?;
     let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: plain syscall on the calling thread with a valid parameter.
     if unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } != 0 {
         return Err(std::io::Error::last_os_error());
     }
@@ -111,5 +106,23 @@ mod tests {
         .unwrap();
         assert_eq!(policy, libc::SCHED_IDLE);
         assert_eq!(now_allowed, vec![cpu]);
+    }
+
+    #[test]
+    fn a_cpu_set_holds_the_thread_and_is_read_back_by_pid() {
+        let cpus = allowed_cpus().unwrap();
+        let first = cpus[0];
+        let (own, by_pid) = std::thread::spawn(move || {
+            CpuSet::of(&[first]).apply_to_this_thread().unwrap();
+            // SAFETY: gettid has no preconditions.
+            let tid = unsafe { libc::gettid() } as u32;
+            (allowed_cpus().unwrap(), allowed_cpus_of(tid).unwrap())
+        })
+        .join()
+        .unwrap();
+        assert_eq!(own, vec![first]);
+        assert_eq!(by_pid, vec![first]);
+        // An empty set is refused by the kernel, and the caller is told.
+        assert!(CpuSet::of(&[]).apply_to_this_thread().is_err());
     }
 }
