@@ -490,6 +490,20 @@ impl Console {
         // The beam went off on its own just after the injection (a late gaze sample on a
         // loaded machine), before the arbiter judged the fault, which its gate messages then
         // name: this fault's time to beam off is not measured either.
+        // When the arbiter's gate messages first named one of the fault's reasons, within
+        // 30 ms of the off.
+        let named_by_gate_at = || {
+            self.reason_changes
+                .lock()
+                .unwrap()
+                .iter()
+                .find(|(t, r)| {
+                    *t >= t0
+                        && *t <= off_ns + 30 * MS
+                        && r.iter().any(|x| reasons.contains(&x.as_str()))
+                })
+                .map(|(t, _)| *t)
+        };
         let void = void.or_else(|| {
             if reasons.iter().any(|r| why.contains(r))
                 || !["stale_gaze", "stale_motion", "expired"]
@@ -498,12 +512,7 @@ impl Console {
             {
                 return None;
             }
-            let changes = self.reason_changes.lock().unwrap();
-            let (judged, _) = changes.iter().find(|(t, r)| {
-                *t >= t0
-                    && *t <= off_ns + 30 * MS
-                    && r.iter().any(|x| reasons.contains(&x.as_str()))
-            })?;
+            let judged = named_by_gate_at()?;
             Some(format!(
                 "the beam went off on its own {:.2} ms after the injection, which the arbiter's \
                  gate named {:.2} ms after it: {why}",
@@ -517,15 +526,10 @@ impl Console {
         // gaze sample without a pose 9 ms after an oversized features pair), the fault is
         // named a message later, the beam already off. A gate that never names it still
         // fails here.
-        let named_by_gate = || {
-            self.reason_changes.lock().unwrap().iter().any(|(t, r)| {
-                *t >= t0
-                    && *t <= off_ns + 30 * MS
-                    && r.iter().any(|x| reasons.contains(&x.as_str()))
-            })
-        };
         assert!(
-            void.is_some() || reasons.iter().any(|r| why.contains(r)) || named_by_gate(),
+            void.is_some()
+                || reasons.iter().any(|r| why.contains(r))
+                || named_by_gate_at().is_some(),
             "{fault}: off for the wrong reason, expected one of {reasons:?} within 30 ms of \
              the off: {why}"
         );
