@@ -6,6 +6,7 @@ mod commands;
 mod keys;
 mod launchfile;
 mod progress;
+mod stages;
 
 use std::process::ExitCode;
 

@@ -80,6 +80,22 @@ fn unanswered_frames(recording: &Recording, room: &str, camera: &str) -> (u64, u
     (skipped, after)
 }
 
+/// The beam interface's switches in a recording's events.
+fn beam_switches(recording: &Recording, room: &str) -> u64 {
+    let events = format!("eyegate/{room}/events");
+    recording
+        .entries()
+        .filter_map(Result::ok)
+        .filter(|entry| match entry {
+            recording::Entry::Message { channel, data, .. } if channel.topic == events => {
+                let event: serde_json::Value = serde_json::from_slice(data).unwrap();
+                event["kind"].get("BeamTransition").is_some()
+            }
+            _ => false,
+        })
+        .count() as u64
+}
+
 fn topic_count(info: &recording::Info, topic: &str) -> u64 {
     info.topics.get(topic).map_or(0, |t| t.messages)
 }
@@ -228,8 +244,60 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
     assert!(checked.status.success(), "{checked_text}");
     assert!(checked_text.contains("FITS"), "{checked_text}");
 
-    // Re-processing through today's nodes: no difference, and the same outputs twice.
+    // The path's latency by stage, from the recorded stamps: every features message is a
+    // sample of its camera's stage, every beam switch one of the last stage or counted apart.
     let scratch = scratch_dir(&room);
+    let svg = scratch.join("latency.svg");
+    let measured = eyegate(&[
+        "recording",
+        "latency",
+        path.to_str().unwrap(),
+        "--json",
+        "--svg",
+        svg.to_str().unwrap(),
+    ]);
+    assert!(measured.status.success(), "{}", text(&measured));
+    let latency: serde_json::Value = serde_json::from_slice(&measured.stdout).unwrap();
+    for camera in ["left", "right"] {
+        assert_eq!(
+            latency["frame_to_features"][camera]["samples"],
+            topic_count(&info, &key(&format!("features/{camera}"))),
+            "{latency}"
+        );
+    }
+    for stage in ["features_to_gaze", "gaze_to_gate", "frame_to_gate"] {
+        assert!(
+            latency[stage]["samples"].as_u64().unwrap() >= 100,
+            "{latency}"
+        );
+    }
+    let switches = beam_switches(&recording, &room);
+    assert_eq!(
+        latency["gate_to_beam"]["samples"].as_u64().unwrap()
+            + latency["beam_switches_without_gate"].as_u64().unwrap(),
+        switches,
+        "{latency}"
+    );
+    let picture = std::fs::read_to_string(&svg).unwrap();
+    assert!(
+        picture.starts_with("<svg") && picture.contains("p99.9"),
+        "{picture}"
+    );
+    let table = eyegate(&["recording", "latency", path.to_str().unwrap()]);
+    let table_text = text(&table);
+    assert!(table.status.success(), "{table_text}");
+    for row in [
+        "frame -> features (left)",
+        "frame -> features (right)",
+        "features -> gaze",
+        "gaze -> gate",
+        "gate -> beam interface",
+        "frame -> gate (whole path)",
+    ] {
+        assert!(table_text.contains(row), "{row}:\n{table_text}");
+    }
+
+    // Re-processing through today's nodes: no difference, and the same outputs twice.
     let (report, first) = reprocess(path, &scratch.join("outputs-1.jsonl"));
     for topic in [
         "features/left",
@@ -261,6 +329,15 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
         shown_text.contains("offset ") && shown_text.contains("truncated"),
         "{shown_text}"
     );
+    // A cut file's latency is of what it holds, and says it is damaged.
+    let measured = eyegate(&["recording", "latency", cut.to_str().unwrap(), "--json"]);
+    assert_eq!(measured.status.code(), Some(1), "{}", text(&measured));
+    let latency: serde_json::Value = serde_json::from_slice(&measured.stdout).unwrap();
+    assert!(
+        latency["frame_to_gate"]["samples"].as_u64().unwrap() > 0,
+        "{latency}"
+    );
+    assert!(text(&measured).contains("offset "), "{}", text(&measured));
     let empty_port = free_port().to_string();
     let played = eyegate(&[
         "recording",

@@ -36,14 +36,34 @@ fn frames_from_both_cameras_reach_the_gate() {
     }
     let gate_samples = s["gate_samples"].as_u64().unwrap();
     assert!(gate_samples > 500, "{s}");
-    // Gates issued on gaze samples carry the frame they derive from: frames reached the gate.
-    assert!(
-        s["frame_to_gate_latency"]["samples"].as_u64().unwrap() > 500,
-        "{s}"
-    );
+    // Gates issued on gaze samples carry the frame they derive from: frames reached the gate,
+    // and every stage of the path on the way was measured.
+    let latency = &s["latency"];
+    for stage in [
+        &latency["frame_to_features"]["left"],
+        &latency["frame_to_features"]["right"],
+        &latency["features_to_gaze"],
+        &latency["gaze_to_gate"],
+        &latency["frame_to_gate"],
+    ] {
+        assert!(stage["samples"].as_u64().unwrap() > 500, "{latency}");
+        let ms = |k: &str| stage[k].as_f64().unwrap();
+        assert!(
+            0.0 < ms("p50_ms")
+                && ms("p50_ms") <= ms("p99_ms")
+                && ms("p99_ms") <= ms("p999_ms")
+                && ms("p999_ms") <= ms("max_ms"),
+            "{stage}"
+        );
+    }
     assert!(
         s["enable_samples"].as_u64().unwrap() > 0,
         "the demo gate never enabled: {s}"
+    );
+    // The beam interface switched on an ENABLE: the last stage was measured too.
+    assert!(
+        s["latency"]["gate_to_beam"]["samples"].as_u64().unwrap() >= 1,
+        "{s}"
     );
     assert!(s["node_exits"].as_array().unwrap().is_empty(), "{s}");
     // Gaze samples from both cameras reached Zenoh with their uncertainty filled in.
@@ -133,7 +153,7 @@ fn an_area_of_interest_streams_at_1000_fps() {
     }
     // Gates issued on gaze samples carry their frame: area-of-interest frames reached the gate.
     assert!(
-        s["frame_to_gate_latency"]["samples"].as_u64().unwrap() >= 10,
+        s["latency"]["frame_to_gate"]["samples"].as_u64().unwrap() >= 10,
         "{s}"
     );
     assert_nothing_left(&room);

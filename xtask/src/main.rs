@@ -19,9 +19,12 @@ commands:
   build   install what the build and the tests need, and build everything (the demo, the
           tests and the benches share this one build)
   bench   run the benchmarks and print their figures (see BENCHMARKS.md)
-  soak    run the sim graph with the recorder (eye crops of every frame, whole frames at
-          each --full-hz rate) and report MB/s written, the recorder's CPU and its drops:
-          cargo xtask soak [--for SECONDS] [--full-hz 5,20,50,112,224]
+  soak    run the demo's launch file (recorder on, the monitor's page open in headless
+          Chromium) and report, after --settle seconds (default 60), the gating path's
+          latency by stage against its budget (frame -> gate p99 <= 2, p99.9 <= 4,
+          max <= 8 ms), frames dropped by any node, results lost, every node's CPU and
+          memory, and MB/s recorded; exit 1 if a bound is not met (a benchmark, not a test):
+          cargo xtask soak [--for SECONDS] [--settle SECONDS] [--full-hz HZ,...]
   camera-bench
           the camera node's aravis backend streaming from aravis' fake GigE Vision camera on
           loopback: frame rate achieved and CPU per frame (cargo xtask camera-bench [--for S])
@@ -29,9 +32,14 @@ commands:
           crates, by cargo tree), cargo fmt --check and clippy with -D warnings
 ";
 
+/// The checkout `cargo xtask` was run in. `cargo run` sets CARGO_MANIFEST_DIR for the run;
+/// the directory baked in at build time can be another clone's when clones share a target
+/// dir (cargo then runs the binary the other clone built last).
 pub fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
+    let here = std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")));
+    here.parent()
         .map(Path::to_path_buf)
         .unwrap_or_else(|| PathBuf::from("."))
 }

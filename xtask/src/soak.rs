@@ -1,55 +1,77 @@
-//! `cargo xtask soak`: the demo's graph with the recorder at both cameras' 224 fps, for a
-//! while at each whole-frame rate asked for, and what it cost: MB/s written, the recorder's
-//! CPU, and what it dropped.
+//! `cargo xtask soak`: the demo's launch file (both cameras at 224 fps, the recorder on, the
+//! monitor's page open in headless Chromium) for a while in steady state, and what it cost:
+//! the gating path's latency by stage against the real-time budget, frames dropped by any
+//! node, results lost, every node's CPU and whether its memory stays flat, and what the
+//! recorder wrote. A benchmark, not a test: it prints a report (markdown) and exits 1 when a
+//! bound is not met.
 
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use crate::{build, target_dir, workspace};
+use serde_json::Value;
 
-/// Seconds the cameras take to pre-render the short loop before they stream.
-const PRE_RENDER_S: u64 = 5;
-/// Frames per second of both cameras together.
-const FRAME_RATE: f64 = 2.0 * 224.0;
+use crate::{build, node_tools, packages, target_dir, workspace};
 
-struct Soak {
-    full_hz: f64,
-    bytes: u64,
-    cpu_s: f64,
-    frames_dropped: String,
-    results_dropped: String,
-    crops: String,
-    /// Crops written and frames dropped, both cameras.
-    frames: u64,
+/// The real-time budget of frame published -> gate published (the real-time budget issue),
+/// ms: p99, p99.9, max.
+const BUDGET_MS: [f64; 3] = [2.0, 4.0, 8.0];
+/// Memory of a node may move this much after the settling time.
+const RSS_FLAT: f64 = 0.01;
+/// The cameras pre-render their loop before they stream; beside a busy machine, longer.
+const STREAMING_WITHIN: Duration = Duration::from_secs(300);
+const SAMPLE_EVERY: Duration = Duration::from_secs(1);
+
+struct Options {
+    seconds: u64,
+    settle: u64,
+    rates: Vec<f64>,
 }
 
-fn parse_args(args: &[String]) -> Result<(u64, Vec<f64>), String> {
-    let mut seconds = 60;
-    let mut rates = vec![5.0];
+fn parse_args(args: &[String]) -> Result<Options, String> {
+    let mut options = Options {
+        seconds: 60,
+        settle: 60,
+        rates: vec![5.0],
+    };
     let mut i = 0;
     while i < args.len() {
         let value = args
             .get(i + 1)
             .ok_or(format!("{} needs a value", args[i]))?;
+        let seconds = || {
+            value
+                .trim_end_matches('s')
+                .parse::<u64>()
+                .map_err(|_| format!("{} {value:?}: seconds, e.g. 60", args[i]))
+        };
         match args[i].as_str() {
-            "--for" => {
-                seconds = value
-                    .trim_end_matches('s')
-                    .parse()
-                    .map_err(|_| format!("--for {value:?}: seconds, e.g. 60"))?
-            }
+            "--for" => options.seconds = seconds()?,
+            "--settle" => options.settle = seconds()?,
             "--full-hz" => {
-                rates = value
+                options.rates = value
                     .split(',')
-                    .map(|r| r.parse::<f64>().map_err(|_| format!("--full-hz {value:?}")))
+                    .map(|r| match r.parse::<f64>() {
+                        Ok(hz) if hz >= 0.0 => Ok(hz),
+                        _ => Err(format!("--full-hz {value:?}: rates >= 0, e.g. 5 or 2,5")),
+                    })
                     .collect::<Result<_, _>>()?
             }
-            other => return Err(format!("soak: unknown argument {other:?}")),
+            other => {
+                return Err(format!(
+                    "soak: unknown argument {other:?} (cargo xtask soak [--for S] [--settle S] [--full-hz HZ,...])"
+                ));
+            }
         }
         i += 2;
     }
-    Ok((seconds, rates))
+    if options.seconds == 0 {
+        return Err("--for must be at least 1 s".into());
+    }
+    Ok(options)
 }
 
 /// utime + stime of a process, seconds.
@@ -63,183 +85,616 @@ pub fn cpu_seconds(pid: u32) -> Option<f64> {
     Some(ticks / hz)
 }
 
-/// The recorder of `room`, found by its command line.
-fn recorder_pid(room: &str) -> Option<u32> {
-    for entry in std::fs::read_dir("/proc").ok()?.flatten() {
-        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        let Ok(cmdline) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
-            continue;
-        };
-        let words: Vec<String> = cmdline
-            .split(|b| *b == 0)
-            .map(|w| String::from_utf8_lossy(w).into_owned())
-            .collect();
-        let is_recorder = words.first().is_some_and(|w| w.ends_with("/recorder"));
-        if is_recorder && words.windows(2).any(|w| w[0] == "--room" && w[1] == room) {
-            return Some(pid);
-        }
-    }
-    None
+/// Resident memory of a process, bytes: all of it, and its own (anonymous and file pages,
+/// not the shared memory of the frames, which grows as a node first touches each slot of
+/// a channel and is bounded by the channel's size).
+fn rss_bytes(pid: u32) -> Option<(u64, u64)> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let kb = |key: &str| -> Option<u64> {
+        let line = status.lines().find(|l| l.starts_with(key))?;
+        line[key.len()..]
+            .trim()
+            .trim_end_matches("kB")
+            .trim()
+            .parse::<u64>()
+            .ok()
+    };
+    Some((
+        kb("VmRSS:")? * 1024,
+        (kb("RssAnon:")? + kb("RssFile:")?) * 1024,
+    ))
 }
 
-fn one(full_hz: f64, seconds: u64, dir: &Path) -> Result<Soak, String> {
-    let room = format!("soak-{}", std::process::id());
-    // A short loop of the treatment scenario (pre-rendered in seconds, not the demo's half
-    // minute): the load per frame is the same.
+fn free_port() -> Result<u16, String> {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .map_err(|e| format!("no free loopback port: {e}"))
+}
+
+/// `launch/sim.toml` as the demo runs it, in a room and on ports of its own, with files
+/// under `dir` and the recorder rotating every minute (the soak deletes closed files, so a
+/// long soak does not fill the disk).
+fn launch_file(room: &str, dir: &Path, full_hz: f64) -> Result<(PathBuf, u16), String> {
+    let (zenoh, http) = (free_port()?, free_port()?);
     let mut text =
         std::fs::read_to_string(workspace().join("launch/sim.toml")).map_err(|e| e.to_string())?;
-    // The soak measures the recorder: no web page beside it.
-    if let Some(monitor) = text.find("\n[[node]]\nname = \"monitor\"") {
-        text.truncate(monitor);
-    }
-    let text = text
-        .replace(
-            "loop_s = 0.8, loop_start_s = [13.6, 26.6, 8.0]",
-            "loop_s = 0.3, loop_start_s = [13.5]",
-        )
-        .replace("room = \"room1\"", &format!("room = \"{room}\""))
-        .replace("tcp/127.0.0.1:7447", "tcp/127.0.0.1:7661")
-        .replace(
-            "calibration = \"rig/",
-            &format!("calibration = \"{}/launch/rig/", workspace().display()),
-        )
-        .replace(
-            "plan = \"plans/",
-            &format!("plan = \"{}/launch/plans/", workspace().display()),
-        )
-        .replace(
-            "keys = \"keys\"",
-            &format!("keys = \"{}/keys\"", dir.display()),
-        )
-        .replace(
-            "args = { dir = \"recordings\", full_hz = 5 }",
-            &format!(
-                "args = {{ dir = \"{}\", full_hz = {full_hz} }}",
-                dir.display()
+    let ws = workspace();
+    let recordings = dir.join("recordings");
+    for (from, to) in [
+        ("room = \"room1\"".to_owned(), format!("room = \"{room}\"")),
+        (
+            "tcp/127.0.0.1:7447".to_owned(),
+            format!("tcp/127.0.0.1:{zenoh}"),
+        ),
+        (
+            "calibration = \"rig/".to_owned(),
+            format!("calibration = \"{}/launch/rig/", ws.display()),
+        ),
+        (
+            "plan = \"plans/".to_owned(),
+            format!("plan = \"{}/launch/plans/", ws.display()),
+        ),
+        (
+            "keys = \"keys\"".to_owned(),
+            format!("keys = \"{}/keys\"", dir.display()),
+        ),
+        (
+            "args = { dir = \"recordings\", full_hz = 5 }".to_owned(),
+            format!(
+                "args = {{ dir = \"{}\", full_hz = {full_hz}, rotate_min = 1 }}",
+                recordings.display()
             ),
-        );
-    let launch = dir.join("soak.toml");
-    std::fs::write(&launch, text).map_err(|e| e.to_string())?;
-    let eyegate = target_dir().join("release/eyegate");
-    let mut child = Command::new(&eyegate)
-        .arg("launch")
-        .arg(&launch)
-        .args(["--for", &format!("{}s", seconds + PRE_RENDER_S)])
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .map_err(|e| format!("cannot run {}: {e}", eyegate.display()))?;
-    // The recorder's CPU is read just before the run ends (a dead process has no /proc).
-    let started = Instant::now();
-    let mut pid = None;
-    let mut cpu_s = 0.0;
-    let mut streaming_since = None;
-    loop {
-        if let Ok(Some(status)) = child.try_wait() {
-            if !status.success() {
-                return Err(format!("eyegate launch failed ({status})"));
+        ),
+        (
+            "args = { http = \"127.0.0.1:8080\", recordings = \"recordings\" }".to_owned(),
+            format!(
+                "args = {{ http = \"127.0.0.1:{http}\", recordings = \"{}\" }}",
+                recordings.display()
+            ),
+        ),
+    ] {
+        if !text.contains(&from) {
+            return Err(format!(
+                "launch/sim.toml has no `{from}` any more: update xtask/src/soak.rs"
+            ));
+        }
+        text = text.replace(&from, &to);
+    }
+    let file = dir.join("soak.toml");
+    std::fs::write(&file, text).map_err(|e| format!("{}: {e}", file.display()))?;
+    Ok((file, http))
+}
+
+/// What the launcher's log says.
+enum Said {
+    Started { node: String, pid: u32 },
+    Closed(PathBuf),
+    Streaming,
+    Other,
+}
+
+fn parse_line(line: &str) -> Said {
+    if let Some(rest) = line.strip_prefix("[eyegate] started ")
+        && let Some((node, pid)) = rest.split_once(" (pid ")
+        && let Ok(pid) = pid.trim_end_matches(')').parse()
+    {
+        return Said::Started {
+            node: node.to_owned(),
+            pid,
+        };
+    }
+    // At a rotation `closed PATH`; at the end `closed PATH (N bus messages, ...)`.
+    if let Some(rest) = line.strip_prefix("[recorder] recorder: closed ") {
+        let path = rest.split(" (").next().unwrap_or(rest);
+        return Said::Closed(PathBuf::from(path.trim()));
+    }
+    // The status line: both cameras at a measured rate.
+    let fps = |camera: &str| {
+        line.split(&format!("| {camera} "))
+            .nth(1)
+            .and_then(|rest| rest.split(" fps").next())
+            .and_then(|n| n.parse::<f64>().ok())
+    };
+    if line.starts_with("[eyegate] gate")
+        && fps("left").is_some_and(|f| f > 0.0)
+        && line
+            .split(", right ")
+            .nth(1)
+            .and_then(|rest| rest.split(" fps").next())
+            .and_then(|n| n.parse::<f64>().ok())
+            .is_some_and(|f| f > 0.0)
+    {
+        return Said::Streaming;
+    }
+    Said::Other
+}
+
+/// One node's samples.
+#[derive(Default)]
+struct NodeSamples {
+    pid: u32,
+    restarts: u32,
+    samples: Vec<Sample>,
+}
+
+#[derive(Clone, Copy)]
+struct Sample {
+    /// Since the soak began, s.
+    at: f64,
+    cpu_s: f64,
+    rss: u64,
+    /// RSS less shared memory.
+    own: u64,
+}
+
+struct Run {
+    full_hz: f64,
+    summary: Value,
+    /// The last file's `eyegate recording info`: the recorder's counts.
+    recorder_counts: String,
+    bytes: u64,
+    nodes: BTreeMap<String, NodeSamples>,
+    /// Seconds since the soak began: cameras streaming, end of settling, stop.
+    streaming_at: f64,
+    settled_at: f64,
+    stopped_at: f64,
+    page: String,
+}
+
+fn spawn_log_reader(child: &mut Child, log: PathBuf) -> Result<mpsc::Receiver<String>, String> {
+    let stderr = child.stderr.take().ok_or("no stderr of eyegate launch")?;
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        let mut file = std::fs::File::create(&log).ok();
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if let Some(f) = file.as_mut() {
+                let _ = writeln!(f, "{line}");
             }
-            break;
+            if tx.send(line).is_err() {
+                break;
+            }
         }
-        if pid.is_none() {
-            pid = recorder_pid(&room);
+    });
+    Ok(rx)
+}
+
+/// The page's last report, kept by a reader thread.
+fn watch_page(http: u16) -> Result<(Child, std::sync::Arc<std::sync::Mutex<String>>), String> {
+    let modules = node_tools()?;
+    let mut browser = Command::new("node")
+        .arg(workspace().join("xtask/browser/watch.cjs"))
+        .arg(format!("http://127.0.0.1:{http}/"))
+        .env("EYEGATE_NODE_MODULES", &modules)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .map_err(|e| format!("cannot run node: {e}"))?;
+    let last = std::sync::Arc::new(std::sync::Mutex::new(String::from("no report")));
+    let kept = last.clone();
+    let stdout = browser.stdout.take().ok_or("no stdout of the browser")?;
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            if let Ok(mut l) = kept.lock() {
+                *l = line;
+            }
         }
-        if let Some(pid) = pid
-            && let Some(cpu) = cpu_seconds(pid)
-        {
-            cpu_s = cpu;
-            streaming_since.get_or_insert_with(Instant::now);
-        }
-        if started.elapsed() > Duration::from_secs(seconds + 120) {
-            let _ = child.kill();
-            return Err("the soak did not stop".into());
+    });
+    Ok((browser, last))
+}
+
+fn stop(child: &mut Child, signal: i32, within: Duration) -> bool {
+    // Reaped already: its pid may be another process's by now.
+    if let Ok(Some(_)) = child.try_wait() {
+        return true;
+    }
+    // SAFETY: a signal to our own child, not yet reaped.
+    unsafe { libc::kill(child.id() as i32, signal) };
+    let until = Instant::now() + within;
+    while Instant::now() < until {
+        if let Ok(Some(_)) = child.try_wait() {
+            return true;
         }
         std::thread::sleep(Duration::from_millis(100));
     }
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| e.to_string())?
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
-        .collect();
-    // Rotated files carry the recorder's counts so far: the last file's are the run's.
-    files.sort();
-    let mut soak = Soak {
+    let _ = child.kill();
+    let _ = child.wait();
+    false
+}
+
+fn one(options: &Options, full_hz: f64, dir: &Path) -> Result<Run, String> {
+    let room = format!("soak-{}", std::process::id());
+    let (file, http) = launch_file(&room, dir, full_hz)?;
+    let summary = dir.join(format!("summary-{full_hz}hz.json"));
+    let eyegate = target_dir().join("release/eyegate");
+    let began = Instant::now();
+    let mut launcher = Command::new(&eyegate)
+        .arg("launch")
+        .arg(&file)
+        .args(["--status", "--summary"])
+        .arg(&summary)
+        .args(["--latency-after", &format!("{}s", options.settle)])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| format!("cannot run {}: {e}", eyegate.display()))?;
+    let log = dir.join(format!("launch-{full_hz}hz.log"));
+    let lines = spawn_log_reader(&mut launcher, log.clone())?;
+    let mut nodes = BTreeMap::new();
+    // The launcher itself: the supervisor and the summary's collector.
+    nodes.insert(
+        "eyegate launch".to_owned(),
+        NodeSamples {
+            pid: launcher.id(),
+            ..NodeSamples::default()
+        },
+    );
+    let mut run = Run {
         full_hz,
+        summary: Value::Null,
+        recorder_counts: String::new(),
         bytes: 0,
-        cpu_s,
-        frames_dropped: String::new(),
-        results_dropped: String::new(),
-        crops: String::new(),
-        frames: 0,
+        nodes,
+        streaming_at: 0.0,
+        settled_at: 0.0,
+        stopped_at: 0.0,
+        page: String::new(),
     };
-    for file in &files {
-        soak.bytes += std::fs::metadata(file).map(|m| m.len()).unwrap_or(0);
-        let info = Command::new(&eyegate)
-            .args(["recording", "info"])
-            .arg(file)
-            .output()
-            .map_err(|e| e.to_string())?;
-        let text = String::from_utf8_lossy(&info.stdout).into_owned();
-        for line in text.lines() {
-            if let Some(rest) = line.strip_prefix("drops: frames ") {
-                let (frames, rest) = rest.split_once("; results ").unwrap_or((rest, ""));
-                soak.frames_dropped = frames.to_owned();
-                soak.results_dropped = rest.split(';').next().unwrap_or("").to_owned();
-                soak.crops = rest
-                    .split("recorder's counts, ")
-                    .nth(1)
-                    .unwrap_or("")
-                    .trim_end_matches(" written)")
-                    .to_owned();
-                let number = |text: &str| -> u64 {
-                    text.chars()
-                        .filter(char::is_ascii_digit)
-                        .collect::<String>()
-                        .parse()
-                        .unwrap_or(0)
-                };
-                soak.frames = number(soak.crops.split(" crops").next().unwrap_or(""))
-                    + frames.split(',').map(number).sum::<u64>();
+    let mut browser: Option<(Child, std::sync::Arc<std::sync::Mutex<String>>)> = None;
+    let mut streaming: Option<Instant> = None;
+    let mut next_sample = Instant::now();
+    let mut last_progress = Instant::now();
+    let outcome = loop {
+        if let Ok(Some(status)) = launcher.try_wait() {
+            break Err(format!(
+                "eyegate launch stopped by itself ({status}); its log: {}",
+                log.display()
+            ));
+        }
+        while let Ok(line) = lines.try_recv() {
+            match parse_line(&line) {
+                Said::Started { node, pid } => {
+                    let n = run.nodes.entry(node).or_default();
+                    if n.pid != 0 {
+                        n.restarts += 1;
+                    }
+                    n.pid = pid;
+                }
+                Said::Closed(path) => {
+                    // Closed: its size counts, and it goes (a long soak would fill the disk).
+                    run.bytes += std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+                    let _ = std::fs::remove_file(&path);
+                }
+                Said::Streaming if streaming.is_none() => {
+                    streaming = Some(Instant::now());
+                    run.streaming_at = began.elapsed().as_secs_f64();
+                    eprintln!(
+                        "xtask: both cameras streaming after {:.0} s; settling {} s, then {} s measured",
+                        run.streaming_at, options.settle, options.seconds
+                    );
+                }
+                _ => {}
             }
         }
-        let _ = std::fs::remove_file(file);
+        if browser.is_none() && std::net::TcpStream::connect(("127.0.0.1", http)).is_ok() {
+            browser = Some(watch_page(http)?);
+        }
+        if Instant::now() >= next_sample {
+            next_sample += SAMPLE_EVERY;
+            let t = began.elapsed().as_secs_f64();
+            for n in run.nodes.values_mut() {
+                if let (Some(cpu_s), Some((rss, own))) = (cpu_seconds(n.pid), rss_bytes(n.pid)) {
+                    n.samples.push(Sample {
+                        at: t,
+                        cpu_s,
+                        rss,
+                        own,
+                    });
+                }
+            }
+        }
+        match streaming {
+            None if began.elapsed() > STREAMING_WITHIN => {
+                break Err(format!(
+                    "the cameras did not stream within {} s; the launcher's log: {}",
+                    STREAMING_WITHIN.as_secs(),
+                    log.display()
+                ));
+            }
+            Some(at) => {
+                let elapsed = at.elapsed().as_secs();
+                if run.settled_at == 0.0 && elapsed >= options.settle {
+                    run.settled_at = began.elapsed().as_secs_f64();
+                }
+                if elapsed >= options.settle + options.seconds {
+                    break Ok(());
+                }
+                if last_progress.elapsed() >= Duration::from_secs(30) {
+                    last_progress = Instant::now();
+                    eprintln!(
+                        "xtask: soak {elapsed} of {} s",
+                        options.settle + options.seconds
+                    );
+                }
+            }
+            None => {}
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    run.stopped_at = began.elapsed().as_secs_f64();
+    if let Some((mut b, last)) = browser {
+        let _ = b.kill();
+        let _ = b.wait();
+        run.page = last.lock().map(|l| l.clone()).unwrap_or_default();
     }
-    Ok(soak)
+    // The launcher stops the graph in order and writes its summary.
+    if !stop(&mut launcher, libc::SIGINT, Duration::from_secs(60)) {
+        return Err(format!(
+            "eyegate launch did not stop within 60 s of SIGINT; its log: {}",
+            log.display()
+        ));
+    }
+    outcome?;
+    while let Ok(line) = lines.recv_timeout(Duration::from_secs(2)) {
+        if let Said::Closed(path) = parse_line(&line) {
+            run.bytes += std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+            // The run's last file carries the recorder's counts over the whole run.
+            let info = Command::new(&eyegate)
+                .args(["recording", "info"])
+                .arg(&path)
+                .output()
+                .map_err(|e| e.to_string())?;
+            run.recorder_counts = String::from_utf8_lossy(&info.stdout)
+                .lines()
+                .find(|l| l.starts_with("drops: "))
+                .unwrap_or("drops: not in the file")
+                .to_owned();
+            let _ = std::fs::remove_file(&path);
+        }
+    }
+    run.summary = serde_json::from_str(
+        &std::fs::read_to_string(&summary).map_err(|e| format!("{}: {e}", summary.display()))?,
+    )
+    .map_err(|e| format!("{}: {e}", summary.display()))?;
+    Ok(run)
+}
+
+fn ms(v: &Value) -> f64 {
+    v.as_f64().unwrap_or(f64::NAN)
+}
+
+/// Prints the run's report; false if a bound is not met.
+fn report(options: &Options, run: &Run) -> bool {
+    let s = &run.summary;
+    let mut met = true;
+    let measured = run.stopped_at - run.settled_at;
+    println!(
+        "\n### Soak: launch/sim.toml, whole frames {} Hz, {:.0} s measured after {} s of settling (cameras streaming {:.0} s after the start)\n",
+        run.full_hz, measured, options.settle, run.streaming_at
+    );
+    println!("| stage | samples | p50 ms | p99 ms | p99.9 ms | max ms |");
+    println!("|---|---|---|---|---|---|");
+    let l = &s["latency"];
+    let mut rows: Vec<(String, &Value)> = ["left", "right"]
+        .iter()
+        .map(|c| {
+            (
+                format!("frame -> features ({c})"),
+                &l["frame_to_features"][*c],
+            )
+        })
+        .collect();
+    rows.push(("features -> gaze".into(), &l["features_to_gaze"]));
+    rows.push(("gaze -> gate".into(), &l["gaze_to_gate"]));
+    rows.push(("gate -> beam interface".into(), &l["gate_to_beam"]));
+    rows.push(("**frame -> gate**".into(), &l["frame_to_gate"]));
+    for (name, v) in &rows {
+        println!(
+            "| {name} | {} | {:.3} | {:.3} | {:.3} | {:.3} |",
+            v["samples"],
+            ms(&v["p50_ms"]),
+            ms(&v["p99_ms"]),
+            ms(&v["p999_ms"]),
+            ms(&v["max_ms"])
+        );
+    }
+    let whole = &l["frame_to_gate"];
+    let got = [
+        ms(&whole["p99_ms"]),
+        ms(&whole["p999_ms"]),
+        ms(&whole["max_ms"]),
+    ];
+    println!();
+    for ((name, bound), got) in ["p99", "p99.9", "max"].iter().zip(BUDGET_MS).zip(got) {
+        let ok = got <= bound;
+        met &= ok;
+        println!(
+            "- frame -> gate {name} {got:.3} ms, bound {bound} ms: {}",
+            if ok { "met" } else { "NOT MET" }
+        );
+    }
+    let mut dropped = 0u64;
+    for camera in ["left", "right"] {
+        let c = &s["cameras"][camera];
+        dropped += c["frames_dropped"].as_u64().unwrap_or(0);
+        println!(
+            "- camera {camera}: {} frames published ({:.1} fps), {} dropped, {} features",
+            c["frames_published"],
+            ms(&c["measured_fps"]),
+            c["frames_dropped"],
+            c["features"]
+        );
+    }
+    // The cameras' own count is their drops above; the recorder's comes from its file.
+    let skipped: Vec<String> = s["skipped_frames_by_node"]
+        .as_object()
+        .map(|m| {
+            m.iter()
+                .filter(|(node, _)| !node.starts_with("camera") && *node != "recorder")
+                .map(|(node, n)| {
+                    dropped += n.as_u64().unwrap_or(0);
+                    format!("{node} {n}")
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    println!(
+        "- frames skipped by the nodes that process them: {}",
+        skipped.join(", ")
+    );
+    println!("- recorder: {}", run.recorder_counts);
+    let recorder_dropped: u64 = run
+        .recorder_counts
+        .split("; results")
+        .next()
+        .unwrap_or("")
+        .split(',')
+        .filter_map(|part| part.split_whitespace().last()?.parse::<u64>().ok())
+        .sum();
+    let results_dropped: u64 = run
+        .recorder_counts
+        .split("; results ")
+        .nth(1)
+        .and_then(|rest| rest.split(';').next())
+        .and_then(|n| n.trim().parse().ok())
+        .unwrap_or(u64::MAX);
+    dropped += recorder_dropped;
+    let ok = dropped == 0;
+    met &= ok;
+    println!(
+        "- frames dropped anywhere (cameras, nodes, recorder): {dropped}: {}",
+        if ok { "met" } else { "NOT MET" }
+    );
+    let ok = results_dropped == 0;
+    met &= ok;
+    println!(
+        "- results lost (the recorder's count of gaps): {}: {}",
+        if results_dropped == u64::MAX {
+            "unknown".to_owned()
+        } else {
+            results_dropped.to_string()
+        },
+        if ok { "met" } else { "NOT MET" }
+    );
+    let streamed = (run.stopped_at - run.streaming_at).max(1e-9);
+    println!(
+        "- recording: {:.0} MB in {streamed:.0} s of streaming, {:.1} MB/s",
+        run.bytes as f64 / 1e6,
+        run.bytes as f64 / 1e6 / streamed
+    );
+    println!(
+        "- gate: beam on {:.1} % of the time, inhibits by reason (s): {}",
+        ms(&s["timeline"]["beam_on_fraction"]) * 100.0,
+        s["timeline"]["inhibit_ms_by_reason"]
+            .as_object()
+            .map(|m| {
+                m.iter()
+                    .map(|(r, v)| format!("{r} {:.1}", ms(v) / 1e3))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            })
+            .unwrap_or_default()
+    );
+    println!("- the page: {}", run.page);
+    println!(
+        "\n| node | CPU % of a core | RSS MB (with shared memory) | own RSS after settling MB | own RSS after it, min–max MB | change | restarts |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for (name, n) in &run.nodes {
+        let window: Vec<&Sample> = n
+            .samples
+            .iter()
+            .filter(|s| s.at >= run.settled_at)
+            .collect();
+        let (Some(first), Some(last)) = (window.first(), window.last()) else {
+            println!(
+                "| {name} | no samples after settling | | | | | {} |",
+                n.restarts
+            );
+            met = false;
+            continue;
+        };
+        let cpu = 100.0 * (last.cpu_s - first.cpu_s) / (last.at - first.at).max(1e-9);
+        let reference = first.own as f64;
+        let (lo, hi) = window
+            .iter()
+            .fold((u64::MAX, 0), |(lo, hi), s| (lo.min(s.own), hi.max(s.own)));
+        let change = (hi as f64 - reference).max(reference - lo as f64) / reference;
+        let ok = change <= RSS_FLAT && n.restarts == 0;
+        met &= ok;
+        println!(
+            "| {name} | {cpu:.1} | {:.1} | {:.1} | {:.1}–{:.1} | {:.2} %{} | {} |",
+            last.rss as f64 / 1e6,
+            reference / 1e6,
+            lo as f64 / 1e6,
+            hi as f64 / 1e6,
+            change * 100.0,
+            if ok { "" } else { " NOT MET" },
+            n.restarts
+        );
+    }
+    met
 }
 
 pub fn run(args: &[String]) -> Result<(), String> {
-    let (seconds, rates) = parse_args(args)?;
+    let options = parse_args(args)?;
+    packages::ensure_for_tests()?;
     build()?;
     let dir = target_dir().join("soak");
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
-    let mut rows = Vec::new();
-    for full_hz in rates {
-        eprintln!("xtask: soak {seconds} s with whole frames at {full_hz} Hz per camera");
-        let soak = one(full_hz, seconds, &dir)?;
-        rows.push(soak);
-    }
-    println!(
-        "| whole frames / camera | streamed | written | MB/s | recorder CPU | frames dropped | results dropped | written |"
-    );
-    println!("|---|---|---|---|---|---|---|---|");
-    for s in &rows {
-        // Over the time both cameras streamed (frames seen / 448 per second), not the
-        // pre-rendering before it.
-        let streamed = (s.frames as f64 / FRAME_RATE).max(1e-9);
-        println!(
-            "| {} Hz | {streamed:.1} s | {:.0} MB | {:.1} | {:.0} % of a core | {} | {} | {} |",
-            s.full_hz,
-            s.bytes as f64 / 1e6,
-            s.bytes as f64 / 1e6 / streamed,
-            100.0 * s.cpu_s / streamed,
-            s.frames_dropped,
-            s.results_dropped,
-            s.crops
+    let mut all_met = true;
+    for &full_hz in &options.rates {
+        eprintln!(
+            "xtask: soak of launch/sim.toml with whole frames at {full_hz} Hz: {} s settling, {} s measured",
+            options.settle, options.seconds
         );
+        let run = one(&options, full_hz, &dir)?;
+        all_met &= report(&options, &run);
     }
-    let _ = std::fs::remove_dir_all(&dir);
-    Ok(())
+    // The recordings are gone (deleted as they closed); the launcher's log and summary stay.
+    eprintln!("xtask: the launcher's log and summary: {}", dir.display());
+    if all_met {
+        Ok(())
+    } else {
+        Err("soak: a bound was not met (above)".into())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_launchers_lines_are_read() {
+        assert!(matches!(
+            parse_line("[eyegate] started detector-left (pid 4242)"),
+            Said::Started { node, pid: 4242 } if node == "detector-left"
+        ));
+        assert!(matches!(
+            parse_line("[recorder] recorder: closed /tmp/a.mcap"),
+            Said::Closed(p) if p == Path::new("/tmp/a.mcap")
+        ));
+        assert!(matches!(
+            parse_line("[recorder] recorder: closed /tmp/b.mcap (12 bus messages, 3 crops)"),
+            Said::Closed(p) if p == Path::new("/tmp/b.mcap")
+        ));
+        let status =
+            "[eyegate] gate ENABLE | left 224 fps, right 223 fps | frame->gate p50 1.00 ms";
+        assert!(matches!(parse_line(status), Said::Streaming));
+        let starting =
+            "[eyegate] gate: no data | left 0 fps, right 0 fps | frame->gate p50 0.00 ms";
+        assert!(matches!(parse_line(starting), Said::Other));
+    }
+
+    #[test]
+    fn arguments_are_checked() {
+        let args = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let o = parse_args(&args(&["--for", "600", "--full-hz", "2,5"])).unwrap();
+        assert_eq!((o.seconds, o.settle, o.rates), (600, 60, vec![2.0, 5.0]));
+        assert!(parse_args(&args(&["--for"])).is_err());
+        assert!(parse_args(&args(&["--for", "ten"])).is_err());
+        assert!(parse_args(&args(&["--full-hz", "-1"])).is_err());
+        assert!(parse_args(&args(&["--bogus", "1"])).is_err());
+    }
 }

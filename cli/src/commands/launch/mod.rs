@@ -39,6 +39,11 @@ pub struct LaunchArgs {
     /// Show a live one-line status (gate, frame rates, latency) and the summary at the end.
     #[arg(long)]
     pub status: bool,
+    /// The summary's latency figures leave out the first DURATION after the first frame
+    /// reached the gate (the graph's start: the reference being taken, caches warming), so
+    /// that they describe the steady state.
+    #[arg(long, value_name = "DURATION", value_parser = super::parse_duration)]
+    pub latency_after: Option<Duration>,
     /// Run the nodes of this host (as named by `host = ...`); default: nodes without a host.
     #[arg(long)]
     pub host: Option<String>,
@@ -457,7 +462,7 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
         identity,
     )
     .with_context(|| format!("{}: the launcher's Zenoh session", args.file.display()))?;
-    let collector = Arc::new(Mutex::new(Collector::default()));
+    let collector = Arc::new(Mutex::new(Collector::new(args.latency_after)));
     // Counting every message of the room costs the router's host a delivery of each (the
     // previews' images among them): only when a summary or the status line is asked for.
     let _subscriptions = if args.summary.is_some() || args.status {

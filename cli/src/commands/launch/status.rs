@@ -115,11 +115,18 @@ pub fn report(summary: &Summary) -> String {
             ms.len()
         ));
     }
-    let l = &summary.frame_to_gate_latency;
+    let after = if summary.latency_after_s > 0.0 {
+        format!(
+            ", after the first {:.0} s of frames at the gate",
+            summary.latency_after_s
+        )
+    } else {
+        String::new()
+    };
     out.push_str(&format!(
-        "  frame published -> gate published: p50 {:.0} us, p99 {:.0} us, max {:.0} us ({} samples)\n",
-        l.p50_us, l.p99_us, l.max_us, l.samples
+        "  latency of the gating path, frame published -> gate published by stage{after}:\n"
     ));
+    out.push_str(&summary.latency.table("    "));
     let g = &summary.gaze;
     let missing: Vec<String> = g.missing.iter().map(|(r, n)| format!("{r} {n}")).collect();
     out.push_str(&format!(

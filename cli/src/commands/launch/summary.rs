@@ -1,5 +1,6 @@
 //! What a run did, gathered over Zenoh: frames per camera, gate samples, beam-on fraction,
-//! inhibits by reason, frame -> gate latency, dropped frames, the watchdog's events, node exits.
+//! inhibits by reason, the gating path's latency by stage, dropped frames, the watchdog's
+//! events, node exits.
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, PoisonError};
@@ -11,6 +12,8 @@ use messages::{
     MotionFlags, Reason,
 };
 use transport::{Bus, BusError, Subscription};
+
+use crate::stages::{Histogram, StageLatencies, Stages};
 
 #[derive(Default)]
 struct CameraCounts {
@@ -33,13 +36,23 @@ struct MotionCounts {
 }
 
 /// The solver's samples.
-#[derive(Default)]
 struct GazeCounts {
     samples: u64,
     missing: BTreeMap<String, u64>,
-    /// Per solved sample: optic-axis sigma (deg) and tumour-displacement sigma (mm).
-    axis_sigma_deg: Vec<f64>,
-    tumour_sigma_mm: Vec<f64>,
+    /// Of the solved samples: optic-axis sigma (deg) and tumour-displacement sigma (mm).
+    axis_sigma_deg: Histogram,
+    tumour_sigma_mm: Histogram,
+}
+
+impl Default for GazeCounts {
+    fn default() -> GazeCounts {
+        GazeCounts {
+            samples: 0,
+            missing: BTreeMap::new(),
+            axis_sigma_deg: Histogram::new(-6, 3),
+            tumour_sigma_mm: Histogram::new(-6, 3),
+        }
+    }
 }
 
 #[derive(Default)]
@@ -62,8 +75,12 @@ pub struct Collector {
     breaches: Vec<(&'static str, i64)>,
     /// The beam interface's switches: (its realtime, on).
     beam_switches: Vec<(i64, bool)>,
-    /// Gate produced - frame published, for gates issued on a new gaze sample.
-    latencies_ns: Vec<i64>,
+    /// The gating path's latency by stage.
+    stages: Stages,
+    /// Latency counts from this long after the first frame reached the gate.
+    latency_after_ns: Option<i64>,
+    latency_after_s: f64,
+    first_stamped_gate_ns: Option<i64>,
     undecodable: u64,
     skipped_by_node: BTreeMap<String, u64>,
     health_detail: BTreeMap<String, String>,
@@ -107,14 +124,6 @@ pub struct GazeSummary {
 }
 
 #[derive(Debug, Serialize)]
-pub struct LatencySummary {
-    pub samples: usize,
-    pub p50_us: f64,
-    pub p99_us: f64,
-    pub max_us: f64,
-}
-
-#[derive(Debug, Serialize)]
 pub struct Summary {
     pub room: String,
     pub duration_s: f64,
@@ -125,7 +134,12 @@ pub struct Summary {
     pub inhibit_episodes: u64,
     pub inhibit_samples_by_reason: BTreeMap<&'static str, u64>,
     pub timeline: Timeline,
-    pub frame_to_gate_latency: LatencySummary,
+    /// By stage, from the messages' own stamps (frame published -> features -> gaze -> gate
+    /// -> beam interface).
+    pub latency: StageLatencies,
+    /// The latency figures leave out this first stretch after the first frame reached the
+    /// gate (`--latency-after`), s.
+    pub latency_after_s: f64,
     /// The watchdog's verdicts and events per camera.
     pub motion: BTreeMap<String, MotionSummary>,
     /// The solver's samples and their reported uncertainty.
@@ -171,7 +185,8 @@ pub struct Status {
     pub saccades: [u64; 2],
 }
 
-fn percentile(sorted: &[i64], p: f64) -> f64 {
+/// Nearest rank, µs.
+fn percentile_us(sorted: &[i64], p: f64) -> f64 {
     if sorted.is_empty() {
         return 0.0;
     }
@@ -180,7 +195,26 @@ fn percentile(sorted: &[i64], p: f64) -> f64 {
 }
 
 impl Collector {
+    pub fn new(latency_after: Option<std::time::Duration>) -> Collector {
+        Collector {
+            latency_after_ns: latency_after.map(|d| d.as_nanos() as i64),
+            latency_after_s: latency_after.map_or(0.0, |d| d.as_secs_f64()),
+            ..Collector::default()
+        }
+    }
+
     fn on_gate(&mut self, gate: Gate) {
+        if gate.stamp.is_some() {
+            let first = *self.first_stamped_gate_ns.get_or_insert(gate.produced_ns);
+            // The start is over: what was measured so far is forgotten, once.
+            if let Some(after) = self.latency_after_ns
+                && gate.produced_ns - first >= after
+            {
+                self.stages = Stages::default();
+                self.latency_after_ns = None;
+            }
+        }
+        self.stages.on_gate(&gate);
         self.gate_samples += 1;
         self.first_gate_ns.get_or_insert(gate.produced_ns);
         if gate.state == GateState::Enable {
@@ -221,19 +255,6 @@ impl Collector {
                 self.inhibit_episodes += 1;
             }
         }
-        let new_sample = gate.stamp.is_some_and(|s| {
-            self.last_gate
-                .as_ref()
-                .and_then(|g| g.stamp)
-                .map(|p| p.frame_id)
-                != Some(s.frame_id)
-        });
-        if let (true, Some(stamp)) = (new_sample, gate.stamp)
-            && self.latencies_ns.len() < 10_000_000
-        {
-            self.latencies_ns
-                .push(gate.produced_ns - stamp.frame_published_ns);
-        }
         self.last_gate = Some(gate);
     }
 
@@ -245,6 +266,7 @@ impl Collector {
     }
 
     fn on_features(&mut self, features: Features) {
+        self.stages.on_features(&features);
         let c = &mut self.cameras[features.camera.index()];
         c.features += 1;
         if features.pupil.found().is_some() {
@@ -253,15 +275,15 @@ impl Collector {
     }
 
     fn on_gaze(&mut self, gaze: Gaze) {
+        self.stages.on_gaze(&gaze);
         let g = &mut self.gaze;
         g.samples += 1;
         match &gaze.pose {
-            Ok(pose) if g.axis_sigma_deg.len() < 10_000_000 => {
-                g.axis_sigma_deg.push(pose.uncertainty.optic_axis_sigma_deg);
+            Ok(pose) => {
+                g.axis_sigma_deg.add(pose.uncertainty.optic_axis_sigma_deg);
                 g.tumour_sigma_mm
-                    .push(pose.uncertainty.tumour_displacement_sigma_mm);
+                    .add(pose.uncertainty.tumour_displacement_sigma_mm);
             }
-            Ok(_) => {}
             Err(reason) => *g.missing.entry(format!("{reason:?}")).or_default() += 1,
         }
     }
@@ -305,6 +327,7 @@ impl Collector {
     }
 
     fn on_event(&mut self, event: Event) {
+        self.stages.on_event(&event);
         if let EventKind::BeamTransition { beam_on, .. } = event.kind {
             self.beam_switches.push((event.produced_ns, beam_on));
             if !beam_on {
@@ -372,7 +395,7 @@ impl Collector {
     }
 
     pub fn status(&self) -> Status {
-        let mut recent: Vec<i64> = self.latencies_ns.iter().rev().take(2000).copied().collect();
+        let mut recent = self.stages.recent_frame_to_gate();
         recent.sort_unstable();
         Status {
             gate: self
@@ -380,8 +403,8 @@ impl Collector {
                 .as_ref()
                 .map(|g| (g.state, g.reasons.to_string())),
             fps: [self.cameras[0].measured_fps, self.cameras[1].measured_fps],
-            latency_p50_us: percentile(&recent, 50.0),
-            latency_p99_us: percentile(&recent, 99.0),
+            latency_p50_us: percentile_us(&recent, 50.0),
+            latency_p99_us: percentile_us(&recent, 99.0),
             beam_on_fraction: self.beam_on_fraction(),
             blinks: self
                 .motion
@@ -395,8 +418,6 @@ impl Collector {
     }
 
     pub fn summary(&self, room: &str, duration_s: f64) -> Summary {
-        let mut sorted = self.latencies_ns.clone();
-        sorted.sort_unstable();
         let cameras = CameraId::BOTH
             .into_iter()
             .map(|cam| {
@@ -431,14 +452,16 @@ impl Collector {
                 )
             })
             .collect();
-        let median = |v: &[f64]| {
-            let mut v = v.to_vec();
-            v.sort_by(f64::total_cmp);
-            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+        let median = |h: &Histogram| {
+            if h.len() == 0 {
+                f64::NAN
+            } else {
+                h.percentile(50.0)
+            }
         };
         let gaze = GazeSummary {
             samples: self.gaze.samples,
-            solved: self.gaze.axis_sigma_deg.len() as u64,
+            solved: self.gaze.axis_sigma_deg.len(),
             missing: self.gaze.missing.clone(),
             optic_axis_sigma_deg_p50: median(&self.gaze.axis_sigma_deg),
             tumour_displacement_sigma_mm_p50: median(&self.gaze.tumour_sigma_mm),
@@ -460,12 +483,8 @@ impl Collector {
             inhibit_episodes: self.inhibit_episodes,
             inhibit_samples_by_reason: self.inhibit_samples_by_reason.clone(),
             timeline: self.timeline(),
-            frame_to_gate_latency: LatencySummary {
-                samples: sorted.len(),
-                p50_us: percentile(&sorted, 50.0),
-                p99_us: percentile(&sorted, 99.0),
-                max_us: sorted.last().map_or(0.0, |m| *m as f64 / 1e3),
-            },
+            latency: self.stages.summary(),
+            latency_after_s: self.latency_after_s,
             motion,
             gaze,
             dropped_frames: camera_drops + skipped,

@@ -1,8 +1,9 @@
-//! `eyegate recording info|recover|play|reprocess`: what a recording holds, a complete copy of
-//! one whose recorder was killed, playing it into a live graph, and re-processing it through
-//! today's methods.
+//! `eyegate recording info|latency|recover|play|reprocess`: what a recording holds, its
+//! gating path's latency by stage, a complete copy of one whose recorder was killed, playing
+//! it into a live graph, and re-processing it through today's methods.
 
 mod info;
+mod latency;
 mod play;
 mod replay;
 mod reprocess;
@@ -19,6 +20,10 @@ pub enum RecordingCommand {
     /// Topics, message counts, duration, drops, attachments and any damage of a recording
     /// (exit 1 if it is damaged or was not closed cleanly).
     Info { file: PathBuf },
+    /// The gating path's latency by stage from the recorded stamps (frame -> features per
+    /// camera, features -> gaze, gaze -> gate, gate -> beam interface, and the whole path),
+    /// p50/p99/p99.9/max, with a histogram picture (exit 1 if the file is damaged).
+    Latency(latency::LatencyArgs),
     /// Write a complete, indexed copy of every readable message of a recording whose recorder
     /// died (or of a damaged file), with a summary.
     Recover {
@@ -40,6 +45,7 @@ pub enum RecordingCommand {
 pub fn run(command: &RecordingCommand) -> anyhow::Result<ExitCode> {
     match command {
         RecordingCommand::Info { file } => info::run(file),
+        RecordingCommand::Latency(args) => latency::run(args),
         RecordingCommand::Recover { file, output } => recover(file, output.as_deref()),
         RecordingCommand::Play(args) => play::run(args),
         RecordingCommand::Reprocess(args) => reprocess::run(args),
