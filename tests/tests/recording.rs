@@ -481,3 +481,93 @@ fn a_rotating_recorder_killed_mid_file_leaves_files_that_recover_and_reprocess()
     reprocess(closed[0], &scratch_dir(&room).join("outputs.jsonl"));
     let _ = std::fs::remove_dir_all(scratch_dir(&room));
 }
+
+#[test]
+fn a_recorder_with_retention_keeps_its_folder_within_the_bound_and_records_each_deletion() {
+    let _graph = one_graph_at_a_time();
+    let room = unique_room("retain");
+    let dir = scratch_dir(&room).join("recordings");
+    // A new file every 20 MiB (the recorder rotates at its flush, every 250 ms here: about a
+    // quarter second of frames), the room's files within 60 MB.
+    let (rotate_mb, keep_gb) = (20u64, 0.06);
+    let file = recording_launch_file(&room, free_port(), Some(&dir), |text| {
+        assert!(
+            text.contains("keep_gb = 20,"),
+            "launch/sim.toml changed its recorder"
+        );
+        short_loop(text)
+            .replace("keep_gb = 20,", &format!("keep_gb = {keep_gb},"))
+            .replace(
+                "args = { dir = ",
+                &format!("args = {{ rotate_mb = {rotate_mb}, flush_ms = 250, dir = "),
+            )
+    });
+    // A person's file in the folder is not the recorder's to delete.
+    std::fs::create_dir_all(&dir).unwrap();
+    let theirs = dir.join(format!("{room}-notes.mcap"));
+    std::fs::write(&theirs, vec![0u8; 1 << 20]).unwrap();
+    let folder_bytes = || -> u64 {
+        recordings_in(&dir)
+            .iter()
+            .filter(|p| **p != theirs)
+            .filter_map(|p| std::fs::metadata(p).ok())
+            .map(|m| m.len())
+            .sum()
+    };
+    let mut launch = Launch::start(&file, &[]);
+    let deleted = |l: &str| l.contains("recorder: retention deleted");
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let mut largest = 0u64;
+    while launch.seen.iter().filter(|l| deleted(l)).count() < 4 {
+        assert!(
+            Instant::now() < deadline && launch.child.try_wait().unwrap().is_none(),
+            "fewer than 4 deletions within 120 s, or the launcher stopped:\n{}",
+            launch.seen.join("\n")
+        );
+        largest = largest.max(folder_bytes());
+        launch.drain();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    launch.signal(libc::SIGINT);
+    let status = launch.wait_exit(Duration::from_secs(30));
+    assert!(status.success(), "{}", launch.seen.join("\n"));
+    // The bound holds at every rotation (closed files within it); between two, the open file
+    // grows to a rotation's size and past it by up to one flush period of frames.
+    let bound = (keep_gb * 1e9) as u64 + 2 * (rotate_mb << 20);
+    assert!(
+        largest <= bound,
+        "the folder reached {largest} bytes, bound {bound}"
+    );
+    assert!(
+        theirs.is_file(),
+        "a file that is not the recorder's was deleted"
+    );
+    // Each deletion is written into the file open at the time: the last file holds the one
+    // made when it was opened, and names files that are gone.
+    let files: Vec<PathBuf> = recordings_in(&dir)
+        .into_iter()
+        .filter(|p| *p != theirs)
+        .collect();
+    let last = files.last().unwrap();
+    let recording = Recording::open(last).unwrap();
+    let topic = format!("eyegate/{room}/recorder/retention");
+    let deletions: Vec<serde_json::Value> = recording
+        .entries()
+        .filter_map(Result::ok)
+        .filter_map(|entry| match entry {
+            recording::Entry::Message { channel, data, .. } if channel.topic == topic => {
+                Some(serde_json::from_slice(&data).unwrap())
+            }
+            _ => None,
+        })
+        .collect();
+    assert!(!deletions.is_empty(), "no deletion recorded in {last:?}");
+    for d in &deletions {
+        let name = d["file"].as_str().unwrap();
+        assert!(name.starts_with(&format!("{room}-")), "{d}");
+        assert!(!dir.join(name).exists(), "{name} was recorded as deleted");
+        assert!(d["bytes"].as_u64().unwrap() > 0, "{d}");
+        assert!(d["why"].as_str().unwrap().contains("over 0.06 GB"), "{d}");
+    }
+    let _ = std::fs::remove_dir_all(scratch_dir(&room));
+}

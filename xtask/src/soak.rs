@@ -140,7 +140,7 @@ fn launch_file(room: &str, dir: &Path, full_hz: f64) -> Result<(PathBuf, u16), S
             format!("keys = \"{}/keys\"", dir.display()),
         ),
         (
-            "args = { dir = \"recordings\", full_hz = 5 }".to_owned(),
+            "args = { dir = \"recordings\", keep_gb = 20, full_hz = 5 }".to_owned(),
             format!(
                 "args = {{ dir = \"{}\", full_hz = {full_hz}, rotate_min = 1 }}",
                 recordings.display()

@@ -8,7 +8,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
 
-use messages::{Command, EventKind, Names, OperatorCommand, Room};
+use messages::{Command, EventKind, Names, Room};
 use transport::{Bus, BusConfig, Identity, ZenohMode};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -116,12 +116,7 @@ pub fn run(args: &CommandArgs) -> anyhow::Result<std::process::ExitCode> {
     // Zenoh declares the routes of a new session asynchronously: let them settle before the
     // one put (a command is never repeated: a repeat would be a replay).
     std::thread::sleep(Duration::from_millis(300));
-    let message = OperatorCommand {
-        operator: args.operator.clone(),
-        command,
-        issued_ns: nodekit::realtime_ns(),
-    };
-    publisher.put(&message)?;
+    nodekit::issue_command(&publisher, &args.operator, command)?;
     match rx.recv_timeout(Duration::from_secs_f64(args.wait_s.max(0.1))) {
         Ok(event) => {
             println!("{}", event.text);

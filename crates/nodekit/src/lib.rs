@@ -3,6 +3,7 @@
 
 mod args;
 mod clock;
+mod command;
 mod health;
 mod inbox;
 pub mod preview;
@@ -13,6 +14,7 @@ mod throttle;
 
 pub use args::{NodeArgs, NodeContext};
 pub use clock::{monotonic_ns, realtime_ns, thread_cpu_ns, utc_stamp};
+pub use command::issue_command;
 pub use health::{HealthReporter, LatencyWindow};
 pub use inbox::{Inbox, InboxSender, Next};
 pub use reference::ReferenceWatch;

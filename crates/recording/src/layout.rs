@@ -85,6 +85,16 @@ pub struct RecorderStats {
     pub bytes_written: u64,
 }
 
+/// A recording the recorder deleted under its retention (`--keep-gb`, `--keep-days`),
+/// written into the open file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct Deletion {
+    pub produced_ns: i64,
+    pub file: String,
+    pub bytes: u64,
+    pub why: String,
+}
+
 /// A bus payload that did not decode, kept as evidence.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Undecodable {
@@ -117,6 +127,10 @@ impl<'a> Channels<'a> {
 
     pub fn undecodable(&self) -> String {
         format!("{}recorder/undecodable", self.names.recording_prefix())
+    }
+
+    pub fn retention(&self) -> String {
+        format!("{}recorder/retention", self.names.recording_prefix())
     }
 }
 

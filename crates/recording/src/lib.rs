@@ -9,6 +9,6 @@ mod read;
 mod write;
 
 pub use inspect::{Info, RecoverError, Recovered, TopicInfo, info, recover};
-pub use layout::{FrameKind, FrameRecord, RecorderStats};
+pub use layout::{Deletion, FrameKind, FrameRecord, RecorderStats};
 pub use read::{ChannelInfo, Damage, Entries, Entry, OpenError, Recording};
 pub use write::{Compressor, RecordingWriter, Session, WriteError, WriterOptions};

@@ -13,7 +13,7 @@ use messages::Names;
 
 use crate::image::{self, RawImage};
 use crate::layout::{
-    self, Channels, FrameRecord, JSON, JSON_SCHEMA, PROFILE, RecorderStats, Undecodable,
+    self, Channels, Deletion, FrameRecord, JSON, JSON_SCHEMA, PROFILE, RecorderStats, Undecodable,
 };
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -332,6 +332,16 @@ impl RecordingWriter {
         })?;
         let json = serde_json::to_vec(stats).map_err(|e| self.io(e))?;
         self.put(id, stats.produced_ns, stats.produced_ns, &json)
+    }
+
+    /// A file the retention deleted.
+    pub fn write_deletion(&mut self, deletion: &Deletion) -> Result<(), WriteError> {
+        let topic = Channels::new(&self.names).retention();
+        let id = self.json_channel(&topic, "eyegate.Deletion", || {
+            layout::json_schema::<Deletion>()
+        })?;
+        let json = serde_json::to_vec(deletion).map_err(|e| self.io(e))?;
+        self.put(id, deletion.produced_ns, deletion.produced_ns, &json)
     }
 
     /// Closes the open chunk and hands everything to the kernel.

@@ -290,12 +290,7 @@ async fn command(
             );
         }
     };
-    let message = OperatorCommand {
-        operator: name.clone(),
-        command,
-        issued_ns: nodekit::realtime_ns(),
-    };
-    if let Err(e) = operator.commands.put(&message) {
+    if let Err(e) = nodekit::issue_command(&operator.commands, &name, command) {
         return refuse(StatusCode::SERVICE_UNAVAILABLE, &e.to_string());
     }
     log_action(&app, &name, &format!("sent {}", request.command));

@@ -9,6 +9,7 @@
 
 mod crop;
 mod node;
+mod retention;
 
 use std::path::PathBuf;
 
@@ -46,6 +47,19 @@ pub struct Cli {
     /// Start a new file after this many minutes.
     #[arg(long, default_value_t = 60.0)]
     rotate_min: f64,
+    /// Keep the room's recordings in `--dir` within this many GB (the open file included):
+    /// past it the oldest closed file is deleted first, never the open one, each deletion
+    /// logged and written into the open file (default: keep everything).
+    #[arg(long, value_name = "GB")]
+    keep_gb: Option<f64>,
+    /// Delete the room's closed recordings older than this (by their last write).
+    #[arg(long, value_name = "DAYS")]
+    keep_days: Option<f64>,
+    /// Below this much free space on the disk of `--dir` the recorder reports itself
+    /// degraded, before the disk fills (a plan that lists the recorder in `required_nodes`
+    /// then has the gate know; the arbiter inhibits on a required node that fails).
+    #[arg(long, value_name = "GB", default_value_t = 10.0)]
+    min_free_gb: f64,
     /// Frames that may wait for the disk; past this, frames are dropped (and counted). The
     /// kernel holds a writer back for a few hundred ms when dirty pages pile up: 1024 crops
     /// of 512x448 (2.3 s of both cameras at 224 fps) are 235 MB of memory at most.
@@ -72,6 +86,10 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     if !(cli.full_hz >= 0.0) || !(cli.rotate_min > 0.0) || cli.queue_frames == 0 {
         anyhow::bail!("--full-hz must be >= 0, --rotate-min > 0 and --queue-frames > 0");
+    }
+    let positive = |v: Option<f64>| v.is_none_or(|v| v > 0.0);
+    if !positive(cli.keep_gb) || !positive(cli.keep_days) || !(cli.min_free_gb >= 0.0) {
+        anyhow::bail!("--keep-gb and --keep-days must be > 0, --min-free-gb >= 0");
     }
     if cli.node.check_args {
         return Ok(());

@@ -12,11 +12,14 @@ use anyhow::Context;
 
 use messages::{CameraId, Features, Gate, HealthState, Names, TopicKind};
 use nodekit::{HealthReporter, NodeContext, Shutdown, realtime_ns};
-use recording::{FrameKind, FrameRecord, RecorderStats, RecordingWriter, Session, WriterOptions};
+use recording::{
+    Deletion, FrameKind, FrameRecord, RecorderStats, RecordingWriter, Session, WriterOptions,
+};
 use transport::{FrameGeometry, FrameSubscriber, FrameWait};
 
 use crate::Cli;
 use crate::crop::CropWindow;
+use crate::retention::{self, Policy};
 
 /// A frame's copy on its way to the disk.
 struct FrameCopy {
@@ -288,6 +291,15 @@ fn write(
     };
     let mut stats = RecorderStats::default();
     let (mut writer, mut opened) = open(0)?;
+    let policy = Policy {
+        keep_bytes: cli.keep_gb.map(|gb| (gb * 1e9) as u64),
+        keep_age: cli
+            .keep_days
+            .map(|days| Duration::from_secs_f64(days * 86_400.0)),
+    };
+    let room = names.room().to_string();
+    let mut last_retention: Option<Instant> = None;
+    let min_free = (cli.min_free_gb * 1e9) as u64;
     let mut health = HealthReporter::new(&context.bus, &context.name)?;
     let flush_every = Duration::from_millis(cli.flush_ms.max(10));
     let rotate_after = Duration::from_secs_f64(cli.rotate_min * 60.0);
@@ -356,12 +368,29 @@ fn write(
             last_flush = Instant::now();
             write_counts(&mut stats, shared, bytes_before, &mut writer)?;
             writer.flush()?;
-            let state = HealthState::degraded_if(stats.frames_dropped.iter().any(|d| *d > 0));
+            // Every 10 s (the open file grows) and after each rotation (below).
+            if last_retention.is_none_or(|t| t.elapsed() >= RETENTION_EVERY) {
+                last_retention = Some(Instant::now());
+                apply_retention(&cli.dir, &room, &policy, &mut writer)?;
+            }
+            let free = retention::free_bytes(&cli.dir).ok();
+            let low_disk = free.is_some_and(|f| f < min_free);
+            let state =
+                HealthState::degraded_if(low_disk || stats.frames_dropped.iter().any(|d| *d > 0));
             let path = writer.path().to_owned();
             health.skipped_frames = stats.frames_dropped.iter().sum();
             health.maybe_report(stats.produced_ns, state, || {
+                let disk = match free {
+                    Some(f) if f < min_free => format!(
+                        "; DISK LOW: {:.1} GB free (below {:.1} GB)",
+                        f as f64 / 1e9,
+                        cli.min_free_gb
+                    ),
+                    Some(f) => format!("; {:.1} GB free", f as f64 / 1e9),
+                    None => "; free space unknown".to_owned(),
+                };
                 format!(
-                    "{}: {:.1} MB; frames dropped left {} right {}; results lost on the way {}",
+                    "{}: {:.1} MB; frames dropped left {} right {}; results lost on the way {}{disk}",
                     file_label(&path),
                     stats.bytes_written as f64 / 1e6,
                     stats.frames_dropped[0],
@@ -377,6 +406,8 @@ fn write(
                 opened = at;
                 let path = done.finish(&stats)?;
                 eprintln!("recorder: closed {}", path.display());
+                last_retention = Some(Instant::now());
+                apply_retention(&cli.dir, &room, &policy, &mut writer)?;
             }
         }
     }
@@ -391,6 +422,42 @@ fn write(
         stats.frames_dropped[0],
         stats.frames_dropped[1]
     );
+    Ok(())
+}
+
+/// How often the retention looks at the folder between rotations.
+const RETENTION_EVERY: Duration = Duration::from_secs(10);
+
+/// Deletes what the retention no longer keeps; each deletion logged and written into the
+/// open file. A folder that cannot be read is reported, not fatal: recording goes on.
+fn apply_retention(
+    dir: &Path,
+    room: &str,
+    policy: &Policy,
+    writer: &mut RecordingWriter,
+) -> anyhow::Result<()> {
+    let open = writer.path().to_owned();
+    let deleted = match retention::enforce(dir, room, &open, policy, std::time::SystemTime::now()) {
+        Ok(deleted) => deleted,
+        Err(e) => {
+            eprintln!("recorder: retention in {}: {e}", dir.display());
+            return Ok(());
+        }
+    };
+    for d in deleted {
+        eprintln!(
+            "recorder: retention deleted {} ({:.1} MB): {}",
+            d.path.display(),
+            d.bytes as f64 / 1e6,
+            d.why
+        );
+        writer.write_deletion(&Deletion {
+            produced_ns: realtime_ns(),
+            file: file_label(&d.path),
+            bytes: d.bytes,
+            why: d.why,
+        })?;
+    }
     Ok(())
 }
 
