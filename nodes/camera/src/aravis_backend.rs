@@ -6,15 +6,14 @@
 
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
-
 use genicam::{ClockMap, Configuration, FrameWait, Session, SettingOutcome, Strobe};
 use messages::{
-    CalibrationId, CameraId, CameraState, CameraStatus, Command, Event, EventKind, FrameHeader,
-    HealthState, OperatorCommand, StrobeState,
+    CalibrationId, CameraId, CameraState, CameraStatus, FrameHeader, HealthState, StrobeState,
 };
-use nodekit::{HealthReporter, NodeContext, Shutdown, realtime_ns};
-use transport::{Aoi, FramePublisher};
+use nodekit::Shutdown;
+use transport::Aoi;
+
+use crate::node::{Captured, Frames, Source, sleep_unless};
 
 pub struct Settings {
     pub camera: CameraId,
@@ -25,138 +24,13 @@ pub struct Settings {
     pub buffers: usize,
     /// No frame for this long: the camera is taken as gone and looked for again.
     pub lost_after: Duration,
-    pub wait_subscribers: usize,
+    /// The calibration the frames are stamped with (the launch file's).
+    pub calibration: CalibrationId,
 }
-
-const STATE_PERIOD_NS: i64 = 500_000_000;
 
 /// How the node finds `device`: by discovery (serial, id), or failing that as an address.
 fn resolve(device: &str) -> String {
     genicam::find(device).map_or_else(|_| device.to_owned(), |found| found.id)
-}
-
-/// An operator's strobe command for this camera: authenticated (MAC, time window, nonce),
-/// carried out on the camera, and answered on `events`; the value in force goes into the
-/// camera state.
-struct StrobeCommands {
-    /// Strobe commands for this camera, or why one was refused by the bus (forged,
-    /// replayed).
-    commands: std::sync::mpsc::Receiver<Result<OperatorCommand, String>>,
-    _subscription: transport::Subscription,
-    events: transport::Publisher<Event>,
-    node: String,
-}
-
-impl StrobeCommands {
-    fn open(context: &NodeContext, camera: CameraId) -> anyhow::Result<StrobeCommands> {
-        let (tx, commands) = std::sync::mpsc::sync_channel(16);
-        let subscription = context
-            .bus
-            .subscribe(&context.names.command(), move |_, command| match command {
-                Ok(command) => {
-                    if matches!(command.command, Command::SetStrobe { camera: c, .. } if c == camera)
-                    {
-                        let _ = tx.try_send(Ok(command));
-                    }
-                }
-                Err(why) => {
-                    let _ = tx.try_send(Err(why.to_string()));
-                }
-            })?;
-        Ok(StrobeCommands {
-            commands,
-            _subscription: subscription,
-            events: context.bus.publisher(&context.names.events())?,
-            node: context.name.to_string(),
-        })
-    }
-
-    fn answer(&self, kind: EventKind, text: String) -> anyhow::Result<()> {
-        eprintln!("{}: {text}", self.node);
-        self.events
-            .put(&Event::new(&self.node, realtime_ns(), kind, text))?;
-        Ok(())
-    }
-
-    /// Carries out the commands that came; the strobe in force if one changed it.
-    fn serve(
-        &mut self,
-        session: &Session,
-        configured: Option<&Strobe>,
-    ) -> anyhow::Result<Option<Option<StrobeState>>> {
-        let mut changed = None;
-        while let Ok(command) = self.commands.try_recv() {
-            let command = match command {
-                Ok(command) => command,
-                Err(why) => {
-                    self.answer(
-                        EventKind::CommandRejected { why: why.clone() },
-                        format!("strobe command refused: {why}"),
-                    )?;
-                    continue;
-                }
-            };
-            let Command::SetStrobe {
-                camera,
-                duration_us,
-            } = command.command
-            else {
-                continue;
-            };
-            if let Err(why) = command.check_issued(realtime_ns()) {
-                self.answer(
-                    EventKind::CommandRejected { why: why.clone() },
-                    format!("strobe of camera {camera} refused: {why}"),
-                )?;
-                continue;
-            }
-            let Some(configured) = configured else {
-                let why = "no strobe line configured (strobe_line in the launch file)";
-                self.answer(
-                    EventKind::CommandRejected { why: why.into() },
-                    format!("strobe of camera {camera} refused: {why}"),
-                )?;
-                continue;
-            };
-            let wanted = if duration_us == 0 {
-                Strobe {
-                    source: "Off".into(),
-                    duration_us: None,
-                    ..configured.clone()
-                }
-            } else {
-                Strobe {
-                    duration_us: Some(f64::from(duration_us)),
-                    ..configured.clone()
-                }
-            };
-            let settings = session.set_strobe(&wanted);
-            let refused: Vec<String> = settings
-                .iter()
-                .filter(|s| s.outcome != SettingOutcome::Accepted)
-                .map(ToString::to_string)
-                .collect();
-            if refused.is_empty() {
-                changed = Some(strobe_state(&Some(wanted), &settings));
-                self.answer(
-                    EventKind::CommandAccepted {
-                        operator: command.operator.clone(),
-                    },
-                    format!(
-                        "strobe of camera {camera} set to {duration_us} us by {}",
-                        command.operator
-                    ),
-                )?;
-            } else {
-                let why = refused.join("; ");
-                self.answer(
-                    EventKind::CommandRejected { why: why.clone() },
-                    format!("strobe of camera {camera} not set: {why}"),
-                )?;
-            }
-        }
-        Ok(changed)
-    }
 }
 
 fn strobe_state(strobe: &Option<Strobe>, settings: &[genicam::Setting]) -> Option<StrobeState> {
@@ -175,54 +49,83 @@ fn strobe_state(strobe: &Option<Strobe>, settings: &[genicam::Setting]) -> Optio
     })
 }
 
-pub fn run(context: &NodeContext, settings: Settings, shutdown: Shutdown) -> anyhow::Result<()> {
-    let camera = settings.camera;
-    let geometry = settings.aoi.geometry();
-    let ipc = context.ipc_node()?;
-    let frames = FramePublisher::create(&ipc, &context.names, camera, geometry)
-        .with_context(|| format!("camera {camera}: frame channel"))?;
-    let state_publisher = context.bus.publisher(&context.names.camera_state(camera))?;
-    let mut health = HealthReporter::new(&context.bus, &context.name)?;
-    let calibration: CalibrationId = context.calibration_id();
-    let fps = settings.config.fps;
-    let period_ns = (1e9 / fps).round() as i64;
-    let half_exposure_ns = (settings.config.exposure_us * 500.0) as i64;
-    let mut state = CameraState::starting(
-        camera,
-        format!("aravis:{}", settings.device),
-        calibration,
-        (geometry.width_px, geometry.height_px),
-        fps as f32,
-        settings.config.exposure_us as u32,
-        realtime_ns(),
-    );
-    crate::pacing::wait_for_subscribers(&frames, camera, settings.wait_subscribers, &shutdown);
-    let mut strobe_commands = StrobeCommands::open(context, camera)?;
+/// One session with the camera, from its start until it is lost.
+struct Live {
+    session: Session,
+    device: String,
+    clock: ClockMap,
+    last_frame: Instant,
+    /// The incomplete and lost buffers of the sessions before this one.
+    base: (u64, u64),
+    /// In the frame header as centi-dB, as the camera holds it.
+    gain_cdb: u32,
+}
 
-    let mut last_frame_id = 0u64;
-    let mut last_state_ns = 0i64;
-    let mut since_state = 0u64;
-    let mut outage_since: Option<Instant> = None;
-    let mut counted = (0u64, 0u64);
-    let mut refusals_shown = false;
-    while !shutdown.requested() {
-        let device = resolve(&settings.device);
-        let mut session = match Session::start(&device, &settings.config, settings.buffers) {
+/// A GenICam camera as a [`Source`]: started (and after an outage found again) by
+/// [`Source::capture`], once a second while it cannot be reached.
+pub struct Camera {
+    settings: Settings,
+    live: Option<Live>,
+    period_ns: i64,
+    half_exposure_ns: i64,
+    last_frame_id: u64,
+    /// Incomplete and lost buffers of every session so far.
+    counted: (u64, u64),
+    outage_since: Option<Instant>,
+    next_attempt: Instant,
+    /// Why the camera could not be started, while it cannot.
+    failure: Option<String>,
+    refusals_shown: bool,
+    temperature_read: Instant,
+    /// The session of a camera found gone, ended at the next capture: ending it can block for
+    /// seconds on a camera that does not answer, and the outage is reported first.
+    ended: bool,
+}
+
+/// How often the camera is looked for while it cannot be reached.
+const RETRY: Duration = Duration::from_secs(1);
+
+/// How often the camera's temperature is read.
+const TEMPERATURE_PERIOD: Duration = Duration::from_millis(500);
+
+impl Camera {
+    pub fn new(settings: Settings) -> Camera {
+        let fps = settings.config.fps;
+        Camera {
+            period_ns: (1e9 / fps).round() as i64,
+            half_exposure_ns: (settings.config.exposure_us * 500.0) as i64,
+            settings,
+            live: None,
+            last_frame_id: 0,
+            counted: (0, 0),
+            outage_since: None,
+            next_attempt: Instant::now(),
+            failure: None,
+            refusals_shown: false,
+            temperature_read: Instant::now(),
+            ended: false,
+        }
+    }
+
+    /// Starts a session; false (the state says disconnected) if the camera cannot be reached.
+    fn connect(&mut self, frames: &Frames<'_>, state: &mut CameraState) -> bool {
+        let camera = self.settings.camera;
+        let device = resolve(&self.settings.device);
+        let config = &self.settings.config;
+        let session = match Session::start(&device, config, self.settings.buffers) {
             Ok(session) => session,
             Err(e) => {
-                if outage_since.is_none() {
+                if self.outage_since.is_none() {
                     eprintln!("camera {camera}: {e}; looking for it every second");
-                    outage_since = Some(Instant::now());
+                    self.outage_since = Some(Instant::now());
                 }
+                self.failure = Some(e.to_string());
                 state.status = CameraStatus::Disconnected;
-                state.produced_ns = realtime_ns();
-                state_publisher.put(&state)?;
-                health.maybe_report(realtime_ns(), HealthState::Failed, || e.to_string())?;
-                sleep_unless(&shutdown, Duration::from_secs(1));
-                continue;
+                return false;
             }
         };
-        if let Some(since) = outage_since.take() {
+        self.failure = None;
+        if let Some(since) = self.outage_since.take() {
             state.reconnects += 1;
             eprintln!(
                 "camera {camera}: {device} back after {:.1} s (reconnect {})",
@@ -231,150 +134,203 @@ pub fn run(context: &NodeContext, settings: Settings, shutdown: Shutdown) -> any
             );
         }
         for setting in &session.settings {
-            if setting.outcome != SettingOutcome::Accepted || !refusals_shown {
+            if setting.outcome != SettingOutcome::Accepted || !self.refusals_shown {
                 eprintln!("camera {camera}: {setting}");
             }
         }
-        refusals_shown = true;
-        state.strobe = strobe_state(&settings.config.strobe, &session.settings);
+        self.refusals_shown = true;
+        state.strobe = strobe_state(&config.strobe, &session.settings);
         state.temperature_c = session.temperature_c();
+        state.status = CameraStatus::Streaming;
+        let geometry = self.settings.aoi.geometry();
         eprintln!(
-            "camera {camera}: aravis backend, {device}, {}x{} Mono8 at {fps} fps on {}",
+            "camera {camera}: aravis backend, {device}, {}x{} Mono8 at {} fps on {}",
             geometry.width_px,
             geometry.height_px,
-            context.names.frames_service(camera)
+            config.fps,
+            frames.service()
         );
-        // In the frame header as centi-dB, as the camera holds it.
         let gain_cdb = session.gain_db().map_or(0, |g| {
             (g * 100.0).round().clamp(0.0, f64::from(u32::MAX)) as u32
         });
-        let mut clock = ClockMap::new();
-        let mut last_frame = Instant::now();
-        let base = counted;
-        loop {
+        self.live = Some(Live {
+            session,
+            device,
+            clock: ClockMap::new(),
+            last_frame: Instant::now(),
+            base: self.counted,
+            gain_cdb,
+        });
+        true
+    }
+}
+
+impl Source for Camera {
+    fn backend(&self) -> String {
+        format!("aravis:{}", self.settings.device)
+    }
+
+    fn aoi(&self) -> Aoi {
+        self.settings.aoi
+    }
+
+    fn calibration_id(&self) -> CalibrationId {
+        self.settings.calibration
+    }
+
+    fn fps(&self) -> f64 {
+        self.settings.config.fps
+    }
+
+    fn exposure_us(&self) -> u32 {
+        self.settings.config.exposure_us as u32
+    }
+
+    fn capture(
+        &mut self,
+        frames: &mut Frames<'_>,
+        state: &mut CameraState,
+        shutdown: &Shutdown,
+    ) -> anyhow::Result<Captured> {
+        let camera = self.settings.camera;
+        if std::mem::take(&mut self.ended) {
+            self.live = None;
+        }
+        if self.live.is_none() {
+            let wait = self.next_attempt.saturating_duration_since(Instant::now());
+            sleep_unless(shutdown, wait);
             if shutdown.requested() {
-                break;
+                return Ok(Captured::Nothing);
             }
-            if let Some(strobe) =
-                strobe_commands.serve(&session, settings.config.strobe.as_ref())?
-            {
-                state.strobe = strobe;
+            self.next_attempt = Instant::now() + RETRY;
+            if !self.connect(frames, state) {
+                return Ok(Captured::Gone);
             }
-            let incomplete_before = session.incomplete_frames;
-            match session.next(Duration::from_millis(50)) {
-                FrameWait::Frame(frame) => {
-                    last_frame = Instant::now();
-                    // The camera's timestamp marks the start of exposure.
-                    let capture_ns =
-                        clock.map(frame.camera_ns, frame.arrival_ns) + half_exposure_ns;
-                    // Both cameras of a hardware-triggered pair see the same trigger
-                    // instant: its place on the trigger grid is the shared frame_id.
-                    let grid = ((capture_ns + period_ns / 2) / period_ns) as u64;
-                    let frame_id = grid.max(last_frame_id + 1);
-                    let pixels = frame.pixels();
-                    if pixels.len() != geometry.frame_bytes() {
-                        continue;
-                    }
+        }
+        let Some(live) = self.live.as_mut() else {
+            return Ok(Captured::Nothing);
+        };
+        let geometry = self.settings.aoi.geometry();
+        let incomplete_before = live.session.incomplete_frames;
+        let mut captured = Captured::Nothing;
+        match live.session.next(Duration::from_millis(50)) {
+            FrameWait::Frame(frame) => {
+                live.last_frame = Instant::now();
+                // The camera's timestamp marks the start of exposure.
+                let capture_ns =
+                    live.clock.map(frame.camera_ns, frame.arrival_ns) + self.half_exposure_ns;
+                // Both cameras of a hardware-triggered pair see the same trigger instant: its
+                // place on the trigger grid is the shared frame_id.
+                let grid = ((capture_ns + self.period_ns / 2) / self.period_ns) as u64;
+                let frame_id = grid.max(self.last_frame_id + 1);
+                let pixels = frame.pixels();
+                if pixels.len() == geometry.frame_bytes() {
                     let header = FrameHeader {
                         frame_id,
                         capture_ns,
-                        exposure_us: settings.config.exposure_us as u32,
-                        gain_cdb,
-                        calibration_id: calibration.0,
-                        offset_x_px: settings.aoi.offset_x_px,
-                        offset_y_px: settings.aoi.offset_y_px,
+                        exposure_us: self.settings.config.exposure_us as u32,
+                        gain_cdb: live.gain_cdb,
+                        calibration_id: self.settings.calibration.0,
+                        offset_x_px: self.settings.aoi.offset_x_px,
+                        offset_y_px: self.settings.aoi.offset_y_px,
                         ..FrameHeader::default()
                     };
-                    frames
-                        .publish(header, realtime_ns, |out| out.copy_from_slice(pixels))
-                        .with_context(|| format!("camera {camera}: publishing frame {frame_id}"))?;
-                    last_frame_id = frame_id;
+                    frames.publish(header, |out| out.copy_from_slice(pixels))?;
+                    self.last_frame_id = frame_id;
                     state.last_frame_id = frame_id;
-                    state.frames_published += 1;
-                    since_state += 1;
-                    health.handled(realtime_ns() - capture_ns);
+                    captured = Captured::Frame { capture_ns };
                 }
-                FrameWait::Incomplete(why) => {
-                    if incomplete_before < 3 {
-                        eprintln!("camera {camera}: incomplete buffer ({why}): not published");
-                    }
-                }
-                FrameWait::Timeout => {}
             }
-            counted = (
-                base.0 + session.incomplete_frames,
-                base.1 + session.lost_frames,
-            );
-            state.incomplete_frames = counted.0;
-            state.lost_frames = counted.1;
-            state.frames_dropped = counted.0 + counted.1;
-            state.clock_offset_ns = clock.offset_ns();
-            state.clock_drift_ppm = clock.drift_ppm();
-            let silent = last_frame.elapsed();
-            let gone = silent >= settings.lost_after || session.control_lost();
-            let now = realtime_ns();
-            if gone || now - last_state_ns >= STATE_PERIOD_NS {
-                state.status = if gone {
-                    CameraStatus::Disconnected
-                } else if silent > Duration::from_nanos(2 * period_ns as u64) {
-                    CameraStatus::Stalled
+            FrameWait::Incomplete(why) => {
+                if incomplete_before < 3 {
+                    eprintln!("camera {camera}: incomplete buffer ({why}): not published");
+                }
+            }
+            FrameWait::Timeout => {}
+        }
+        self.counted = (
+            live.base.0 + live.session.incomplete_frames,
+            live.base.1 + live.session.lost_frames,
+        );
+        state.incomplete_frames = self.counted.0;
+        state.lost_frames = self.counted.1;
+        state.frames_dropped = self.counted.0 + self.counted.1;
+        state.clock_offset_ns = live.clock.offset_ns();
+        state.clock_drift_ppm = live.clock.drift_ppm();
+        let silent = live.last_frame.elapsed();
+        if silent >= self.settings.lost_after || live.session.control_lost() {
+            eprintln!(
+                "camera {camera}: {} lost: {}; looking for it every second",
+                live.device,
+                if live.session.control_lost() {
+                    "its control channel stopped answering".to_owned()
                 } else {
-                    CameraStatus::Streaming
-                };
-                let elapsed = (now - last_state_ns).max(1);
-                state.measured_fps = (since_state as f64 * 1e9 / elapsed as f64) as f32;
-                state.produced_ns = now;
-                state_publisher.put(&state)?;
-                since_state = 0;
-                last_state_ns = now;
-                if gone {
-                    state.temperature_c = None;
-                } else if state.temperature_c.is_some() {
-                    state.temperature_c = session.temperature_c();
+                    format!("no frame for {:.1} s", silent.as_secs_f64())
                 }
-            }
-            let (incomplete, lost) = counted;
-            health.skipped_frames = incomplete + lost;
-            let health_state = if gone {
-                HealthState::Failed
-            } else if incomplete + lost > 0 {
-                HealthState::Degraded
-            } else {
-                HealthState::Ok
-            };
-            health.maybe_report(now, health_state, || {
-                format!(
-                    "{incomplete} incomplete, {lost} lost, {} reconnects",
-                    state.reconnects
-                )
-            })?;
-            if gone {
-                eprintln!(
-                    "camera {camera}: {device} lost: {}; looking for it every second",
-                    if session.control_lost() {
-                        "its control channel stopped answering".to_owned()
-                    } else {
-                        format!("no frame for {:.1} s", silent.as_secs_f64())
-                    }
-                );
-                outage_since = Some(Instant::now() - silent);
-                break;
-            }
+            );
+            self.outage_since = Some(Instant::now() - silent);
+            self.failure = Some(format!("{} lost", live.device));
+            self.ended = true;
+            state.status = CameraStatus::Disconnected;
+            state.temperature_c = None;
+            return Ok(Captured::Gone);
+        }
+        state.status = if silent > Duration::from_nanos(2 * self.period_ns as u64) {
+            CameraStatus::Stalled
+        } else {
+            CameraStatus::Streaming
+        };
+        if state.temperature_c.is_some() && self.temperature_read.elapsed() >= TEMPERATURE_PERIOD {
+            state.temperature_c = live.session.temperature_c();
+            self.temperature_read = Instant::now();
+        }
+        Ok(captured)
+    }
+
+    fn health(&self, state: &CameraState) -> (HealthState, String) {
+        let (incomplete, lost) = self.counted;
+        let counts = format!(
+            "{incomplete} incomplete, {lost} lost, {} reconnects",
+            state.reconnects
+        );
+        let live = self.live.as_ref().filter(|_| !self.ended);
+        match (live, &self.failure) {
+            (None, Some(failure)) => (HealthState::Failed, format!("{failure}; {counts}")),
+            (None, None) => (HealthState::Failed, counts),
+            _ if incomplete + lost > 0 => (HealthState::Degraded, counts),
+            _ => (HealthState::Ok, counts),
         }
     }
-    state.status = CameraStatus::Disconnected;
-    state.produced_ns = realtime_ns();
-    state_publisher.put(&state)?;
-    eprintln!(
-        "camera {camera}: stopping after {} frames ({} incomplete, {} lost)",
-        state.frames_published, state.incomplete_frames, state.lost_frames
-    );
-    Ok(())
-}
 
-fn sleep_unless(shutdown: &Shutdown, total: Duration) {
-    let until = Instant::now() + total;
-    while !shutdown.requested() && Instant::now() < until {
-        std::thread::sleep(Duration::from_millis(20));
+    fn set_strobe(&mut self, duration_us: u32) -> Result<Option<StrobeState>, String> {
+        let Some(configured) = &self.settings.config.strobe else {
+            return Err("no strobe line configured (strobe_line in the launch file)".into());
+        };
+        let Some(live) = self.live.as_ref().filter(|_| !self.ended) else {
+            return Err("the camera is not connected".into());
+        };
+        let wanted = if duration_us == 0 {
+            Strobe {
+                source: "Off".into(),
+                duration_us: None,
+                ..configured.clone()
+            }
+        } else {
+            Strobe {
+                duration_us: Some(f64::from(duration_us)),
+                ..configured.clone()
+            }
+        };
+        let settings = live.session.set_strobe(&wanted);
+        let refused: Vec<String> = settings
+            .iter()
+            .filter(|s| s.outcome != SettingOutcome::Accepted)
+            .map(ToString::to_string)
+            .collect();
+        if refused.is_empty() {
+            Ok(strobe_state(&Some(wanted), &settings))
+        } else {
+            Err(refused.join("; "))
+        }
     }
 }

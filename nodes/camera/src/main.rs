@@ -1,6 +1,6 @@
 //! `camera`: publishes one camera's frames to iceoryx2 shared memory and its state to Zenoh.
 
-use camera::{aravis_backend, pacing, sim};
+use camera::{aravis_backend, node, pacing, sim};
 
 use anyhow::Context;
 use clap::Parser;
@@ -140,9 +140,8 @@ fn main() -> anyhow::Result<()> {
         return Ok(());
     }
     let shutdown = Shutdown::install();
-    let default_name = format!("camera-{}", cli.camera);
-    let context = NodeContext::open(&cli.node, &default_name)?;
-    let source = sim::SimEye::new(&sim::SimSettings {
+    let context = NodeContext::open(&cli.node, &format!("camera-{}", cli.camera))?;
+    let eye = sim::SimEye::new(&sim::SimSettings {
         camera: cli.camera,
         scenario: cli.scenario.clone(),
         seed: cli.seed,
@@ -154,26 +153,24 @@ fn main() -> anyhow::Result<()> {
     })
     .with_context(|| format!("camera {}: scenario {:?}", cli.camera, cli.scenario))?;
     if let Some(calibration) = &context.calibration
-        && calibration.id() != source.calibration_id()
+        && calibration.id() != eye.calibration_id()
     {
         eprintln!(
             "camera {}: warning: --calibration (id {}) is not the rig's true calibration (id {}); the arbiter will refuse these frames",
             cli.camera,
             calibration.id(),
-            source.calibration_id()
+            eye.calibration_id()
         );
     }
-    pacing::run(
-        &context,
-        pacing::Settings {
-            camera: cli.camera,
-            fps: cli.fps,
-            exposure_us: cli.exposure_us,
-            wait_subscribers: cli.wait_subscribers,
-        },
-        source,
-        shutdown,
-    )
+    let mut source = pacing::Paced::new(eye, cli.fps, cli.exposure_us);
+    node::run(&context, node_settings(&cli), &mut source, shutdown)
+}
+
+fn node_settings(cli: &Cli) -> node::Settings {
+    node::Settings {
+        camera: cli.camera,
+        wait_subscribers: cli.wait_subscribers,
+    }
 }
 
 fn aravis(cli: &Cli) -> anyhow::Result<()> {
@@ -190,27 +187,24 @@ fn aravis(cli: &Cli) -> anyhow::Result<()> {
         duration_us: cli.strobe_duration_us,
     });
     let aoi = cli.aoi;
-    aravis_backend::run(
-        &context,
-        aravis_backend::Settings {
-            camera: cli.camera,
-            device: cli.device.clone().unwrap_or_default(),
-            aoi,
-            config: genicam::Configuration {
-                width_px: aoi.width_px,
-                height_px: aoi.height_px,
-                offset_x_px: aoi.offset_x_px,
-                offset_y_px: aoi.offset_y_px,
-                fps: cli.fps,
-                exposure_us: f64::from(cli.exposure_us),
-                gain_db: cli.gain_db,
-                trigger,
-                strobe,
-            },
-            buffers: cli.buffers as usize,
-            lost_after: std::time::Duration::from_secs_f64(cli.lost_after_s.max(0.05)),
-            wait_subscribers: cli.wait_subscribers,
+    let mut source = aravis_backend::Camera::new(aravis_backend::Settings {
+        camera: cli.camera,
+        device: cli.device.clone().unwrap_or_default(),
+        aoi,
+        config: genicam::Configuration {
+            width_px: aoi.width_px,
+            height_px: aoi.height_px,
+            offset_x_px: aoi.offset_x_px,
+            offset_y_px: aoi.offset_y_px,
+            fps: cli.fps,
+            exposure_us: f64::from(cli.exposure_us),
+            gain_db: cli.gain_db,
+            trigger,
+            strobe,
         },
-        shutdown,
-    )
+        buffers: cli.buffers as usize,
+        lost_after: std::time::Duration::from_secs_f64(cli.lost_after_s.max(0.05)),
+        calibration: context.calibration_id(),
+    });
+    node::run(&context, node_settings(cli), &mut source, shutdown)
 }
