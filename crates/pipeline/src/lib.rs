@@ -61,6 +61,9 @@ pub struct Outcome {
     pub damage: Vec<Damage>,
     /// Recorded time from the first to the last message, ns.
     pub span_ns: i64,
+    /// Capture time from the first to the last frame re-processed, ns (a recording whose
+    /// cameras started late holds less of them than its span).
+    pub frames_span_ns: i64,
     /// How long each pass took (the results never depend on it).
     pub took: [std::time::Duration; 2],
 }
@@ -100,47 +103,86 @@ pub fn run(
     setup: &Setup,
     progress: &mut dyn FnMut(Pass, u64),
 ) -> Result<Outcome, PipelineError> {
+    run_alongside(recording, setup, progress, |_| ()).map(|(outcome, ())| outcome)
+}
+
+/// [`run`], and `alongside` on the recorded results in a thread of its own while the frames
+/// are re-processed (work on them that need not wait for the re-made ones).
+pub fn run_alongside<T: Send>(
+    recording: &Recording,
+    setup: &Setup,
+    progress: &mut dyn FnMut(Pass, u64),
+    alongside: impl FnOnce(&[(TopicKind, serde_json::Value)]) -> T + Send,
+) -> Result<(Outcome, T), PipelineError> {
     let started = std::time::Instant::now();
     let schedule = Schedule::read(recording, &mut |at| progress(Pass::Schedule, at));
     let read = started.elapsed();
-    let mut steps = Steps::new(setup, &schedule)?;
-    let mut frames = Frames::new(recording.names());
-    let mut seen: [Vec<u64>; 2] = [Vec::new(), Vec::new()];
-    let mut entries = recording.entries();
-    let mut at_end = false;
-    loop {
-        let entry = entries.next();
-        progress(Pass::Frames, entries.offset());
-        match entry {
-            Some(Ok(Entry::Message { channel, data, .. })) if channel.kind.is_none() => {
-                frames.push(&channel.topic, &data)?;
-            }
-            // Damage was reported by the first pass.
-            Some(_) => continue,
-            None => at_end = true,
-        }
-        while let Some(frame) = frames.next(at_end)? {
-            let record = &frame.record;
-            let camera = record.camera;
-            seen[camera.index()].push(record.frame_id);
-            steps.frame(camera, record, frame.pixels, &schedule);
-            // Frames come in trigger order: every frame before this one is made.
-            steps.advance(&schedule, Some(record.frame_id.saturating_sub(1)), false)?;
-        }
-        if at_end {
-            break;
-        }
-    }
-    steps.advance(&schedule, None, true)?;
+    let (frames, beside) = std::thread::scope(|scope| {
+        let beside = scope.spawn(|| alongside(&schedule.recorded));
+        let frames = reprocess_frames(recording, setup, &schedule, progress);
+        let beside = beside
+            .join()
+            .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+        (frames, beside)
+    });
+    let (outputs, seen, frames_span_ns) = frames?;
     let span_ns = schedule.span_ns.map(|(a, b)| b - a).unwrap_or(0);
-    Ok(Outcome {
-        outputs: steps.outputs,
+    let outcome = Outcome {
+        outputs,
         recorded: schedule.recorded,
         frames: seen,
         damage: schedule.damage,
         span_ns,
+        frames_span_ns,
         took: [read, started.elapsed() - read],
-    })
+    };
+    Ok((outcome, beside))
+}
+
+/// The frames pass: the re-made results, the frames seen per camera, and their span (ns).
+type Remade = (Vec<(TopicKind, serde_json::Value)>, [Vec<u64>; 2], i64);
+
+fn reprocess_frames(
+    recording: &Recording,
+    setup: &Setup,
+    schedule: &Schedule,
+    progress: &mut dyn FnMut(Pass, u64),
+) -> Result<Remade, PipelineError> {
+    let mut steps = Steps::new(setup, schedule)?;
+    let mut frames = Frames::new(recording.names());
+    let mut seen: [Vec<u64>; 2] = [Vec::new(), Vec::new()];
+    let mut captured: Option<(i64, i64)> = None;
+    recording.entries_ahead(|entries| -> Result<(), PipelineError> {
+        let mut at_end = false;
+        loop {
+            let entry = entries.next();
+            progress(Pass::Frames, entries.offset());
+            match entry {
+                Some(Ok(Entry::Message { channel, data, .. })) if channel.kind.is_none() => {
+                    frames.push(&channel.topic, &data)?;
+                }
+                // Damage was reported by the first pass.
+                Some(_) => continue,
+                None => at_end = true,
+            }
+            while let Some(frame) = frames.next(at_end)? {
+                let record = &frame.record;
+                let camera = record.camera;
+                seen[camera.index()].push(record.frame_id);
+                let at = record.capture_ns;
+                captured = Some(captured.map_or((at, at), |(a, b)| (a.min(at), b.max(at))));
+                steps.frame(camera, record, frame.pixels, schedule);
+                // Frames come in trigger order: every frame before this one is made.
+                steps.advance(schedule, Some(record.frame_id.saturating_sub(1)), false)?;
+            }
+            if at_end {
+                break;
+            }
+        }
+        Ok(())
+    })?;
+    steps.advance(schedule, None, true)?;
+    Ok((steps.outputs, seen, captured.map_or(0, |(a, b)| b - a)))
 }
 
 /// Which pass over the file [`run`]'s progress is of.

@@ -95,140 +95,141 @@ impl Schedule {
         let mut answered: BTreeMap<u64, i64> = BTreeMap::new();
         let mut gaze_logged: Vec<(i64, u64)> = Vec::new();
         let stats_topic = recording::layout::Channels::new(recording.names()).stats();
-        let mut entries = recording.entries();
-        while let Some(entry) = entries.next() {
-            progress(entries.offset());
-            let entry = match entry {
-                Ok(entry) => entry,
-                Err(damage) => {
-                    s.damage.push(damage);
+        recording.entries_ahead(|entries| {
+            while let Some(entry) = entries.next() {
+                progress(entries.offset());
+                let entry = match entry {
+                    Ok(entry) => entry,
+                    Err(damage) => {
+                        s.damage.push(damage);
+                        continue;
+                    }
+                };
+                let Entry::Message {
+                    channel,
+                    log_ns,
+                    data,
+                    ..
+                } = entry
+                else {
                     continue;
-                }
-            };
-            let Entry::Message {
-                channel,
-                log_ns,
-                data,
-                ..
-            } = entry
-            else {
-                continue;
-            };
-            let Some(kind) = &channel.kind else {
-                if s.file_index.is_none()
-                    && channel.topic == stats_topic
-                    && let Ok(stats) = serde_json::from_slice::<RecorderStats>(&data)
-                {
-                    s.file_index = Some(stats.file_index);
-                }
-                continue;
-            };
-            s.span_ns = Some(match s.span_ns {
-                Some((first, last)) => (first.min(log_ns), last.max(log_ns)),
-                None => (log_ns, log_ns),
-            });
-            match kind {
-                TopicKind::Features(camera) => {
-                    let Some((value, f)) = result::<Features>(&data) else {
-                        continue;
-                    };
-                    s.features[camera.index()]
-                        .entry(f.stamp.frame_id)
-                        .or_insert(Live {
-                            produced_ns: f.produced_ns,
-                            reference_epoch: f.reference_epoch,
-                        });
-                    s.recorded.push((kind.clone(), value));
-                }
-                TopicKind::Motion => {
-                    let Some((value, m)) = result::<Motion>(&data) else {
-                        continue;
-                    };
-                    s.recorded.push((kind.clone(), value));
-                    if m.flags.contains(MotionFlags::CAMERA_STALLED) {
-                        let stall = Arrival::Stall {
-                            camera: m.camera,
-                            stamp: m.stamp,
-                            calibration_id: m.calibration_id,
-                            produced_ns: m.produced_ns,
+                };
+                let Some(kind) = &channel.kind else {
+                    if s.file_index.is_none()
+                        && channel.topic == stats_topic
+                        && let Ok(stats) = serde_json::from_slice::<RecorderStats>(&data)
+                    {
+                        s.file_index = Some(stats.file_index);
+                    }
+                    continue;
+                };
+                s.span_ns = Some(match s.span_ns {
+                    Some((first, last)) => (first.min(log_ns), last.max(log_ns)),
+                    None => (log_ns, log_ns),
+                });
+                match kind {
+                    TopicKind::Features(camera) => {
+                        let Some((value, f)) = result::<Features>(&data) else {
+                            continue;
                         };
-                        s.timeline.push((m.produced_ns, stall));
-                        continue;
+                        s.features[camera.index()]
+                            .entry(f.stamp.frame_id)
+                            .or_insert(Live {
+                                produced_ns: f.produced_ns,
+                                reference_epoch: f.reference_epoch,
+                            });
+                        s.recorded.push((kind.clone(), value));
                     }
-                    let first = s.motion[m.camera.index()]
-                        .insert(
-                            m.stamp.frame_id,
-                            Live {
+                    TopicKind::Motion => {
+                        let Some((value, m)) = result::<Motion>(&data) else {
+                            continue;
+                        };
+                        s.recorded.push((kind.clone(), value));
+                        if m.flags.contains(MotionFlags::CAMERA_STALLED) {
+                            let stall = Arrival::Stall {
+                                camera: m.camera,
+                                stamp: m.stamp,
+                                calibration_id: m.calibration_id,
                                 produced_ns: m.produced_ns,
-                                reference_epoch: 0,
-                            },
-                        )
-                        .is_none();
-                    if first {
-                        s.timeline
-                            .push((m.produced_ns, Arrival::Motion(m.camera, m.stamp.frame_id)));
-                    }
-                }
-                TopicKind::Gaze => {
-                    let Some((value, g)) = result::<Gaze>(&data) else {
-                        continue;
-                    };
-                    let frame_id = g.stamp.frame_id;
-                    // A missing sample for a refused input names no frame of a camera.
-                    if frame_id == 0 {
-                        continue;
-                    }
-                    s.recorded.push((kind.clone(), value));
-                    let alone = (g.pose == Err(MissingReason::NoStereo)).then(|| {
-                        if s.features[0].contains_key(&frame_id) {
-                            CameraId::Left
-                        } else {
-                            CameraId::Right
+                            };
+                            s.timeline.push((m.produced_ns, stall));
+                            continue;
                         }
-                    });
-                    s.pairs.push(Pair {
-                        frame_id,
-                        alone,
-                        produced_ns: g.produced_ns,
-                    });
-                    gaze_logged.push((log_ns, frame_id));
-                }
-                TopicKind::Gate => {
-                    let Some((value, g)) = result::<Gate>(&data) else {
-                        continue;
-                    };
-                    s.recorded.push((kind.clone(), value));
-                    if let Some(stamp) = g.stamp {
-                        answered.entry(stamp.frame_id).or_insert(g.produced_ns);
-                    }
-                    s.timeline.push((g.produced_ns, Arrival::Tick));
-                }
-                TopicKind::Health(_) => {
-                    if let Ok(h) = serde_json::from_slice::<Health>(&data) {
-                        s.timeline.push((h.produced_ns, Arrival::Health(h)));
-                    }
-                }
-                TopicKind::CameraState(_) => {
-                    if let Ok(c) = serde_json::from_slice::<CameraState>(&data) {
-                        s.timeline.push((c.produced_ns, Arrival::Camera(c)));
-                    }
-                }
-                TopicKind::Command => {
-                    if let Ok(c) = serde_json::from_slice::<OperatorCommand>(&data) {
-                        s.timeline.push((log_ns, Arrival::Command(c)));
-                    }
-                }
-                TopicKind::Reference => {
-                    if let Ok(r) = serde_json::from_slice::<ReferenceEpoch>(&data) {
-                        s.announced.push((r.produced_ns, r.epoch));
-                        if !s.epochs.contains(&r.epoch) {
-                            s.epochs.push(r.epoch);
+                        let first = s.motion[m.camera.index()]
+                            .insert(
+                                m.stamp.frame_id,
+                                Live {
+                                    produced_ns: m.produced_ns,
+                                    reference_epoch: 0,
+                                },
+                            )
+                            .is_none();
+                        if first {
+                            s.timeline
+                                .push((m.produced_ns, Arrival::Motion(m.camera, m.stamp.frame_id)));
                         }
                     }
+                    TopicKind::Gaze => {
+                        let Some((value, g)) = result::<Gaze>(&data) else {
+                            continue;
+                        };
+                        let frame_id = g.stamp.frame_id;
+                        // A missing sample for a refused input names no frame of a camera.
+                        if frame_id == 0 {
+                            continue;
+                        }
+                        s.recorded.push((kind.clone(), value));
+                        let alone = (g.pose == Err(MissingReason::NoStereo)).then(|| {
+                            if s.features[0].contains_key(&frame_id) {
+                                CameraId::Left
+                            } else {
+                                CameraId::Right
+                            }
+                        });
+                        s.pairs.push(Pair {
+                            frame_id,
+                            alone,
+                            produced_ns: g.produced_ns,
+                        });
+                        gaze_logged.push((log_ns, frame_id));
+                    }
+                    TopicKind::Gate => {
+                        let Some((value, g)) = result::<Gate>(&data) else {
+                            continue;
+                        };
+                        s.recorded.push((kind.clone(), value));
+                        if let Some(stamp) = g.stamp {
+                            answered.entry(stamp.frame_id).or_insert(g.produced_ns);
+                        }
+                        s.timeline.push((g.produced_ns, Arrival::Tick));
+                    }
+                    TopicKind::Health(_) => {
+                        if let Ok(h) = serde_json::from_slice::<Health>(&data) {
+                            s.timeline.push((h.produced_ns, Arrival::Health(h)));
+                        }
+                    }
+                    TopicKind::CameraState(_) => {
+                        if let Ok(c) = serde_json::from_slice::<CameraState>(&data) {
+                            s.timeline.push((c.produced_ns, Arrival::Camera(c)));
+                        }
+                    }
+                    TopicKind::Command => {
+                        if let Ok(c) = serde_json::from_slice::<OperatorCommand>(&data) {
+                            s.timeline.push((log_ns, Arrival::Command(c)));
+                        }
+                    }
+                    TopicKind::Reference => {
+                        if let Ok(r) = serde_json::from_slice::<ReferenceEpoch>(&data) {
+                            s.announced.push((r.produced_ns, r.epoch));
+                            if !s.epochs.contains(&r.epoch) {
+                                s.epochs.push(r.epoch);
+                            }
+                        }
+                    }
+                    TopicKind::Preview(_) | TopicKind::Events => {}
                 }
-                TopicKind::Preview(_) | TopicKind::Events => {}
             }
-        }
+        });
         // Each gaze sample reached the arbiter when it answered it (the recorder's arrival
         // where no answer was recorded).
         for (logged, frame_id) in gaze_logged {

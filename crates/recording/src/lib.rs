@@ -10,5 +10,5 @@ mod write;
 
 pub use inspect::{Info, RecoverError, Recovered, TopicInfo, info, recover};
 pub use layout::{Deletion, FrameKind, FrameRecord, RecorderStats};
-pub use read::{ChannelInfo, Damage, Entries, Entry, OpenError, Recording};
+pub use read::{Ahead, ChannelInfo, Damage, Entries, Entry, OpenError, Recording};
 pub use write::{Compressor, RecordingWriter, Session, WriteError, WriterOptions};

@@ -183,6 +183,96 @@ impl Recording {
     }
 }
 
+/// Entries read ahead, per chunk, by [`Recording::entries_ahead`]'s reader thread.
+const AHEAD_CHUNKS: usize = 4;
+
+/// One chunk's entries (or a record outside chunks), and the offset reached after them.
+struct Batch<'a> {
+    entries: Vec<Result<Entry<'a>, Damage>>,
+    offset: u64,
+    finished: bool,
+}
+
+impl Recording {
+    /// [`Recording::entries`], read and decompressed by a thread of its own up to
+    /// [`AHEAD_CHUNKS`] chunks ahead of `consume`: on a machine with a core to spare the
+    /// decompression and copies overlap what `consume` does with the entries. The same
+    /// entries in the same order as [`Recording::entries`].
+    pub fn entries_ahead<R>(&self, consume: impl FnOnce(&mut Ahead<'_>) -> R) -> R {
+        std::thread::scope(|scope| {
+            let (tx, rx) = std::sync::mpsc::sync_channel::<Batch<'_>>(AHEAD_CHUNKS);
+            scope.spawn(move || {
+                let mut entries = self.entries();
+                loop {
+                    let mut batch = Vec::new();
+                    // A chunk's entries come out of `pending` one by one: one batch.
+                    while let Some(entry) = entries.next() {
+                        batch.push(entry);
+                        if entries.pending.is_empty() {
+                            break;
+                        }
+                    }
+                    let end = batch.is_empty();
+                    let sent = tx.send(Batch {
+                        entries: batch,
+                        offset: entries.offset(),
+                        finished: entries.finished(),
+                    });
+                    if end || sent.is_err() {
+                        return;
+                    }
+                }
+            });
+            let mut ahead = Ahead {
+                rx,
+                batch: Vec::new().into_iter(),
+                offset: MAGIC.len() as u64,
+                finished: false,
+            };
+            consume(&mut ahead)
+        })
+    }
+}
+
+/// The iterator of [`Recording::entries_ahead`].
+pub struct Ahead<'a> {
+    rx: std::sync::mpsc::Receiver<Batch<'a>>,
+    batch: std::vec::IntoIter<Result<Entry<'a>, Damage>>,
+    offset: u64,
+    finished: bool,
+}
+
+impl Ahead<'_> {
+    /// Byte offset the reader thread had reached at the batch being handed out.
+    pub fn offset(&self) -> u64 {
+        self.offset
+    }
+
+    /// True once the file's footer (or data end) was reached: the file was closed cleanly.
+    pub fn finished(&self) -> bool {
+        self.finished
+    }
+}
+
+impl<'a> Iterator for Ahead<'a> {
+    type Item = Result<Entry<'a>, Damage>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            if let Some(entry) = self.batch.next() {
+                return Some(entry);
+            }
+            let batch = self.rx.recv().ok()?;
+            self.offset = batch.offset;
+            self.finished = batch.finished;
+            if batch.entries.is_empty() {
+                return None;
+            }
+            self.batch = batch.entries.into_iter();
+        }
+    }
+}
+
 /// The iterator of [`Recording::entries`].
 pub struct Entries<'a> {
     bytes: &'a [u8],

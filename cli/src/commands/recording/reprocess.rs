@@ -124,28 +124,32 @@ fn setup(
 }
 
 pub fn run(args: &ReprocessArgs) -> anyhow::Result<ExitCode> {
+    // The command's whole time, as its user sees it, is what the speed is of.
+    let started = Instant::now();
     let recording = Recording::open(&args.file)?;
     let file = recording.path();
     let found = replay::attachments(&recording);
     let launch_text = String::from_utf8(replay::need(&found, LAUNCH_ATTACHMENT, file)?)
         .context("the recorded launch file is not UTF-8")?;
     let (setup, nodes) = setup(&launch_text, &found)?;
-    let started = Instant::now();
     let mut progress = Progress::new(2 * recording.len());
     let len = recording.len();
-    let outcome = pipeline::run(&recording, &setup, &mut |pass, at| match pass {
-        pipeline::Pass::Schedule => progress.show(at, "reading the schedule"),
-        pipeline::Pass::Frames => progress.show(len + at, "re-processing the frames"),
-    })
+    // The recorded results are flattened for the comparison while the frames are re-made.
+    let (outcome, old) = pipeline::run_alongside(
+        &recording,
+        &setup,
+        &mut |pass, at| match pass {
+            pipeline::Pass::Schedule => progress.show(at, "reading the schedule"),
+            pipeline::Pass::Frames => progress.show(len + at, "re-processing the frames"),
+        },
+        by_identity,
+    )
     .with_context(|| format!("re-processing {}", file.display()))?;
-    let took = started.elapsed();
     progress.clear();
     for damage in &outcome.damage {
         eprintln!("{}: {damage} (re-processed what is valid)", file.display());
     }
-    if let Some(path) = &args.outputs {
-        write_outputs(path, &outcome.outputs)?;
-    }
+    let comparing = Instant::now();
     let replayed: [BTreeSet<u64>; 2] = outcome.frames.clone().map(|f| f.into_iter().collect());
     // Results of frames the recording lacks (the recorder dropped them, or they came before
     // its first frame) cannot be made again.
@@ -159,25 +163,40 @@ pub fn run(args: &ReprocessArgs) -> anyhow::Result<ExitCode> {
         "features/right" | "motion/right" => replayed[1].first().copied(),
         _ => None,
     };
-    let report = compare(
-        &outcome.recorded,
-        &outcome.outputs,
-        args.tolerance,
-        was_replayed,
-        first_replayed,
-    );
+    // The outputs are written while the results are compared.
+    let (written, report) = std::thread::scope(|scope| {
+        let written = args
+            .outputs
+            .as_deref()
+            .map(|path| scope.spawn(|| write_outputs(path, &outcome.outputs)));
+        let report = compare(
+            &old,
+            &outcome.outputs,
+            args.tolerance,
+            was_replayed,
+            first_replayed,
+        );
+        let written = written.map(|w| w.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
+        (written, report)
+    });
+    written.transpose()?;
+    let took = started.elapsed();
     let frames = outcome.frames[0].len() + outcome.frames[1].len();
-    let speed = outcome.span_ns as f64 / 1e9 / took.as_secs_f64().max(1e-9);
+    let speed = |span_ns: i64| span_ns as f64 / 1e9 / took.as_secs_f64().max(1e-9);
     println!(
         "re-processed {frames} frames of {} through today's {} in {:.1} s (schedule {:.1} s, \
-         frames {:.1} s): {:.1}x the recorded {:.1} s",
+         frames {:.1} s, comparison {:.1} s): {:.1}x the recorded {:.1} s, {:.1}x the {:.1} s \
+         its frames span",
         file.display(),
         nodes.join(", "),
         took.as_secs_f64(),
         outcome.took[0].as_secs_f64(),
         outcome.took[1].as_secs_f64(),
-        speed,
-        outcome.span_ns as f64 / 1e9
+        comparing.elapsed().as_secs_f64(),
+        speed(outcome.span_ns),
+        outcome.span_ns as f64 / 1e9,
+        speed(outcome.frames_span_ns),
+        outcome.frames_span_ns as f64 / 1e9,
     );
     print!("{}", report.text);
     if report.not_recorded > 0 {
@@ -231,7 +250,7 @@ fn ignored(path: &str) -> bool {
 }
 
 /// The first message of each identity (a stalled stream repeats its last frame).
-fn by_identity(messages: &[(TopicKind, Value)]) -> BTreeMap<(String, u64), Vec<(String, Value)>> {
+fn by_identity(messages: &[(TopicKind, Value)]) -> Flat {
     let mut map = BTreeMap::new();
     for (kind, value) in messages {
         let Some(id) = identity(kind, value) else {
@@ -308,17 +327,19 @@ struct Report {
     not_recorded: u64,
 }
 
+/// The recorded results, flattened by identity ([`by_identity`]).
+type Flat = BTreeMap<(String, u64), Vec<(String, Value)>>;
+
 fn compare(
-    recorded: &[(TopicKind, Value)],
+    old: &Flat,
     outputs: &[(TopicKind, Value)],
     tolerance: f64,
     was_replayed: impl Fn(&str, u64) -> bool,
     first_replayed: impl Fn(&str) -> Option<u64>,
 ) -> Report {
-    let old = by_identity(recorded);
     let new = by_identity(outputs);
     let mut topics: BTreeMap<String, TopicReport> = BTreeMap::new();
-    for ((topic, frame), fields) in &old {
+    for ((topic, frame), fields) in old {
         let report = topics.entry(topic.clone()).or_default();
         report.recorded += 1;
         if !was_replayed(topic, *frame) {
@@ -448,7 +469,13 @@ mod tests {
         let recorded = vec![gaze(1, 0.5, 10), gaze(2, 0.5, 20), gaze(3, 0.5, 30)];
         // Another time is no difference; a torsion 1e-6 away is, at a tolerance of 1e-9.
         let remade = vec![gaze(1, 0.5, 11), gaze(2, 0.500001, 20), gaze(4, 0.5, 40)];
-        let report = compare(&recorded, &remade, 1e-9, |_, _| true, |_| Some(1));
+        let report = compare(
+            &by_identity(&recorded),
+            &remade,
+            1e-9,
+            |_, _| true,
+            |_| Some(1),
+        );
         // Frame 2 differs, frame 3 is missing, frame 4 extra (not a difference).
         assert_eq!(report.differences, 2, "{}", report.text);
         assert!(
@@ -456,10 +483,22 @@ mod tests {
             "{}",
             report.text
         );
-        let same = compare(&recorded, &recorded, 1e-9, |_, _| true, |_| Some(1));
+        let same = compare(
+            &by_identity(&recorded),
+            &recorded,
+            1e-9,
+            |_, _| true,
+            |_| Some(1),
+        );
         assert_eq!(same.differences, 0, "{}", same.text);
         // A result of a frame the recording lacks is not compared.
-        let lacking = compare(&recorded, &remade, 1e-9, |_, f| f == 1, |_| Some(1));
+        let lacking = compare(
+            &by_identity(&recorded),
+            &remade,
+            1e-9,
+            |_, f| f == 1,
+            |_| Some(1),
+        );
         assert_eq!(lacking.differences, 0, "{}", lacking.text);
     }
 }
