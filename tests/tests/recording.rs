@@ -299,6 +299,8 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
 
     // Re-processing through today's nodes: no difference, and the same outputs twice.
     let (report, first) = reprocess(path, &scratch.join("outputs-1.jsonl"));
+    // Its speed, for the log (BENCHMARKS.md has the figures; no test asserts a time).
+    eprintln!("{}", report.lines().next().unwrap_or_default());
     for topic in [
         "features/left",
         "features/right",
