@@ -556,7 +556,18 @@ fn report(options: &Options, run: &Run) -> bool {
         .split("; results ")
         .nth(1)
         .and_then(|rest| rest.split(';').next())
-        .and_then(|n| n.trim().parse().ok())
+        .and_then(|n| n.trim().parse::<u64>().ok())
+        // Bus messages the recorder's full queue refused are results lost too.
+        .map(|results| {
+            results
+                + run
+                    .recorder_counts
+                    .split("; bus messages ")
+                    .nth(1)
+                    .and_then(|rest| rest.split(';').next())
+                    .and_then(|n| n.trim().parse::<u64>().ok())
+                    .unwrap_or(0)
+        })
         .unwrap_or(u64::MAX);
     dropped += recorder_dropped;
     let ok = dropped == 0;
@@ -568,7 +579,7 @@ fn report(options: &Options, run: &Run) -> bool {
     let ok = results_dropped == 0;
     met &= ok;
     println!(
-        "- results lost (the recorder's count of gaps): {}: {}",
+        "- results lost (the recorder's count of gaps and of bus messages it dropped): {}: {}",
         if results_dropped == u64::MAX {
             "unknown".to_owned()
         } else {

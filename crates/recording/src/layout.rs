@@ -79,10 +79,13 @@ pub struct RecorderStats {
     pub full_frames_written: u64,
     /// Frames not written because the disk fell behind (queue full), per camera.
     pub frames_dropped: [u64; 2],
-    /// Results lost before they reached the recorder, as gaps in the gate's sequence numbers
-    /// (the recorder itself queues every bus message: it drops none).
+    /// Results lost before they reached the recorder, as gaps in the gate's sequence numbers.
     pub results_dropped: u64,
     pub bytes_written: u64,
+    /// Bus messages not written because the writer fell this far behind (its queue full):
+    /// the recorder's memory stays bounded, and the loss is counted rather than hidden.
+    #[serde(default)]
+    pub bus_dropped: u64,
 }
 
 /// A recording the recorder deleted under its retention (`--keep-gb`, `--keep-days`),

@@ -33,8 +33,14 @@ struct Shared {
     /// The newest pupil centre of each camera (sensor pixels), for the crop.
     pupils: [Mutex<Option<[f64; 2]>>; 2],
     dropped: [AtomicU64; 2],
+    /// Bus messages the full queue refused.
+    bus_dropped: AtomicU64,
     stop: AtomicBool,
 }
+
+/// Bus messages queued for the writer at most: about ten seconds of the demo's ~1,500 a
+/// second, tens of MB.
+const BUS_QUEUE: usize = 16_384;
 
 pub fn run(context: &NodeContext, cli: &Cli, shutdown: Shutdown) -> anyhow::Result<()> {
     std::fs::create_dir_all(&cli.dir)
@@ -43,10 +49,11 @@ pub fn run(context: &NodeContext, cli: &Cli, shutdown: Shutdown) -> anyhow::Resu
     let shared = Arc::new(Shared {
         pupils: [Mutex::new(None), Mutex::new(None)],
         dropped: [AtomicU64::new(0), AtomicU64::new(0)],
+        bus_dropped: AtomicU64::new(0),
         stop: AtomicBool::new(false),
     });
 
-    let (bus_tx, bus_rx) = mpsc::channel::<(String, Vec<u8>, i64)>();
+    let (bus_tx, bus_rx) = mpsc::sync_channel::<(String, Vec<u8>, i64)>(BUS_QUEUE);
     let names = context.names.clone();
     let pupils = shared.clone();
     let _subscription = context
@@ -62,8 +69,12 @@ pub fn run(context: &NodeContext, cli: &Cli, shutdown: Shutdown) -> anyhow::Resu
             {
                 *slot = Some(pupil.ellipse.centre_px);
             }
-            // The receiver lives until the writer has drained it: a send cannot fail before.
-            let _ = bus_tx.send((key.to_owned(), bytes.to_vec(), received_ns));
+            // Never blocks the bus's thread: a writer this far behind loses messages, counted.
+            if let Err(TrySendError::Full(_)) =
+                bus_tx.try_send((key.to_owned(), bytes.to_vec(), received_ns))
+            {
+                pupils.bus_dropped.fetch_add(1, Ordering::Relaxed);
+            }
         })?;
 
     let (frame_tx, frame_rx) = mpsc::sync_channel::<FrameCopy>(cli.queue_frames);
@@ -333,6 +344,7 @@ fn write(
             }
         }
         let stopping = shutdown.requested() || shared.stop.load(Ordering::SeqCst);
+        let mut wrote_frame = false;
         if frames_open {
             let wait = if stopping {
                 Duration::ZERO
@@ -347,9 +359,7 @@ fn write(
                         FrameKind::Crop => stats.crops_written += 1,
                         FrameKind::Full => stats.full_frames_written += 1,
                     }
-                    // Drain what is queued before looking at the bus again only if the bus is
-                    // quiet; results always go first.
-                    continue;
+                    wrote_frame = true;
                 }
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => frames_open = false,
@@ -360,10 +370,12 @@ fn write(
             // just above.
             break;
         }
-        if stopping && frames_open && shared.stop.load(Ordering::SeqCst) {
+        if stopping && frames_open && !wrote_frame && shared.stop.load(Ordering::SeqCst) {
             // Wait for the camera threads to notice and drop their queue ends.
             std::thread::sleep(Duration::from_millis(1));
         }
+        // Flushing, counts, health, retention and rotation on their clock, whether or not
+        // frames are waiting: a writer behind still rotates and says so.
         if last_flush.elapsed() >= flush_every {
             last_flush = Instant::now();
             write_counts(&mut stats, shared, bytes_before, &mut writer)?;
@@ -375,8 +387,9 @@ fn write(
             }
             let free = retention::free_bytes(&cli.dir).ok();
             let low_disk = free.is_some_and(|f| f < min_free);
-            let state =
-                HealthState::degraded_if(low_disk || stats.frames_dropped.iter().any(|d| *d > 0));
+            let state = HealthState::degraded_if(
+                low_disk || stats.frames_dropped.iter().any(|d| *d > 0) || stats.bus_dropped > 0,
+            );
             let path = writer.path().to_owned();
             health.skipped_frames = stats.frames_dropped.iter().sum();
             health.maybe_report(stats.produced_ns, state, || {
@@ -390,11 +403,13 @@ fn write(
                     None => "; free space unknown".to_owned(),
                 };
                 format!(
-                    "{}: {:.1} MB; frames dropped left {} right {}; results lost on the way {}{disk}",
+                    "{}: {:.1} MB; frames dropped left {} right {}; bus messages dropped {}; \
+                     results lost on the way {}{disk}",
                     file_label(&path),
                     stats.bytes_written as f64 / 1e6,
                     stats.frames_dropped[0],
                     stats.frames_dropped[1],
+                    stats.bus_dropped,
                     stats.results_dropped
                 )
             })?;
@@ -475,6 +490,7 @@ fn write_counts(
         shared.dropped[1].load(Ordering::Relaxed),
     ];
     stats.bytes_written = bytes_before + writer.payload_bytes();
+    stats.bus_dropped = shared.bus_dropped.load(Ordering::Relaxed);
     writer.write_stats(stats)?;
     Ok(())
 }

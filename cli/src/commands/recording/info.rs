@@ -46,11 +46,12 @@ pub fn run(file: &std::path::Path) -> anyhow::Result<ExitCode> {
     }
     match &info.stats {
         Some(stats) => println!(
-            "drops: frames left {}, right {}; results {}; undecodable bus payloads {} \
-             (the recorder's counts, {} crops and {} full frames written)",
+            "drops: frames left {}, right {}; results {}; bus messages {}; undecodable bus \
+             payloads {} (the recorder's counts, {} crops and {} full frames written)",
             stats.frames_dropped[0],
             stats.frames_dropped[1],
             stats.results_dropped,
+            stats.bus_dropped,
             stats.undecodable,
             stats.crops_written,
             stats.full_frames_written
