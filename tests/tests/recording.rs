@@ -418,6 +418,7 @@ fn a_rotating_recorder_killed_mid_file_leaves_files_that_recover_and_reprocess()
         launch.drain();
         std::thread::sleep(Duration::from_millis(50));
     }
+    let killed_ns = nodekit::realtime_ns();
     tests::kill(recorder, libc::SIGKILL);
     launch.wait_for("the recorder's death", Duration::from_secs(10), |l| {
         l.contains("recorder") && (l.contains("signal") || l.contains("killed"))
@@ -454,6 +455,24 @@ fn a_rotating_recorder_killed_mid_file_leaves_files_that_recover_and_reprocess()
     let readable = recording::info(&Recording::open(killed).unwrap());
     assert!(!readable.finished);
     assert!(readable.messages() > 100, "{}", readable.messages());
+    // What the kill lost: the time from the newest message the file kept to the kill. The
+    // writer closes a chunk every 4 MB and at least every second (--flush-ms), and each
+    // closed chunk is the kernel's at once: at most the last second (design §8).
+    let newest_ns = Recording::open(killed)
+        .unwrap()
+        .entries()
+        .filter_map(|e| match e {
+            Ok(recording::Entry::Message { log_ns, .. }) => Some(log_ns),
+            _ => None,
+        })
+        .max()
+        .unwrap();
+    let lost_ms = (killed_ns - newest_ns) as f64 / 1e6;
+    eprintln!("the SIGKILL lost the last {lost_ms:.1} ms of the recording");
+    assert!(
+        lost_ms <= 1000.0,
+        "the kill lost {lost_ms:.1} ms of the recording, more than the last second"
+    );
 
     let fixed = scratch_dir(&room).join("recovered.mcap");
     let recovered = eyegate(&[

@@ -11,4 +11,4 @@ mod write;
 pub use inspect::{Info, RecoverError, Recovered, TopicInfo, info, recover};
 pub use layout::{Deletion, FrameKind, FrameRecord, RecorderStats};
 pub use read::{Ahead, ChannelInfo, Damage, Entries, Entry, OpenError, Recording};
-pub use write::{Compressor, RecordingWriter, Session, WriteError, WriterOptions};
+pub use write::{Compressor, RecordingWriter, Session, SyncCost, WriteError, WriterOptions};

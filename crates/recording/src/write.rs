@@ -5,6 +5,9 @@ use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, mpsc};
+use std::time::Instant;
 
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{Attachment, Compression, WriteOptions};
@@ -42,6 +45,10 @@ pub struct WriterOptions {
     pub compression: Compressor,
     /// Uncompressed bytes per chunk: what a crash may lose at most, besides the last second.
     pub chunk_bytes: u64,
+    /// Make each flush durable (`fdatasync`), from a thread of its own so that the writer never
+    /// waits on the disk: a power cut then loses what was not yet flushed and the sync under
+    /// way. A killed process loses only what was not yet flushed, with or without it.
+    pub sync: bool,
 }
 
 impl Default for WriterOptions {
@@ -49,7 +56,91 @@ impl Default for WriterOptions {
         WriterOptions {
             compression: Compressor::Zstd,
             chunk_bytes: 4 << 20,
+            sync: true,
         }
+    }
+}
+
+/// What making the flushes durable has cost so far.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SyncCost {
+    pub syncs: u64,
+    pub failed: u64,
+    pub mean_ms: f64,
+    pub max_ms: f64,
+}
+
+#[derive(Default)]
+struct SyncCounts {
+    syncs: AtomicU64,
+    failed: AtomicU64,
+    total_us: AtomicU64,
+    max_us: AtomicU64,
+}
+
+/// The thread that syncs the file after each flush; requests that come while it syncs are
+/// one request (the next sync covers them all).
+struct Syncer {
+    request: Option<mpsc::SyncSender<()>>,
+    counts: Arc<SyncCounts>,
+}
+
+impl Syncer {
+    fn start(file: File) -> Syncer {
+        let (request, requests) = mpsc::sync_channel::<()>(1);
+        let counts = Arc::new(SyncCounts::default());
+        let counting = counts.clone();
+        // Detached: it ends after the last sync once the writer lets go of the file.
+        let spawned = std::thread::Builder::new()
+            .name("fsync".into())
+            .spawn(move || {
+                while requests.recv().is_ok() {
+                    let started = Instant::now();
+                    let synced = file.sync_data();
+                    let us = started.elapsed().as_micros() as u64;
+                    if synced.is_err() {
+                        counting.failed.fetch_add(1, Ordering::Relaxed);
+                    }
+                    counting.syncs.fetch_add(1, Ordering::Relaxed);
+                    counting.total_us.fetch_add(us, Ordering::Relaxed);
+                    counting.max_us.fetch_max(us, Ordering::Relaxed);
+                }
+                // The last one, once the file is complete.
+                let _ = file.sync_data();
+            });
+        Syncer {
+            // No thread, no syncs: counted as failed at every flush.
+            request: spawned.is_ok().then_some(request),
+            counts,
+        }
+    }
+
+    fn request(&self) {
+        match &self.request {
+            Some(request) => {
+                let _ = request.try_send(());
+            }
+            None => {
+                self.counts.failed.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+
+    fn cost(&self) -> SyncCost {
+        let c = &self.counts;
+        let syncs = c.syncs.load(Ordering::Relaxed);
+        SyncCost {
+            syncs,
+            failed: c.failed.load(Ordering::Relaxed),
+            mean_ms: c.total_us.load(Ordering::Relaxed) as f64 / 1e3 / syncs.max(1) as f64,
+            max_ms: c.max_us.load(Ordering::Relaxed) as f64 / 1e3,
+        }
+    }
+
+    /// The thread makes its last sync and ends, without the writer waiting for it: at a
+    /// rotation the writer goes straight on with the next file.
+    fn finish(&mut self) {
+        self.request = None;
     }
 }
 
@@ -87,6 +178,7 @@ pub struct RecordingWriter {
     image_schema: u16,
     /// Payload bytes handed to the writer (before compression).
     payload_bytes: u64,
+    syncer: Option<Syncer>,
 }
 
 impl RecordingWriter {
@@ -101,6 +193,11 @@ impl RecordingWriter {
             source,
         };
         let file = File::create(path).map_err(|e| io(e.into()))?;
+        let syncer = if options.sync {
+            Some(Syncer::start(file.try_clone().map_err(|e| io(e.into()))?))
+        } else {
+            None
+        };
         let compression = match options.compression {
             Compressor::Zstd => Some(Compression::Zstd),
             Compressor::Lz4 => Some(Compression::Lz4),
@@ -165,6 +262,7 @@ impl RecordingWriter {
             sequences: HashMap::new(),
             image_schema,
             payload_bytes: 0,
+            syncer,
         };
         // The file's first chunk holds the session: readable even if the recorder dies now.
         writer.flush()?;
@@ -344,9 +442,19 @@ impl RecordingWriter {
         self.put(id, deletion.produced_ns, deletion.produced_ns, &json)
     }
 
-    /// Closes the open chunk and hands everything to the kernel.
+    /// Closes the open chunk and hands everything to the kernel (and, with
+    /// [`WriterOptions::sync`], asks for it on the disk).
     pub fn flush(&mut self) -> Result<(), WriteError> {
-        self.mcap.flush().map_err(|e| self.io(e))
+        self.mcap.flush().map_err(|e| self.io(e))?;
+        if let Some(syncer) = &self.syncer {
+            syncer.request();
+        }
+        Ok(())
+    }
+
+    /// What making this file's flushes durable has cost (none without [`WriterOptions::sync`]).
+    pub fn sync_cost(&self) -> Option<SyncCost> {
+        self.syncer.as_ref().map(Syncer::cost)
     }
 
     /// Writes the final counts, the summary and the footer.
@@ -365,6 +473,9 @@ impl RecordingWriter {
             })
             .map_err(|e| self.io(e))?;
         self.mcap.finish().map_err(|e| self.io(e))?;
+        if let Some(syncer) = &mut self.syncer {
+            syncer.finish();
+        }
         Ok(self.path.clone())
     }
 }

@@ -292,6 +292,7 @@ fn write(
     let trust = context.bus.trust().cloned();
     let options = WriterOptions {
         compression: cli.compression,
+        sync: cli.fsync,
         ..WriterOptions::default()
     };
     let open = |index: u32| -> anyhow::Result<(RecordingWriter, Instant)> {
@@ -391,6 +392,9 @@ fn write(
                 low_disk || stats.frames_dropped.iter().any(|d| *d > 0) || stats.bus_dropped > 0,
             );
             let path = writer.path().to_owned();
+            let synced = sync_text(writer.sync_cost())
+                .map(|s| format!("; {s}"))
+                .unwrap_or_default();
             health.skipped_frames = stats.frames_dropped.iter().sum();
             health.maybe_report(stats.produced_ns, state, || {
                 let disk = match free {
@@ -404,7 +408,7 @@ fn write(
                 };
                 format!(
                     "{}: {:.1} MB; frames dropped left {} right {}; bus messages dropped {}; \
-                     results lost on the way {}{disk}",
+                     results lost on the way {}{disk}{synced}",
                     file_label(&path),
                     stats.bytes_written as f64 / 1e6,
                     stats.frames_dropped[0],
@@ -419,23 +423,30 @@ fn write(
                 let (next, at) = open(stats.file_index)?;
                 let done = std::mem::replace(&mut writer, next);
                 opened = at;
+                let synced = sync_text(done.sync_cost())
+                    .map(|s| format!(" ({s})"))
+                    .unwrap_or_default();
                 let path = done.finish(&stats)?;
-                eprintln!("recorder: closed {}", path.display());
+                eprintln!("recorder: closed {}{synced}", path.display());
                 last_retention = Some(Instant::now());
                 apply_retention(&cli.dir, &room, &policy, &mut writer)?;
             }
         }
     }
     write_counts(&mut stats, shared, bytes_before, &mut writer)?;
+    let synced = sync_text(writer.sync_cost())
+        .map(|s| format!(", {s}"))
+        .unwrap_or_default();
     let path = writer.finish(&stats)?;
     eprintln!(
-        "recorder: closed {} ({} bus messages, {} crops, {} full frames, frames dropped left {} right {})",
+        "recorder: closed {} ({} bus messages, {} crops, {} full frames, frames dropped left {} right {}, bus messages dropped {}{synced})",
         path.display(),
         stats.bus_messages,
         stats.crops_written,
         stats.full_frames_written,
         stats.frames_dropped[0],
-        stats.frames_dropped[1]
+        stats.frames_dropped[1],
+        stats.bus_dropped
     );
     Ok(())
 }
@@ -493,6 +504,21 @@ fn write_counts(
     stats.bus_dropped = shared.bus_dropped.load(Ordering::Relaxed);
     writer.write_stats(stats)?;
     Ok(())
+}
+
+/// The cost of the open file's syncs so far, for the health and the log.
+fn sync_text(cost: Option<recording::SyncCost>) -> Option<String> {
+    cost.map(|c| {
+        let failed = if c.failed > 0 {
+            format!(", {} FAILED", c.failed)
+        } else {
+            String::new()
+        };
+        format!(
+            "fsync {} times{failed}, mean {:.1} ms, max {:.1} ms",
+            c.syncs, c.mean_ms, c.max_ms
+        )
+    })
 }
 
 fn file_label(path: &Path) -> String {
