@@ -68,11 +68,11 @@ pub struct Cli {
     /// Close the open chunk at least this often: what a crash may lose.
     #[arg(long, default_value_t = 1000)]
     flush_ms: u64,
-    /// Make each flush durable on the disk (fdatasync, from a thread of its own, so the
-    /// writer never waits for the disk): a power cut then loses at most the last --flush-ms
-    /// and the sync under way. `false` leaves it to the kernel (some 30 s).
-    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
-    fsync: bool,
+    /// Leave each flush to the kernel (some 30 s to the disk) instead of making it durable
+    /// (fdatasync, from a thread of its own, so the writer never waits for the disk; a power
+    /// cut then loses at most the last --flush-ms and the sync under way).
+    #[arg(long)]
+    no_fsync: bool,
     /// The cameras' area of interest (must match the camera nodes' `--aoi`).
     #[arg(long, default_value = "1280x1024")]
     aoi: Aoi,

@@ -292,7 +292,7 @@ fn write(
     let trust = context.bus.trust().cloned();
     let options = WriterOptions {
         compression: cli.compression,
-        sync: cli.fsync,
+        sync: !cli.no_fsync,
         ..WriterOptions::default()
     };
     let open = |index: u32| -> anyhow::Result<(RecordingWriter, Instant)> {
