@@ -1,7 +1,10 @@
 use messages::{Health, HealthState, NodeName};
 use transport::{Bus, Publisher};
 
-const PERIOD_NS: i64 = 1_000_000_000;
+/// How often every node reports its health: the arbiter's heartbeat.
+pub const HEALTH_PERIOD: std::time::Duration = std::time::Duration::from_secs(1);
+
+const PERIOD_NS: i64 = HEALTH_PERIOD.as_nanos() as i64;
 
 /// Stage latencies over one report period, without allocating per sample.
 #[derive(Debug)]

@@ -15,7 +15,7 @@ mod throttle;
 pub use args::{NodeArgs, NodeContext};
 pub use clock::{monotonic_ns, realtime_ns, thread_cpu_ns, utc_stamp};
 pub use command::issue_command;
-pub use health::{HealthReporter, LatencyWindow};
+pub use health::{HEALTH_PERIOD, HealthReporter, LatencyWindow};
 pub use inbox::{Inbox, InboxSender, Next};
 pub use reference::ReferenceWatch;
 pub use shutdown::Shutdown;

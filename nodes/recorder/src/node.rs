@@ -77,6 +77,11 @@ pub fn run(context: &NodeContext, cli: &Cli, shutdown: Shutdown) -> anyhow::Resu
             }
         })?;
 
+    // The frames are taken (and the cameras, which wait for their subscribers, start) a
+    // heartbeat period after the bus is heard: by the first frame the file holds a heartbeat
+    // of every running node, as the arbiter had heard them, and re-processing knows who was
+    // there (docs/recording.md).
+    let frames_from = Instant::now() + nodekit::HEALTH_PERIOD + Duration::from_millis(200);
     let (frame_tx, frame_rx) = mpsc::sync_channel::<FrameCopy>(cli.queue_frames);
     // Under a real-time launch the node starts at the gating path's priority, which its
     // Zenoh threads (opened above) keep: they only queue each message, and a recorder slow to
@@ -93,6 +98,9 @@ pub fn run(context: &NodeContext, cli: &Cli, shutdown: Shutdown) -> anyhow::Resu
                 scope.spawn(move || {
                     if realtime {
                         lower_to(Some(cli.frames_priority));
+                    }
+                    while Instant::now() < frames_from && !shutdown.requested() {
+                        std::thread::sleep(Duration::from_millis(10));
                     }
                     let result =
                         take_frames(context, camera, geometry, cli, shared, &frame_tx, shutdown);
