@@ -165,6 +165,13 @@ impl Camera {
     }
 }
 
+impl Camera {
+    /// The session in use: none while the camera cannot be reached or once it is found gone.
+    fn session(&self) -> Option<&Live> {
+        self.live.as_ref().filter(|_| !self.ended)
+    }
+}
+
 impl Source for Camera {
     fn backend(&self) -> String {
         format!("aravis:{}", self.settings.device)
@@ -287,18 +294,26 @@ impl Source for Camera {
         Ok(captured)
     }
 
-    fn health(&self, state: &CameraState) -> (HealthState, String) {
+    fn health(&self, _state: &CameraState) -> HealthState {
+        let (incomplete, lost) = self.counted;
+        if self.session().is_none() {
+            HealthState::Failed
+        } else if incomplete + lost > 0 {
+            HealthState::Degraded
+        } else {
+            HealthState::Ok
+        }
+    }
+
+    fn health_detail(&self, state: &CameraState) -> String {
         let (incomplete, lost) = self.counted;
         let counts = format!(
             "{incomplete} incomplete, {lost} lost, {} reconnects",
             state.reconnects
         );
-        let live = self.live.as_ref().filter(|_| !self.ended);
-        match (live, &self.failure) {
-            (None, Some(failure)) => (HealthState::Failed, format!("{failure}; {counts}")),
-            (None, None) => (HealthState::Failed, counts),
-            _ if incomplete + lost > 0 => (HealthState::Degraded, counts),
-            _ => (HealthState::Ok, counts),
+        match (self.session(), &self.failure) {
+            (None, Some(failure)) => format!("{failure}; {counts}"),
+            _ => counts,
         }
     }
 
@@ -306,7 +321,7 @@ impl Source for Camera {
         let Some(configured) = &self.settings.config.strobe else {
             return Err("no strobe line configured (strobe_line in the launch file)".into());
         };
-        let Some(live) = self.live.as_ref().filter(|_| !self.ended) else {
+        let Some(live) = self.session() else {
             return Err("the camera is not connected".into());
         };
         let wanted = if duration_us == 0 {

@@ -29,8 +29,10 @@ pub trait Source {
         state: &mut CameraState,
         shutdown: &Shutdown,
     ) -> anyhow::Result<Captured>;
-    /// The health to report now, and its detail.
-    fn health(&self, state: &CameraState) -> (HealthState, String);
+    /// The health to report now.
+    fn health(&self, state: &CameraState) -> HealthState;
+    /// Its detail, made only when a report goes out (once a second, not every frame).
+    fn health_detail(&self, state: &CameraState) -> String;
     /// Carries out an operator's strobe setting (0 µs: off): the strobe then in force, or
     /// why not.
     fn set_strobe(&mut self, duration_us: u32) -> Result<Option<StrobeState>, String>;
@@ -199,8 +201,8 @@ pub fn run(
             last_state_ns = now;
         }
         health.skipped_frames = state.frames_dropped;
-        let (health_state, detail) = source.health(&state);
-        health.maybe_report(now, health_state, || detail)?;
+        let health_state = source.health(&state);
+        health.maybe_report(now, health_state, || source.health_detail(&state))?;
     }
     state.status = CameraStatus::Disconnected;
     state.produced_ns = realtime_ns();

@@ -110,11 +110,12 @@ impl Source for Paced {
         Ok(Captured::Frame { capture_ns })
     }
 
-    fn health(&self, state: &CameraState) -> (HealthState, String) {
-        (
-            HealthState::Ok,
-            format!("{} triggers missed", state.frames_dropped),
-        )
+    fn health(&self, _state: &CameraState) -> HealthState {
+        HealthState::Ok
+    }
+
+    fn health_detail(&self, state: &CameraState) -> String {
+        format!("{} triggers missed", state.frames_dropped)
     }
 
     fn set_strobe(&mut self, _duration_us: u32) -> Result<Option<messages::StrobeState>, String> {
