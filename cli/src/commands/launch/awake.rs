@@ -5,9 +5,16 @@
 //! and not once with the CPUs kept busy (BENCHMARKS.md).
 //!
 //! Two means, both for the run only: the kernel's power-management latency request of 0
-//! (`/dev/cpu_dma_latency`: no deep idle states where the kernel has an idle driver), and
-//! on each CPU a spinning thread under SCHED_IDLE, which runs only when nothing else on that
-//! CPU wants to and so keeps even a CPU without an idle driver from halting.
+//! (`/dev/cpu_dma_latency`), which where the kernel has an idle driver (`haltpoll` on a KVM
+//! guest, `intel_idle`, `acpi_idle`) makes the idle loop poll instead of halting; and, only
+//! where there is none or the request was refused, on each CPU a spinning thread under
+//! SCHED_IDLE, which runs only when nothing else on that CPU wants to.
+//!
+//! The spinners are the last resort because they are tasks of the fair class, always
+//! runnable: when the real-time work takes a CPU whole, the kernel's fair server (50 ms of
+//! every second for fair tasks since Linux 6.12) preempts every real-time thread of that
+//! CPU for up to 50 ms at once to run them, and a camera then misses 11 frames. An idle loop
+//! that polls is no task, and asks nothing of the fair server.
 
 use std::fs::File;
 use std::io::Write;
@@ -40,6 +47,19 @@ impl Awake {
             }
         };
         let stop = Arc::new(AtomicBool::new(false));
+        let driver = std::fs::read_to_string("/sys/devices/system/cpu/cpuidle/current_driver")
+            .map(|d| d.trim().to_owned())
+            .unwrap_or_default();
+        if latency_request.is_some() && !matches!(driver.as_str(), "" | "none") {
+            log(format!(
+                "[eyegate] keep_cpus_awake: idle CPUs poll (idle driver {driver}, latency request 0)"
+            ));
+            return Awake {
+                stop,
+                spinners: Vec::new(),
+                _latency_request: latency_request,
+            };
+        }
         let cpus = nodekit::sched::allowed_cpus().unwrap_or_else(|e| {
             log(format!(
                 "[eyegate] warning: keep_cpus_awake: the CPUs are unknown ({e})"
