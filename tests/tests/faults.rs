@@ -27,6 +27,11 @@ use transport::Bus;
 const MS: i64 = 1_000_000;
 /// The contract: beam off within this long of the fault (the gate-integrity issue's bound).
 const OFF_WITHIN_NS: i64 = 15 * MS;
+/// How long the console waits for a reference to be adopted before it takes it again: a
+/// reference passes the detectors, the solver and the arbiter, and a busy host's graph can
+/// run a second behind; one taken again every 500 ms was then never adopted (each epoch
+/// overtaken by the next), and the beam never came back.
+const REFERENCE_PATIENCE: Duration = Duration::from_millis(2000);
 /// `launch/plans/demo.plan.toml`'s settle time.
 const SETTLE_NS: i64 = 200 * MS;
 
@@ -295,10 +300,12 @@ impl Console {
         self.gates.last().map(|g| g.2)
     }
 
-    /// Waits (bounded) until the beam is on; resets a latched fault on the way.
+    /// Waits (bounded) until the beam is on; resets a latched fault on the way, and takes the
+    /// reference again where a restarted node missed it.
     fn until_beam_on(&mut self, launch: &mut Launch, timeout: Duration) {
         let deadline = Instant::now() + timeout;
         let mut reset_at = Instant::now();
+        let mut referenced_at: Option<Instant> = None;
         while !self.beam_on() {
             assert!(
                 Instant::now() < deadline,
@@ -316,11 +323,14 @@ impl Console {
                 if self.mode() == Some(ArbiterMode::LatchedFault) {
                     self.command(Command::ResetLatch);
                     reset_at = Instant::now();
-                } else if unreferenced {
+                } else if unreferenced
+                    && referenced_at.is_none_or(|at| at.elapsed() > REFERENCE_PATIENCE)
+                {
                     // A restarted detector or solver does not adopt the epoch it missed:
                     // the operator takes the reference again.
                     self.command(Command::SetReference);
                     reset_at = Instant::now();
+                    referenced_at = Some(reset_at);
                 }
             }
             self.pump(Duration::from_millis(20));

@@ -40,7 +40,8 @@ pub fn make(
 }
 
 /// Makes and publishes previews off the calling (real-time) thread: [`Previewer::offer`]
-/// copies a frame into a free buffer when one is due, a normal-priority thread does the rest.
+/// copies a frame into a free buffer when one is due, a normal-priority thread does the rest
+/// while anyone subscribes to the previews.
 pub struct Previewer {
     every_ns: i64,
     next_ns: i64,
@@ -73,8 +74,14 @@ impl Previewer {
                 let _ = crate::sched::this_thread(None);
                 let mut failed = false;
                 for (stamp, offset, pixels) in jobs {
-                    let made = make(camera, stamp, offset, &pixels, shape, scale)
-                        .and_then(|p| Ok(publisher.put(&p)?));
+                    // Without a reader (no monitor) no encoding: it is CPU time a busy
+                    // host's gating path needs more than nobody needs the picture.
+                    let made = if publisher.has_subscribers() {
+                        make(camera, stamp, offset, &pixels, shape, scale)
+                            .and_then(|p| Ok(publisher.put(&p)?))
+                    } else {
+                        Ok(())
+                    };
                     if let Err(e) = made
                         && !failed
                     {

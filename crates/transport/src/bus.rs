@@ -496,6 +496,16 @@ impl<M> Publisher<M> {
     pub fn key(&self) -> &str {
         &self.key
     }
+
+    /// Whether anyone on the bus subscribes to this key now, as far as this session has
+    /// heard: work done only for a reader (a preview) is skipped without one. A status Zenoh
+    /// cannot give counts as a reader.
+    pub fn has_subscribers(&self) -> bool {
+        self.publisher
+            .matching_status()
+            .wait()
+            .map_or(true, |status| status.matching())
+    }
 }
 
 /// Keeps a subscription open; dropping it unsubscribes.

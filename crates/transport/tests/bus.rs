@@ -138,6 +138,47 @@ fn typed_messages_and_garbage_cross_between_sessions() {
 }
 
 #[test]
+fn a_publisher_knows_whether_another_client_subscribes() {
+    // The graph's shape: a router, and the publisher and the subscriber clients of it.
+    let names = Names::new(Room::new(&format!("t-matching-{}", std::process::id())).unwrap());
+    let hub = format!("tcp/127.0.0.1:{}", free_port());
+    let open = |mode, listen: &[String], connect: &[String]| {
+        Bus::open(
+            &BusConfig {
+                mode,
+                listen: listen.to_vec(),
+                connect: connect.to_vec(),
+                low_latency: true,
+            },
+            names.clone(),
+            identity(&names),
+        )
+        .unwrap()
+    };
+    let _router = open(ZenohMode::Router, std::slice::from_ref(&hub), &[]);
+    let a = open(ZenohMode::Client, &[], std::slice::from_ref(&hub));
+    let b = open(ZenohMode::Client, &[], std::slice::from_ref(&hub));
+    let node = NodeName::new("detector-left").unwrap();
+    let publisher = a.publisher(&a.names().health(&node)).unwrap();
+    let until = |want: bool| {
+        let deadline = std::time::Instant::now() + Duration::from_secs(5);
+        while publisher.has_subscribers() != want {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "has_subscribers stayed {} for 5 s",
+                !want
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    };
+    assert!(!publisher.has_subscribers(), "nobody subscribes yet");
+    let subscription = b.subscribe(&b.names().health_all(), |_, _| {}).unwrap();
+    until(true);
+    drop(subscription);
+    until(false);
+}
+
+#[test]
 fn liveliness_shows_a_node_and_its_departure() {
     let (a, b) = pair("alive");
     let (tx, rx) = mpsc::channel();
