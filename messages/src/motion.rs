@@ -78,6 +78,10 @@ pub struct Motion {
     /// Frames missing since the previous one (frame_id gap).
     pub frames_dropped: u32,
     pub confidence: f32,
+    /// The window of the frame this verdict read (x, y, width, height; frame pixels). Empty
+    /// while the watchdog looks for the eye on whole frames, and in a stall report. The
+    /// recorder keeps it in every frame's crop, so that re-processing reads what it read.
+    pub watched_px: [u32; 4],
 }
 
 wire_message!(Motion);

@@ -636,12 +636,13 @@ mod tests {
             Err(InputError::Impersonation { .. })
         ));
         let big = vec![0u8; Health::MAX_BYTES + 1];
+        let garbage = [WIRE_VERSION.to_le_bytes().as_slice(), &[0xff]].concat();
         assert!(matches!(
             t.accept::<Health>(&mut f, KEY, &big, 0),
             Err(InputError::Oversized { .. })
         ));
         assert!(matches!(
-            t.accept::<Health>(&mut f, KEY, &[4, 0, 0xff], 0),
+            t.accept::<Health>(&mut f, KEY, &garbage, 0),
             Err(InputError::Unsealed(_))
         ));
     }

@@ -960,7 +960,7 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
                     .clone()
                     .expect("an ENABLE seen");
                 let gate_key = r.bus.names().gate().key().to_owned();
-                r.put_raw(&gate_key, vec![4, 0, 0xff, 0x13]);
+                r.put_raw(&gate_key, garbage(&[0xff, 0x13]));
                 r.put_raw(&gate_key, replay.clone());
                 std::thread::sleep(Duration::from_millis(2));
                 r.put_raw(&gate_key, replay);
@@ -1153,7 +1153,7 @@ fn garbage_round(
             launch,
             &format!("garbage on {short} #{round}"),
             reasons,
-            |r| r.put_raw(key, vec![4, 0, 0xff, 0x13, 0x37]),
+            |r| r.put_raw(key, garbage(&[0xff, 0x13, 0x37])),
             |_, _, t0| t0,
         ));
     }
@@ -1243,6 +1243,11 @@ fn streaming_camera(
     state
 }
 
+/// Bytes of this build's wire version that are no message.
+fn garbage(tail: &[u8]) -> Vec<u8> {
+    [messages::WIRE_VERSION.to_le_bytes().as_slice(), tail].concat()
+}
+
 fn motion_now(calibration_id: messages::CalibrationId) -> Motion {
     Motion {
         camera: CameraId::Left,
@@ -1255,6 +1260,7 @@ fn motion_now(calibration_id: messages::CalibrationId) -> Motion {
         lid_aperture: 1.0,
         frames_dropped: 0,
         confidence: 1.0,
+        watched_px: [0; 4],
     }
 }
 

@@ -226,7 +226,8 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
         python["image"]["width"].as_u64().unwrap(),
         python["image"]["height"].as_u64().unwrap(),
     );
-    assert_eq!((w, h), (512, 448));
+    // 512x448 around the pupil, grown to hold the watchdog's window.
+    assert!(w >= 512 && h >= 448, "{w}x{h}");
     assert_eq!(python["image"]["bytes"], w * h);
     assert_eq!(python["metadata"]["eyegate.session"]["room"], room.as_str());
 

@@ -100,6 +100,8 @@ pub struct Verdict {
     pub lid_speed_px: f32,
     /// Upper and lower lid margins on the sensor (row, px); NaN where not found.
     pub lid_margins_px: [f32; 2],
+    /// The frame's window this verdict read ([`Motion::watched_px`]).
+    pub watched_px: [u32; 4],
 }
 
 impl Verdict {
@@ -122,6 +124,7 @@ impl Verdict {
             lid_aperture: self.lid_aperture,
             frames_dropped: self.frames_dropped,
             confidence: self.confidence,
+            watched_px: self.watched_px,
         }
     }
 }
@@ -142,6 +145,7 @@ pub fn stalled(
         confidence: 0.0,
         lid_speed_px: 0.0,
         lid_margins_px: [f32::NAN; 2],
+        watched_px: [0; 4],
     };
     verdict.motion(camera, stamp, calibration_id, produced_ns)
 }
@@ -204,6 +208,14 @@ impl EyeWatch {
             open_aperture: 1.0,
             moving: false,
         }
+    }
+
+    /// The window of the frame it reads: its crop, once it has found the eye; before, it
+    /// searches whole frames (empty window).
+    pub fn watched(&self) -> [u32; 4] {
+        self.crop.map_or([0; 4], |[x, y]| {
+            [x, y, CROP_W.min(self.width), CROP_H.min(self.height)].map(|v| v as u32)
+        })
     }
 
     /// The frame size this watch expects.
@@ -365,6 +377,7 @@ impl EyeWatch {
         lid_speed: f64,
     ) -> Verdict {
         Verdict {
+            watched_px: self.watched(),
             lid_margins_px: self.margins,
             lid_speed_px: lid_speed as f32,
             eye_state,

@@ -260,6 +260,31 @@ fn blur_exposure_and_dropped_frames_are_flagged() {
     assert!(v.flags.contains(MotionFlags::FRAMES_DROPPED), "{v:?}");
 }
 
+#[test]
+fn a_verdict_names_the_window_it_read_and_it_holds_the_eye() {
+    let rig = Rig::load("fixation").unwrap();
+    let mut renderer = rig.renderer(0, SensorSettings::default(), 3);
+    let mut w = EyeWatch::new(Settings::default(), 1280, 1024);
+    // A grey frame has no eye: it is searched whole, and the window is empty.
+    let v = w.step(0, &vec![128u8; 1280 * 1024]);
+    assert_eq!(v.watched_px, [0; 4], "{v:?}");
+    let mut pixels = vec![0u8; 1280 * 1024];
+    let truth = rig.truth(1, 1.0);
+    renderer.render(&rig.exposure_states(1.0, 0.002), 1, &mut pixels);
+    let [x, y, width, height] = w.step(1, &pixels).watched_px;
+    assert_eq!([width, height], [512, 448]);
+    let pupil = truth.cameras[0].pupil_centre_image_px;
+    assert!(
+        (f64::from(x) + 64.0..f64::from(x + width) - 64.0).contains(&pupil[0])
+            && (f64::from(y) + 64.0..f64::from(y + height) - 64.0).contains(&pupil[1]),
+        "pupil {pupil:?} well inside {:?}",
+        [x, y, width, height]
+    );
+    // Fixed from then on: the watchdog's crop does not follow the eye.
+    renderer.render(&rig.exposure_states(1.1, 0.002), 2, &mut pixels);
+    assert_eq!(w.step(2, &pixels).watched_px, [x, y, width, height]);
+}
+
 /// One camera's verdicts on consecutive frames from `from_s` to `to_s`.
 fn watch_one(rig: &Rig, camera: usize, from_s: f64, to_s: f64) -> Vec<Verdict> {
     let n = ((to_s - from_s) * FPS).round() as u64;

@@ -82,6 +82,7 @@ pub fn motion() -> Motion {
         lid_aperture: 0.4,
         frames_dropped: 0,
         confidence: 0.95,
+        watched_px: [384, 288, 512, 448],
     }
 }
 

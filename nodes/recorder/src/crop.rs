@@ -33,6 +33,8 @@ pub struct CropWindow {
     size: CropSize,
     frame: [u32; 2],
     origin: Option<[u32; 2]>,
+    /// Another window the crop must hold (the watchdog's), clamped to the frame.
+    kept: Option<[u32; 4]>,
 }
 
 impl CropWindow {
@@ -44,6 +46,7 @@ impl CropWindow {
             },
             frame: [frame_width, frame_height],
             origin: None,
+            kept: None,
         }
     }
 
@@ -79,10 +82,29 @@ impl CropWindow {
         }
     }
 
-    /// x, y, width, height.
+    /// Makes the crop also hold `window` (x, y, width, height) from now on; `None` or an
+    /// empty window: only the pupil's.
+    pub fn keep(&mut self, window: Option<[u32; 4]>) {
+        self.kept = window.and_then(|[x, y, w, h]| {
+            let x1 = x.saturating_add(w).min(self.frame[0]);
+            let y1 = y.saturating_add(h).min(self.frame[1]);
+            (x < x1 && y < y1).then(|| [x, y, x1 - x, y1 - y])
+        });
+    }
+
+    /// x, y, width, height: the pupil's window, grown to hold the kept one.
     pub fn window(&self) -> [u32; 4] {
         let [x, y] = self.origin.unwrap_or([0, 0]);
-        [x, y, self.size.width_px, self.size.height_px]
+        let own = [x, y, self.size.width_px, self.size.height_px];
+        match self.kept {
+            None => own,
+            Some([kx, ky, kw, kh]) => {
+                let (x0, y0) = (own[0].min(kx), own[1].min(ky));
+                let x1 = (own[0] + own[2]).max(kx + kw);
+                let y1 = (own[1] + own[3]).max(ky + kh);
+                [x0, y0, x1 - x0, y1 - y0]
+            }
+        }
     }
 
     /// Copies the window out of a frame of `stride` bytes per row.
@@ -126,6 +148,31 @@ mod tests {
         assert_eq!(out[0], pixels[400 * 640]);
         assert_eq!(out[100 * 79 + 99], pixels[479 * 640 + 99]);
         assert!("12x20".parse::<CropSize>().is_err());
+    }
+
+    #[test]
+    fn the_window_holds_the_watchdogs_window_too() {
+        let size: CropSize = "100x80".parse().unwrap();
+        let mut crop = CropWindow::new(size, 640, 480);
+        crop.follow(Some([320.0, 240.0]));
+        assert_eq!(crop.window(), [270, 200, 100, 80]);
+        // Overlapping to the lower right: the crop grows to the union.
+        crop.keep(Some([300, 230, 100, 80]));
+        assert_eq!(crop.window(), [270, 200, 130, 110]);
+        // Apart, and reaching past the frame: clamped.
+        crop.keep(Some([600, 0, 100, 80]));
+        assert_eq!(crop.window(), [270, 0, 370, 280]);
+        // Empty or unknown: the pupil's window alone.
+        crop.keep(Some([0; 4]));
+        assert_eq!(crop.window(), [270, 200, 100, 80]);
+        crop.keep(None);
+        assert_eq!(crop.window(), [270, 200, 100, 80]);
+        let pixels: Vec<u8> = (0..640 * 480).map(|i| (i % 251) as u8).collect();
+        let mut out = Vec::new();
+        crop.keep(Some([300, 230, 100, 80]));
+        crop.copy(&pixels, 640, &mut out);
+        assert_eq!(out.len(), 130 * 110);
+        assert_eq!(out[130 * 109 + 129], pixels[309 * 640 + 399]);
         assert!("512".parse::<CropSize>().is_err());
     }
 }

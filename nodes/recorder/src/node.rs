@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 
-use messages::{CameraId, Features, Gate, HealthState, Names, TopicKind};
+use messages::{CameraId, Features, Gate, HealthState, Motion, MotionFlags, Names, TopicKind};
 use nodekit::{HealthReporter, NodeContext, Shutdown, realtime_ns};
 use recording::{
     Deletion, FrameKind, FrameRecord, RecorderStats, RecordingWriter, Session, WriterOptions,
@@ -32,6 +32,9 @@ struct FrameCopy {
 struct Shared {
     /// The newest pupil centre of each camera (sensor pixels), for the crop.
     pupils: [Mutex<Option<[f64; 2]>>; 2],
+    /// The window of each camera's frames the watchdog last said it read (frame pixels):
+    /// kept in every crop, so that re-processing reads what the watchdog read.
+    watched: [Mutex<Option<[u32; 4]>>; 2],
     dropped: [AtomicU64; 2],
     /// Bus messages the full queue refused.
     bus_dropped: AtomicU64,
@@ -48,6 +51,7 @@ pub fn run(context: &NodeContext, cli: &Cli, shutdown: Shutdown) -> anyhow::Resu
     let session = session(context, cli);
     let shared = Arc::new(Shared {
         pupils: [Mutex::new(None), Mutex::new(None)],
+        watched: [Mutex::new(None), Mutex::new(None)],
         dropped: [AtomicU64::new(0), AtomicU64::new(0)],
         bus_dropped: AtomicU64::new(0),
         stop: AtomicBool::new(false),
@@ -68,6 +72,13 @@ pub fn run(context: &NodeContext, cli: &Cli, shutdown: Shutdown) -> anyhow::Resu
                 && let Ok(mut slot) = pupils.pupils[camera.index()].lock()
             {
                 *slot = Some(pupil.ellipse.centre_px);
+            }
+            if let Some(TopicKind::Motion) = names.classify(key)
+                && let Ok(motion) = messages::decode::<Motion>(body)
+                && !motion.flags.contains(MotionFlags::CAMERA_STALLED)
+                && let Ok(mut slot) = pupils.watched[motion.camera.index()].lock()
+            {
+                *slot = Some(motion.watched_px);
             }
             // Never blocks the bus's thread: a writer this far behind loses messages, counted.
             if let Err(TrySendError::Full(_)) =
@@ -238,6 +249,8 @@ fn take_frames(
                 ]
             });
         window.follow(pupil);
+        let watched = shared.watched[camera.index()].lock().ok().and_then(|w| *w);
+        window.keep(watched);
         let record = |kind: FrameKind, window_px: [u32; 4]| FrameRecord {
             camera,
             kind,

@@ -153,15 +153,17 @@ pub fn run(args: &ReprocessArgs) -> anyhow::Result<ExitCode> {
     let replayed: [BTreeSet<u64>; 2] = outcome.frames.clone().map(|f| f.into_iter().collect());
     // Results of frames the recording lacks (the recorder dropped them, or they came before
     // its first frame) cannot be made again.
-    let was_replayed = |topic: &str, frame: u64| match topic {
-        "features/left" | "motion/left" => replayed[0].contains(&frame),
-        "features/right" | "motion/right" => replayed[1].contains(&frame),
-        _ => replayed[0].contains(&frame) || replayed[1].contains(&frame),
-    };
-    let first_replayed = |topic: &str| match topic {
-        "features/left" | "motion/left" => replayed[0].first().copied(),
-        "features/right" | "motion/right" => replayed[1].first().copied(),
-        _ => None,
+    let was_replayed = |topic: &str, frame: u64| replayable(topic, frame, &replayed, &old);
+    // Frames missing between a camera's first and last recorded frame: gaps in the file.
+    // Before the first, the graph ran before the recorder; after the last, the rest is in
+    // the next file.
+    let replayed_span = |topic: &str| {
+        match topic {
+            "features/left" | "motion/left" => replayed[0].first().zip(replayed[0].last()),
+            "features/right" | "motion/right" => replayed[1].first().zip(replayed[1].last()),
+            _ => None,
+        }
+        .map(|(a, b)| (*a, *b))
     };
     // The outputs are written while the results are compared.
     let (written, report) = std::thread::scope(|scope| {
@@ -174,7 +176,7 @@ pub fn run(args: &ReprocessArgs) -> anyhow::Result<ExitCode> {
             &outcome.outputs,
             args.tolerance,
             was_replayed,
-            first_replayed,
+            replayed_span,
         );
         let written = written.map(|w| w.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
         (written, report)
@@ -330,12 +332,30 @@ struct Report {
 /// The recorded results, flattened by identity ([`by_identity`]).
 type Flat = BTreeMap<(String, u64), Vec<(String, Value)>>;
 
+/// Whether the recording holds what a recorded result of `frame` on `topic` was made from.
+/// A gaze (and its gate) needs every frame whose features were recorded: at a file's end
+/// the recorder may have written one camera's frame into the next file.
+fn replayable(topic: &str, frame: u64, replayed: &[BTreeSet<u64>; 2], old: &Flat) -> bool {
+    match topic {
+        "features/left" | "motion/left" => replayed[0].contains(&frame),
+        "features/right" | "motion/right" => replayed[1].contains(&frame),
+        _ => {
+            let recorded = |camera: &str| old.contains_key(&(format!("features/{camera}"), frame));
+            (replayed[0].contains(&frame) || replayed[1].contains(&frame))
+                && ["left", "right"]
+                    .iter()
+                    .zip(replayed)
+                    .all(|(camera, frames)| !recorded(camera) || frames.contains(&frame))
+        }
+    }
+}
+
 fn compare(
     old: &Flat,
     outputs: &[(TopicKind, Value)],
     tolerance: f64,
     was_replayed: impl Fn(&str, u64) -> bool,
-    first_replayed: impl Fn(&str) -> Option<u64>,
+    replayed_span: impl Fn(&str) -> Option<(u64, u64)>,
 ) -> Report {
     let new = by_identity(outputs);
     let mut topics: BTreeMap<String, TopicReport> = BTreeMap::new();
@@ -344,7 +364,7 @@ fn compare(
         report.recorded += 1;
         if !was_replayed(topic, *frame) {
             report.not_replayed += 1;
-            if first_replayed(topic).is_some_and(|first| *frame > first) {
+            if replayed_span(topic).is_some_and(|(first, last)| (first..last).contains(frame)) {
                 report.gaps += 1;
             }
             continue;
@@ -474,7 +494,7 @@ mod tests {
             &remade,
             1e-9,
             |_, _| true,
-            |_| Some(1),
+            |_| Some((1, 3)),
         );
         // Frame 2 differs, frame 3 is missing, frame 4 extra (not a difference).
         assert_eq!(report.differences, 2, "{}", report.text);
@@ -488,7 +508,7 @@ mod tests {
             &recorded,
             1e-9,
             |_, _| true,
-            |_| Some(1),
+            |_| Some((1, 3)),
         );
         assert_eq!(same.differences, 0, "{}", same.text);
         // A result of a frame the recording lacks is not compared.
@@ -497,8 +517,32 @@ mod tests {
             &remade,
             1e-9,
             |_, f| f == 1,
-            |_| Some(1),
+            |_| Some((1, 3)),
         );
         assert_eq!(lacking.differences, 0, "{}", lacking.text);
+    }
+
+    #[test]
+    fn a_gaze_is_made_again_only_where_every_frame_it_used_is_recorded() {
+        let features = |camera: &str, frame: u64| {
+            let key = (format!("features/{camera}"), frame);
+            (key, Vec::new())
+        };
+        let old: Flat = [
+            features("left", 7),
+            features("right", 7),
+            features("left", 8),
+        ]
+        .into_iter()
+        .collect();
+        let replayed = [BTreeSet::from([7, 8]), BTreeSet::from([8])];
+        assert!(replayable("features/left", 7, &replayed, &old));
+        assert!(!replayable("features/right", 7, &replayed, &old));
+        // Frame 7's right features were recorded, its frame was not: no stereo gaze again.
+        assert!(!replayable("gaze", 7, &replayed, &old));
+        assert!(!replayable("gate", 7, &replayed, &old));
+        // Frame 8 had left features alone: its left frame is enough.
+        assert!(replayable("gaze", 8, &replayed, &old));
+        assert!(!replayable("gaze", 9, &replayed, &old));
     }
 }

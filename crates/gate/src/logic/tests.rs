@@ -94,6 +94,7 @@ fn motion(camera: CameraId, t: i64, flags: u32) -> Motion {
         lid_aperture: 1.0,
         frames_dropped: 0,
         confidence: 1.0,
+        watched_px: [0; 4],
     }
 }
 
