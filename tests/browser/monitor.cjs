@@ -23,6 +23,7 @@ const look = (page) => page.evaluate(() => {
   return {
     state: d("gate").dataset.state,
     title: d("gate-state").textContent,
+    why: d("gate-why").textContent,
     seq: d("gate").dataset.seq,
     reasons: [...d("gate-reasons").children].map((li) => li.textContent),
     left: Number(d("camera-left").dataset.drawn),
@@ -104,6 +105,27 @@ async function main() {
   await page.waitForSelector("#signin", { timeout: 10000 });
   const signedOut = await look(page);
   say("operator", { readOnly, refused, signedIn, logged, answered, signedOut, atMs: Date.now() - started });
+
+  // A hung arbiter (stopped, its liveliness kept): silence alone turns the page to NO DATA.
+  say("ready-for-hang", {});
+  await nextLine();
+  const hangAt = Date.now();
+  let hungMs = null;
+  while (Date.now() - hangAt < 10000) {
+    const now = await look(page);
+    if (now.state === "nodata") { hungMs = Date.now() - hangAt; break; }
+    await page.waitForTimeout(20);
+  }
+  say("hung", { noDataMs: hungMs, shown: await look(page) });
+  await nextLine();
+  const resumedAt = Date.now();
+  let resumedMs = null;
+  while (Date.now() - resumedAt < 20000) {
+    const now = await look(page);
+    if (now.state !== "nodata") { resumedMs = Date.now() - resumedAt; break; }
+    await page.waitForTimeout(20);
+  }
+  say("resumed", { resumedMs, shown: await look(page) });
 
   // Stopping the graph: NO DATA within a second.
   say("ready-for-stop", {});

@@ -4,8 +4,8 @@
 //! monitor that runs apart from the graph, as on a control-room PC, and reaches the room only
 //! through its Zenoh router.
 //! Live: the gate, both cameras' images and the plots update; the page is read-only until an
-//! operator signs in with the room's operator key, and every action is an event. Stopping
-//! the graph turns the page to NO DATA within a second. Then the page reviews the recording
+//! operator signs in with the room's operator key, and every action is an event. A hung
+//! arbiter turns the page to NO DATA on silence, a stopped graph within a second. Then the page reviews the recording
 //! the graph made.
 
 use std::io::Write;
@@ -229,6 +229,38 @@ fn the_page_shows_the_live_room_turns_to_no_data_and_reviews_the_recording() {
     );
     assert_eq!(operator["signedOut"]["controls"], 0, "{operator}");
 
+    // A hung arbiter keeps its liveliness token: the page turns to NO DATA on silence alone
+    // (STALE_MS, 500 ms, in app.js; the bound leaves room for a loaded browser), and back
+    // when the verdicts come again.
+    browser.phase("ready-for-hang", Duration::from_secs(10));
+    let arbiter = launch.pid_of("arbiter");
+    tests::kill(arbiter, libc::SIGSTOP);
+    writeln!(browser.stdin(), "hang").unwrap();
+    let hung = browser.phase("hung", Duration::from_secs(20));
+    tests::kill(arbiter, libc::SIGCONT);
+    writeln!(browser.stdin(), "resume").unwrap();
+    let hung_ms = hung["noDataMs"]
+        .as_u64()
+        .unwrap_or_else(|| panic!("a hung arbiter never turned the page to NO DATA: {hung}"));
+    eprintln!("the page showed NO DATA {hung_ms} ms after the arbiter hung");
+    assert!(
+        hung_ms < 3000,
+        "NO DATA after {hung_ms} ms of silence: {hung}"
+    );
+    assert!(
+        hung["shown"]["why"]
+            .as_str()
+            .unwrap()
+            .contains("no verdict from the arbiter"),
+        "{hung}"
+    );
+    let resumed = browser.phase("resumed", Duration::from_secs(30));
+    assert!(
+        resumed["resumedMs"].as_u64().is_some(),
+        "the page stayed NO DATA after the arbiter resumed: {resumed}"
+    );
+
+    // A stopped graph: the arbiter's link closes, and the page says so at once.
     browser.phase("ready-for-stop", Duration::from_secs(10));
     launch.signal(libc::SIGTERM);
     writeln!(browser.stdin(), "stop").unwrap();
@@ -242,6 +274,13 @@ fn the_page_shows_the_live_room_turns_to_no_data_and_reviews_the_recording() {
         "NO DATA after {no_data_ms} ms: {stopped}"
     );
     assert_eq!(stopped["shown"]["title"], "NO DATA", "{stopped}");
+    assert!(
+        stopped["shown"]["why"]
+            .as_str()
+            .unwrap()
+            .contains("has left the room"),
+        "{stopped}"
+    );
     let status = launch.wait_exit(Duration::from_secs(30));
     assert!(status.success(), "{}", launch.seen.join("\n"));
 

@@ -159,7 +159,9 @@ impl Feed {
         let bytes = opened.body;
         let authentic = || self.authentic(key, &kind, sealed);
         let decoded = match kind {
-            TopicKind::Gate => decode::<Gate>(bytes).map(|g| self.gate(&g, authentic)),
+            TopicKind::Gate => {
+                decode::<Gate>(bytes).map(|g| self.gate(&g, opened.producer, authentic))
+            }
             TopicKind::Gaze => decode::<Gaze>(bytes).map(|g| self.gaze(&g, authentic)),
             TopicKind::Motion => decode::<Motion>(bytes).map(|m| self.motion(&m, authentic)),
             TopicKind::Features(_) => {
@@ -246,7 +248,7 @@ impl Feed {
         }
     }
 
-    fn gate(&self, gate: &Gate, authentic: impl FnOnce() -> bool) {
+    fn gate(&self, gate: &Gate, producer: &str, authentic: impl FnOnce() -> bool) {
         let now = Instant::now();
         let shape = (gate.state, gate.mode, gate.reasons.0);
         let due = match self.lock().gate_sent {
@@ -270,6 +272,8 @@ impl Feed {
         let mut update = gate_json(gate);
         // The dead-man rule at the monitor: an expired ENABLE is shown as what it means.
         update["enabled_now"] = json!(gate.enables_at(nodekit::realtime_ns()));
+        // Whose verdict: the page shows NO DATA at once when that node leaves the room.
+        update["from"] = json!(producer);
         update["t"] = json!("gate");
         self.send(update);
     }

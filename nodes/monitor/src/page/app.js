@@ -83,7 +83,7 @@ function handle(u) {
     case "motion": return onMotion(u);
     case "preview": return onPreview(u);
     case "health": live.health.set(u.health.node, { ...u.health, at: performance.now() }); return;
-    case "alive": live.alive.set(u.node, u.alive); return;
+    case "alive": live.alive.set(u.node, u.alive); return showGate();
     case "camera": live.cameras.set(u.camera.camera, u.camera); return;
     case "event": return addEvent(u.event);
   }
@@ -156,6 +156,10 @@ function showGate() {
   let state, title, why, reasons = [];
   if (!live.open) {
     state = "nodata"; title = "NO DATA"; why = "the connection to the monitor is lost";
+  } else if (live.gate && live.alive.get(live.gate.from) === false) {
+    // Its link closed (a stop or a crash): no need to wait out STALE_MS. A hung arbiter
+    // keeps its token; STALE_MS catches that.
+    state = "nodata"; title = "NO DATA"; why = `the arbiter (${live.gate.from}) has left the room`;
   } else if (!live.gate || age > STALE_MS) {
     state = "nodata"; title = "NO DATA";
     why = live.gate ? `no verdict from the arbiter for ${(age / 1000).toFixed(1)} s` : "no verdict from the arbiter yet";
