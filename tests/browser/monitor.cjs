@@ -40,6 +40,16 @@ const look = (page) => page.evaluate(() => {
   };
 });
 
+// Milliseconds until what the page shows meets `shows`, read every 20 ms; null after `limitMs`.
+const msUntil = async (page, shows, limitMs) => {
+  const from = Date.now();
+  while (Date.now() - from < limitMs) {
+    if (shows(await look(page))) return Date.now() - from;
+    await page.waitForTimeout(20);
+  }
+  return null;
+};
+
 // For the error line: what the page showed and threw when a wait ran out.
 let current = null;
 const errors = [];
@@ -109,34 +119,16 @@ async function main() {
   // A hung arbiter (stopped, its liveliness kept): silence alone turns the page to NO DATA.
   say("ready-for-hang", {});
   await nextLine();
-  const hangAt = Date.now();
-  let hungMs = null;
-  while (Date.now() - hangAt < 10000) {
-    const now = await look(page);
-    if (now.state === "nodata") { hungMs = Date.now() - hangAt; break; }
-    await page.waitForTimeout(20);
-  }
+  const hungMs = await msUntil(page, (now) => now.state === "nodata", 10000);
   say("hung", { noDataMs: hungMs, shown: await look(page) });
   await nextLine();
-  const resumedAt = Date.now();
-  let resumedMs = null;
-  while (Date.now() - resumedAt < 20000) {
-    const now = await look(page);
-    if (now.state !== "nodata") { resumedMs = Date.now() - resumedAt; break; }
-    await page.waitForTimeout(20);
-  }
+  const resumedMs = await msUntil(page, (now) => now.state !== "nodata", 20000);
   say("resumed", { resumedMs, shown: await look(page) });
 
   // Stopping the graph: NO DATA within a second.
   say("ready-for-stop", {});
   await nextLine();
-  const stopAt = Date.now();
-  let noDataMs = null;
-  while (Date.now() - stopAt < 5000) {
-    const now = await look(page);
-    if (now.state === "nodata") { noDataMs = Date.now() - stopAt; break; }
-    await page.waitForTimeout(20);
-  }
+  const noDataMs = await msUntil(page, (now) => now.state === "nodata", 5000);
   say("stopped", { noDataMs, shown: await look(page) });
 
   // Review of the recording just made.

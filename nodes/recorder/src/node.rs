@@ -10,7 +10,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 
-use messages::{CameraId, Features, Gate, HealthState, Motion, MotionFlags, Names, TopicKind};
+use messages::{
+    CameraId, Features, Gate, HealthState, Motion, MotionFlags, Names, TopicKind, Trust,
+};
 use nodekit::{HealthReporter, NodeContext, Shutdown, realtime_ns};
 use recording::{
     Deletion, FrameKind, FrameRecord, RecorderStats, RecordingWriter, Session, WriterOptions,
@@ -60,25 +62,32 @@ pub fn run(context: &NodeContext, cli: &Cli, shutdown: Shutdown) -> anyhow::Resu
     let (bus_tx, bus_rx) = mpsc::sync_channel::<(String, Vec<u8>, i64)>(BUS_QUEUE);
     let names = context.names.clone();
     let pupils = shared.clone();
+    let trust = context.bus.trust().cloned();
     let _subscription = context
         .bus
         .subscribe_raw(&names.everything(), move |key, bytes| {
             let received_ns = realtime_ns();
             // Only where to crop: the signature is checked by the writer, off this thread.
             let body = messages::open(bytes).map(|o| o.body).unwrap_or(bytes);
-            if let Some(TopicKind::Features(camera)) = names.classify(key)
-                && let Ok(features) = messages::decode::<Features>(body)
-                && let Some(pupil) = features.pupil.found()
-                && let Ok(mut slot) = pupils.pupils[camera.index()].lock()
-            {
-                *slot = Some(pupil.ellipse.centre_px);
-            }
-            if let Some(TopicKind::Motion) = names.classify(key)
-                && let Ok(motion) = messages::decode::<Motion>(body)
-                && !motion.flags.contains(MotionFlags::CAMERA_STALLED)
-                && let Ok(mut slot) = pupils.watched[motion.camera.index()].lock()
-            {
-                *slot = Some(motion.watched_px);
+            match names.classify(key) {
+                Some(TopicKind::Features(camera)) => {
+                    if let Ok(features) = messages::decode::<Features>(body)
+                        && let Some(pupil) = features.pupil.found()
+                        && let Ok(mut slot) = pupils.pupils[camera.index()].lock()
+                    {
+                        *slot = Some(pupil.ellipse.centre_px);
+                    }
+                }
+                Some(TopicKind::Motion) => {
+                    if let Ok(motion) = messages::decode::<Motion>(body)
+                        && let Ok(mut slot) = pupils.watched[motion.camera.index()].lock()
+                        && let Some(window) =
+                            watched_window(*slot, &motion, key, bytes, trust.as_deref())
+                    {
+                        *slot = Some(window);
+                    }
+                }
+                _ => {}
             }
             // Never blocks the bus's thread: a writer this far behind loses messages, counted.
             if let Err(TrySendError::Full(_)) =
@@ -191,6 +200,22 @@ fn file_name(names: &Names, started_ns: i64, index: u32) -> String {
         names.room(),
         nodekit::utc_stamp(started_ns)
     )
+}
+
+/// The watchdog's window in `motion` (sealed as `sealed` on `key`) for the crop, if it is
+/// another than `current` and the watchdog's own: a window can grow the crop to the whole
+/// frame, so a forged one is refused. It rarely changes, so the signature is rarely checked.
+/// Stall reports name no window.
+fn watched_window(
+    current: Option<[u32; 4]>,
+    motion: &Motion,
+    key: &str,
+    sealed: &[u8],
+    trust: Option<&Trust>,
+) -> Option<[u32; 4]> {
+    let new =
+        !motion.flags.contains(MotionFlags::CAMERA_STALLED) && current != Some(motion.watched_px);
+    (new && trust.is_none_or(|t| t.verify(key, sealed).is_ok())).then_some(motion.watched_px)
 }
 
 fn take_frames(
@@ -559,5 +584,78 @@ mod tests {
         let ns = 1_797_213_842_i64 * 1_000_000_000;
         assert_eq!(file_name(&names, ns, 7), "room1-20261214T020402Z-007.mcap");
         assert_eq!(file_name(&names, 0, 0), "room1-19700101T000000Z-000.mcap");
+    }
+
+    #[test]
+    fn only_the_watchdogs_own_new_window_grows_the_crop() {
+        use messages::{EyeState, Role, SecretKey, Signer};
+        let room = messages::Room::new("room1").unwrap();
+        let names = Names::new(room.clone());
+        let key = names.motion().key().to_owned();
+        let signer = |seed: u8| {
+            Signer::new(
+                "watchdog",
+                room.clone(),
+                &SecretKey::from_bytes([seed; 32]),
+                1,
+            )
+        };
+        let mut trust = Trust::new(room.clone());
+        trust.add(
+            "watchdog",
+            Role::Node,
+            signer(1).public_key(),
+            vec!["motion".into()],
+        );
+        let motion = Motion {
+            camera: CameraId::Left,
+            stamp: Default::default(),
+            produced_ns: 0,
+            calibration_id: messages::CalibrationId(7),
+            eye_state: EyeState::Open,
+            flags: MotionFlags::default(),
+            angular_speed_deg_s: 0.0,
+            lid_aperture: 1.0,
+            frames_dropped: 0,
+            confidence: 1.0,
+            watched_px: [384, 288, 512, 448],
+        };
+        let sealed = |seed: u8, m: &Motion| signer(seed).seal(&key, 1, 0, &messages::encode(m));
+        let genuine = sealed(1, &motion);
+        let window = Some(motion.watched_px);
+        assert_eq!(
+            watched_window(None, &motion, &key, &genuine, Some(&trust)),
+            window
+        );
+        // Forged: another key under the watchdog's name. The window it names is not taken.
+        let whole = Motion {
+            watched_px: [0, 0, 1280, 1024],
+            ..motion.clone()
+        };
+        let forged = sealed(2, &whole);
+        assert_eq!(
+            watched_window(window, &whole, &key, &forged, Some(&trust)),
+            None
+        );
+        // The same window again: nothing new. A stall report names none.
+        assert_eq!(
+            watched_window(window, &motion, &key, &genuine, Some(&trust)),
+            None
+        );
+        let stalled = Motion {
+            flags: MotionFlags(MotionFlags::CAMERA_STALLED),
+            watched_px: [0; 4],
+            ..motion.clone()
+        };
+        let stall = sealed(1, &stalled);
+        assert_eq!(
+            watched_window(window, &stalled, &key, &stall, Some(&trust)),
+            None
+        );
+        // A room without a trust file (a bare test graph): taken as it comes.
+        assert_eq!(
+            watched_window(None, &whole, &key, &forged, None),
+            Some(whole.watched_px)
+        );
     }
 }
