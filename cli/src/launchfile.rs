@@ -54,6 +54,50 @@ pub struct ZenohSection {
     pub realtime: Option<u8>,
     /// The CPUs the router may run on (all of the launcher's when absent).
     pub cpus: Option<Spanned<Vec<usize>>>,
+    /// The certificates of this host's `tls/` links (mutual TLS; docs/clinic.md).
+    pub tls: Option<TlsSection>,
+}
+
+/// PEM files, relative to the launch file: the clinic's CA (the only root trusted), this
+/// host's certificate and its private key (mode 600).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TlsSection {
+    pub ca: Spanned<String>,
+    pub cert: Spanned<String>,
+    pub key: Spanned<String>,
+}
+
+/// A Zenoh endpoint's parts: `tls/10.0.0.1:7448` or `tcp/[::1]:7447`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Endpoint {
+    pub protocol: String,
+    pub host: String,
+    pub port: u16,
+}
+
+impl Endpoint {
+    pub fn parse(text: &str) -> Option<Endpoint> {
+        // Zenoh appends metadata after '?' and configuration after '#'.
+        let bare = text.split(['?', '#']).next()?;
+        let (protocol, address) = bare.split_once('/')?;
+        let (host, port) = address.rsplit_once(':')?;
+        let host = host.trim_start_matches('[').trim_end_matches(']');
+        (!protocol.is_empty() && !host.is_empty()).then_some(())?;
+        Some(Endpoint {
+            protocol: protocol.to_owned(),
+            host: host.to_owned(),
+            port: port.parse().ok()?,
+        })
+    }
+
+    pub fn is_loopback(&self) -> bool {
+        self.host == "localhost"
+            || self
+                .host
+                .parse::<std::net::IpAddr>()
+                .is_ok_and(|ip| ip.is_loopback())
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -251,20 +295,45 @@ pub fn load(path: &Path) -> Result<Checked, LaunchError> {
             check_cpus(&source, cpus)?;
         }
         for endpoint in section.listen.iter().chain(&section.connect) {
-            if !endpoint.contains('/') {
-                return Err(LaunchError {
-                    file: path.to_owned(),
-                    line: source
-                        .text
-                        .find(endpoint.as_str())
-                        .map_or(0, |o| source.line_of(o)),
-                    key: Some("zenoh".into()),
-                    message: format!("endpoint {endpoint:?} is not of the form proto/address:port"),
-                });
-            }
+            check_endpoint(&source, endpoint, section.tls.is_some())?;
         }
     }
     Ok(Checked { file, room, source })
+}
+
+/// Only loopback may be plain TCP: a link to another host is mutual TLS, so it needs the
+/// host's certificates.
+fn check_endpoint(source: &Source, endpoint: &str, has_tls: bool) -> Result<(), LaunchError> {
+    let refuse = |message: String| {
+        Err(LaunchError {
+            file: source.path.clone(),
+            line: source.text.find(endpoint).map_or(0, |o| source.line_of(o)),
+            key: Some("zenoh".into()),
+            message,
+        })
+    };
+    let Some(parsed) = Endpoint::parse(endpoint) else {
+        return refuse(format!(
+            "endpoint {endpoint:?} is not of the form proto/address:port"
+        ));
+    };
+    match parsed.protocol.as_str() {
+        "tcp" if parsed.is_loopback() => Ok(()),
+        "tcp" => refuse(format!(
+            "endpoint {endpoint:?} would carry the room in the clear to another host: a link \
+             between hosts is tls/{}:{} with the host's certificates (docs/clinic.md)",
+            parsed.host, parsed.port
+        )),
+        "tls" if has_tls => Ok(()),
+        "tls" => refuse(format!(
+            "endpoint {endpoint:?} needs this host's certificates: a `tls = {{ ca, cert, key }}` \
+             in the same section (docs/clinic.md)"
+        )),
+        other => refuse(format!(
+            "endpoint {endpoint:?}: protocol {other:?} is not built in (tcp on loopback, tls \
+             between hosts)"
+        )),
+    }
 }
 
 /// A CPU list names at least one CPU, each once, each one a CPU set can hold; whether this
@@ -427,5 +496,60 @@ realtime = 50
         let e = check(&text).err().unwrap();
         assert_eq!(e.line, 11);
         assert!(e.message.contains("already defined on line 5"), "{e}");
+    }
+
+    #[test]
+    fn only_loopback_may_be_plain_tcp_and_tls_needs_certificates() {
+        let with = |listen: &str| GOOD.replace("[\"tcp/127.0.0.1:7447\"]", listen);
+        for good in [
+            r#"["tcp/127.0.0.1:7447", "tcp/[::1]:7448", "tcp/localhost:7449"]"#,
+            "[\"tcp/127.0.0.1:7447\"]\nconnect = [\"tcp/127.0.0.2:7447\"]",
+        ] {
+            check(&with(good)).unwrap();
+        }
+        for (bad, says) in [
+            (
+                r#"["tcp/10.0.0.1:7447"]"#,
+                "would carry the room in the clear",
+            ),
+            (
+                r#"["tcp/0.0.0.0:7447"]"#,
+                "tls/0.0.0.0:7447 with the host's certificates",
+            ),
+            (r#"["tls/10.0.0.1:7448"]"#, "needs this host's certificates"),
+            (
+                r#"["udp/127.0.0.1:7447"]"#,
+                "protocol \"udp\" is not built in",
+            ),
+            (r#"["tcp/127.0.0.1"]"#, "not of the form proto/address:port"),
+            ("[]\nconnect = [\"tcp/192.168.1.5:7447\"]", "in the clear"),
+        ] {
+            let e = check(&with(bad)).err().unwrap();
+            assert_eq!(e.key.as_deref(), Some("zenoh"), "{bad}");
+            assert!(e.message.contains(says), "{bad}: {e}");
+        }
+        let tls = with(r#"["tcp/127.0.0.1:7447", "tls/10.0.0.1:7448"]"#).replace(
+            "[[node]]",
+            "tls = { ca = \"ca.pem\", cert = \"h.pem\", key = \"h.key\" }\n[[node]]",
+        );
+        let checked = check(&tls).unwrap();
+        let section = checked.file.zenoh.tls.unwrap();
+        assert_eq!(section.cert.get_ref(), "h.pem");
+    }
+
+    #[test]
+    fn endpoints_parse_into_protocol_host_and_port() {
+        let e = Endpoint::parse("tls/10.77.1.1:7448").unwrap();
+        assert_eq!(
+            (e.protocol.as_str(), e.host.as_str(), e.port),
+            ("tls", "10.77.1.1", 7448)
+        );
+        assert!(!e.is_loopback());
+        let e = Endpoint::parse("tcp/[::1]:7447#iface=lo").unwrap();
+        assert_eq!((e.host.as_str(), e.port), ("::1", 7447));
+        assert!(e.is_loopback());
+        for bad in ["tcp/:7447", "127.0.0.1:7447", "tcp/127.0.0.1:port", "/1:2"] {
+            assert_eq!(Endpoint::parse(bad), None, "{bad}");
+        }
     }
 }

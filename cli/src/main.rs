@@ -5,6 +5,7 @@
 mod commands;
 mod keys;
 mod launchfile;
+mod pki;
 mod progress;
 mod stages;
 

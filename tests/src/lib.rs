@@ -11,6 +11,8 @@ use std::sync::mpsc::{self, Receiver};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
+pub mod netns;
+
 /// Runs `eyegate` with `args` to its end, with nothing on its standard input.
 pub fn eyegate(args: &[&str]) -> Output {
     Command::new(bin_dir().join("eyegate"))
@@ -224,13 +226,39 @@ impl Launch {
 
     /// [`Launch::start`] with variables in the launcher's (and so its nodes') environment.
     pub fn start_with_env(launch_file: &Path, extra: &[&str], env: &[(&str, &Path)]) -> Launch {
-        use std::os::unix::process::CommandExt;
         let mut command = Command::new(bin_dir().join("eyegate"));
         command
             .arg("launch")
             .arg(launch_file)
             .args(extra)
-            .envs(env.iter().map(|(k, v)| (*k, v.as_os_str())))
+            .envs(env.iter().map(|(k, v)| (*k, v.as_os_str())));
+        Launch::spawn(command)
+    }
+
+    /// `eyegate launch FILE --host HOST` as that host: inside network namespace `netns`,
+    /// with shared memory of its own (a tmpfs on /dev/shm and /tmp/iceoryx2, seen only
+    /// there), as on a machine of its own.
+    pub fn start_host(netns: &str, launch_file: &Path, host: &str, extra: &[&str]) -> Launch {
+        let mut command = Command::new("ip");
+        command.args(["netns", "exec", netns, "sh", "-c"]);
+        // `ip netns exec` gives the command a mount namespace of its own: these mounts stay
+        // inside it. `exec` keeps the launcher the process the test signals.
+        command.arg(
+            "mount -t tmpfs eyegate-shm /dev/shm && mkdir -p /tmp/iceoryx2 && \
+             mount -t tmpfs eyegate-iox /tmp/iceoryx2 && exec \"$0\" \"$@\"",
+        );
+        command
+            .arg(bin_dir().join("eyegate"))
+            .arg("launch")
+            .arg(launch_file)
+            .args(["--host", host])
+            .args(extra);
+        Launch::spawn(command)
+    }
+
+    fn spawn(mut command: Command) -> Launch {
+        use std::os::unix::process::CommandExt;
+        command
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped());
@@ -645,6 +673,8 @@ pub fn room_bus(
             listen: Vec::new(),
             connect: vec![format!("tcp/127.0.0.1:{port}")],
             low_latency: true,
+            tls: None,
+            gateway: false,
         },
         messages::Names::new(messages::Room::new(room).unwrap()),
         transport::Identity::new(signer, Some(keys.trust())),

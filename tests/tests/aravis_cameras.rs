@@ -112,6 +112,8 @@ fn peer_bus(room: &str, port: u16, keys: &RoomKeys) -> Bus {
             listen: Vec::new(),
             connect: vec![format!("tcp/127.0.0.1:{port}")],
             low_latency: true,
+            tls: None,
+            gateway: false,
         },
         Names::new(Room::new(room).unwrap()),
         transport::Identity::new(Some(keys.operator("operator")), Some(keys.trust())),

@@ -46,7 +46,8 @@ fn run(program: &str, args: &[&str]) -> Result<(), String> {
 
 /// What the tests need besides: Debian's Chromium for the monitor's browser tests
 /// (playwright-core drives it; its own browser download does not work here), aravis' fake
-/// GigE Vision camera (aravis-tools) and `ip` (iproute2) for the camera tests, and Node.js
+/// GigE Vision camera (aravis-tools), `ip` (iproute2) for the camera tests and the clinic's
+/// network namespaces, and Node.js
 /// where the machine has none.
 const FOR_TESTS: &[&str] = &["chromium", "aravis-tools", "iproute2"];
 const NODE: &[&str] = &["nodejs", "npm"];

@@ -95,6 +95,8 @@ pub fn run(args: &CommandArgs) -> anyhow::Result<std::process::ExitCode> {
             listen: Vec::new(),
             connect,
             low_latency: true,
+            tls: None,
+            gateway: false,
         },
         Names::new(room.clone()),
         Identity::new(Some(signer), Some(trust)),

@@ -7,6 +7,7 @@ pub mod command;
 pub mod detect;
 pub mod keys;
 pub mod launch;
+pub mod pki;
 pub mod recording;
 pub mod rig;
 pub mod sensitivity;
@@ -27,7 +28,8 @@ pub enum Command {
     Check {
         /// The launch file, e.g. launch/sim.toml.
         file: PathBuf,
-        /// Check the nodes of this host (as named by `host = ...` in the file).
+        /// Check only this host's part (as named by `host = ...` and `[hosts.<name>]`);
+        /// without it, every host of the file.
         #[arg(long)]
         host: Option<String>,
     },
@@ -60,6 +62,10 @@ pub enum Command {
     /// Authentication keys.
     #[command(subcommand)]
     Keys(keys::KeysCommand),
+    /// Certificates for the mutual-TLS links between a clinic's hosts: a lab CA, a
+    /// certificate per host.
+    #[command(subcommand)]
+    Pki(pki::PkiCommand),
     /// An operator's command to the arbiter (arm, disarm, set-reference, reset), signed with
     /// the operator key; prints the arbiter's answer, exits non-zero on a refusal.
     #[command(name = "command")]
@@ -71,8 +77,8 @@ impl Command {
         let done = |()| ExitCode::SUCCESS;
         match self {
             Command::Launch(args) => launch::run(&args),
-            Command::Check { file, host } => launch::check(&file, host.as_deref()).map(|()| {
-                println!("{}: ok", file.display());
+            Command::Check { file, host } => launch::check(&file, host.as_deref()).map(|parts| {
+                println!("{}: ok ({})", file.display(), parts.join(", "));
                 ExitCode::SUCCESS
             }),
             Command::Rig(command) => rig::run(&command).map(done),
@@ -84,6 +90,7 @@ impl Command {
             Command::Recording(command) => recording::run(&command),
             Command::Cameras(command) => cameras::run(&command),
             Command::Keys(command) => keys::run(command).map(done),
+            Command::Pki(command) => pki::run(&command).map(done),
             Command::Operator(args) => command::run(&args),
         }
     }

@@ -69,6 +69,8 @@ impl NodeArgs {
             listen: self.listen.clone(),
             connect: self.connect.clone(),
             low_latency: true,
+            tls: None,
+            gateway: false,
         }
     }
 }

@@ -65,6 +65,8 @@ fn bus(names: &Names, me: &str, mode: ZenohMode, endpoint: &str) -> Bus {
             listen,
             connect,
             low_latency: true,
+            tls: None,
+            gateway: false,
         },
         names.clone(),
         identity(names, me),

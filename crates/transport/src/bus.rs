@@ -114,7 +114,25 @@ pub struct BusConfig {
     /// Endpoints of peers or routers to connect to.
     pub connect: Vec<String>,
     /// Zenoh's low-latency transport (no fragmentation: small messages only, never frames).
+    /// A link is low-latency only if both ends offer it. It writes each message through to
+    /// the link's socket, so one stuck link stalls the process's every delivery: a router
+    /// that dials other hosts offers it on none (docs/clinic.md).
     pub low_latency: bool,
+    /// Mutual TLS for `tls/` endpoints: the links between hosts.
+    pub tls: Option<TlsFiles>,
+    /// A host's gateway to other hosts (a router): its links queue and drop rather than
+    /// block, a silent link is closed within a second on both ends, and a closed one is
+    /// dialled again only after the other end has closed it too.
+    pub gateway: bool,
+}
+
+/// The certificates of a host's mutual-TLS links (PEM files): the clinic's CA is the only
+/// root trusted, and this host's certificate serves both as server and as client.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TlsFiles {
+    pub ca: std::path::PathBuf,
+    pub cert: std::path::PathBuf,
+    pub key: std::path::PathBuf,
 }
 
 impl Default for BusConfig {
@@ -124,8 +142,17 @@ impl Default for BusConfig {
             listen: vec!["tcp/127.0.0.1:0".to_owned()],
             connect: Vec::new(),
             low_latency: true,
+            tls: None,
+            gateway: false,
         }
     }
+}
+
+/// How long a gateway's link may stay silent before it is closed.
+const GATEWAY_LEASE_MS: u64 = 1000;
+
+fn json_string(text: &str) -> String {
+    serde_json::to_string(text).unwrap_or_else(|_| "\"\"".into())
 }
 
 impl BusConfig {
@@ -149,10 +176,49 @@ impl BusConfig {
         set("connect/timeout_ms", "3000".into())?;
         set("connect/exit_on_failure", "false".into())?;
         set("scouting/multicast/enabled", "false".into())?;
-        set("scouting/gossip/enabled", "true".into())?;
+        // A router's links are the launch file's alone: it learns no other host's addresses.
+        let gossip = self.mode != ZenohMode::Router;
+        set("scouting/gossip/enabled", gossip.to_string())?;
         if self.low_latency {
             set("transport/unicast/lowlatency", "true".into())?;
             set("transport/unicast/qos/enabled", "false".into())?;
+        }
+        if self.gateway {
+            // Both ends of a cut link must close it before it is dialled again: an end that
+            // still holds the old link takes the new one as its own and then drops both,
+            // with the other end's subscriptions, when the old one's lease runs out.
+            set("transport/link/tx/lease", GATEWAY_LEASE_MS.to_string())?;
+            set("transport/link/tx/keep_alive", "4".into())?;
+            set(
+                "connect/retry",
+                format!(
+                    "{{ period_init_ms: {}, period_max_ms: {}, period_increase_factor: 2 }}",
+                    2 * GATEWAY_LEASE_MS,
+                    4 * GATEWAY_LEASE_MS
+                ),
+            )?;
+        }
+        if self.mode == ZenohMode::Router {
+            // A queued link that cannot take a message now (a cut or stalled link to another
+            // host) drops it at once rather than holding up the router's other deliveries
+            // for a millisecond each.
+            set(
+                "transport/link/tx/queue/congestion_control/drop/wait_before_drop",
+                "0".into(),
+            )?;
+        }
+        if let Some(tls) = &self.tls {
+            let path = |p: &std::path::Path| json_string(&p.display().to_string());
+            set("transport/link/tls/root_ca_certificate", path(&tls.ca))?;
+            set("transport/link/tls/listen_certificate", path(&tls.cert))?;
+            set("transport/link/tls/listen_private_key", path(&tls.key))?;
+            set("transport/link/tls/connect_certificate", path(&tls.cert))?;
+            set("transport/link/tls/connect_private_key", path(&tls.key))?;
+            // Both ends show a certificate of the clinic's CA; a client names the host it
+            // dials, and a link ends when either certificate expires.
+            set("transport/link/tls/enable_mtls", "true".into())?;
+            set("transport/link/tls/verify_name_on_connect", "true".into())?;
+            set("transport/link/tls/close_link_on_expiration", "true".into())?;
         }
         Ok(config)
     }

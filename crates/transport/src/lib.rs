@@ -7,10 +7,16 @@ mod geometry;
 
 pub use bus::{
     AliveToken, Bus, BusConfig, BusError, Identity, Publisher, Queryable, RawPayload, Subscription,
-    ZenohMode,
+    TlsFiles, ZenohMode,
 };
 pub use frames::{
     ARCHIVE_BUFFER, Frame, FrameError, FramePublisher, FrameSubscriber, FrameWait, IpcNode,
     open_ipc_node,
 };
 pub use geometry::{Aoi, FrameGeometry};
+
+/// Zenoh's own log lines on standard error (`RUST_LOG`, default warnings and errors): for
+/// the router, whose links' failures are otherwise silent.
+pub fn zenoh_log_to_stderr() {
+    zenoh::init_log_from_env_or("warn");
+}

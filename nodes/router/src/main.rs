@@ -2,6 +2,7 @@
 //! client of it, so it carries the gating path: it runs at the launch file's real-time
 //! priority and links only the transport (no OpenCV, no camera driver, no tools).
 
+use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::Context;
@@ -9,7 +10,7 @@ use clap::Parser;
 
 use messages::{Names, Room};
 use nodekit::Shutdown;
-use transport::{Bus, BusConfig, Identity, ZenohMode};
+use transport::{Bus, BusConfig, Identity, TlsFiles, ZenohMode};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -20,12 +21,27 @@ struct Cli {
     /// The room (for the log lines; the router forwards every key).
     #[arg(long)]
     room: String,
-    /// Endpoints to listen on, e.g. tcp/127.0.0.1:7447 (repeatable).
-    #[arg(long, required = true)]
+    /// Endpoints to listen on, e.g. tcp/127.0.0.1:7447 (repeatable; none for a gateway
+    /// that only dials).
+    #[arg(long)]
     listen: Vec<String>,
     /// Other hosts' routers to join (repeatable).
     #[arg(long)]
     connect: Vec<String>,
+    /// The clinic's CA (PEM): the only root its mutual-TLS links (`tls/` endpoints) trust.
+    #[arg(long, requires_all = ["tls_cert", "tls_key"])]
+    tls_ca: Option<PathBuf>,
+    /// This host's certificate (PEM), shown to the hosts it links to and that link to it.
+    #[arg(long, requires_all = ["tls_ca", "tls_key"])]
+    tls_cert: Option<PathBuf>,
+    /// The certificate's private key (PEM).
+    #[arg(long, requires_all = ["tls_ca", "tls_cert"])]
+    tls_key: Option<PathBuf>,
+    /// The host's gateway to other hosts: no low-latency links (Zenoh negotiates one only
+    /// when both ends offer it), so its links queue and drop, never block; a silent link is
+    /// closed within a second.
+    #[arg(long)]
+    gateway: bool,
     /// Check the arguments and exit.
     #[arg(long)]
     check_args: bool,
@@ -37,19 +53,38 @@ fn main() -> anyhow::Result<()> {
         return Ok(());
     }
     let room = Room::new(&cli.room).with_context(|| format!("--room {:?}", cli.room))?;
+    transport::zenoh_log_to_stderr();
     let shutdown = Shutdown::install();
     let _bus = Bus::open(
         &BusConfig {
             mode: ZenohMode::Router,
             listen: cli.listen.clone(),
             connect: cli.connect.clone(),
-            low_latency: true,
+            low_latency: !cli.gateway,
+            tls: match (cli.tls_ca, cli.tls_cert, cli.tls_key) {
+                (Some(ca), Some(cert), Some(key)) => Some(TlsFiles { ca, cert, key }),
+                _ => None,
+            },
+            gateway: cli.gateway,
         },
         Names::new(room),
         Identity::default(),
     )
     .with_context(|| format!("room {}: the router's Zenoh session", cli.room))?;
-    eprintln!("routing room {} on {}", cli.room, cli.listen.join(", "));
+    eprintln!(
+        "routing room {} on {}{}",
+        cli.room,
+        if cli.listen.is_empty() {
+            "no endpoint of its own".to_owned()
+        } else {
+            cli.listen.join(", ")
+        },
+        if cli.connect.is_empty() {
+            String::new()
+        } else {
+            format!(", joining {}", cli.connect.join(", "))
+        }
+    );
     while !shutdown.requested() {
         std::thread::sleep(Duration::from_millis(50));
     }

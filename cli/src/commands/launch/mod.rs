@@ -11,7 +11,7 @@ use anyhow::Context;
 use messages::{Event, EventKind, Names};
 use nodekit::{Shutdown, realtime_ns};
 use toml::Spanned;
-use transport::{Bus, BusConfig};
+use transport::{Bus, BusConfig, TlsFiles};
 
 mod awake;
 mod shm;
@@ -56,38 +56,157 @@ pub struct LaunchArgs {
 struct Prepared {
     checked: Checked,
     zenoh: ZenohSection,
+    /// The router's loopback endpoints, where this host's nodes and the launcher connect.
+    local: Vec<String>,
     /// The host's Zenoh router, a process of its own (it carries the gating path).
     router: Plan,
+    /// The router of the host's links to other hosts, if it has any.
+    gateway: Option<Plan>,
     plans: Vec<Plan>,
 }
 
-/// The router of this host: listens where the nodes connect, joins the other hosts' routers,
-/// at the launch file's `[zenoh] realtime` priority, restarted whenever it stops.
+/// The router of this host: listens where the nodes connect (loopback), at the launch file's
+/// `[zenoh] realtime` priority, restarted whenever it stops. Without a `tls` table it also
+/// joins the `connect` endpoints (other routers on loopback).
 fn router_plan(checked: &Checked, zenoh: &ZenohSection, here: bool) -> anyhow::Result<Plan> {
-    let (file, room) = (checked.source.path.as_path(), &checked.room);
+    let mut args = vec!["--room".to_owned(), checked.room.to_string()];
+    for endpoint in zenoh.listen.iter().filter(|e| is_local(e)) {
+        args.extend(["--listen".to_owned(), endpoint.clone()]);
+    }
+    for endpoint in zenoh.connect.iter().filter(|e| is_local(e)) {
+        args.extend(["--connect".to_owned(), endpoint.clone()]);
+    }
+    router_process(checked, zenoh, here, "router", args)
+}
+
+/// A host with links to other hosts runs them in a second router, the gateway: it listens on
+/// the host's `tls/` endpoints, dials the others', and joins this host's router on loopback.
+/// It offers no low-latency links, so each of its links queues and drops what a cut or
+/// stalled link cannot take, and the host's own router, which carries the gating path on
+/// low-latency links, never writes to another host's socket (docs/clinic.md).
+fn gateway_plan(
+    checked: &Checked,
+    zenoh: &ZenohSection,
+    local: &[String],
+    here: bool,
+) -> anyhow::Result<Option<Plan>> {
+    let Some(tls) = &zenoh.tls else {
+        return Ok(None);
+    };
+    let file = checked.source.path.as_path();
+    let mut args = vec![
+        "--room".to_owned(),
+        checked.room.to_string(),
+        "--gateway".to_owned(),
+    ];
+    for endpoint in zenoh.listen.iter().filter(|e| !is_local(e)) {
+        args.extend(["--listen".to_owned(), endpoint.clone()]);
+    }
+    for endpoint in zenoh.connect.iter().filter(|e| !is_local(e)).chain(local) {
+        args.extend(["--connect".to_owned(), endpoint.clone()]);
+    }
+    let files = tls_files(checked, tls)?;
+    // The addresses other hosts dial this host at: its certificate must name them.
+    let dialled: Vec<String> = zenoh
+        .listen
+        .iter()
+        .filter_map(|e| launchfile::Endpoint::parse(e))
+        .filter(|e| e.protocol == "tls" && !e.is_loopback())
+        .map(|e| e.host)
+        .collect();
+    let facts = crate::pki::verify(&files.ca, &files.cert, &files.key, &dialled)
+        .with_context(|| format!("{}: this host's TLS certificates", file.display()))?;
+    // A link closes when its certificate expires: say so while there is time to renew.
+    if facts.days_left < 30 {
+        eprintln!(
+            "[eyegate] warning: {} (naming {}) expires in {} days: its links close then",
+            files.cert.display(),
+            facts.names.join(", "),
+            facts.days_left
+        );
+    }
+    for (flag, path) in [
+        ("--tls-ca", &files.ca),
+        ("--tls-cert", &files.cert),
+        ("--tls-key", &files.key),
+    ] {
+        args.extend([flag.to_owned(), path.display().to_string()]);
+    }
+    router_process(checked, zenoh, here, "gateway", args).map(Some)
+}
+
+/// An endpoint on this host only: plain TCP on loopback.
+fn is_local(endpoint: &str) -> bool {
+    launchfile::Endpoint::parse(endpoint).is_some_and(|e| e.protocol == "tcp" && e.is_loopback())
+}
+
+fn router_process(
+    checked: &Checked,
+    zenoh: &ZenohSection,
+    here: bool,
+    name: &str,
+    args: Vec<String>,
+) -> anyhow::Result<Plan> {
     let binary = bin_dir()?.join("router");
     if !binary.is_file() {
         anyhow::bail!(
             "{}: no router binary {} (build the workspace first: cargo build --release)",
-            file.display(),
+            checked.source.path.display(),
             binary.display()
         );
     }
-    let mut args = vec!["--room".to_owned(), room.to_string()];
-    for endpoint in &zenoh.listen {
-        args.extend(["--listen".to_owned(), endpoint.clone()]);
-    }
-    for endpoint in &zenoh.connect {
-        args.extend(["--connect".to_owned(), endpoint.clone()]);
-    }
     Ok(Plan {
-        name: "router".to_owned(),
+        name: name.to_owned(),
         binary,
         args,
         restart: launchfile::Restart::Always,
         realtime: zenoh.realtime,
         cpus: cpu_list(checked, zenoh.cpus.as_ref(), here)?,
     })
+}
+
+/// The `tls` table's files, absolute (the router runs from anywhere).
+fn tls_files(checked: &Checked, tls: &launchfile::TlsSection) -> anyhow::Result<TlsFiles> {
+    let path = |entry: &Spanned<String>, key: &str| -> anyhow::Result<PathBuf> {
+        let path = checked.relative(entry.get_ref());
+        path.canonicalize().map_err(|e| {
+            checked
+                .source
+                .error_at(
+                    entry.span().start,
+                    Some(key),
+                    format!(
+                        "{}: {e} (make a lab PKI with `eyegate pki init` and `eyegate pki \
+                         issue`, docs/clinic.md)",
+                        path.display()
+                    ),
+                )
+                .into()
+        })
+    };
+    Ok(TlsFiles {
+        ca: path(&tls.ca, "ca")?,
+        cert: path(&tls.cert, "cert")?,
+        key: path(&tls.key, "key")?,
+    })
+}
+
+/// The endpoints of this host's router its own nodes connect to: loopback only (the `tls/`
+/// ones are for other hosts, and need a certificate the nodes do not hold).
+fn local_endpoints(file: &Path, zenoh: &ZenohSection) -> anyhow::Result<Vec<String>> {
+    let local: Vec<String> = zenoh
+        .listen
+        .iter()
+        .filter(|e| is_local(e))
+        .cloned()
+        .collect();
+    anyhow::ensure!(
+        !local.is_empty(),
+        "{}: the host's router listens on no loopback endpoint (e.g. tcp/127.0.0.1:7447) for \
+         its own nodes",
+        file.display()
+    );
+    Ok(local)
 }
 
 /// A `cpus` list, sorted; `here` (launching on this host): checked against the CPUs this
@@ -236,6 +355,7 @@ fn prepare(file: &Path, host: Option<&str>, here: bool) -> anyhow::Result<Prepar
             file.display()
         );
     }
+    let local = local_endpoints(file, &zenoh)?;
     let names = Names::new(checked.room.clone());
     let mut plans = Vec::new();
     for node in checked
@@ -251,7 +371,7 @@ fn prepare(file: &Path, host: Option<&str>, here: bool) -> anyhow::Result<Prepar
             "--room".to_owned(),
             names.room().to_string(),
         ];
-        for endpoint in &zenoh.listen {
+        for endpoint in &local {
             args.extend(["--connect".to_owned(), endpoint.clone()]);
         }
         if let Some(calibration) = &checked.file.calibration {
@@ -304,6 +424,7 @@ fn prepare(file: &Path, host: Option<&str>, here: bool) -> anyhow::Result<Prepar
     }
     refuse_auto_arm_with_real_cameras(&checked)?;
     let router = router_plan(&checked, &zenoh, here)?;
+    let gateway = gateway_plan(&checked, &zenoh, &local, here)?;
     if let (Some(keys), Some(entry)) = (key_dir(&checked)?, &checked.file.keys)
         && !checked.file.generate_keys
         && let Err(e) = crate::keys::check(&keys, &checked.file, host)
@@ -324,7 +445,9 @@ fn prepare(file: &Path, host: Option<&str>, here: bool) -> anyhow::Result<Prepar
     Ok(Prepared {
         checked,
         zenoh,
+        local,
         router,
+        gateway,
         plans,
     })
 }
@@ -422,8 +545,73 @@ fn serve_files(bus: &Bus, checked: &Checked) -> anyhow::Result<Vec<transport::Qu
     Ok(served)
 }
 
-pub fn check(file: &Path, host: Option<&str>) -> anyhow::Result<()> {
-    prepare(file, host, false).map(|_| ())
+/// One host's part, or without `--host` the whole file: every host it names (their
+/// endpoints, certificates and keys) and the nodes without a host, if any. Returns the
+/// parts checked.
+pub fn check(file: &Path, host: Option<&str>) -> anyhow::Result<Vec<String>> {
+    if let Some(host) = host {
+        prepare(file, Some(host), false)?;
+        return Ok(vec![host.to_owned()]);
+    }
+    let checked = launchfile::load(file)?;
+    let mut hosts: Vec<String> = checked.file.hosts.keys().cloned().collect();
+    for node in &checked.file.nodes {
+        if let Some(host) = &node.host
+            && !hosts.contains(host)
+        {
+            hosts.push(host.clone());
+        }
+    }
+    let mut parts = Vec::new();
+    if hosts.is_empty() || checked.file.nodes.iter().any(|n| n.host.is_none()) {
+        prepare(file, None, false)?;
+        parts.push("(no host)".to_owned());
+    }
+    for host in &hosts {
+        prepare(file, Some(host), false).with_context(|| format!("host {host}"))?;
+        parts.push(host.clone());
+    }
+    check_links(&checked)?;
+    Ok(parts)
+}
+
+/// Every host a host dials over TLS is a host of the file listening there: a typo in an
+/// address otherwise shows only as a link that never comes up.
+fn check_links(checked: &Checked) -> anyhow::Result<()> {
+    let listening: Vec<(String, launchfile::Endpoint)> = checked
+        .file
+        .hosts
+        .iter()
+        .flat_map(|(name, section)| {
+            section
+                .listen
+                .iter()
+                .filter_map(|e| launchfile::Endpoint::parse(e))
+                .map(move |e| (name.clone(), e))
+        })
+        .collect();
+    for (name, section) in &checked.file.hosts {
+        for endpoint in &section.connect {
+            let Some(dialled) = launchfile::Endpoint::parse(endpoint) else {
+                continue;
+            };
+            if dialled.is_loopback() {
+                continue;
+            }
+            match listening.iter().find(|(_, e)| *e == dialled) {
+                Some((other, _)) if other == name => anyhow::bail!(
+                    "{}: host {name} connects to its own endpoint {endpoint}",
+                    checked.source.path.display()
+                ),
+                Some(_) => {}
+                None => anyhow::bail!(
+                    "{}: host {name} connects to {endpoint}, where no host of the file listens",
+                    checked.source.path.display()
+                ),
+            }
+        }
+    }
+    Ok(())
 }
 
 pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
@@ -445,18 +633,30 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
     let (log_tx, log_rx) = mpsc::channel::<LogLine>();
     // The router first: the launcher and the nodes are its clients (they retry their
     // connection in the background until it listens).
-    let mut router = Supervised::new(prepared.router);
-    let router_started = router
-        .start(&log_tx)
-        .with_context(|| format!("starting the router ({})", router.plan.binary.display()))?;
+    let mut routers: Vec<Supervised> = std::iter::once(prepared.router)
+        .chain(prepared.gateway)
+        .map(Supervised::new)
+        .collect();
+    let mut routers_started = Vec::new();
+    for router in &mut routers {
+        routers_started.push(router.start(&log_tx).with_context(|| {
+            format!(
+                "starting the {} ({})",
+                router.plan.name,
+                router.plan.binary.display()
+            )
+        })?);
+    }
     let room = prepared.checked.room.clone();
     let names = Names::new(room.clone());
     let bus = Bus::open(
         &BusConfig {
             mode: transport::ZenohMode::Client,
             listen: Vec::new(),
-            connect: prepared.zenoh.listen.clone(),
+            connect: prepared.local.clone(),
             low_latency: true,
+            tls: None,
+            gateway: false,
         },
         names.clone(),
         identity,
@@ -541,7 +741,9 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
             }
         }
     };
-    handle(router_started, &mut terminal, &mut failures);
+    for started in routers_started {
+        handle(started, &mut terminal, &mut failures);
+    }
     for node in &mut nodes {
         let happening = node.start(&log_tx).with_context(|| {
             format!(
@@ -565,7 +767,7 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
         while let Ok(LogLine { node, line }) = log_rx.try_recv() {
             terminal.log(&format!("[{node}] {line}"));
         }
-        for node in std::iter::once(&mut router).chain(&mut nodes) {
+        for node in routers.iter_mut().chain(&mut nodes) {
             for happening in node.poll(&log_tx, false) {
                 handle(happening, &mut terminal, &mut failures);
             }
@@ -589,10 +791,7 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
     // The router last: the nodes' final messages (the cameras' states on SIGTERM) still
     // reach the launcher through it.
     let mut stopped = supervise::stop_all(&mut nodes, args.grace);
-    stopped.extend(supervise::stop_all(
-        std::slice::from_mut(&mut router),
-        args.grace,
-    ));
+    stopped.extend(supervise::stop_all(&mut routers, args.grace));
     for (node, status) in stopped {
         terminal.log(&format!("[eyegate] {node} stopped: {status}"));
     }

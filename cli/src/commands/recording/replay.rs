@@ -26,6 +26,8 @@ pub fn open_bus(names: &Names, connect: Vec<String>, peer: bool) -> anyhow::Resu
             listen: Vec::new(),
             connect,
             low_latency: true,
+            tls: None,
+            gateway: false,
         },
         names.clone(),
         transport::Identity::default(),
