@@ -49,8 +49,8 @@ pub fn init(dir: &PkiDir, name: &str, days: u32) -> anyhow::Result<()> {
     params.key_usages = vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign];
     (params.not_before, params.not_after) = validity(days);
     let cert = params.self_signed(&key)?;
-    write_secret(&dir.ca_key(), &key.serialize_pem())?;
-    write_public(&dir.ca(), &cert.pem())?;
+    write_new(&dir.ca_key(), &key.serialize_pem(), 0o600)?;
+    write_new(&dir.ca(), &cert.pem(), 0o644)?;
     Ok(())
 }
 
@@ -109,8 +109,8 @@ pub fn issue(
     params.use_authority_key_identifier_extension = true;
     (params.not_before, params.not_after) = validity(days);
     let cert = params.signed_by(&key, &issuer)?;
-    write_secret(&dir.key(name), &key.serialize_pem())?;
-    write_public(&dir.cert(name), &cert.pem())?;
+    write_new(&dir.key(name), &key.serialize_pem(), 0o600)?;
+    write_new(&dir.cert(name), &cert.pem(), 0o644)?;
     Ok(())
 }
 
@@ -256,23 +256,13 @@ fn pem_der(path: &Path) -> anyhow::Result<Vec<u8>> {
     Ok(pem.contents)
 }
 
-fn write_secret(path: &Path, text: &str) -> anyhow::Result<()> {
+/// A new file (never an existing one) with `mode`, synced: 0o600 for keys, 0o644 for
+/// certificates.
+fn write_new(path: &Path, text: &str, mode: u32) -> anyhow::Result<()> {
     let mut file = fs::OpenOptions::new()
         .write(true)
         .create_new(true)
-        .mode(0o600)
-        .open(path)
-        .with_context(|| format!("creating {}", path.display()))?;
-    file.write_all(text.as_bytes())
-        .and_then(|()| file.sync_all())
-        .with_context(|| format!("writing {}", path.display()))
-}
-
-fn write_public(path: &Path, text: &str) -> anyhow::Result<()> {
-    let mut file = fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .mode(0o644)
+        .mode(mode)
         .open(path)
         .with_context(|| format!("creating {}", path.display()))?;
     file.write_all(text.as_bytes())
