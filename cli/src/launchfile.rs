@@ -30,6 +30,10 @@ pub struct LaunchFile {
     /// For a host that runs the gate; it costs the CPUs' idle time (and their power).
     #[serde(default)]
     pub keep_cpus_awake: bool,
+    /// Admit `eyegate recording play` into the room (its user may publish every recorded
+    /// key, the gate's among them): a review or demo room, never a treatment room.
+    #[serde(default)]
+    pub playback: bool,
     #[serde(default)]
     pub zenoh: ZenohSection,
     /// Per-host Zenoh endpoints, overriding `[zenoh]` on that host.

@@ -2,6 +2,7 @@
 //! of this host, supervises them and stops them cleanly; the other verbs calibrate, run the
 //! methods offline, and inspect, play and re-process recordings (`eyegate --help`).
 
+mod access;
 mod commands;
 mod keys;
 mod launchfile;

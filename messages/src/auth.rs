@@ -78,6 +78,19 @@ impl SecretKey {
         &self.0
     }
 
+    /// The password this key's holder gives a launched router (Zenoh's user/password
+    /// authentication): derived, so a node needs no second secret, and one-way, so a
+    /// router's users file reveals no signing key.
+    pub fn bus_password(&self, room: &str) -> String {
+        use sha2::{Digest, Sha256};
+        let mut hash = Sha256::new();
+        hash.update(b"eyegate bus password v1\0");
+        hash.update(room.as_bytes());
+        hash.update(b"\0");
+        hash.update(self.0);
+        to_hex(&hash.finalize())
+    }
+
     /// Reads a key file, refusing one that others can read.
     pub fn load(path: &Path) -> Result<SecretKey, KeyError> {
         use std::os::unix::fs::PermissionsExt;
@@ -122,6 +135,17 @@ impl SecretKey {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn bus_passwords_differ_by_key_and_room() {
+        let a = SecretKey::from_bytes([1; 32]);
+        let b = SecretKey::from_bytes([2; 32]);
+        assert_eq!(a.bus_password("room1"), a.bus_password("room1"));
+        assert_ne!(a.bus_password("room1"), b.bus_password("room1"));
+        assert_ne!(a.bus_password("room1"), a.bus_password("room2"));
+        assert_eq!(a.bus_password("room1").len(), 64);
+        assert!(!a.bus_password("room1").contains(&a.to_hex()));
+    }
 
     #[test]
     fn key_files_round_trip_and_exposed_ones_are_refused() {

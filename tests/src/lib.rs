@@ -624,6 +624,20 @@ impl Drop for FakeGv {
     }
 }
 
+/// Who a test's session joins a launched router as: the routers admit only the launch
+/// file's users, each with its rights (cli/src/access.rs).
+#[derive(Clone, Copy, Debug)]
+pub enum BusUser<'a> {
+    /// The launcher's user: reads everything of its host.
+    Launcher,
+    /// The player's, where the file sets `playback = true`: puts every recorded key.
+    Player,
+    /// An operator's console: puts commands, reads events.
+    Operator(&'a str),
+    /// A node of the file, as itself.
+    Node(&'a str),
+}
+
 /// A room's keys directory as `eyegate keys generate` and `generate_keys` make it.
 pub struct RoomKeys(pub PathBuf);
 
@@ -645,6 +659,35 @@ impl RoomKeys {
         messages::Signer::new_run(name, self.trust().room().clone(), &secret).unwrap()
     }
 
+    /// The user and password a session gives a launched router as `user` (derived from
+    /// the user's key as cli/src/access.rs does).
+    pub fn credentials(&self, user: BusUser) -> transport::Credentials {
+        let room = self.trust().room().as_str().to_owned();
+        let key = |file: &str| messages::SecretKey::load(&self.0.join(file)).unwrap();
+        let (name, password) = match user {
+            BusUser::Launcher => (
+                "eyegate".to_owned(),
+                key("nodes/eyegate.key").bus_password(&room),
+            ),
+            BusUser::Player => (
+                "player".to_owned(),
+                key("nodes/eyegate.key").bus_password(&format!("{room}/player")),
+            ),
+            BusUser::Operator(name) => (
+                format!("operator.{name}"),
+                key(&format!("operators/{name}.key")).bus_password(&room),
+            ),
+            BusUser::Node(name) => (
+                name.to_owned(),
+                key(&format!("nodes/{name}.key")).bus_password(&room),
+            ),
+        };
+        transport::Credentials {
+            user: name,
+            password,
+        }
+    }
+
     /// The arguments a node is given by the launcher for its identity.
     pub fn node_args(&self, name: &str) -> Vec<String> {
         vec![
@@ -659,13 +702,14 @@ impl RoomKeys {
     }
 }
 
-/// A client of a room's router, signing as `signer` (an operator's console, usually) and
-/// verifying against the room's trust file.
+/// A client of a room's router as `user`, signing as `signer` (an operator's console,
+/// usually) and verifying against the room's trust file.
 pub fn room_bus(
     room: &str,
     port: u16,
     keys: &RoomKeys,
     signer: Option<messages::Signer>,
+    user: BusUser,
 ) -> transport::Bus {
     transport::Bus::open(
         &transport::BusConfig {
@@ -675,6 +719,8 @@ pub fn room_bus(
             low_latency: true,
             tls: None,
             gateway: false,
+            credentials: Some(keys.credentials(user)),
+            policy: None,
         },
         messages::Names::new(messages::Room::new(room).unwrap()),
         transport::Identity::new(signer, Some(keys.trust())),

@@ -19,8 +19,8 @@ use messages::{
     OperatorCommand, Room,
 };
 use tests::{
-    FakeGv, Launch, RoomKeys, bin_dir, free_port, loopback_address, one_graph_at_a_time, room_bus,
-    room_keys, scratch_dir, unique_room, workspace,
+    BusUser, FakeGv, Launch, RoomKeys, bin_dir, free_port, loopback_address, one_graph_at_a_time,
+    room_bus, room_keys, scratch_dir, unique_room, workspace,
 };
 use transport::{Bus, BusConfig, FrameGeometry, FrameSubscriber, FrameWait, ZenohMode};
 
@@ -114,6 +114,8 @@ fn peer_bus(room: &str, port: u16, keys: &RoomKeys) -> Bus {
             low_latency: true,
             tls: None,
             gateway: false,
+            credentials: None,
+            policy: None,
         },
         Names::new(Room::new(room).unwrap()),
         transport::Identity::new(Some(keys.operator("operator")), Some(keys.trust())),
@@ -441,6 +443,7 @@ fn the_graph_runs_on_two_fake_rig_cameras_through_aravis_and_captures_stereo_pai
             port,
             &RoomKeys(file.parent().unwrap().join("keys")),
             None,
+            BusUser::Launcher,
         )
     };
     let (tx, features) = mpsc::channel::<Features>();

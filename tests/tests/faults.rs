@@ -103,7 +103,13 @@ fn stolen_from_every_cpu_ns(before: &[i64], after: &[i64]) -> i64 {
 /// The test's own view of the room: the events, a console with the operator key, and a
 /// process that speaks on the gate's topics without the gate key.
 struct Console {
+    /// The launcher's user: it reads everything of the room.
     bus: Bus,
+    /// The player's user (the demo admits it): it puts what the faults forge, the router's
+    /// rules let it through, and the nodes' own checks are what is tested.
+    inject: Bus,
+    /// An operator console's user: the commands.
+    console: Bus,
     room: Room,
     events: Receiver<Event>,
     /// (beamsim's realtime, on) of every beam switch, in order.
@@ -163,7 +169,9 @@ impl Console {
         if let Err(e) = nodekit::sched::this_thread(Some(45)) {
             eprintln!("faults: the console runs without real-time priority ({e})");
         }
-        let bus = room_bus(room, port, &keys, None);
+        let bus = room_bus(room, port, &keys, None, BusUser::Launcher);
+        let inject = room_bus(room, port, &keys, None, BusUser::Player);
+        let console = room_bus(room, port, &keys, None, BusUser::Operator("operator"));
         let room = Room::new(room).unwrap();
         let (tx, events) = mpsc::channel();
         let subscription = bus
@@ -218,20 +226,25 @@ impl Console {
         std::mem::forget(subscription);
         let n = bus.names().clone();
         let raw = [
-            raw_publisher(&bus, &n.features(CameraId::Left)),
-            raw_publisher(&bus, &n.features(CameraId::Right)),
-            raw_publisher(&bus, &n.gaze()),
-            raw_publisher(&bus, &n.motion()),
-            raw_publisher(&bus, &n.camera_state(CameraId::Left)),
-            raw_publisher(&bus, &n.camera_state(CameraId::Right)),
-            raw_publisher(&bus, &n.health(&messages::NodeName::new("solver").unwrap())),
-            raw_publisher(&bus, &n.command()),
-            raw_publisher(&bus, &n.gate()),
+            raw_publisher(&inject, &n.features(CameraId::Left)),
+            raw_publisher(&inject, &n.features(CameraId::Right)),
+            raw_publisher(&inject, &n.gaze()),
+            raw_publisher(&inject, &n.motion()),
+            raw_publisher(&inject, &n.camera_state(CameraId::Left)),
+            raw_publisher(&inject, &n.camera_state(CameraId::Right)),
+            raw_publisher(
+                &inject,
+                &n.health(&messages::NodeName::new("solver").unwrap()),
+            ),
+            raw_publisher(&console, &n.command()),
+            raw_publisher(&inject, &n.gate()),
         ]
         .into_iter()
         .collect();
         Console {
             bus,
+            inject,
+            console,
             room,
             events,
             beam: Vec::new(),
@@ -1433,7 +1446,7 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
         })
         .unwrap();
     let attacker = {
-        let bus = r.bus.clone();
+        let (inject, console) = (r.inject.clone(), r.console.clone());
         let keys = RoomKeys(r.keys.0.clone());
         let room = r.room.clone();
         let stop = stop.clone();
@@ -1441,7 +1454,8 @@ fn the_treatment_scenarios_blinks_saccades_and_breaches_turn_the_beam_off_within
         let replay = authentic_reference.expect("the operator's SetReference");
         std::thread::spawn(move || {
             attack(
-                &bus,
+                &inject,
+                &console,
                 &keys,
                 room,
                 ids,
@@ -1784,6 +1798,7 @@ struct Attacks {
 #[allow(clippy::too_many_arguments)]
 fn attack(
     bus: &Bus,
+    console: &Bus,
     keys: &RoomKeys,
     room: Room,
     ids: (messages::CalibrationId, messages::PlanId),
@@ -1798,7 +1813,7 @@ fn attack(
         raw_publisher(bus, &names.motion()),
         raw_publisher(bus, &names.features(CameraId::Left)),
         raw_publisher(bus, &names.features(CameraId::Right)),
-        raw_publisher(bus, &names.command()),
+        raw_publisher(console, &names.command()),
     ]
     .into_iter()
     .collect();

@@ -77,6 +77,11 @@ pub fn run(args: &CommandArgs) -> anyhow::Result<std::process::ExitCode> {
         trust.room().as_str()
     );
     let signer = keys.operator_signer(&args.operator, &trust)?;
+    let credentials = transport::Credentials {
+        user: crate::access::operator_user(&args.operator),
+        password: messages::SecretKey::load(&keys.operator(&args.operator))?
+            .bus_password(room.as_str()),
+    };
     let command = match args.action {
         Action::Arm => Command::Arm,
         Action::Disarm => Command::Disarm,
@@ -97,6 +102,8 @@ pub fn run(args: &CommandArgs) -> anyhow::Result<std::process::ExitCode> {
             low_latency: true,
             tls: None,
             gateway: false,
+            credentials: Some(credentials),
+            policy: None,
         },
         Names::new(room.clone()),
         Identity::new(Some(signer), Some(trust)),

@@ -33,6 +33,19 @@ pub enum Command {
         #[arg(long)]
         host: Option<String>,
     },
+    /// Who may do what on the bus: each router's users and hosts and their rights, as the
+    /// launcher starts it (everything not listed is denied).
+    Access {
+        /// The launch file.
+        file: PathBuf,
+        /// Only this host's routers; without it, every host of the file.
+        #[arg(long)]
+        host: Option<String>,
+        /// Also write each router's users file and rules (mode 600) into DIR, as the
+        /// launcher does, for a router run by hand (`router --users ... --rules ...`).
+        #[arg(long, value_name = "DIR")]
+        write: Option<PathBuf>,
+    },
     /// The synthetic eye rig: scenes with their ground truth.
     #[command(subcommand)]
     Rig(rig::RigCommand),
@@ -81,6 +94,9 @@ impl Command {
                 println!("{}: ok ({})", file.display(), parts.join(", "));
                 ExitCode::SUCCESS
             }),
+            Command::Access { file, host, write } => {
+                launch::access(&file, host.as_deref(), write.as_deref()).map(done)
+            }
             Command::Rig(command) => rig::run(&command).map(done),
             Command::Calibrate(command) => calibrate::run(&command),
             Command::Detect(args) => detect::run(args).map(done),

@@ -44,6 +44,10 @@ pub struct NodeArgs {
     /// against it.
     #[arg(long, value_name = "FILE")]
     pub trust: Option<std::path::PathBuf>,
+    /// Join the router as this node's own user, the password derived from `--key` (the
+    /// launcher passes it when its routers admit only the launch file's users).
+    #[arg(long, hide = true)]
+    pub bus_auth: bool,
     /// Parse and check the arguments, print nothing on success, and exit (used by the
     /// launcher to refuse a bad launch file before starting anything).
     #[arg(long, hide = true)]
@@ -60,8 +64,22 @@ impl NodeArgs {
         NodeName::new(name).with_context(|| format!("--name {name:?}"))
     }
 
-    pub fn bus_config(&self) -> BusConfig {
-        BusConfig {
+    /// The node's Zenoh configuration; `name` is its user when `--bus-auth` is given.
+    pub fn bus_config(&self, name: &NodeName, room: &Room) -> anyhow::Result<BusConfig> {
+        let credentials = if self.bus_auth {
+            let key = self
+                .key
+                .as_ref()
+                .with_context(|| format!("node {name}: --bus-auth needs --key"))?;
+            let secret = SecretKey::load(key).with_context(|| format!("node {name}: --key"))?;
+            Some(transport::Credentials {
+                user: name.as_str().to_owned(),
+                password: secret.bus_password(room.as_str()),
+            })
+        } else {
+            None
+        };
+        Ok(BusConfig {
             mode: match self.zenoh_mode {
                 Mode::Client => ZenohMode::Client,
                 Mode::Peer => ZenohMode::Peer,
@@ -71,7 +89,9 @@ impl NodeArgs {
             low_latency: true,
             tls: None,
             gateway: false,
-        }
+            credentials,
+            policy: None,
+        })
     }
 }
 
@@ -114,7 +134,8 @@ impl NodeContext {
         let room = args.room()?;
         let identity = identity(args, &name, &room, keep)?;
         let names = Names::new(room);
-        let bus = Bus::open(&args.bus_config(), names.clone(), identity)
+        let config = args.bus_config(&name, names.room())?;
+        let bus = Bus::open(&config, names.clone(), identity)
             .with_context(|| format!("node {name}: zenoh session"))?;
         let alive = bus
             .declare_alive(&name)

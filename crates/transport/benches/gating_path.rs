@@ -67,6 +67,8 @@ fn bus(names: &Names, me: &str, mode: ZenohMode, endpoint: &str) -> Bus {
             low_latency: true,
             tls: None,
             gateway: false,
+            credentials: None,
+            policy: None,
         },
         names.clone(),
         identity(names, me),

@@ -56,6 +56,8 @@ pub enum BusError {
     NoAnswer { key: String, timeout: Duration },
     #[error("query {key}: error reply: {reply}")]
     ErrorReply { key: String, reply: String },
+    #[error("the router's policy {file}: {detail}")]
+    Policy { file: String, detail: String },
     #[error("put on {key}: this process has no signing key (every message is signed)")]
     Unsigned { key: String },
 }
@@ -124,6 +126,33 @@ pub struct BusConfig {
     /// block, a silent link is closed within a second on both ends, and a closed one is
     /// dialled again only after the other end has closed it too.
     pub gateway: bool,
+    /// This process's user on the router it joins (Zenoh's user/password authentication):
+    /// a launched router admits only the users of its policy.
+    pub credentials: Option<Credentials>,
+    /// A router's access policy (docs/clinic.md): who may join it, and what each may do.
+    pub policy: Option<RouterPolicy>,
+}
+
+/// A user and password of Zenoh's user/password authentication.
+#[derive(Clone, PartialEq, Eq)]
+pub struct Credentials {
+    pub user: String,
+    pub password: String,
+}
+
+impl std::fmt::Debug for Credentials {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Credentials({}, <password>)", self.user)
+    }
+}
+
+/// A router's access policy, as the launcher writes it: the users file (one `user:password`
+/// a line, mode 600) and the rules (a JSON object of Zenoh's `access_control`,
+/// `low_pass_filter` and `downsampling` sections).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RouterPolicy {
+    pub users: std::path::PathBuf,
+    pub rules: std::path::PathBuf,
 }
 
 /// The certificates of a host's mutual-TLS links (PEM files): the clinic's CA is the only
@@ -144,6 +173,8 @@ impl Default for BusConfig {
             low_latency: true,
             tls: None,
             gateway: false,
+            credentials: None,
+            policy: None,
         }
     }
 }
@@ -219,6 +250,31 @@ impl BusConfig {
             set("transport/link/tls/enable_mtls", "true".into())?;
             set("transport/link/tls/verify_name_on_connect", "true".into())?;
             set("transport/link/tls/close_link_on_expiration", "true".into())?;
+        }
+        if let Some(credentials) = &self.credentials {
+            set("transport/auth/usrpwd/user", json_string(&credentials.user))?;
+            set(
+                "transport/auth/usrpwd/password",
+                json_string(&credentials.password),
+            )?;
+        }
+        if let Some(policy) = &self.policy {
+            set(
+                "transport/auth/usrpwd/dictionary_file",
+                json_string(&policy.users.display().to_string()),
+            )?;
+            let text = std::fs::read_to_string(&policy.rules).map_err(|e| BusError::Policy {
+                file: policy.rules.display().to_string(),
+                detail: e.to_string(),
+            })?;
+            let rules: serde_json::Map<String, serde_json::Value> = serde_json::from_str(&text)
+                .map_err(|e| BusError::Policy {
+                    file: policy.rules.display().to_string(),
+                    detail: e.to_string(),
+                })?;
+            for (key, value) in rules {
+                set(&key, value.to_string())?;
+            }
         }
         Ok(config)
     }

@@ -6,8 +6,8 @@ mod frames;
 mod geometry;
 
 pub use bus::{
-    AliveToken, Bus, BusConfig, BusError, Identity, Publisher, Queryable, RawPayload, Subscription,
-    TlsFiles, ZenohMode,
+    AliveToken, Bus, BusConfig, BusError, Credentials, Identity, Publisher, Queryable, RawPayload,
+    RouterPolicy, Subscription, TlsFiles, ZenohMode,
 };
 pub use frames::{
     ARCHIVE_BUFFER, Frame, FrameError, FramePublisher, FrameSubscriber, FrameWait, IpcNode,

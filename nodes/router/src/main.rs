@@ -42,6 +42,21 @@ struct Cli {
     /// closed within a second.
     #[arg(long)]
     gateway: bool,
+    /// The users this router admits, one `user:password` a line (mode 600; written by the
+    /// launcher from the room's keys): with it, a link without a known user is refused.
+    #[arg(long, value_name = "FILE", requires = "rules")]
+    users: Option<PathBuf>,
+    /// What each user and each linked host may do (JSON: Zenoh's `access_control`,
+    /// `low_pass_filter` and `downsampling`; written by the launcher, `eyegate access`
+    /// shows it): everything else is denied.
+    #[arg(long, value_name = "FILE", requires = "users")]
+    rules: Option<PathBuf>,
+    /// This router's own user on the router it joins (a gateway joining its host's router).
+    #[arg(long, requires = "password_file")]
+    user: Option<String>,
+    /// The file holding that user's password (mode 600).
+    #[arg(long, value_name = "FILE", requires = "user")]
+    password_file: Option<PathBuf>,
     /// Check the arguments and exit.
     #[arg(long)]
     check_args: bool,
@@ -54,6 +69,17 @@ fn main() -> anyhow::Result<()> {
     }
     let room = Room::new(&cli.room).with_context(|| format!("--room {:?}", cli.room))?;
     transport::zenoh_log_to_stderr();
+    let credentials = match (&cli.user, &cli.password_file) {
+        (Some(user), Some(file)) => Some(transport::Credentials {
+            user: user.clone(),
+            password: read_secret(file)?,
+        }),
+        _ => None,
+    };
+    let policy = match (cli.users, cli.rules) {
+        (Some(users), Some(rules)) => Some(transport::RouterPolicy { users, rules }),
+        _ => None,
+    };
     let shutdown = Shutdown::install();
     let _bus = Bus::open(
         &BusConfig {
@@ -66,6 +92,8 @@ fn main() -> anyhow::Result<()> {
                 _ => None,
             },
             gateway: cli.gateway,
+            credentials,
+            policy,
         },
         Names::new(room),
         Identity::default(),
@@ -89,4 +117,23 @@ fn main() -> anyhow::Result<()> {
         std::thread::sleep(Duration::from_millis(50));
     }
     Ok(())
+}
+
+/// A secret file's one line, refusing a file others can read.
+fn read_secret(path: &std::path::Path) -> anyhow::Result<String> {
+    use std::os::unix::fs::PermissionsExt;
+    let mode = std::fs::metadata(path)
+        .with_context(|| format!("{}", path.display()))?
+        .permissions()
+        .mode();
+    anyhow::ensure!(
+        mode & 0o077 == 0,
+        "{}: readable by group or others (mode {:o}); chmod 600 it",
+        path.display(),
+        mode & 0o777
+    );
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}", path.display()))?;
+    let secret = text.trim().to_owned();
+    anyhow::ensure!(!secret.is_empty(), "{}: empty", path.display());
+    Ok(secret)
 }

@@ -1,7 +1,9 @@
 //! `bus_probe`: a stranger on a clinic's network, for the deployment tests. It joins one
 //! endpoint as a Zenoh client (with the certificates it is given, or none), listens to a
-//! room for a while and prints one JSON line: how many samples of which keys reached it.
-//! A probe that receives nothing proves a refusal only beside one that receives something.
+//! room for a while and prints one JSON line: how many samples of which keys reached it,
+//! and how many of them were another probe's markers. With `--put KEY` it also puts its
+//! marker on KEY every 10 ms (a forbidden put is one no probe's `markers` counts). A probe
+//! that receives nothing proves a refusal only beside one that receives something.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -9,13 +11,18 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use messages::{Names, Room};
-use transport::{Bus, BusConfig, Identity, TlsFiles, ZenohMode};
+use transport::{Bus, BusConfig, Credentials, Identity, TlsFiles, ZenohMode};
 
-const USAGE: &str = "bus_probe --connect ENDPOINT --room ROOM --for-ms N [--tls CA CERT KEY]";
+const USAGE: &str = "bus_probe --connect ENDPOINT --room ROOM --for-ms N [--tls CA CERT KEY] \
+                     [--user USER --password PASSWORD] [--put KEY]...";
+
+/// What a probe puts: no message of the room begins so.
+const MARKER: &[u8] = b"bus_probe marker";
 
 fn main() -> Result<(), String> {
     let mut args = std::env::args().skip(1);
     let (mut connect, mut room, mut for_ms, mut tls) = (None, None, 2000u64, None);
+    let (mut user, mut password, mut puts) = (None, None, Vec::new());
     while let Some(flag) = args.next() {
         let mut value = || {
             args.next()
@@ -33,6 +40,9 @@ fn main() -> Result<(), String> {
                     key: file()?,
                 });
             }
+            "--user" => user = Some(value()?),
+            "--password" => password = Some(value()?),
+            "--put" => puts.push(value()?),
             other => return Err(format!("unknown argument {other:?}\n{USAGE}")),
         }
     }
@@ -47,25 +57,50 @@ fn main() -> Result<(), String> {
             low_latency: true,
             tls,
             gateway: false,
+            credentials: match (user, password) {
+                (Some(user), Some(password)) => Some(Credentials { user, password }),
+                (None, None) => None,
+                _ => return Err(format!("--user and --password go together\n{USAGE}")),
+            },
+            policy: None,
         },
         names.clone(),
         Identity::default(),
     )
     .map_err(|e| format!("{e:#}"))?;
-    let seen: Arc<Mutex<BTreeMap<String, u64>>> = Arc::default();
+    type Counts = BTreeMap<String, u64>;
+    let seen: Arc<Mutex<(Counts, Counts)>> = Arc::default();
     let counts = Arc::clone(&seen);
     let _subscription = bus
-        .subscribe_raw(&names.everything(), move |key, _| {
+        .subscribe_raw(&names.everything(), move |key, bytes| {
             let mut counts = counts.lock().unwrap_or_else(|e| e.into_inner());
-            *counts.entry(key.to_owned()).or_default() += 1;
+            *counts.0.entry(key.to_owned()).or_default() += 1;
+            if bytes.starts_with(MARKER) {
+                *counts.1.entry(key.to_owned()).or_default() += 1;
+            }
         })
         .map_err(|e| format!("{e:#}"))?;
-    std::thread::sleep(Duration::from_millis(for_ms));
-    let counts = seen.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    let publishers = puts
+        .iter()
+        .map(|key| bus.raw_publisher(&format!("eyegate/{}/{key}", names.room())))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| format!("{e:#}"))?;
+    let until = std::time::Instant::now() + Duration::from_millis(for_ms);
+    let mut put = 0u64;
+    while std::time::Instant::now() < until {
+        for publisher in &publishers {
+            publisher
+                .put_bytes(MARKER.to_vec())
+                .map_err(|e| format!("{e:#}"))?;
+            put += 1;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let (counts, markers) = seen.lock().unwrap_or_else(|e| e.into_inner()).clone();
     let received: u64 = counts.values().sum();
     println!(
         "{}",
-        serde_json::json!({ "received": received, "keys": counts })
+        serde_json::json!({ "received": received, "keys": counts, "markers": markers, "put": put })
     );
     Ok(())
 }

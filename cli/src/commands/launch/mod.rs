@@ -404,6 +404,8 @@ fn prepare(file: &Path, host: Option<&str>, here: bool) -> anyhow::Result<Prepar
                 keys.node(node.name.get_ref()).display().to_string(),
                 "--trust".to_owned(),
                 keys.trust().display().to_string(),
+                // The routers admit only the file's users (crate::access).
+                "--bus-auth".to_owned(),
             ]);
         }
         for (_, words) in launchfile::node_arguments(node) {
@@ -450,6 +452,92 @@ fn prepare(file: &Path, host: Option<&str>, here: bool) -> anyhow::Result<Prepar
         gateway,
         plans,
     })
+}
+
+/// The policies of this host's routers (crate::access): its router, and its gateway when it
+/// links to other hosts.
+fn policies(
+    checked: &Checked,
+    host: Option<&str>,
+    keys: &crate::keys::KeyDir,
+) -> anyhow::Result<Vec<(&'static str, crate::access::RouterPolicy)>> {
+    let mut out = vec![(
+        "router",
+        crate::access::router_policy(&checked.file, host, keys)?,
+    )];
+    if let Some(host) = host
+        && checked
+            .file
+            .hosts
+            .get(host)
+            .is_some_and(|s| s.tls.is_some())
+    {
+        out.push((
+            "gateway",
+            crate::access::gateway_policy(&checked.file, host, keys)?,
+        ));
+    }
+    Ok(out)
+}
+
+/// A directory only the launcher may read, removed when the launcher ends.
+struct PolicyDir(PathBuf);
+
+impl PolicyDir {
+    fn create(room: &str) -> anyhow::Result<PolicyDir> {
+        use std::os::unix::fs::DirBuilderExt;
+        let dir = std::env::temp_dir().join(format!("eyegate-{room}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::DirBuilder::new()
+            .mode(0o700)
+            .create(&dir)
+            .with_context(|| format!("{}: the routers' policy", dir.display()))?;
+        Ok(PolicyDir(dir))
+    }
+}
+
+impl Drop for PolicyDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// `eyegate access`: each router's policy, as the launcher would start it.
+pub fn access(file: &Path, host: Option<&str>, write: Option<&Path>) -> anyhow::Result<()> {
+    let checked = launchfile::load(file)?;
+    let keys = key_dir(&checked)?.with_context(|| {
+        format!(
+            "{}: no `keys`: without the room's keys its routers admit anyone",
+            file.display()
+        )
+    })?;
+    if checked.file.generate_keys {
+        crate::keys::ensure(&keys, &checked.file, &[])?;
+    }
+    let mut hosts: Vec<Option<String>> = match host {
+        Some(host) => vec![Some(host.to_owned())],
+        None => checked.file.hosts.keys().cloned().map(Some).collect(),
+    };
+    if host.is_none() && (hosts.is_empty() || checked.file.nodes.iter().any(|n| n.host.is_none())) {
+        hosts.insert(0, None);
+    }
+    let room = checked.room.to_string();
+    for host in &hosts {
+        let label = host.as_deref().unwrap_or("(no host)");
+        for (name, policy) in policies(&checked, host.as_deref(), &keys)? {
+            print!("{}", policy.describe(&format!("{label} {name}")));
+            if let Some(dir) = write {
+                let dir = match host {
+                    Some(host) => dir.join(host),
+                    None => dir.to_path_buf(),
+                };
+                std::fs::create_dir_all(&dir).with_context(|| format!("{}", dir.display()))?;
+                let args = policy.write(&dir, name, &room)?;
+                println!("  written: {}", args.join(" "));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The launcher's own key and the room's trust file (its summary verifies what it counts).
@@ -629,6 +717,35 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
         }
     }
     let identity = launcher_identity(keys.as_ref(), &prepared.checked.room)?;
+    let mut prepared = prepared;
+    let room_name = prepared.checked.room.to_string();
+    // The routers' users and rules, in a directory of the launcher's alone for its run.
+    let _policy_dir = match &keys {
+        Some(keys) => {
+            let dir = PolicyDir::create(&room_name)?;
+            for (name, policy) in policies(&prepared.checked, args.host.as_deref(), keys)? {
+                let written = policy.write(&dir.0, name, &room_name)?;
+                match name {
+                    "router" => prepared.router.args.extend(written),
+                    _ => {
+                        if let Some(gateway) = &mut prepared.gateway {
+                            gateway.args.extend(written);
+                        }
+                    }
+                }
+            }
+            Some(dir)
+        }
+        None => None,
+    };
+    let credentials = match &keys {
+        Some(keys) => Some(transport::Credentials {
+            user: crate::keys::LAUNCHER.to_owned(),
+            password: messages::SecretKey::load(&keys.node(crate::keys::LAUNCHER))?
+                .bus_password(&room_name),
+        }),
+        None => None,
+    };
     let shutdown = Shutdown::install();
     let (log_tx, log_rx) = mpsc::channel::<LogLine>();
     // The router first: the launcher and the nodes are its clients (they retry their
@@ -657,6 +774,8 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
             low_latency: true,
             tls: None,
             gateway: false,
+            credentials,
+            policy: None,
         },
         names.clone(),
         identity,

@@ -64,7 +64,7 @@ pub fn run(args: &PlayArgs) -> anyhow::Result<ExitCode> {
     };
     let keys = keys.map(crate::keys::KeyDir);
     let names = Names::new(room);
-    let bus = open_bus(&names, connect, true)?;
+    let bus = open_bus(&names, connect, true, keys.as_ref())?;
     let mut out = Output::new(&bus, &names, "eyegate-player")?;
     match keys {
         Some(keys) => out.sign_with(&keys)?,

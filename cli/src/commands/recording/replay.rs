@@ -15,7 +15,21 @@ use transport::{Bus, BusConfig, FrameGeometry, FramePublisher, Publisher, RawPay
 
 /// The player's Zenoh session: a client of the graph's router, or (`peer`) a peer that
 /// also starts when the router is not up yet and joins it when it comes.
-pub fn open_bus(names: &Names, connect: Vec<String>, peer: bool) -> anyhow::Result<Bus> {
+/// With the room's keys it joins as the player, whom a launch file with `playback = true`
+/// admits (crate::access).
+pub fn open_bus(
+    names: &Names,
+    connect: Vec<String>,
+    peer: bool,
+    keys: Option<&crate::keys::KeyDir>,
+) -> anyhow::Result<Bus> {
+    let credentials = match keys {
+        Some(keys) => Some(transport::Credentials {
+            user: crate::access::PLAYER.to_owned(),
+            password: crate::access::player_password(keys, names.room().as_str())?,
+        }),
+        None => None,
+    };
     Bus::open(
         &BusConfig {
             mode: if peer {
@@ -28,6 +42,8 @@ pub fn open_bus(names: &Names, connect: Vec<String>, peer: bool) -> anyhow::Resu
             low_latency: true,
             tls: None,
             gateway: false,
+            credentials,
+            policy: None,
         },
         names.clone(),
         transport::Identity::default(),

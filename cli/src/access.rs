@@ -1,0 +1,682 @@
+//! Who may do what on the bus: the launch file's identities and their rights, and the
+//! access policy each of a host's routers is started with (docs/clinic.md, "Access control").
+//!
+//! Every router denies by default. On loopback an identity is a Zenoh user: each node
+//! (its name), the launcher, each operator's console and, where the file admits it, the
+//! player, each with a password derived from its own signing key. Between hosts an
+//! identity is the host's certificate name (the launch file's host name), and the host's
+//! gateway is one user of its own router. An identity may put what it publishes, subscribe
+//! to what it reads, serve and fetch the files it serves and fetches, and hold its own
+//! liveliness token; nothing else passes a router, in either direction.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+use messages::SecretKey;
+
+use crate::keys::{KeyDir, LAUNCHER};
+use crate::launchfile::{Endpoint, LaunchFile, NodeSpec, ZenohSection};
+
+/// The user of a host's gateway on its router, and of every host's gateway on the others'.
+pub const GATEWAY: &str = "gateway";
+/// The user of `eyegate recording play`, admitted where the file sets `playback`.
+pub const PLAYER: &str = "player";
+
+/// An operator's console user (operators and nodes share a name space in the trust file,
+/// not here: `operator.` keeps them apart).
+pub fn operator_user(name: &str) -> String {
+    format!("operator.{name}")
+}
+
+/// What one identity may do, as keys below `eyegate/<room>/`.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Rights {
+    pub put: BTreeSet<String>,
+    pub subscribe: BTreeSet<String>,
+    pub serve: BTreeSet<String>,
+    pub fetch: BTreeSet<String>,
+    /// Liveliness tokens it declares.
+    pub alive: BTreeSet<String>,
+    /// Watches every node's liveliness.
+    pub watch_alive: bool,
+}
+
+fn set<const N: usize>(keys: [&str; N]) -> BTreeSet<String> {
+    keys.iter().map(|k| (*k).to_owned()).collect()
+}
+
+impl Rights {
+    fn extend(&mut self, other: &Rights) {
+        self.put.extend(other.put.iter().cloned());
+        self.subscribe.extend(other.subscribe.iter().cloned());
+        self.serve.extend(other.serve.iter().cloned());
+        self.fetch.extend(other.fetch.iter().cloned());
+        self.alive.extend(other.alive.iter().cloned());
+        self.watch_alive |= other.watch_alive;
+    }
+
+    /// What crosses to or from another host on an identity's behalf: its data and its
+    /// liveliness, never its files (each host serves its own).
+    fn across_hosts(&self) -> Rights {
+        Rights {
+            serve: BTreeSet::new(),
+            fetch: BTreeSet::new(),
+            ..self.clone()
+        }
+    }
+}
+
+/// A node's rights, by what it runs: what it publishes is the trust file's list.
+pub fn node_rights(node: &NodeSpec) -> Rights {
+    let mut rights = Rights {
+        put: crate::keys::publishes(node).into_iter().collect(),
+        alive: set([&format!("alive/{}", node.name.get_ref())]),
+        ..Rights::default()
+    };
+    match node.run.get_ref().as_str() {
+        // A strobe command is the camera's to answer.
+        "camera" | "fake-gv-camera" => rights.subscribe = set(["command"]),
+        // Detectors and the solver tag their results with the arbiter's reference epoch.
+        "detector" => rights.subscribe = set(["reference"]),
+        "solver" => rights.subscribe = set(["features/*", "reference"]),
+        "arbiter" => {
+            rights.subscribe = set(["gaze", "motion", "camera/*", "health/*", "command"]);
+            rights.watch_alive = true;
+        }
+        "beamsim" | "interlock" => rights.subscribe = set(["gate"]),
+        "recorder" => {
+            rights.subscribe = set(["**"]);
+            rights.fetch = set(["calibration", "plan", "launch"]);
+        }
+        // The monitor sends the signed-in operator's commands, signed as the operator.
+        "monitor" => {
+            rights.put.insert("command".to_owned());
+            rights.subscribe = set(["**"]);
+            rights.fetch = set(["calibration", "plan"]);
+            rights.watch_alive = true;
+        }
+        _ => {}
+    }
+    rights
+}
+
+/// The launcher's: its events and health, the files it serves, and (for its summary)
+/// everything of the room on its own host.
+pub fn launcher_rights() -> Rights {
+    Rights {
+        put: set([&format!("health/{LAUNCHER}"), "events"]),
+        subscribe: set(["**"]),
+        serve: set(["calibration", "plan", "launch"]),
+        ..Rights::default()
+    }
+}
+
+/// An operator's console (`eyegate command`): its commands, and the events that answer them.
+pub fn operator_rights() -> Rights {
+    Rights {
+        put: set(["command"]),
+        subscribe: set(["events"]),
+        ..Rights::default()
+    }
+}
+
+/// The player's: every key a recording holds back onto the bus, as its producers.
+pub fn player_rights() -> Rights {
+    Rights {
+        put: set([
+            "camera/*",
+            "features/*",
+            "motion",
+            "gaze",
+            "gate",
+            "reference",
+            "health/*",
+            "preview/*",
+            "events",
+        ]),
+        ..Rights::default()
+    }
+}
+
+/// One subject of a router's policy.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Subject {
+    /// The policy's id, and what `eyegate access` prints.
+    pub id: String,
+    pub matches: Match,
+    pub rights: Rights,
+    /// A process of this host, which may learn where the room's files are served.
+    pub local: bool,
+}
+
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Match {
+    /// A Zenoh user (loopback links to the router).
+    User(String),
+    /// A certificate's name (links between hosts).
+    Certificate(String),
+    /// The gateway's own link to its host's router (plain TCP on loopback: the gateway
+    /// listens on none, so no one else has such a link to it).
+    HostRouter,
+}
+
+/// A router's users and rules.
+#[derive(Clone, Debug)]
+pub struct RouterPolicy {
+    pub subjects: Vec<Subject>,
+    /// `user:password` lines.
+    pub users: Vec<(String, String)>,
+    /// This router's own user on the router it joins (a gateway's).
+    pub credentials: Option<(String, String)>,
+}
+
+/// The nodes of `host` (`None`: the nodes without a host).
+fn nodes_of<'a>(file: &'a LaunchFile, host: Option<&'a str>) -> impl Iterator<Item = &'a NodeSpec> {
+    file.nodes.iter().filter(move |n| n.host.as_deref() == host)
+}
+
+/// Everything a host's processes may do, seen from another host.
+fn host_rights(file: &LaunchFile, host: &str) -> Rights {
+    let mut rights = launcher_rights().across_hosts();
+    // The launcher's summary counts its own host's messages, not the other hosts'.
+    rights.subscribe.clear();
+    for node in nodes_of(file, Some(host)) {
+        rights.extend(&node_rights(node).across_hosts());
+    }
+    rights
+}
+
+/// The hosts each host of the file has a TLS link with (either end dialling).
+pub fn links(file: &LaunchFile) -> BTreeMap<String, BTreeSet<String>> {
+    let listens = |section: &ZenohSection| -> Vec<Endpoint> {
+        section
+            .listen
+            .iter()
+            .filter_map(|e| Endpoint::parse(e))
+            .filter(|e| !e.is_loopback())
+            .collect()
+    };
+    let mut links: BTreeMap<String, BTreeSet<String>> = file
+        .hosts
+        .keys()
+        .map(|h| (h.clone(), BTreeSet::new()))
+        .collect();
+    for (name, section) in &file.hosts {
+        for dialled in section.connect.iter().filter_map(|e| Endpoint::parse(e)) {
+            if dialled.is_loopback() {
+                continue;
+            }
+            if let Some((other, _)) = file
+                .hosts
+                .iter()
+                .find(|(other, s)| *other != name && listens(s).contains(&dialled))
+            {
+                links.entry(name.clone()).or_default().insert(other.clone());
+                links.entry(other.clone()).or_default().insert(name.clone());
+            }
+        }
+    }
+    links
+}
+
+/// The hosts reached from `host` over its link to `neighbour`: the neighbour and every host
+/// beyond it that does not come back through `host`.
+fn beyond(
+    links: &BTreeMap<String, BTreeSet<String>>,
+    host: &str,
+    neighbour: &str,
+) -> BTreeSet<String> {
+    let mut reached = BTreeSet::from([neighbour.to_owned()]);
+    let mut frontier = vec![neighbour.to_owned()];
+    while let Some(at) = frontier.pop() {
+        for next in links.get(&at).into_iter().flatten() {
+            if next != host && reached.insert(next.clone()) {
+                frontier.push(next.clone());
+            }
+        }
+    }
+    reached
+}
+
+/// The secret a key file holds, with the file named when it cannot be read.
+fn secret(path: &Path) -> anyhow::Result<SecretKey> {
+    Ok(SecretKey::load(path)?)
+}
+
+/// The gateways' shared password: every host holds the launcher's key. The hosts'
+/// certificates, not this password, tell them apart.
+pub fn gateway_password(keys: &KeyDir, room: &str) -> anyhow::Result<String> {
+    Ok(secret(&keys.node(LAUNCHER))?.bus_password(&format!("{room}/{GATEWAY}")))
+}
+
+pub fn player_password(keys: &KeyDir, room: &str) -> anyhow::Result<String> {
+    Ok(secret(&keys.node(LAUNCHER))?.bus_password(&format!("{room}/{PLAYER}")))
+}
+
+/// The policy of the router of `host` (the one its nodes join on loopback).
+pub fn router_policy(
+    file: &LaunchFile,
+    host: Option<&str>,
+    keys: &KeyDir,
+) -> anyhow::Result<RouterPolicy> {
+    let room = file.room.get_ref();
+    let mut subjects = Vec::new();
+    let mut users = Vec::new();
+    for node in nodes_of(file, host) {
+        let name = node.name.get_ref();
+        subjects.push(Subject {
+            id: name.clone(),
+            matches: Match::User(name.clone()),
+            rights: node_rights(node),
+            local: true,
+        });
+        users.push((name.clone(), secret(&keys.node(name))?.bus_password(room)));
+    }
+    subjects.push(Subject {
+        id: LAUNCHER.to_owned(),
+        matches: Match::User(LAUNCHER.to_owned()),
+        rights: launcher_rights(),
+        local: true,
+    });
+    users.push((
+        LAUNCHER.to_owned(),
+        secret(&keys.node(LAUNCHER))?.bus_password(room),
+    ));
+    // The operators whose keys this host holds may command from its console.
+    for name in operators(keys)? {
+        let user = operator_user(&name);
+        subjects.push(Subject {
+            id: user.clone(),
+            matches: Match::User(user.clone()),
+            rights: operator_rights(),
+            local: true,
+        });
+        users.push((user, secret(&keys.operator(&name))?.bus_password(room)));
+    }
+    if file.playback {
+        subjects.push(Subject {
+            id: PLAYER.to_owned(),
+            matches: Match::User(PLAYER.to_owned()),
+            rights: player_rights(),
+            local: true,
+        });
+        users.push((PLAYER.to_owned(), player_password(keys, room)?));
+    }
+    let section = host.and_then(|h| file.hosts.get(h));
+    if let (Some(host), Some(section)) = (host, section)
+        && section.tls.is_some()
+    {
+        let mut rights = Rights::default();
+        for other in file.hosts.keys().filter(|h| *h != host) {
+            rights.extend(&host_rights(file, other));
+        }
+        subjects.push(Subject {
+            id: GATEWAY.to_owned(),
+            matches: Match::User(GATEWAY.to_owned()),
+            rights,
+            local: false,
+        });
+        users.push((GATEWAY.to_owned(), gateway_password(keys, room)?));
+    }
+    Ok(RouterPolicy {
+        subjects,
+        users,
+        credentials: None,
+    })
+}
+
+/// The policy of the gateway of `host`: its own host's router on loopback, and each host
+/// it links to by certificate name, with the rights of the hosts reached through it.
+pub fn gateway_policy(
+    file: &LaunchFile,
+    host: &str,
+    keys: &KeyDir,
+) -> anyhow::Result<RouterPolicy> {
+    let room = file.room.get_ref();
+    let links = links(file);
+    let mut subjects = vec![Subject {
+        id: host.to_owned(),
+        matches: Match::HostRouter,
+        rights: host_rights(file, host),
+        local: false,
+    }];
+    for neighbour in links.get(host).into_iter().flatten() {
+        let mut rights = Rights::default();
+        for reached in beyond(&links, host, neighbour) {
+            rights.extend(&host_rights(file, &reached));
+        }
+        subjects.push(Subject {
+            id: neighbour.clone(),
+            matches: Match::Certificate(neighbour.clone()),
+            rights,
+            local: false,
+        });
+    }
+    let password = gateway_password(keys, room)?;
+    Ok(RouterPolicy {
+        subjects,
+        users: vec![(GATEWAY.to_owned(), password.clone())],
+        credentials: Some((GATEWAY.to_owned(), password)),
+    })
+}
+
+/// The operators whose keys the keys directory holds.
+fn operators(keys: &KeyDir) -> anyhow::Result<Vec<String>> {
+    let mut names = Vec::new();
+    let dir = keys.0.join("operators");
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return Ok(names);
+    };
+    for entry in entries.flatten() {
+        let file_name = entry.file_name().to_string_lossy().into_owned();
+        if let Some(name) = file_name.strip_suffix(".key") {
+            names.push(name.to_owned());
+        }
+    }
+    names.sort();
+    Ok(names)
+}
+
+/// Largest put of any topic but the previews: twice the largest such message (features,
+/// 8 KiB) sealed.
+pub const SMALL_PUT_BYTES: usize = 16 * 1024;
+/// Largest preview put: a sealed message's bound and its attachment.
+pub const PREVIEW_PUT_BYTES: usize = messages::MAX_SEALED_BYTES + 1024;
+/// Largest query or reply: the files served (calibration, plan, launch file).
+pub const FILE_BYTES: usize = 1024 * 1024;
+/// Operator commands a second, per link: a console or page sends a few a minute.
+pub const COMMAND_HZ: f64 = 20.0;
+/// Previews a second per camera key, per link (the detector's default is 10).
+pub const PREVIEW_HZ: f64 = 60.0;
+
+impl RouterPolicy {
+    /// Zenoh's `access_control`, `low_pass_filter` and `downsampling` sections.
+    pub fn rules(&self, room: &str) -> serde_json::Value {
+        use serde_json::json;
+        let key = |k: &String| format!("eyegate/{room}/{k}");
+        let keys = |set: &BTreeSet<String>| set.iter().map(key).collect::<Vec<_>>();
+        let mut rules = Vec::new();
+        let mut policies = Vec::new();
+        let mut subjects = Vec::new();
+        let all = format!("eyegate/{room}/**");
+        let alive_all = format!("eyegate/{room}/alive/*");
+        for (index, subject) in self.subjects.iter().enumerate() {
+            let r = &subject.rights;
+            let mut ids = Vec::new();
+            let mut rule = |flow: &str, messages: &[&str], key_exprs: Vec<String>| {
+                if key_exprs.is_empty() {
+                    return;
+                }
+                let id = format!("s{index}-{}", rules.len());
+                rules.push(json!({
+                    "id": id,
+                    "messages": messages,
+                    "flows": [flow],
+                    "permission": "allow",
+                    "key_exprs": key_exprs,
+                }));
+                ids.push(id);
+            };
+            rule("ingress", &["put"], keys(&r.put));
+            rule("ingress", &["declare_subscriber"], keys(&r.subscribe));
+            rule("egress", &["put"], keys(&r.subscribe));
+            rule("ingress", &["declare_queryable", "reply"], keys(&r.serve));
+            rule("egress", &["query"], keys(&r.serve));
+            rule("ingress", &["query"], keys(&r.fetch));
+            rule("egress", &["reply"], keys(&r.fetch));
+            rule("ingress", &["liveliness_token"], keys(&r.alive));
+            if r.watch_alive {
+                rule(
+                    "ingress",
+                    &["declare_liveliness_subscriber", "liveliness_query"],
+                    vec![alive_all.clone()],
+                );
+                rule(
+                    "egress",
+                    &["liveliness_token", "reply"],
+                    vec![alive_all.clone()],
+                );
+            }
+            // A publisher learns whether anyone reads it; a local process where the files
+            // are served (another host's queries would only time out at its gateway).
+            let mut declarations = vec!["declare_subscriber"];
+            if subject.local {
+                declarations.push("declare_queryable");
+            }
+            rule("egress", &declarations, vec![all.clone()]);
+            let subject_id = format!("s{index}");
+            subjects.push(match &subject.matches {
+                Match::User(user) => json!({ "id": subject_id, "usernames": [user] }),
+                Match::Certificate(name) => {
+                    json!({ "id": subject_id, "cert_common_names": [name] })
+                }
+                Match::HostRouter => json!({
+                    "id": subject_id,
+                    "interfaces": ["lo"],
+                    "link_protocols": ["tcp"],
+                }),
+            });
+            policies
+                .push(json!({ "id": format!("p{index}"), "rules": ids, "subjects": [subject_id] }));
+        }
+        let small = [
+            "gate",
+            "gaze",
+            "motion",
+            "reference",
+            "command",
+            "events",
+            "features/*",
+            "camera/*",
+            "health/*",
+        ];
+        json!({
+            "access_control": {
+                "enabled": true,
+                "default_permission": "deny",
+                "rules": rules,
+                "subjects": subjects,
+                "policies": policies,
+            },
+            "low_pass_filter": [
+                {
+                    "id": "small",
+                    "flows": ["ingress"],
+                    "messages": ["put", "delete"],
+                    "key_exprs": small.iter().map(|k| format!("eyegate/{room}/{k}")).collect::<Vec<_>>(),
+                    "size_limit": SMALL_PUT_BYTES,
+                },
+                {
+                    "id": "previews",
+                    "flows": ["ingress"],
+                    "messages": ["put", "delete"],
+                    "key_exprs": [format!("eyegate/{room}/preview/*")],
+                    "size_limit": PREVIEW_PUT_BYTES,
+                },
+                {
+                    "id": "files",
+                    "flows": ["ingress"],
+                    "messages": ["query", "reply"],
+                    "key_exprs": [all],
+                    "size_limit": FILE_BYTES,
+                },
+            ],
+            "downsampling": [
+                {
+                    "id": "operators",
+                    "flows": ["ingress"],
+                    "messages": ["put"],
+                    "rules": [
+                        { "key_expr": format!("eyegate/{room}/command"), "freq": COMMAND_HZ },
+                        { "key_expr": format!("eyegate/{room}/preview/left"), "freq": PREVIEW_HZ },
+                        { "key_expr": format!("eyegate/{room}/preview/right"), "freq": PREVIEW_HZ },
+                    ],
+                },
+            ],
+        })
+    }
+
+    /// Writes the users file and the rules into `dir` (mode 600) and returns the router's
+    /// arguments that name them.
+    pub fn write(&self, dir: &Path, name: &str, room: &str) -> anyhow::Result<Vec<String>> {
+        let users = dir.join(format!("{name}.users"));
+        let text: String = self
+            .users
+            .iter()
+            .map(|(user, password)| format!("{user}:{password}\n"))
+            .collect();
+        write_private(&users, &text)?;
+        let rules = dir.join(format!("{name}.rules.json"));
+        write_private(&rules, &serde_json::to_string_pretty(&self.rules(room))?)?;
+        let mut args = vec![
+            "--users".to_owned(),
+            users.display().to_string(),
+            "--rules".to_owned(),
+            rules.display().to_string(),
+        ];
+        if let Some((user, password)) = &self.credentials {
+            let file = dir.join(format!("{name}.password"));
+            write_private(&file, password)?;
+            args.extend([
+                "--user".to_owned(),
+                user.clone(),
+                "--password-file".to_owned(),
+                file.display().to_string(),
+            ]);
+        }
+        Ok(args)
+    }
+
+    /// The table `eyegate access` prints.
+    pub fn describe(&self, router: &str) -> String {
+        let mut out = format!("{router}: everything not listed is denied\n");
+        for subject in &self.subjects {
+            let who = match &subject.matches {
+                Match::User(user) => format!("user {user}"),
+                Match::Certificate(name) => format!("certificate {name}"),
+                Match::HostRouter => "this host's router, on loopback".to_owned(),
+            };
+            out.push_str(&format!("  {} ({who})\n", subject.id));
+            let r = &subject.rights;
+            let line = |what: &str, set: &BTreeSet<String>, out: &mut String| {
+                if !set.is_empty() {
+                    let list: Vec<&str> = set.iter().map(String::as_str).collect();
+                    out.push_str(&format!("    {what:<10} {}\n", list.join(" ")));
+                }
+            };
+            line("put", &r.put, &mut out);
+            line("subscribe", &r.subscribe, &mut out);
+            line("serve", &r.serve, &mut out);
+            line("fetch", &r.fetch, &mut out);
+            line("alive", &r.alive, &mut out);
+            if r.watch_alive {
+                out.push_str("    watch      alive/*\n");
+            }
+        }
+        out
+    }
+}
+
+/// A new file only its owner may read (an old one of the same name is replaced).
+fn write_private(path: &Path, text: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
+    let _ = std::fs::remove_file(path);
+    let mut file = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(path)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    file.write_all(text.as_bytes())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn clinic() -> LaunchFile {
+        let text = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/clinic.toml"),
+        )
+        .unwrap();
+        toml::from_str(&text).unwrap()
+    }
+
+    fn node<'a>(file: &'a LaunchFile, name: &str) -> &'a NodeSpec {
+        file.nodes
+            .iter()
+            .find(|n| n.name.get_ref() == name)
+            .unwrap()
+    }
+
+    #[test]
+    fn each_node_may_publish_what_it_signs_and_read_what_it_needs() {
+        let file = clinic();
+        let arbiter = node_rights(node(&file, "arbiter"));
+        assert!(arbiter.put.contains("gate") && arbiter.put.contains("reference"));
+        assert!(arbiter.subscribe.contains("gaze") && arbiter.subscribe.contains("command"));
+        assert!(arbiter.watch_alive);
+        let detector = node_rights(node(&file, "detector-left"));
+        assert!(detector.put.contains("features/left") && detector.put.contains("preview/left"));
+        assert!(!detector.put.contains("gate"));
+        assert_eq!(detector.subscribe, set(["reference"]));
+        let beam = node_rights(node(&file, "beamsim"));
+        assert_eq!(beam.subscribe, set(["gate"]));
+        assert!(!beam.put.contains("gate"));
+    }
+
+    #[test]
+    fn the_clinics_links_and_what_crosses_them() {
+        let file = clinic();
+        let links = links(&file);
+        assert_eq!(links["treatment"], set(["beam", "control"]));
+        assert_eq!(links["beam"], set(["treatment"]));
+        // Through the treatment PC the beam PC reaches the control room too.
+        assert_eq!(
+            beyond(&links, "beam", "treatment"),
+            set(["treatment", "control"])
+        );
+        assert_eq!(beyond(&links, "treatment", "beam"), set(["beam"]));
+        let beam = host_rights(&file, "beam");
+        assert!(beam.subscribe.contains("gate") && !beam.subscribe.contains("**"));
+        assert!(!beam.put.contains("gate") && !beam.put.contains("command"));
+        assert!(beam.fetch.is_empty() && beam.serve.is_empty());
+        let control = host_rights(&file, "control");
+        assert!(control.put.contains("command") && control.subscribe.contains("**"));
+        assert!(!control.put.contains("gate"));
+    }
+
+    #[test]
+    fn rules_deny_by_default_and_name_every_subject() {
+        let file = clinic();
+        let dir = std::env::temp_dir().join(format!("eyegate-access-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let keys = KeyDir(dir.clone());
+        crate::keys::ensure(&keys, &file, &[]).unwrap();
+        let policy = router_policy(&file, Some("treatment"), &keys).unwrap();
+        let ids: Vec<&str> = policy.subjects.iter().map(|s| s.id.as_str()).collect();
+        assert!(ids.contains(&"arbiter") && ids.contains(&GATEWAY) && !ids.contains(&"beamsim"));
+        assert!(!ids.contains(&PLAYER), "the clinic admits no player");
+        let rules = policy.rules("clinic");
+        assert_eq!(rules["access_control"]["default_permission"], "deny");
+        assert_eq!(rules["access_control"]["enabled"], true);
+        let users: Vec<&str> = policy.users.iter().map(|(u, _)| u.as_str()).collect();
+        assert_eq!(users.len(), policy.subjects.len());
+        let gateway = gateway_policy(&file, "beam", &keys).unwrap();
+        assert!(
+            matches!(gateway.subjects[1].matches, Match::Certificate(ref n) if n == "treatment")
+        );
+        let args = gateway.write(&dir, "gateway", "clinic").unwrap();
+        assert!(args.contains(&"--password-file".to_owned()));
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(dir.join("gateway.users"))
+            .unwrap()
+            .permissions()
+            .mode();
+        assert_eq!(mode & 0o077, 0);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
