@@ -636,6 +636,8 @@ pub enum BusUser<'a> {
     Operator(&'a str),
     /// A node of the file, as itself.
     Node(&'a str),
+    /// A host's gateway (every host's shares it: the certificate tells hosts apart).
+    Gateway,
 }
 
 /// A room's keys directory as `eyegate keys generate` and `generate_keys` make it.
@@ -676,6 +678,10 @@ impl RoomKeys {
             BusUser::Operator(name) => (
                 format!("operator.{name}"),
                 key(&format!("operators/{name}.key")).bus_password(&room),
+            ),
+            BusUser::Gateway => (
+                "gateway".to_owned(),
+                key("nodes/eyegate.key").bus_password(&format!("{room}/gateway")),
             ),
             BusUser::Node(name) => (
                 name.to_owned(),

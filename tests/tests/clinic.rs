@@ -10,7 +10,10 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use tests::netns::Hosts;
-use tests::{Launch, bin_dir, eyegate, scratch_dir, text, unique_room, workspace};
+use tests::{
+    BusUser, Launch, RoomKeys, bin_dir, eyegate, scratch_dir, text, unique_room, workspace,
+};
+use transport::Credentials;
 
 /// The clinic's launch file for this test: its own room, its files in `scratch`, the
 /// functional camera rate on a short loop of steady fixation, no recorder (it would write
@@ -85,31 +88,71 @@ fn make_pki(dir: &Path) {
     }
 }
 
-/// What a `bus_probe` in `netns` received of the room in 1.5 s, as (samples, gate samples);
-/// a probe whose session could not even open received nothing.
-fn probe(netns: &str, room: &str, endpoint: &str, tls: Option<[&Path; 3]>) -> (u64, u64) {
+/// What a `bus_probe` in `netns` subscribing to the gate (what the beam PC may read)
+/// received in 1.5 s, as (samples, gate samples); a probe whose session could not even open
+/// received nothing.
+fn probe(
+    netns: &str,
+    room: &str,
+    endpoint: &str,
+    tls: Option<[&Path; 3]>,
+    user: &Credentials,
+) -> (u64, u64) {
+    let report = probe_report(netns, room, endpoint, tls, user, &["gate"], &[], 1500);
+    let gate = report["keys"]
+        .as_object()
+        .map(|keys| {
+            keys.iter()
+                .filter(|(k, _)| k.ends_with("/gate"))
+                .map(|(_, v)| v.as_u64().unwrap())
+                .sum()
+        })
+        .unwrap_or(0);
+    (report["received"].as_u64().unwrap_or(0), gate)
+}
+
+/// A `bus_probe`'s report (`null` if its session could not open), putting its marker on
+/// `puts` for `for_ms`.
+fn probe_report(
+    netns: &str,
+    room: &str,
+    endpoint: &str,
+    tls: Option<[&Path; 3]>,
+    user: &Credentials,
+    subscribe: &[&str],
+    puts: &[&str],
+    for_ms: u64,
+) -> serde_json::Value {
     let mut command = Command::new("ip");
     command
         .args(["netns", "exec", netns])
         .arg(bin_dir().join("bus_probe"))
-        .args(["--connect", endpoint, "--room", room, "--for-ms", "1500"]);
+        .args(["--connect", endpoint, "--room", room])
+        .args(["--for-ms", &for_ms.to_string()])
+        .args(["--user", &user.user, "--password", &user.password]);
     if let Some(files) = tls {
         command.arg("--tls").args(files);
     }
+    for key in subscribe {
+        command.args(["--subscribe", key]);
+    }
+    for key in puts {
+        command.args(["--put", key]);
+    }
     let output = command.output().expect("run bus_probe");
     if !output.status.success() {
-        return (0, 0);
+        return serde_json::Value::Null;
     }
     let line = String::from_utf8_lossy(&output.stdout);
-    let report: serde_json::Value = serde_json::from_str(line.trim()).unwrap();
-    let gate = report["keys"]
+    serde_json::from_str(line.trim()).unwrap()
+}
+
+/// The markers of other probes a report counts.
+fn markers(report: &serde_json::Value) -> u64 {
+    report["markers"]
         .as_object()
-        .unwrap()
-        .iter()
-        .filter(|(k, _)| k.ends_with("/gate"))
-        .map(|(_, v)| v.as_u64().unwrap())
-        .sum();
-    (report["received"].as_u64().unwrap(), gate)
+        .map(|m| m.values().map(|v| v.as_u64().unwrap()).sum())
+        .unwrap_or(0)
 }
 
 #[test]
@@ -179,7 +222,11 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     control.drain();
 
     // Who receives the room on the beam link: the beam PC's certificate (the control that
-    // the probe works), then strangers.
+    // the probe works), then strangers. Each shows the gateways' password too (every host
+    // holds it): the certificate decides.
+    let keys = RoomKeys(scratch.join("keys"));
+    let gateway = keys.credentials(BusUser::Gateway);
+    let launcher = keys.credentials(BusUser::Launcher);
     let ca = pki.join("ca.pem");
     let (own_cert, own_key) = (pki.join("beam.pem"), pki.join("beam.key"));
     let beam_ns = hosts.ns("beam");
@@ -188,6 +235,7 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
         &room,
         "tls/10.77.1.1:7448",
         Some([&ca, &own_cert, &own_key]),
+        &gateway,
     );
     assert!(
         all > 0 && gate > 0,
@@ -220,29 +268,104 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
             &room,
             endpoint,
             tls.map(|[a, b, c]| [a.as_path(), b, c]),
+            &gateway,
         );
         assert_eq!(
             all, 0,
             "a client with {who} received {all} samples of the room"
         );
     }
+    // A certificate of the clinic's CA whose name is no host of the file: it links, and may
+    // do nothing. It puts on the gating path's keys and the operators' while a witness on the
+    // treatment PC's own router counts probes' markers; the beam PC's certificate putting
+    // on what the beam PC may (its events) is the control.
+    run_ok(&[
+        "pki",
+        "issue",
+        pki_arg,
+        "--name",
+        "visitor",
+        "--ip",
+        "10.77.1.2",
+    ]);
+    let (visitor_cert, visitor_key) = (pki.join("visitor.pem"), pki.join("visitor.key"));
+    let local = "tcp/127.0.0.1:7447";
+    let treatment_ns = hosts.ns("treatment");
+    let witness_run = |putter: Option<[&Path; 3]>,
+                       subscribe: &'static [&'static str],
+                       puts: &'static [&'static str]| {
+        let witness = {
+            let (ns, room, launcher) = (treatment_ns.to_owned(), room.clone(), launcher.clone());
+            std::thread::spawn(move || {
+                probe_report(&ns, &room, local, None, &launcher, &["**"], &[], 6000)
+            })
+        };
+        // The witness's subscription reaches the putter's side before the putter starts.
+        std::thread::sleep(Duration::from_secs(1));
+        let report = probe_report(
+            beam_ns,
+            &room,
+            "tls/10.77.1.1:7448",
+            putter,
+            &gateway,
+            subscribe,
+            puts,
+            4000,
+        );
+        (report, witness.join().unwrap())
+    };
+    let forbidden: &[&str] = &[
+        "gate",
+        "gaze",
+        "motion",
+        "features/left",
+        "command",
+        "reference",
+    ];
+    let (visitor, witnessed) = witness_run(
+        Some([&ca, &visitor_cert, &visitor_key]),
+        &["**", "gate", "preview/left"],
+        forbidden,
+    );
+    assert!(
+        visitor["put"].as_u64().unwrap_or(0) > 0,
+        "the visitor's session opened and put: {visitor}"
+    );
+    // (Its own markers reach its own subscriptions inside its session.)
+    let from_others = visitor["received"].as_u64().unwrap_or(0) - markers(&visitor);
+    assert_eq!(
+        from_others, 0,
+        "a certificate without rights received: {visitor}"
+    );
+    assert_eq!(
+        markers(&witnessed),
+        0,
+        "a certificate without rights put: {witnessed}"
+    );
+    let (_, witnessed) = witness_run(
+        Some([&ca, &own_cert, &own_key]),
+        &["gate"],
+        &["events", "health/beamsim"],
+    );
+    assert!(
+        markers(&witnessed) > 0,
+        "the beam PC's own events never reached the treatment PC: {witnessed}"
+    );
 
     // The control link cut: the gate goes on as before, on the treatment PC and at the beam
     // PC (the treatment PC's router never writes to another host's socket: its gateway does,
     // and drops what it cannot send). Gate messages a second on each host's own router,
     // against the same count just before the cut; and the beam on at its end. (Three hosts
     // share this machine's two cores: a momentary beam-off is counted, not refused.)
-    let local = "tcp/127.0.0.1:7447";
-    let treatment_ns = hosts.ns("treatment");
     let before = [
-        probe(treatment_ns, &room, local, None).1,
-        probe(beam_ns, &room, local, None).1,
+        probe(treatment_ns, &room, local, None, &launcher).1,
+        probe(beam_ns, &room, local, None, &launcher).1,
     ];
     let mark = beam.mark();
     control_link.set_up(false);
     let during = [
-        probe(treatment_ns, &room, local, None).1,
-        probe(beam_ns, &room, local, None).1,
+        probe(treatment_ns, &room, local, None, &launcher).1,
+        probe(beam_ns, &room, local, None, &launcher).1,
     ];
     control_link.set_up(true);
     beam.drain();

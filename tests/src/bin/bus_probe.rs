@@ -14,7 +14,7 @@ use messages::{Names, Room};
 use transport::{Bus, BusConfig, Credentials, Identity, TlsFiles, ZenohMode};
 
 const USAGE: &str = "bus_probe --connect ENDPOINT --room ROOM --for-ms N [--tls CA CERT KEY] \
-                     [--user USER --password PASSWORD] [--put KEY]...";
+                     [--user USER --password PASSWORD] [--subscribe KEYEXPR]... [--put KEY]...";
 
 /// What a probe puts: no message of the room begins so.
 const MARKER: &[u8] = b"bus_probe marker";
@@ -23,6 +23,7 @@ fn main() -> Result<(), String> {
     let mut args = std::env::args().skip(1);
     let (mut connect, mut room, mut for_ms, mut tls) = (None, None, 2000u64, None);
     let (mut user, mut password, mut puts) = (None, None, Vec::new());
+    let mut subscribe = Vec::new();
     while let Some(flag) = args.next() {
         let mut value = || {
             args.next()
@@ -43,6 +44,7 @@ fn main() -> Result<(), String> {
             "--user" => user = Some(value()?),
             "--password" => password = Some(value()?),
             "--put" => puts.push(value()?),
+            "--subscribe" => subscribe.push(value()?),
             other => return Err(format!("unknown argument {other:?}\n{USAGE}")),
         }
     }
@@ -70,16 +72,27 @@ fn main() -> Result<(), String> {
     .map_err(|e| format!("{e:#}"))?;
     type Counts = BTreeMap<String, u64>;
     let seen: Arc<Mutex<(Counts, Counts)>> = Arc::default();
-    let counts = Arc::clone(&seen);
-    let _subscription = bus
-        .subscribe_raw(&names.everything(), move |key, bytes| {
-            let mut counts = counts.lock().unwrap_or_else(|e| e.into_inner());
-            *counts.0.entry(key.to_owned()).or_default() += 1;
-            if bytes.starts_with(MARKER) {
-                *counts.1.entry(key.to_owned()).or_default() += 1;
-            }
-        })
-        .map_err(|e| format!("{e:#}"))?;
+    // Below the room; everything of it by default.
+    if subscribe.is_empty() {
+        subscribe.push("**".to_owned());
+    }
+    let mut subscriptions = Vec::new();
+    for key in &subscribe {
+        let counts = Arc::clone(&seen);
+        subscriptions.push(
+            bus.subscribe_raw(
+                &format!("eyegate/{}/{key}", names.room()),
+                move |key, bytes| {
+                    let mut counts = counts.lock().unwrap_or_else(|e| e.into_inner());
+                    *counts.0.entry(key.to_owned()).or_default() += 1;
+                    if bytes.starts_with(MARKER) {
+                        *counts.1.entry(key.to_owned()).or_default() += 1;
+                    }
+                },
+            )
+            .map_err(|e| format!("{e:#}"))?,
+        );
+    }
     let publishers = puts
         .iter()
         .map(|key| bus.raw_publisher(&format!("eyegate/{}/{key}", names.room())))
