@@ -524,7 +524,14 @@ pub fn access(file: &Path, host: Option<&str>, write: Option<&Path>) -> anyhow::
     let room = checked.room.to_string();
     for host in &hosts {
         let label = host.as_deref().unwrap_or("(no host)");
-        for (name, policy) in policies(&checked, host.as_deref(), &keys)? {
+        let made = policies(&checked, host.as_deref(), &keys).with_context(|| {
+            format!(
+                "{label}: the room's keys (make them with `eyegate keys generate {} --launch {}`)",
+                keys.0.display(),
+                file.display()
+            )
+        })?;
+        for (name, policy) in made {
             print!("{}", policy.describe(&format!("{label} {name}")));
             if let Some(dir) = write {
                 let dir = match host {
