@@ -17,8 +17,26 @@ use messages::SecretKey;
 use crate::keys::{KeyDir, LAUNCHER};
 use crate::launchfile::{Endpoint, LaunchFile, NodeSpec, ZenohSection};
 
+/// Every host the file names, in its `[hosts]` or on a node.
+pub fn hosts(file: &LaunchFile) -> BTreeSet<String> {
+    let mut hosts: BTreeSet<String> = file.hosts.keys().cloned().collect();
+    hosts.extend(file.nodes.iter().filter_map(|n| n.host.clone()));
+    hosts
+}
+
+/// The host whose clock the others are measured against: the arbiter's.
+pub fn reference_host(file: &LaunchFile) -> Option<String> {
+    file.nodes
+        .iter()
+        .find(|n| n.run.get_ref() == "arbiter")
+        .and_then(|n| n.host.clone())
+}
+
 /// The user of a host's gateway on its router, and of every host's gateway on the others'.
 pub const GATEWAY: &str = "gateway";
+/// The reference host's clock readings, the one query that crosses hosts.
+const CLOCK: &str = "clock";
+
 /// The user of `eyegate recording play`, admitted where the file sets `playback`.
 pub const PLAYER: &str = "player";
 
@@ -55,12 +73,18 @@ impl Rights {
         self.watch_alive |= other.watch_alive;
     }
 
-    /// What crosses to or from another host on an identity's behalf: its data and its
-    /// liveliness, never its files (each host serves its own).
+    /// What crosses to or from another host on an identity's behalf: its data, its
+    /// liveliness and the clock's readings, never its files (each host serves its own).
     fn across_hosts(&self) -> Rights {
+        let clock = |keys: &BTreeSet<String>| {
+            keys.iter()
+                .filter(|k| *k == CLOCK)
+                .cloned()
+                .collect::<BTreeSet<_>>()
+        };
         Rights {
-            serve: BTreeSet::new(),
-            fetch: BTreeSet::new(),
+            serve: clock(&self.serve),
+            fetch: clock(&self.fetch),
             ..self.clone()
         }
     }
@@ -80,7 +104,9 @@ pub fn node_rights(node: &NodeSpec) -> Rights {
         "detector" => rights.subscribe = set(["reference"]),
         "solver" => rights.subscribe = set(["features/*", "reference"]),
         "arbiter" => {
-            rights.subscribe = set(["gaze", "motion", "camera/*", "health/*", "command"]);
+            rights.subscribe = set([
+                "gaze", "motion", "camera/*", "health/*", "command", "clock/*",
+            ]);
             rights.watch_alive = true;
         }
         "beamsim" | "interlock" => rights.subscribe = set(["gate"]),
@@ -100,13 +126,15 @@ pub fn node_rights(node: &NodeSpec) -> Rights {
     rights
 }
 
-/// The launcher's: its events and health, the files it serves, and (for its summary)
-/// everything of the room on its own host.
+/// The launcher's: its events and health, the files it serves, (for its summary)
+/// everything of the room on its own host; the hosts' clocks (the reference host's serves
+/// its readings, the others fetch them and publish their offsets).
 pub fn launcher_rights() -> Rights {
     Rights {
-        put: set([&format!("health/{LAUNCHER}"), "events"]),
+        put: set([&format!("health/{LAUNCHER}"), "events", "clock/*"]),
         subscribe: set(["**"]),
-        serve: set(["calibration", "plan", "launch"]),
+        serve: set(["calibration", "plan", "launch", "clock"]),
+        fetch: set(["clock"]),
         ..Rights::default()
     }
 }
@@ -439,11 +467,20 @@ impl RouterPolicy {
             }
             // A publisher learns whether anyone reads it; a local process where the files
             // are served (another host's queries would only time out at its gateway).
-            let mut declarations = vec!["declare_subscriber"];
             if subject.local {
-                declarations.push("declare_queryable");
+                rule(
+                    "egress",
+                    &["declare_subscriber", "declare_queryable"],
+                    vec![all.clone()],
+                );
+            } else {
+                rule("egress", &["declare_subscriber"], vec![all.clone()]);
+                rule(
+                    "egress",
+                    &["declare_queryable"],
+                    vec![format!("eyegate/{room}/{CLOCK}")],
+                );
             }
-            rule("egress", &declarations, vec![all.clone()]);
             let subject_id = format!("s{index}");
             subjects.push(match &subject.matches {
                 Match::User(user) => json!({ "id": subject_id, "usernames": [user] }),

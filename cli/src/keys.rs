@@ -61,6 +61,18 @@ impl KeyDir {
     }
 }
 
+/// What a launcher may publish: its health and events, and, on a file of several hosts, the
+/// reference host's clock readings (`clock`) and each host's clock against it.
+pub fn launcher_publishes(file: &LaunchFile) -> Vec<String> {
+    let mut keys = vec![format!("health/{LAUNCHER}"), "events".to_owned()];
+    let hosts = crate::access::hosts(file);
+    if hosts.len() > 1 {
+        keys.push("clock".to_owned());
+        keys.extend(hosts.iter().map(|h| format!("clock/{h}")));
+    }
+    keys
+}
+
 /// What a node may publish, below `eyegate/<room>/`, by what it runs.
 pub fn publishes(node: &NodeSpec) -> Vec<String> {
     let name = node.name.get_ref();
@@ -134,7 +146,7 @@ pub fn ensure(
         LAUNCHER,
         Role::Node,
         public(&launcher, &room),
-        vec![format!("health/{LAUNCHER}"), "events".into()],
+        launcher_publishes(file),
     );
     for node in &file.nodes {
         let name = node.name.get_ref();

@@ -7,6 +7,7 @@
 
 mod auth;
 mod camera;
+mod clock;
 mod command;
 mod event;
 mod features;
@@ -23,6 +24,7 @@ mod wire;
 
 pub use auth::{KeyError, SecretKey, random_bytes, to_hex};
 pub use camera::{CameraState, CameraStatus, StrobeState};
+pub use clock::{ClockOffset, ClockReading};
 pub use command::{COMMAND_WINDOW_NS, Command, OperatorCommand, ReferenceEpoch};
 pub use event::{Event, EventKind};
 pub use features::{

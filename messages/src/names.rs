@@ -4,6 +4,7 @@ use std::fmt;
 use std::marker::PhantomData;
 
 use crate::camera::CameraState;
+use crate::clock::ClockOffset;
 use crate::command::{OperatorCommand, ReferenceEpoch};
 use crate::event::Event;
 use crate::features::Features;
@@ -174,6 +175,21 @@ impl Names {
         Topic::new(self.key("reference"))
     }
 
+    /// A host's clock against the reference host's.
+    pub fn clock(&self, host: &NodeName) -> Topic<ClockOffset> {
+        Topic::new(self.key(&format!("clock/{host}")))
+    }
+
+    /// Every host's clock.
+    pub fn clock_all(&self) -> Topic<ClockOffset> {
+        Topic::new(self.key("clock/*"))
+    }
+
+    /// Queryable of the reference host's launcher: its realtime clock, sealed.
+    pub fn clock_query(&self) -> String {
+        self.key("clock")
+    }
+
     /// Queryable serving the calibration file's text.
     pub fn calibration(&self) -> String {
         self.key("calibration")
@@ -236,6 +252,7 @@ pub enum TopicKind {
     Events,
     Command,
     Reference,
+    Clock(NodeName),
 }
 
 impl TopicKind {
@@ -252,6 +269,7 @@ impl TopicKind {
             TopicKind::Events => "Event",
             TopicKind::Command => "OperatorCommand",
             TopicKind::Reference => "ReferenceEpoch",
+            TopicKind::Clock(_) => "ClockOffset",
         }
     }
 }
@@ -270,6 +288,7 @@ impl Names {
             ("features", t) => TopicKind::Features(camera(t)?),
             ("preview", t) => TopicKind::Preview(camera(t)?),
             ("health", Some(node)) => TopicKind::Health(NodeName::new(node).ok()?),
+            ("clock", Some(host)) => TopicKind::Clock(NodeName::new(host).ok()?),
             ("motion", None) => TopicKind::Motion,
             ("gaze", None) => TopicKind::Gaze,
             ("gate", None) => TopicKind::Gate,
@@ -294,6 +313,7 @@ impl Names {
             TopicKind::Events => self.events().key,
             TopicKind::Command => self.command().key,
             TopicKind::Reference => self.reference().key,
+            TopicKind::Clock(host) => self.clock(host).key,
         }
     }
 
@@ -370,6 +390,7 @@ mod tests {
             TopicKind::Events,
             TopicKind::Command,
             TopicKind::Reference,
+            TopicKind::Clock(NodeName::new("beam").unwrap()),
         ] {
             let key = n.key_of(&kind);
             assert_eq!(n.classify(&key), Some(kind.clone()), "{key}");
@@ -379,6 +400,7 @@ mod tests {
         assert_eq!(n.classify("eyegate/room1/features/middle"), None);
         assert_eq!(n.classify("eyegate/room1/gaze/left"), None);
         assert_eq!(n.classify("eyegate/room1/calibration"), None);
+        assert_eq!(n.classify("eyegate/room1/clock"), None);
     }
 
     #[test]

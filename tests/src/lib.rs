@@ -239,7 +239,19 @@ impl Launch {
     /// with shared memory of its own (a tmpfs on /dev/shm and /tmp/iceoryx2, seen only
     /// there), as on a machine of its own.
     pub fn start_host(netns: &str, launch_file: &Path, host: &str, extra: &[&str]) -> Launch {
+        Launch::start_host_with_env(netns, launch_file, host, extra, &[])
+    }
+
+    /// [`Launch::start_host`] with `env` set for the host's every process.
+    pub fn start_host_with_env(
+        netns: &str,
+        launch_file: &Path,
+        host: &str,
+        extra: &[&str],
+        env: &[(&str, &str)],
+    ) -> Launch {
         let mut command = Command::new("ip");
+        command.envs(env.iter().copied());
         command.args(["netns", "exec", netns, "sh", "-c"]);
         // `ip netns exec` gives the command a mount namespace of its own: these mounts stay
         // inside it. `exec` keeps the launcher the process the test signals.

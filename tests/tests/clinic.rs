@@ -88,6 +88,16 @@ fn make_pki(dir: &Path) {
     }
 }
 
+/// libfaketime's library (Debian's `faketime` package), for a host whose clock is off.
+fn faketime_library() -> std::path::PathBuf {
+    let found = std::fs::read_dir("/usr/lib")
+        .unwrap()
+        .flatten()
+        .map(|e| e.path().join("faketime/libfaketimeMT.so.1"))
+        .find(|p| p.is_file());
+    found.expect("libfaketime (apt-get install faketime; cargo xtask test installs it)")
+}
+
 /// What a `bus_probe` in `netns` subscribing to the gate (what the beam PC may read)
 /// received in 1.5 s, as (samples, gate samples); a probe whose session could not even open
 /// received nothing.
@@ -380,7 +390,9 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     for (host, (b, d)) in ["treatment", "beam"].iter().zip(before.iter().zip(&during)) {
         assert!(
             *b > 0 && *d * 2 >= *b,
-            "host {host}: {d} gate messages during the control link's cut, {b} before"
+            "host {host}: {d} gate messages during the control link's cut, {b} before; the beam \
+             PC's log:\n{}",
+            beam.seen.join("\n")
         );
     }
     if let Some(last) = beam.seen[mark..]
@@ -435,6 +447,41 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     eprintln!(
         "beam link restored: beam on {:?} later: {line}",
         seen_at.duration_since(restored)
+    );
+
+    // The treatment PC's realtime clock 30 ms ahead (libfaketime on its every process; the
+    // monotonic clocks untouched), restarted so: the beam PC's launcher measures its own
+    // clock 30 ms behind the arbiter's host's and the arbiter latches on it, and the beam PC
+    // refuses the gate's messages as dated in its future: no beam.
+    treatment.signal(libc::SIGTERM);
+    let status = treatment.wait_exit(Duration::from_secs(30));
+    assert!(status.success(), "host treatment: {status}");
+    let mark = beam.mark();
+    let faketime = faketime_library();
+    let mut treatment = Launch::start_host_with_env(
+        treatment_ns,
+        &file,
+        "treatment",
+        &[],
+        &[
+            ("LD_PRELOAD", faketime.to_str().unwrap()),
+            ("FAKETIME", "+0.030"),
+            ("FAKETIME_DONT_FAKE_MONOTONIC", "1"),
+        ],
+    );
+    let (latched, _) = treatment.wait_for("the arbiter's latch on a host's clock", minutes, |l| {
+        l.contains("latched clock_skew: host ")
+    });
+    eprintln!("treatment PC 30 ms ahead: {latched}");
+    let (measured, _) = beam.wait_for("the beam PC's clock measured", minutes, |l| {
+        l.contains("clock of host beam: -")
+    });
+    eprintln!("treatment PC 30 ms ahead: {measured}");
+    beam.drain();
+    let on = beam.seen[mark..].iter().find(|l| l.contains("BEAM ON"));
+    assert!(
+        on.is_none(),
+        "the beam came on with the treatment PC's clock 30 ms ahead: {on:?}"
     );
 
     for launch in [&mut control, &mut beam, &mut treatment] {

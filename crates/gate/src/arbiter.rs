@@ -102,6 +102,8 @@ pub enum Input {
     Health(Health),
     Camera(CameraState),
     Command(OperatorCommand),
+    /// A host's clock against this host's, as that host's launcher measured it.
+    HostClock(messages::ClockOffset),
     /// An input that did not decode or authenticate, and what it was.
     Garbage(String),
     Tick,
@@ -185,6 +187,7 @@ impl Arbiter {
             Input::Gaze(gaze) => Some(logic.on_gaze(gaze, mono, real)),
             Input::Motion(motion) => logic.on_motion(motion, mono, real),
             Input::Health(h) => logic.on_health(&h, mono, real),
+            Input::HostClock(c) => logic.on_host_clock(&c, mono, real),
             Input::Camera(c) => {
                 // The demo arms itself; a real camera in the room ends that for good.
                 if self.auto_armed && c.backend != "sim" {

@@ -15,5 +15,6 @@ pub mod logic;
 pub use arbiter::{Arbiter, Options};
 pub use dead_man::{DeadMan, Now};
 pub use logic::{
-    CLOCK_SKEW_LIMIT_NS, FRAME_DROP_LIMIT, GateLogic, MIN_CONFIDENCE, Notice, SIGMAS, Settings,
+    CLOCK_SKEW_LIMIT_NS, FRAME_DROP_LIMIT, GateLogic, HOST_CLOCK_LIMIT_NS, MIN_CONFIDENCE, Notice,
+    SIGMAS, Settings,
 };

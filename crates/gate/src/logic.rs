@@ -26,6 +26,11 @@ pub const FRAME_DROP_LIMIT: u32 = 10;
 /// A producer's clock this far from ours, or a step of our own realtime clock this large
 /// against our monotonic one, is clock skew (PTP keeps a clinic's hosts within microseconds).
 pub const CLOCK_SKEW_LIMIT_NS: i64 = 50_000_000;
+/// How far another host's clock may stand from the arbiter's host's, as its launcher
+/// measures it over the bus, beyond half the round trip of the measurement: further, the
+/// beam interface's checks of the gate's times (2 ms, dead_man.rs) and the messages' own
+/// times cannot be trusted, and the arbiter latches. PTP keeps hosts within microseconds.
+pub const HOST_CLOCK_LIMIT_NS: i64 = 10_000_000;
 
 #[derive(Clone, Debug)]
 pub struct Settings {
@@ -317,6 +322,35 @@ impl GateLogic {
             self.latch(
                 Reason::NodeFailed,
                 format!("node {} reports failure: {}", health.node, health.detail),
+            );
+        }
+        self.worsened(mono_ns, real_ns)
+    }
+
+    /// Another host's clock against ours: beyond [`HOST_CLOCK_LIMIT_NS`] (net of half the
+    /// measurement's round trip), latched.
+    pub fn on_host_clock(
+        &mut self,
+        clock: &messages::ClockOffset,
+        mono_ns: i64,
+        real_ns: i64,
+    ) -> Option<Decision> {
+        self.clock(mono_ns, real_ns);
+        let off = clock.offset_ns.saturating_abs();
+        if off.saturating_sub(clock.round_trip_ns.max(0) / 2) > HOST_CLOCK_LIMIT_NS {
+            self.latch(
+                Reason::ClockSkew,
+                format!(
+                    "host {}'s clock is {:.1} ms {} the arbiter's host's (round trip {:.1} ms)",
+                    clock.host,
+                    off as f64 / 1e6,
+                    if clock.offset_ns < 0 {
+                        "behind"
+                    } else {
+                        "ahead of"
+                    },
+                    clock.round_trip_ns as f64 / 1e6
+                ),
             );
         }
         self.worsened(mono_ns, real_ns)

@@ -435,6 +435,7 @@ impl Steps {
                 Arrival::Health(h) => Some(Input::Health(h.clone())),
                 Arrival::Camera(c) => Some(Input::Camera(c.clone())),
                 Arrival::Command(c) => Some(Input::Command(c.clone())),
+                Arrival::HostClock(c) => Some(Input::HostClock(c.clone())),
                 Arrival::Tick => Some(Input::Tick),
             };
             self.next_arrival += 1;

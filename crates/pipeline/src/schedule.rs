@@ -50,6 +50,8 @@ pub enum Arrival {
     Health(Health),
     Camera(CameraState),
     Command(OperatorCommand),
+    /// A host's clock against the arbiter's host's.
+    HostClock(messages::ClockOffset),
     /// A moment the arbiter published a gate message. Its ticks in between changed nothing:
     /// every tick that inhibits or restarts the settle time publishes.
     Tick,
@@ -224,6 +226,11 @@ impl Schedule {
                             if !s.epochs.contains(&r.epoch) {
                                 s.epochs.push(r.epoch);
                             }
+                        }
+                    }
+                    TopicKind::Clock(_) => {
+                        if let Ok(c) = serde_json::from_slice::<messages::ClockOffset>(&data) {
+                            s.timeline.push((log_ns, Arrival::HostClock(c)));
                         }
                     }
                     TopicKind::Preview(_) | TopicKind::Events => {}

@@ -6,8 +6,9 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use messages::{
-    CameraId, CameraState, Event, Features, Gate, Gaze, Health, Message, Motion, Names,
-    OperatorCommand, Preview, ReferenceEpoch, TopicKind, WIRE_VERSION, WireError, decode, encode,
+    CameraId, CameraState, ClockOffset, Event, Features, Gate, Gaze, Health, Message, Motion,
+    Names, OperatorCommand, Preview, ReferenceEpoch, TopicKind, WIRE_VERSION, WireError, decode,
+    encode,
 };
 
 /// MCAP profile and library strings of eyegate recordings.
@@ -198,6 +199,10 @@ macro_rules! each_kind {
                 type $ty = OperatorCommand;
                 $body
             }
+            TopicKind::Clock(_) => {
+                type $ty = ClockOffset;
+                $body
+            }
         }
     };
 }
@@ -230,6 +235,12 @@ produced_field!(
 impl Produced for Preview {
     fn produced_ns(&self) -> Option<i64> {
         Some(self.stamp.capture_ns)
+    }
+}
+
+impl Produced for ClockOffset {
+    fn produced_ns(&self) -> Option<i64> {
+        Some(self.measured_ns)
     }
 }
 

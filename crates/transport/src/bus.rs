@@ -524,13 +524,22 @@ impl Bus {
 
     /// Answers every query on `key` with `body` (the calibration or plan file's text).
     pub fn serve(&self, key: &str, body: Vec<u8>) -> Result<Queryable, BusError> {
+        self.serve_with(key, move || body.clone())
+    }
+
+    /// Answers every query on `key` with what `answer` makes at that moment (a clock's
+    /// reading).
+    pub fn serve_with<F>(&self, key: &str, answer: F) -> Result<Queryable, BusError>
+    where
+        F: Fn() -> Vec<u8> + Send + Sync + 'static,
+    {
         let queryable = self
             .session
             .declare_queryable(key.to_owned())
             .callback(move |query| {
                 let reply_key = query.key_expr().clone();
                 // A failed reply only means the asker went away.
-                let _ = query.reply(reply_key, body.clone()).wait();
+                let _ = query.reply(reply_key, answer()).wait();
             })
             .wait()
             .map_err(|e| BusError::Declare {

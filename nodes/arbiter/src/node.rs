@@ -45,6 +45,8 @@ pub fn run(
         inbox.subscribe(bus, &names.camera_state(CameraId::Left), Input::Camera)?,
         inbox.subscribe(bus, &names.camera_state(CameraId::Right), Input::Camera)?,
         inbox.subscribe(bus, &names.command(), Input::Command)?,
+        // The other hosts' clocks, as their launchers measure them against this host's.
+        inbox.subscribe(bus, &names.clock_all(), Input::HostClock)?,
         inbox.watch_alive(bus, Input::Alive)?,
     ];
     let gate_publisher = context.bus.publisher(&names.gate())?;

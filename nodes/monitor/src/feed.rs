@@ -187,8 +187,9 @@ impl Feed {
                     self.event(&e)
                 }
             }),
-            // Commands and reference epochs: the arbiter's events say what they did.
-            TopicKind::Command | TopicKind::Reference => Ok(()),
+            // Commands, reference epochs and hosts' clocks: the arbiter's events say what
+            // they did.
+            TopicKind::Command | TopicKind::Reference | TopicKind::Clock(_) => Ok(()),
         };
         if decoded.is_err() {
             self.lock().undecodable += 1;

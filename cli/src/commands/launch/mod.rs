@@ -14,6 +14,7 @@ use toml::Spanned;
 use transport::{Bus, BusConfig, TlsFiles};
 
 mod awake;
+mod clock;
 mod shm;
 mod status;
 mod summary;
@@ -798,6 +799,29 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
     };
     let events = bus.publisher(&names.events())?;
     let _served = serve_files(&bus, &prepared.checked)?;
+    // On a file of several hosts: the arbiter's host serves its clock, the others measure
+    // theirs against it.
+    let clock_stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let file_hosts = crate::access::hosts(&prepared.checked.file);
+    let reference = crate::access::reference_host(&prepared.checked.file);
+    let mut _clock_served = None;
+    if let (Some(host), Some(reference), true) = (
+        args.host.as_deref(),
+        reference,
+        keys.is_some() && file_hosts.len() > 1,
+    ) {
+        if host == reference {
+            _clock_served = Some(clock::serve(&bus, host)?);
+        } else {
+            clock::keep_measuring(
+                bus.clone(),
+                host.to_owned(),
+                reference,
+                clock_stop.clone(),
+                |line| eprintln!("{line}"),
+            )?;
+        }
+    }
     let announce = |kind: EventKind, text: String| {
         // The log line is the record of last resort; a failed put must not stop supervision.
         let _ = events.put(&Event::new(
@@ -912,6 +936,7 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
     } else {
         "--for elapsed"
     };
+    clock_stop.store(true, std::sync::atomic::Ordering::Relaxed);
     terminal.log(&format!("[eyegate] stopping ({why})"));
     let duration_s = started_at.elapsed().as_secs_f64();
     // The router last: the nodes' final messages (the cameras' states on SIGTERM) still

@@ -534,7 +534,10 @@ pub fn collect(bus: &Bus, shared: &Shared) -> Result<Vec<Subscription>, BusError
                     TopicKind::Motion => opened(&bytes).map(|m| lock(&c).on_motion(m)),
                     TopicKind::Events => opened(&bytes).map(|m| lock(&c).on_event(m)),
                     TopicKind::Health(_) => opened(&bytes).map(|m| lock(&c).on_health(m)),
-                    TopicKind::Preview(_) | TopicKind::Command | TopicKind::Reference => Some(()),
+                    TopicKind::Preview(_)
+                    | TopicKind::Command
+                    | TopicKind::Reference
+                    | TopicKind::Clock(_) => Some(()),
                 };
                 if counted.is_none() {
                     lock(&c).undecodable += 1;
