@@ -398,7 +398,15 @@ pub fn room_endpoints_keys(
     file: &Path,
 ) -> anyhow::Result<(messages::Room, Vec<String>, Option<std::path::PathBuf>)> {
     let checked = load(file)?;
-    let mut listen = checked.file.zenoh.listen.clone();
+    // A tool joins the host's router on loopback (the `tls/` endpoints are for other hosts).
+    let mut listen: Vec<String> = checked
+        .file
+        .zenoh
+        .listen
+        .iter()
+        .filter(|e| Endpoint::parse(e).is_some_and(|e| e.protocol == "tcp" && e.is_loopback()))
+        .cloned()
+        .collect();
     if listen.is_empty() {
         listen.push(DEFAULT_LISTEN.to_owned());
     }

@@ -181,8 +181,15 @@ pub fn verify(
         );
     }
     let not_after = validity.not_after.to_datetime();
+    let common_name = parsed
+        .subject()
+        .iter_common_name()
+        .next()
+        .and_then(|cn| cn.as_str().ok())
+        .map(str::to_owned);
     Ok(CertificateFacts {
         names,
+        common_name,
         days_left: (not_after - OffsetDateTime::now_utc()).whole_days(),
     })
 }
@@ -191,6 +198,8 @@ pub fn verify(
 #[derive(Debug)]
 pub struct CertificateFacts {
     pub names: Vec<String>,
+    /// The subject's common name: the other hosts' access control knows a host by it.
+    pub common_name: Option<String>,
     pub days_left: i64,
 }
 

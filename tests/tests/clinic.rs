@@ -88,6 +88,21 @@ fn make_pki(dir: &Path) {
     }
 }
 
+/// `iptables ACTION RULE...` inside `netns`.
+fn iptables(netns: &str, action: &str, rule: &[&str]) {
+    let output = Command::new("ip")
+        .args(["netns", "exec", netns, "iptables", action])
+        .args(rule)
+        .output()
+        .expect("run iptables");
+    assert!(
+        output.status.success(),
+        "iptables {action} {}: {}",
+        rule.join(" "),
+        String::from_utf8_lossy(&output.stderr)
+    );
+}
+
 /// libfaketime's library (Debian's `faketime` package), for a host whose clock is off.
 fn faketime_library() -> std::path::PathBuf {
     let found = std::fs::read_dir("/usr/lib")
@@ -209,6 +224,27 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     let shown = text(&refused);
     assert!(!refused.status.success(), "{shown}");
     assert!(shown.contains("does not name 10.77.2.1"), "{shown}");
+    // One naming both addresses but issued to another name: the other hosts' access
+    // control would know the treatment PC by that name, so it is refused too.
+    run_ok(&[
+        "pki",
+        "issue",
+        pki_arg,
+        "--name",
+        "treatment-pc",
+        "--ip",
+        "10.77.1.1",
+        "--ip",
+        "10.77.2.1",
+    ]);
+    let text_renamed = std::fs::read_to_string(&file)
+        .unwrap()
+        .replace("/pki/treatment.", "/pki/treatment-pc.");
+    std::fs::write(&wrong_file, text_renamed).unwrap();
+    let refused = eyegate(&["check", wrong_file.to_str().unwrap()]);
+    let shown = text(&refused);
+    assert!(!refused.status.success(), "{shown}");
+    assert!(shown.contains("is issued to \"treatment-pc\""), "{shown}");
 
     let hosts = Hosts::new(&["treatment", "beam", "control"]);
     let beam_link = hosts.link(
@@ -379,13 +415,15 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     ];
     control_link.set_up(true);
     beam.drain();
-    let offs = beam.seen[mark..]
+    let off_lines: Vec<&String> = beam.seen[mark..]
         .iter()
         .filter(|l| l.contains("BEAM OFF"))
-        .count();
+        .collect();
+    let offs = off_lines.len();
     eprintln!(
         "gate messages in 1.5 s (treatment, beam): {before:?} before the control link's cut, \
-         {during:?} during it; {offs} momentary beam-offs during it"
+         {during:?} during it; {offs} momentary beam-offs during it, the first: {:?}",
+        &off_lines[..offs.min(3)]
     );
     for (host, (b, d)) in ["treatment", "beam"].iter().zip(before.iter().zip(&during)) {
         assert!(
@@ -447,6 +485,58 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     eprintln!(
         "beam link restored: beam on {:?} later: {line}",
         seen_at.duration_since(restored)
+    );
+
+    // The beam link 1 % lossy for 5 s (iptables' statistic match inside the beam PC's
+    // namespace: this kernel has no netem). Wherever a fresh ENABLE does not arrive in time
+    // the beam goes off and says why; once the loss ends the beam comes back with the
+    // arbiter's next fresh ENABLE, or, where the arbiter latched a fault meanwhile (each
+    // latch is logged), only after an operator's reset.
+    let (beam_mark, treatment_mark) = (beam.mark(), treatment.mark());
+    let drop_rule = [
+        "INPUT", "-i", "vtb1", "-m", "statistic", "--mode", "random", "--probability", "0.01",
+        "-j", "DROP",
+    ];
+    iptables(beam_ns, "-A", &drop_rule);
+    std::thread::sleep(Duration::from_secs(5));
+    iptables(beam_ns, "-D", &drop_rule);
+    let loss_ended = Instant::now();
+    beam.drain();
+    treatment.drain();
+    let offs: Vec<&String> = beam.seen[beam_mark..]
+        .iter()
+        .filter(|l| l.contains("BEAM OFF"))
+        .collect();
+    let latches: Vec<&String> = treatment.seen[treatment_mark..]
+        .iter()
+        .filter(|l| l.contains("latched "))
+        .collect();
+    eprintln!(
+        "beam link 1 % lossy for 5 s: {} beam-offs ({:?}), the arbiter latched {latches:?}",
+        offs.len(),
+        &offs[..offs.len().min(3)]
+    );
+    for off in &offs {
+        assert!(off.contains("BEAM OFF ("), "a beam-off without its reason: {off}");
+    }
+    let back_mark = beam.mark();
+    if !latches.is_empty() {
+        let reset = Command::new("ip")
+            .args(["netns", "exec", treatment_ns])
+            .arg(bin_dir().join("eyegate"))
+            .args(["command", "reset", "--room", &room])
+            .args(["--connect", local, "--keys"])
+            .arg(scratch.join("keys"))
+            .output()
+            .expect("run eyegate command");
+        eprintln!("reset: {}", text(&reset).trim());
+    }
+    let (line, _) = beam.wait_for_since(back_mark, "the beam back after the loss", minutes, |l| {
+        l.contains("BEAM ON")
+    });
+    eprintln!(
+        "beam link lossless again: beam on {:?} later: {line}",
+        loss_ended.elapsed()
     );
 
     // The treatment PC's realtime clock 30 ms ahead (libfaketime on its every process; the

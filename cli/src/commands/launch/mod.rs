@@ -87,6 +87,7 @@ fn router_plan(checked: &Checked, zenoh: &ZenohSection, here: bool) -> anyhow::R
 /// low-latency links, never writes to another host's socket (docs/clinic.md).
 fn gateway_plan(
     checked: &Checked,
+    host: Option<&str>,
     zenoh: &ZenohSection,
     local: &[String],
     here: bool,
@@ -117,6 +118,19 @@ fn gateway_plan(
         .collect();
     let facts = crate::pki::verify(&files.ca, &files.cert, &files.key, &dialled)
         .with_context(|| format!("{}: this host's TLS certificates", file.display()))?;
+    // The other hosts' routers grant this host its rights by its certificate's name.
+    if let Some(host) = host
+        && facts.common_name.as_deref() != Some(host)
+    {
+        anyhow::bail!(
+            "{}: {} is issued to {:?}, but this host is {host:?} in the file: the other hosts \
+             know a host by its certificate's common name (issue one with `eyegate pki issue \
+             DIR --name {host} ...`)",
+            file.display(),
+            files.cert.display(),
+            facts.common_name.as_deref().unwrap_or("no common name")
+        );
+    }
     // A link closes when its certificate expires: say so while there is time to renew.
     if facts.days_left < 30 {
         eprintln!(
@@ -427,7 +441,7 @@ fn prepare(file: &Path, host: Option<&str>, here: bool) -> anyhow::Result<Prepar
     }
     refuse_auto_arm_with_real_cameras(&checked)?;
     let router = router_plan(&checked, &zenoh, here)?;
-    let gateway = gateway_plan(&checked, &zenoh, &local, here)?;
+    let gateway = gateway_plan(&checked, host, &zenoh, &local, here)?;
     if let (Some(keys), Some(entry)) = (key_dir(&checked)?, &checked.file.keys)
         && !checked.file.generate_keys
         && let Err(e) = crate::keys::check(&keys, &checked.file, host)
