@@ -680,7 +680,9 @@ mod tests {
         let beam = host_rights(&file, "beam");
         assert!(beam.subscribe.contains("gate") && !beam.subscribe.contains("**"));
         assert!(!beam.put.contains("gate") && !beam.put.contains("command"));
-        assert!(beam.fetch.is_empty() && beam.serve.is_empty());
+        // Of the files, only the clock's readings cross hosts.
+        assert_eq!(beam.fetch, set(["clock"]));
+        assert_eq!(beam.serve, set(["clock"]));
         let control = host_rights(&file, "control");
         assert!(control.put.contains("command") && control.subscribe.contains("**"));
         assert!(!control.put.contains("gate"));

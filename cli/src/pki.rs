@@ -5,7 +5,7 @@
 use std::fs;
 use std::io::Write;
 use std::net::IpAddr;
-use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
@@ -245,17 +245,7 @@ fn read(path: &Path) -> anyhow::Result<String> {
 
 /// A private key readable by others is refused, as the nodes' keys are.
 fn read_secret(path: &Path) -> anyhow::Result<String> {
-    let mode = fs::metadata(path)
-        .with_context(|| format!("reading {}", path.display()))?
-        .permissions()
-        .mode();
-    anyhow::ensure!(
-        mode & 0o077 == 0,
-        "{}: a private key readable by others (mode {:o}; chmod 600 it)",
-        path.display(),
-        mode & 0o777
-    );
-    read(path)
+    nodekit::read_private(path)
 }
 
 fn pem_der(path: &Path) -> anyhow::Result<Vec<u8>> {
@@ -282,6 +272,7 @@ fn write_new(path: &Path, text: &str, mode: u32) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::os::unix::fs::PermissionsExt;
 
     fn fresh(tag: &str) -> PkiDir {
         let dir = std::env::temp_dir().join(format!("eyegate-pki-{tag}-{}", std::process::id()));
@@ -358,7 +349,7 @@ mod tests {
         assert!(e.contains("not a CA certificate"), "{e}");
         fs::set_permissions(pki.key("beam"), fs::Permissions::from_mode(0o644)).unwrap();
         let e = says(verify(&pki.ca(), &pki.cert("beam"), &pki.key("beam"), &[]));
-        assert!(e.contains("readable by others"), "{e}");
+        assert!(e.contains("readable by group or others"), "{e}");
         assert!(issue(&pki, "no-address", &[], &[], 10).is_err());
         assert!(issue(&pki, "../escape", &[ip], &[], 10).is_err());
         fs::remove_dir_all(&pki.0).unwrap();

@@ -48,6 +48,15 @@ fn clinic_file(room: &str, scratch: &Path) -> std::path::PathBuf {
             format!("keys = \"{}/keys\"", scratch.display()),
         ),
         ("\"pki/", format!("\"{}/pki/", scratch.display())),
+        // The page served to the control room's network: over HTTPS with the control PC's
+        // certificate.
+        (
+            "args = { http = \"127.0.0.1:8080\" }",
+            format!(
+                "args = {{ http = \"{PAGE}\", tls_cert = \"{0}/pki/control.pem\", tls_key = \"{0}/pki/control.key\" }}",
+                scratch.display()
+            ),
+        ),
     ] {
         assert!(
             text.contains(from),
@@ -58,6 +67,28 @@ fn clinic_file(room: &str, scratch: &Path) -> std::path::PathBuf {
     let path = scratch.join("clinic.toml");
     std::fs::write(&path, tests::moved(&text, room, 7447)).unwrap();
     path
+}
+
+/// Where the control PC serves the monitor's page.
+const PAGE: &str = "10.77.2.2:8443";
+
+/// `curl ARGS...` inside `netns`: its status and output.
+fn curl(netns: &str, args: &[&str]) -> (bool, String) {
+    let output = Command::new("ip")
+        .args([
+            "netns",
+            "exec",
+            netns,
+            "curl",
+            "--silent",
+            "--show-error",
+            "--max-time",
+            "3",
+        ])
+        .args(args)
+        .output()
+        .expect("run curl");
+    (output.status.success(), text(&output))
 }
 
 fn run_ok(args: &[&str]) -> String {
@@ -266,6 +297,94 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     });
     treatment.drain();
     control.drain();
+
+    // The control room's page: HTTPS only, nothing of the room before signing in, the feed
+    // for the page's own origin only, sign-in paused after 5 failures.
+    let ca_arg = pki.join("ca.pem");
+    let ca_arg = ca_arg.to_str().unwrap();
+    let control_ns = hosts.ns("control");
+    let page = format!("https://{PAGE}");
+    let (ok, shown) = curl(control_ns, &["--cacert", ca_arg, &format!("{page}/")]);
+    assert!(
+        ok && shown.contains("<html"),
+        "the page over HTTPS: {shown}"
+    );
+    let (ok, shown) = curl(control_ns, &[&format!("http://{PAGE}/")]);
+    assert!(
+        !ok || !shown.contains("<html"),
+        "the page over plain HTTP: {shown}"
+    );
+    let (_, shown) = curl(
+        control_ns,
+        &["--cacert", ca_arg, &format!("{page}/api/recordings")],
+    );
+    assert!(
+        shown.contains("sign in"),
+        "the recordings before signing in: {shown}"
+    );
+    let upgrade = |origin: &str| {
+        curl(
+            control_ns,
+            &[
+                "--cacert",
+                ca_arg,
+                "--http1.1",
+                "--include",
+                "--max-time",
+                "2",
+                "-H",
+                "Connection: Upgrade",
+                "-H",
+                "Upgrade: websocket",
+                "-H",
+                "Sec-WebSocket-Version: 13",
+                "-H",
+                "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==",
+                "-H",
+                &format!("Origin: {origin}"),
+                &format!("{page}/feed"),
+            ],
+        )
+        .1
+    };
+    let foreign = upgrade("https://elsewhere.example");
+    assert!(
+        foreign.contains(" 403"),
+        "the feed for another site's page: {foreign}"
+    );
+    let own = upgrade(&page);
+    assert!(
+        own.contains(" 101"),
+        "the feed for the page's own origin: {own}"
+    );
+    assert!(
+        own.contains("\"sign_in\":true") && own.contains("\"events\":[]"),
+        "the feed before signing in shows nothing of the room: {own}"
+    );
+    let mut answers = Vec::new();
+    for _ in 0..6 {
+        let (_, shown) = curl(
+            control_ns,
+            &[
+                "--cacert",
+                ca_arg,
+                "--include",
+                "-H",
+                "Content-Type: application/json",
+                "--data",
+                "{\"operator\":\"operator\",\"key\":\"00\"}",
+                &format!("{page}/api/login"),
+            ],
+        );
+        answers.push(shown.lines().next().unwrap_or("").to_owned());
+    }
+    assert!(
+        answers[..5].iter().all(|a| a.contains(" 403")) && answers[5].contains(" 429"),
+        "6 failed sign-ins: {answers:?}"
+    );
+    eprintln!(
+        "the control room's page: HTTPS only, locked before sign-in, own origin only, 6 failed sign-ins: {answers:?}"
+    );
 
     // Who receives the room on the beam link: the beam PC's certificate (the control that
     // the probe works), then strangers. Each shows the gateways' password too (every host
@@ -494,8 +613,17 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     // latch is logged), only after an operator's reset.
     let (beam_mark, treatment_mark) = (beam.mark(), treatment.mark());
     let drop_rule = [
-        "INPUT", "-i", "vtb1", "-m", "statistic", "--mode", "random", "--probability", "0.01",
-        "-j", "DROP",
+        "INPUT",
+        "-i",
+        "vtb1",
+        "-m",
+        "statistic",
+        "--mode",
+        "random",
+        "--probability",
+        "0.01",
+        "-j",
+        "DROP",
     ];
     iptables(beam_ns, "-A", &drop_rule);
     std::thread::sleep(Duration::from_secs(5));
@@ -517,7 +645,10 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
         &offs[..offs.len().min(3)]
     );
     for off in &offs {
-        assert!(off.contains("BEAM OFF ("), "a beam-off without its reason: {off}");
+        assert!(
+            off.contains("BEAM OFF ("),
+            "a beam-off without its reason: {off}"
+        );
     }
     let back_mark = beam.mark();
     if !latches.is_empty() {

@@ -9,6 +9,7 @@ mod inbox;
 pub mod preview;
 mod reference;
 pub mod sched;
+mod secret;
 mod shutdown;
 mod throttle;
 
@@ -18,5 +19,6 @@ pub use command::issue_command;
 pub use health::{HEALTH_PERIOD, HealthReporter, LatencyWindow};
 pub use inbox::{Inbox, InboxSender, Next};
 pub use reference::ReferenceWatch;
+pub use secret::read_private;
 pub use shutdown::Shutdown;
 pub use throttle::Throttle;

@@ -24,7 +24,11 @@ use nodekit::{NodeArgs, NodeContext, Shutdown};
                   their name and their own key (keys/operators/<name>.key), held for the \
                   session only, and can then arm, disarm, set the reference and reset a \
                   latched fault; each command is signed as that operator and every action \
-                  is published as an event."
+                  is published as an event.\n\n\
+                  Off loopback the page is served over HTTPS only (--tls-cert, --tls-key) and \
+                  shows nothing of the room until an operator signs in; a sign-in lasts 8 \
+                  hours, 5 failed sign-ins of one name pause its sign-in for a minute, and \
+                  the feed and the commands answer only the monitor's own page (Origin)."
 )]
 struct Cli {
     #[command(flatten)]
@@ -33,6 +37,13 @@ struct Cli {
     /// control-room address.
     #[arg(long, default_value = "127.0.0.1:8080")]
     http: SocketAddr,
+    /// Serve the page over HTTPS with this certificate (PEM, e.g. the host's from `eyegate
+    /// pki issue`): required for an address off loopback.
+    #[arg(long, value_name = "FILE", requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// The certificate's private key (PEM, mode 600).
+    #[arg(long, value_name = "FILE", requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
     /// The folder of recordings the page can review.
     #[arg(long, default_value = "recordings")]
     recordings: PathBuf,
@@ -43,7 +54,13 @@ fn main() -> anyhow::Result<()> {
     if cli.node.check_args {
         return Ok(());
     }
+    let tls = cli.tls_cert.zip(cli.tls_key);
+    anyhow::ensure!(
+        cli.http.ip().is_loopback() || tls.is_some(),
+        "--http {}: off loopback the page is served over HTTPS only (--tls-cert, --tls-key)",
+        cli.http
+    );
     let shutdown = Shutdown::install();
     let context = NodeContext::open(&cli.node, "monitor")?;
-    node::run(&context, cli.http, cli.recordings, shutdown)
+    node::run(&context, cli.http, tls, cli.recordings, shutdown)
 }

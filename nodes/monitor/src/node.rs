@@ -16,6 +16,7 @@ use crate::{feed, review, web};
 pub fn run(
     context: &NodeContext,
     http: SocketAddr,
+    tls: Option<(PathBuf, PathBuf)>,
     recordings: PathBuf,
     shutdown: Shutdown,
 ) -> anyhow::Result<()> {
@@ -48,7 +49,14 @@ pub fn run(
         events: context.bus.publisher(&context.names.events())?,
         sessions: Mutex::new(Default::default()),
         reviews: review::Reviews::new(recordings),
+        open_view: http.ip().is_loopback(),
+        https: tls.is_some(),
+        failures: Mutex::new(Default::default()),
     });
+    let acceptor = match &tls {
+        Some((cert, key)) => Some(tls_acceptor(cert, key)?),
+        None => None,
+    };
 
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -69,17 +77,104 @@ pub fn run(
                 }
             }
         });
-        println!("monitor: http://{address}/ (room {})", app.room);
+        let scheme = if acceptor.is_some() { "https" } else { "http" };
+        println!("monitor: {scheme}://{address}/ (room {})", app.room);
         let stop = async move {
             while !shutdown.requested() {
                 tokio::time::sleep(Duration::from_millis(100)).await;
             }
         };
-        axum::serve(listener, web::router(app))
+        let router = web::router(app);
+        match acceptor {
+            Some(acceptor) => axum::serve(
+                TlsListener {
+                    tcp: listener,
+                    acceptor,
+                },
+                router,
+            )
             .with_graceful_shutdown(stop)
             .await
-            .context("monitor: web server")
+            .context("monitor: web server"),
+            None => axum::serve(listener, router)
+                .with_graceful_shutdown(stop)
+                .await
+                .context("monitor: web server"),
+        }
     })
+}
+
+/// The page's TLS: this host's certificate chain and key (the clinic's PKI, or the
+/// hospital's), TLS 1.2 and 1.3 of rustls with ring.
+fn tls_acceptor(
+    cert: &std::path::Path,
+    key: &std::path::Path,
+) -> anyhow::Result<tokio_rustls::TlsAcceptor> {
+    use tokio_rustls::rustls;
+    let file =
+        std::fs::File::open(cert).with_context(|| format!("--tls-cert {}", cert.display()))?;
+    let chain = rustls_pemfile::certs(&mut std::io::BufReader::new(file))
+        .collect::<Result<Vec<_>, _>>()
+        .with_context(|| format!("--tls-cert {}: not PEM certificates", cert.display()))?;
+    anyhow::ensure!(
+        !chain.is_empty(),
+        "--tls-cert {}: no certificate",
+        cert.display()
+    );
+    let key_text = nodekit::read_private(key).context("--tls-key")?;
+    let private = rustls_pemfile::private_key(&mut key_text.as_bytes())
+        .with_context(|| format!("--tls-key {}: not a PEM private key", key.display()))?
+        .with_context(|| format!("--tls-key {}: no private key", key.display()))?;
+    // ring: the provider zenoh's TLS links already build (aws-lc-rs, which adds the
+    // post-quantum key exchange, is not part of this build).
+    #[allow(deprecated)]
+    let provider = rustls::crypto::ring::default_provider();
+    let mut config = rustls::ServerConfig::builder_with_provider(Arc::new(provider))
+    .with_safe_default_protocol_versions()?
+    .with_no_client_auth()
+    .with_single_cert(chain, private)
+    .with_context(|| {
+        format!(
+            "--tls-key {}: not the key of {}",
+            key.display(),
+            cert.display()
+        )
+    })?;
+    config.alpn_protocols = vec![b"http/1.1".to_vec()];
+    Ok(tokio_rustls::TlsAcceptor::from(Arc::new(config)))
+}
+
+/// The page's listener over TLS: a handshake that fails or takes longer than 5 s is dropped
+/// (and holds up the next client's no longer).
+struct TlsListener {
+    tcp: tokio::net::TcpListener,
+    acceptor: tokio_rustls::TlsAcceptor,
+}
+
+impl axum::serve::Listener for TlsListener {
+    type Io = tokio_rustls::server::TlsStream<tokio::net::TcpStream>;
+    type Addr = std::net::SocketAddr;
+
+    async fn accept(&mut self) -> (Self::Io, Self::Addr) {
+        loop {
+            let (stream, address) = match self.tcp.accept().await {
+                Ok(accepted) => accepted,
+                Err(_) => {
+                    // Out of file descriptors, say: a later accept may do.
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                    continue;
+                }
+            };
+            let handshake = self.acceptor.accept(stream);
+            if let Ok(Ok(tls)) = tokio::time::timeout(Duration::from_secs(5), handshake).await {
+                return (tls, address);
+            }
+        }
+    }
+
+    fn local_addr(&self) -> std::io::Result<Self::Addr> {
+        self.tcp.local_addr()
+    }
 }
 
 /// The calibration and plan in force, from the files given or the launcher's queryables.

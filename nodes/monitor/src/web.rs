@@ -3,6 +3,7 @@
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
 use axum::Json;
 use axum::extract::ws::{Message as WsMessage, WebSocket, WebSocketUpgrade};
@@ -20,6 +21,12 @@ use crate::feed::Feed;
 use crate::review::Reviews;
 
 const SESSION_COOKIE: &str = "eyegate_session";
+/// A sign-in lasts a shift at most.
+pub const SESSION_LENGTH: Duration = Duration::from_secs(8 * 3600);
+/// Failed sign-ins of one operator name before the monitor stops trying keys for it...
+pub const SIGN_IN_ATTEMPTS: u32 = 5;
+/// ...for this long after the first of them.
+pub const SIGN_IN_PAUSE: Duration = Duration::from_secs(60);
 
 /// A signed-in operator: their name and a publisher sealing their commands with the key
 /// they signed in with (held for the session only; the monitor holds no key of its own
@@ -27,6 +34,8 @@ const SESSION_COOKIE: &str = "eyegate_session";
 pub struct OperatorSession {
     pub name: String,
     pub commands: transport::Publisher<OperatorCommand>,
+    /// After this the session is over and the operator signs in again.
+    pub expires: Instant,
 }
 
 pub struct App {
@@ -42,6 +51,13 @@ pub struct App {
     /// Session token -> the operator signed in with it.
     pub sessions: Mutex<HashMap<String, Arc<OperatorSession>>>,
     pub reviews: Reviews,
+    /// The page's view of the room (the feed, the recordings) without signing in: on
+    /// loopback only; off it, an operator signs in first.
+    pub open_view: bool,
+    /// Served over HTTPS.
+    pub https: bool,
+    /// Operator name -> failed sign-ins since the first of them.
+    pub failures: Mutex<HashMap<String, (u32, Instant)>>,
 }
 
 pub fn router(app: Arc<App>) -> axum::Router {
@@ -101,11 +117,40 @@ fn session_of(app: &App, headers: &HeaderMap) -> Option<Arc<OperatorSession>> {
         .filter_map(|pair| pair.trim().split_once('='))
         .find(|(name, _)| *name == SESSION_COOKIE)
         .map(|(_, value)| value.to_owned())?;
-    app.sessions
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
-        .get(&token)
-        .cloned()
+    let mut sessions = app.sessions.lock().unwrap_or_else(|e| e.into_inner());
+    let session = sessions.get(&token).cloned()?;
+    if Instant::now() >= session.expires {
+        sessions.remove(&token);
+        return None;
+    }
+    Some(session)
+}
+
+/// The request comes from this monitor's own page: its `Origin` (a browser sends one with
+/// every WebSocket and every POST of a script) names the host it asked for. A page of
+/// another site cannot drive a signed-in operator's browser here.
+fn same_origin(headers: &HeaderMap, required: bool) -> bool {
+    let Some(origin) = headers.get(header::ORIGIN) else {
+        return !required;
+    };
+    let host = headers.get(header::HOST).and_then(|h| h.to_str().ok());
+    let origin = origin.to_str().ok().and_then(|o| {
+        o.strip_prefix("https://")
+            .or_else(|| o.strip_prefix("http://"))
+    });
+    matches!((origin, host), (Some(o), Some(h)) if o == h)
+}
+
+fn cross_origin() -> Response {
+    refuse(
+        StatusCode::FORBIDDEN,
+        "not this monitor's own page (its Origin and Host differ)",
+    )
+}
+
+/// Off loopback, the room is shown to a signed-in operator only.
+fn may_view(app: &App, headers: &HeaderMap) -> bool {
+    app.open_view || session_of(app, headers).is_some()
 }
 
 async fn feed(
@@ -113,11 +158,17 @@ async fn feed(
     headers: HeaderMap,
     upgrade: WebSocketUpgrade,
 ) -> Response {
+    if !same_origin(&headers, true) {
+        return cross_origin();
+    }
     let operator = operator_of(&app, &headers);
     upgrade.on_upgrade(move |socket| stream(app, operator, socket))
 }
 
 async fn stream(app: Arc<App>, operator: Option<String>, mut socket: WebSocket) {
+    if !app.open_view && operator.is_none() {
+        return locked(&app, socket).await;
+    }
     // Subscribe before the snapshot, so nothing falls between the two.
     let mut updates = app.feed.subscribe();
     let hello = json!({
@@ -152,6 +203,32 @@ async fn stream(app: Arc<App>, operator: Option<String>, mut socket: WebSocket) 
                 Some(Ok(WsMessage::Close(_))) | Some(Err(_)) | None => return,
                 Some(Ok(_)) => {}
             },
+        }
+    }
+}
+
+/// The page of a monitor off loopback before signing in: the sign-in form, nothing of the
+/// room (its gate shows NO DATA).
+async fn locked(app: &App, mut socket: WebSocket) {
+    let hello = json!({
+        "t": "hello",
+        "room": app.room.as_str(),
+        "node": app.node,
+        "operator": null,
+        "sign_in": app.trust.is_some(),
+        "files": {},
+        "snapshot": {"health": [], "alive": {}, "cameras": [], "events": []},
+    });
+    if socket
+        .send(WsMessage::Text(hello.to_string().into()))
+        .await
+        .is_err()
+    {
+        return;
+    }
+    while let Some(Ok(message)) = socket.recv().await {
+        if matches!(message, WsMessage::Close(_)) {
+            return;
         }
     }
 }
@@ -197,7 +274,14 @@ fn valid_operator_name(name: &str) -> bool {
     messages::NodeName::new(name).is_ok()
 }
 
-async fn login(State(app): State<Arc<App>>, Json(login): Json<Login>) -> Response {
+async fn login(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Json(login): Json<Login>,
+) -> Response {
+    if !same_origin(&headers, false) {
+        return cross_origin();
+    }
     let Some(trust) = &app.trust else {
         return refuse(
             StatusCode::FORBIDDEN,
@@ -211,7 +295,28 @@ async fn login(State(app): State<Arc<App>>, Json(login): Json<Login>) -> Respons
             "an operator name of the room's trust file (1 to 48 of a-z, 0-9, - and _)",
         );
     }
+    {
+        let mut failures = app.failures.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((count, since)) = failures.get(name).copied() {
+            if since.elapsed() >= SIGN_IN_PAUSE {
+                failures.remove(name);
+            } else if count >= SIGN_IN_ATTEMPTS {
+                drop(failures);
+                log_action(&app, name, "sign-in refused (too many failed sign-ins)");
+                return refuse(
+                    StatusCode::TOO_MANY_REQUESTS,
+                    &format!("{SIGN_IN_ATTEMPTS} failed sign-ins as {name}: try again in a minute"),
+                );
+            }
+        }
+    }
     let Some(signer) = operator_signer(trust, name, &login.key) else {
+        app.failures
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .entry(name.to_owned())
+            .or_insert((0, Instant::now()))
+            .0 += 1;
         log_action(&app, name, "sign-in refused (not that operator's key)");
         return refuse(
             StatusCode::FORBIDDEN,
@@ -237,10 +342,20 @@ async fn login(State(app): State<Arc<App>>, Json(login): Json<Login>) -> Respons
             Arc::new(OperatorSession {
                 name: name.to_owned(),
                 commands,
+                expires: Instant::now() + SESSION_LENGTH,
             }),
         );
+    app.failures
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .remove(name);
     log_action(&app, name, "signed in");
-    let cookie = format!("{SESSION_COOKIE}={token}; HttpOnly; SameSite=Strict; Path=/");
+    // Over HTTPS the cookie goes over HTTPS alone.
+    let secure = if app.https { "; Secure" } else { "" };
+    let cookie = format!(
+        "{SESSION_COOKIE}={token}; HttpOnly; SameSite=Strict; Path=/; Max-Age={}{secure}",
+        SESSION_LENGTH.as_secs()
+    );
     let mut response = Json(json!({"ok": true, "operator": name})).into_response();
     if let Ok(value) = HeaderValue::from_str(&cookie) {
         response.headers_mut().insert(header::SET_COOKIE, value);
@@ -249,6 +364,9 @@ async fn login(State(app): State<Arc<App>>, Json(login): Json<Login>) -> Respons
 }
 
 async fn logout(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    if !same_origin(&headers, false) {
+        return cross_origin();
+    }
     if let Some(name) = operator_of(&app, &headers) {
         app.sessions
             .lock()
@@ -274,6 +392,9 @@ async fn command(
     headers: HeaderMap,
     Json(request): Json<CommandRequest>,
 ) -> Response {
+    if !same_origin(&headers, false) {
+        return cross_origin();
+    }
     let Some(operator) = session_of(&app, &headers) else {
         return refuse(StatusCode::FORBIDDEN, "sign in as an operator first");
     };
@@ -305,7 +426,17 @@ fn random_token() -> std::io::Result<String> {
     Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
 }
 
-async fn recordings(State(app): State<Arc<App>>) -> Response {
+fn sign_in_first() -> Response {
+    refuse(
+        StatusCode::FORBIDDEN,
+        "sign in as an operator first: off loopback the monitor shows nothing without",
+    )
+}
+
+async fn recordings(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    if !may_view(&app, &headers) {
+        return sign_in_first();
+    }
     match app.reviews.list() {
         Ok(list) => Json(json!({"ok": true, "dir": app.reviews.dir_text(), "recordings": list}))
             .into_response(),
@@ -318,14 +449,27 @@ struct Open {
     name: String,
 }
 
-async fn review_open(State(app): State<Arc<App>>, Json(open): Json<Open>) -> Response {
+async fn review_open(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Json(open): Json<Open>,
+) -> Response {
+    if !same_origin(&headers, false) {
+        return cross_origin();
+    }
+    if !may_view(&app, &headers) {
+        return sign_in_first();
+    }
     match app.reviews.open(&open.name) {
         Ok(()) => Json(json!({"ok": true})).into_response(),
         Err(e) => refuse(StatusCode::BAD_REQUEST, &format!("{e:#}")),
     }
 }
 
-async fn review_status(State(app): State<Arc<App>>) -> Response {
+async fn review_status(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    if !may_view(&app, &headers) {
+        return sign_in_first();
+    }
     Json(app.reviews.status()).into_response()
 }
 
@@ -334,7 +478,14 @@ struct At {
     t: i64,
 }
 
-async fn review_at(State(app): State<Arc<App>>, Query(at): Query<At>) -> Response {
+async fn review_at(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Query(at): Query<At>,
+) -> Response {
+    if !may_view(&app, &headers) {
+        return sign_in_first();
+    }
     match app.reviews.at(at.t) {
         Some(moment) => Json(moment).into_response(),
         None => refuse(StatusCode::NOT_FOUND, "no recording is open"),
@@ -371,6 +522,43 @@ mod tests {
             "a node"
         );
         assert!(operator_signer(&trust, "ann", "not hex").is_none());
+    }
+
+    #[test]
+    fn only_the_pages_own_origin_passes() {
+        let headers = |origin: Option<&str>, host: &str| {
+            let mut h = HeaderMap::new();
+            h.insert(header::HOST, HeaderValue::from_str(host).unwrap());
+            if let Some(o) = origin {
+                h.insert(header::ORIGIN, HeaderValue::from_str(o).unwrap());
+            }
+            h
+        };
+        assert!(same_origin(
+            &headers(Some("https://10.77.2.2:8443"), "10.77.2.2:8443"),
+            true
+        ));
+        assert!(same_origin(
+            &headers(Some("http://127.0.0.1:8080"), "127.0.0.1:8080"),
+            true
+        ));
+        assert!(!same_origin(
+            &headers(Some("https://evil.example"), "10.77.2.2:8443"),
+            true
+        ));
+        assert!(!same_origin(
+            &headers(Some("https://10.77.2.2:8443"), "10.77.2.2:9999"),
+            true
+        ));
+        assert!(!same_origin(&headers(Some("null"), "10.77.2.2:8443"), true));
+        assert!(
+            !same_origin(&headers(None, "10.77.2.2:8443"), true),
+            "a WebSocket needs one"
+        );
+        assert!(
+            same_origin(&headers(None, "10.77.2.2:8443"), false),
+            "curl's POST has none"
+        );
     }
 
     #[test]

@@ -119,21 +119,9 @@ fn main() -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A secret file's one line, refusing a file others can read.
+/// A password file's one line (its owner's alone).
 fn read_secret(path: &std::path::Path) -> anyhow::Result<String> {
-    use std::os::unix::fs::PermissionsExt;
-    let mode = std::fs::metadata(path)
-        .with_context(|| format!("{}", path.display()))?
-        .permissions()
-        .mode();
-    anyhow::ensure!(
-        mode & 0o077 == 0,
-        "{}: readable by group or others (mode {:o}); chmod 600 it",
-        path.display(),
-        mode & 0o777
-    );
-    let text = std::fs::read_to_string(path).with_context(|| format!("{}", path.display()))?;
-    let secret = text.trim().to_owned();
+    let secret = nodekit::read_private(path)?.trim().to_owned();
     anyhow::ensure!(!secret.is_empty(), "{}: empty", path.display());
     Ok(secret)
 }
