@@ -203,6 +203,11 @@ fn nodes_of<'a>(file: &'a LaunchFile, host: Option<&'a str>) -> impl Iterator<It
     file.nodes.iter().filter(move |n| n.host.as_deref() == host)
 }
 
+/// A node of another host than `host` (its key need not be on this one).
+fn on_another_host(node: &NodeSpec, host: Option<&str>) -> bool {
+    node.host.as_deref() != host
+}
+
 /// Everything a host's processes may do, seen from another host.
 fn host_rights(file: &LaunchFile, host: &str) -> Rights {
     let mut rights = launcher_rights().across_hosts();
@@ -290,15 +295,30 @@ pub fn router_policy(
     let room = file.room.get_ref();
     let mut subjects = Vec::new();
     let mut users = Vec::new();
-    for node in nodes_of(file, host) {
+    // Without TLS links a file's hosts can only be this machine (plain TCP is refused off
+    // loopback): its router admits every node of the file, those of this host and any run
+    // by hand beside it. With them, only this host's own nodes (the others come through
+    // their gateways).
+    let linked = host
+        .and_then(|h| file.hosts.get(h))
+        .map_or(file.zenoh.tls.is_some(), |s| s.tls.is_some());
+    for node in file
+        .nodes
+        .iter()
+        .filter(|n| !linked || n.host.as_deref() == host)
+    {
         let name = node.name.get_ref();
+        let key = keys.node(name);
+        if on_another_host(node, host) && !key.is_file() {
+            continue;
+        }
         subjects.push(Subject {
             id: name.clone(),
             matches: Match::User(name.clone()),
             rights: node_rights(node),
             local: true,
         });
-        users.push((name.clone(), secret(&keys.node(name))?.bus_password(room)));
+        users.push((name.clone(), secret(&key)?.bus_password(room)));
     }
     subjects.push(Subject {
         id: LAUNCHER.to_owned(),

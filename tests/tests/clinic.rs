@@ -197,6 +197,11 @@ fn probe_report(
     }
     let output = command.output().expect("run bus_probe");
     if !output.status.success() {
+        // Expected of a refused stranger; said, for the probe that should have worked.
+        eprintln!(
+            "bus_probe in {netns} to {endpoint}: {}",
+            String::from_utf8_lossy(&output.stderr).trim()
+        );
         return serde_json::Value::Null;
     }
     let line = String::from_utf8_lossy(&output.stdout);

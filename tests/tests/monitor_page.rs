@@ -135,6 +135,8 @@ fn the_page_shows_the_live_room_turns_to_no_data_and_reviews_the_recording() {
             .arg(format!("tcp/127.0.0.1:{port}"))
             .args(["--name", "monitor"])
             .args(keys.node_args("monitor"))
+            // The launched router admits the file's users only: the monitor as itself.
+            .arg("--bus-auth")
             .args(["--http", "127.0.0.1:0"])
             .arg("--recordings")
             .arg(&dir),

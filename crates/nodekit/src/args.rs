@@ -44,9 +44,10 @@ pub struct NodeArgs {
     /// against it.
     #[arg(long, value_name = "FILE")]
     pub trust: Option<std::path::PathBuf>,
-    /// Join the router as this node's own user, the password derived from `--key` (the
-    /// launcher passes it when its routers admit only the launch file's users).
-    #[arg(long, hide = true)]
+    /// Join the router as this node's own user (its --name), the password derived from
+    /// `--key`: a router the launcher started admits only the launch file's users (the
+    /// launcher passes it to its nodes; give it to a node run by hand against one).
+    #[arg(long)]
     pub bus_auth: bool,
     /// Parse and check the arguments, print nothing on success, and exit (used by the
     /// launcher to refuse a bad launch file before starting anything).
