@@ -47,16 +47,9 @@ fn run(program: &str, args: &[&str]) -> Result<(), String> {
 /// What the tests need besides: Debian's Chromium for the monitor's browser tests
 /// (playwright-core drives it; its own browser download does not work here), aravis' fake
 /// GigE Vision camera (aravis-tools), `ip` (iproute2) for the camera tests and the clinic's
-/// network namespaces, iptables for its lossy link, libfaketime (faketime) for its host whose
-/// clock is off, curl for its control room's page, and Node.js where the machine has none.
-const FOR_TESTS: &[&str] = &[
-    "chromium",
-    "aravis-tools",
-    "iproute2",
-    "iptables",
-    "faketime",
-    "curl",
-];
+/// network namespaces, libfaketime (faketime) for its host whose clock is off, curl for its
+/// control room's page, and Node.js where the machine has none.
+const FOR_TESTS: &[&str] = &["chromium", "aravis-tools", "iproute2", "faketime", "curl"];
 const NODE: &[&str] = &["nodejs", "npm"];
 
 pub fn ensure() -> Result<(), String> {

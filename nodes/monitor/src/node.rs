@@ -130,16 +130,16 @@ fn tls_acceptor(
     #[allow(deprecated)]
     let provider = rustls::crypto::ring::default_provider();
     let mut config = rustls::ServerConfig::builder_with_provider(Arc::new(provider))
-    .with_safe_default_protocol_versions()?
-    .with_no_client_auth()
-    .with_single_cert(chain, private)
-    .with_context(|| {
-        format!(
-            "--tls-key {}: not the key of {}",
-            key.display(),
-            cert.display()
-        )
-    })?;
+        .with_safe_default_protocol_versions()?
+        .with_no_client_auth()
+        .with_single_cert(chain, private)
+        .with_context(|| {
+            format!(
+                "--tls-key {}: not the key of {}",
+                key.display(),
+                cert.display()
+            )
+        })?;
     config.alpn_protocols = vec![b"http/1.1".to_vec()];
     Ok(tokio_rustls::TlsAcceptor::from(Arc::new(config)))
 }
