@@ -1,3 +1,4 @@
+#![allow(clippy::unwrap_used, clippy::expect_used)] // A failed setup is a failed test.
 //! The routers' access control (cli/src/access.rs), tried action by action: a router started
 //! with the policy `eyegate access --write` makes for a launch file, and a session per
 //! identity of the file. Every identity puts on every key of the room and subscribes to

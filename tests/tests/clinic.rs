@@ -151,6 +151,8 @@ fn probe(
 
 /// A `bus_probe`'s report (`null` if its session could not open), putting its marker on
 /// `puts` for `for_ms`.
+// A probe's every flag, named at each call.
+#[allow(clippy::too_many_arguments)]
 fn probe_report(
     netns: &str,
     room: &str,
