@@ -726,3 +726,30 @@ fn steady_at(logic: &mut GateLogic, from: i64, ms: i64, x: f64) -> Gate {
     }
     last.unwrap()
 }
+
+#[test]
+fn another_hosts_clock_beyond_its_bound_latches_within_it_does_not() {
+    let clock = |offset_ns: i64, round_trip_ns: i64| messages::ClockOffset {
+        host: "beam".into(),
+        offset_ns,
+        round_trip_ns,
+        measured_ns: 0,
+    };
+    // Within the bound, or within it once half the round trip is allowed: no latch.
+    for (offset, round_trip) in [(5 * MS, MS), (-9 * MS, MS), (12 * MS, 6 * MS)] {
+        let (mut logic, t) = enabled_logic();
+        logic.on_host_clock(&clock(offset, round_trip), t, t);
+        let (gate, _) = logic.on_tick(t + MS, t + MS, 0).expect("heartbeat");
+        assert_ne!(gate.mode, ArbiterMode::LatchedFault, "offset {offset} ns");
+    }
+    // The clinic test's host 30 ms behind: latched, and it stays latched when the clock
+    // comes back.
+    let (mut logic, t) = enabled_logic();
+    logic.on_host_clock(&clock(-30 * MS, MS), t, t);
+    let (gate, _) = logic.on_tick(t + MS, t + MS, 0).expect("heartbeat");
+    assert_eq!(gate.mode, ArbiterMode::LatchedFault);
+    assert!(gate.reasons.contains(Reason::ClockSkew));
+    logic.on_host_clock(&clock(0, MS), t + 2 * MS, t + 2 * MS);
+    let (gate, _) = logic.on_tick(t + 3 * MS, t + 3 * MS, 0).expect("heartbeat");
+    assert_eq!(gate.mode, ArbiterMode::LatchedFault);
+}
