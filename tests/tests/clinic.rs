@@ -604,7 +604,17 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     // refuses the gate's messages as dated in its future: no beam.
     treatment.signal(libc::SIGTERM);
     let status = treatment.wait_exit(Duration::from_secs(30));
-    assert!(status.success(), "host treatment: {status}");
+    assert!(
+        status.success(),
+        "host treatment: {status}:\n{}",
+        treatment
+            .seen
+            .iter()
+            .filter(|l| l.contains(" died: ") || l.contains(" stopped: "))
+            .cloned()
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
     let mark = beam.mark();
     let faketime = faketime_library();
     let mut treatment = Launch::start_host_with_env(
