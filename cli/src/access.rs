@@ -3,11 +3,12 @@
 //!
 //! Every router denies by default. On loopback an identity is a Zenoh user: each node
 //! (its name), the launcher, each operator's console and, where the file admits it, the
-//! player, each with a password derived from its own signing key. Between hosts an
-//! identity is the host's certificate name (the launch file's host name), and the host's
-//! gateway is one user of its own router. An identity may put what it publishes, subscribe
-//! to what it reads, serve and fetch the files it serves and fetches, and hold its own
-//! liveliness token; nothing else passes a router, in either direction.
+//! player, each with a password derived from its own signing key. Another host's processes
+//! join over mutual TLS as one user of their own (`host`) and are known by their host's
+//! certificate name (the launch file's host name), with that host's rights. An identity may
+//! put what it publishes, subscribe to what it reads, serve and fetch the files it serves
+//! and fetches, and hold its own liveliness token; nothing else passes a router, in either
+//! direction.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
@@ -32,8 +33,8 @@ pub fn reference_host(file: &LaunchFile) -> Option<String> {
         .and_then(|n| n.host.clone())
 }
 
-/// The user of a host's gateway on its router, and of every host's gateway on the others'.
-pub const GATEWAY: &str = "gateway";
+/// The user another host's processes join a router as (their certificate names the host).
+pub const HOST_USER: &str = "host";
 /// The reference host's clock readings, the one query that crosses hosts.
 const CLOCK: &str = "clock";
 
@@ -179,13 +180,10 @@ pub struct Subject {
 
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Match {
-    /// A Zenoh user (loopback links to the router).
+    /// A Zenoh user on a loopback link: a process of the router's own host.
     User(String),
-    /// A certificate's name (links between hosts).
+    /// A certificate's name: another host's processes, over mutual TLS.
     Certificate(String),
-    /// The gateway's own link to its host's router (plain TCP on loopback: the gateway
-    /// listens on none, so no one else has such a link to it).
-    HostRouter,
 }
 
 /// A router's users and rules.
@@ -194,8 +192,6 @@ pub struct RouterPolicy {
     pub subjects: Vec<Subject>,
     /// `user:password` lines.
     pub users: Vec<(String, String)>,
-    /// This router's own user on the router it joins (a gateway's).
-    pub credentials: Option<(String, String)>,
 }
 
 /// The nodes of `host` (`None`: the nodes without a host).
@@ -252,34 +248,15 @@ pub fn links(file: &LaunchFile) -> BTreeMap<String, BTreeSet<String>> {
     links
 }
 
-/// The hosts reached from `host` over its link to `neighbour`: the neighbour and every host
-/// beyond it that does not come back through `host`.
-fn beyond(
-    links: &BTreeMap<String, BTreeSet<String>>,
-    host: &str,
-    neighbour: &str,
-) -> BTreeSet<String> {
-    let mut reached = BTreeSet::from([neighbour.to_owned()]);
-    let mut frontier = vec![neighbour.to_owned()];
-    while let Some(at) = frontier.pop() {
-        for next in links.get(&at).into_iter().flatten() {
-            if next != host && reached.insert(next.clone()) {
-                frontier.push(next.clone());
-            }
-        }
-    }
-    reached
-}
-
 /// The secret a key file holds, with the file named when it cannot be read.
 fn secret(path: &Path) -> anyhow::Result<SecretKey> {
     Ok(SecretKey::load(path)?)
 }
 
-/// The gateways' shared password: every host holds the launcher's key. The hosts'
-/// certificates, not this password, tell them apart.
-pub fn gateway_password(keys: &KeyDir, room: &str) -> anyhow::Result<String> {
-    Ok(secret(&keys.node(LAUNCHER))?.bus_password(&format!("{room}/{GATEWAY}")))
+/// The password another host's processes join a router with: every host holds the
+/// launcher's key. Their certificates, not this password, tell the hosts apart.
+pub fn host_password(keys: &KeyDir, room: &str) -> anyhow::Result<String> {
+    Ok(secret(&keys.node(LAUNCHER))?.bus_password(&format!("{room}/{HOST_USER}")))
 }
 
 pub fn player_password(keys: &KeyDir, room: &str) -> anyhow::Result<String> {
@@ -297,8 +274,8 @@ pub fn router_policy(
     let mut users = Vec::new();
     // Without TLS links a file's hosts can only be this machine (plain TCP is refused off
     // loopback): its router admits every node of the file, those of this host and any run
-    // by hand beside it. With them, only this host's own nodes (the others come through
-    // their gateways).
+    // by hand beside it. With them, only this host's own nodes on loopback, and the other
+    // hosts' processes by their certificates.
     let linked = host
         .and_then(|h| file.hosts.get(h))
         .map_or(file.zenoh.tls.is_some(), |s| s.tls.is_some());
@@ -350,62 +327,20 @@ pub fn router_policy(
         });
         users.push((PLAYER.to_owned(), player_password(keys, room)?));
     }
-    let section = host.and_then(|h| file.hosts.get(h));
-    if let (Some(host), Some(section)) = (host, section)
-        && section.tls.is_some()
+    if let Some(host) = host
+        && linked
     {
-        let mut rights = Rights::default();
-        for other in file.hosts.keys().filter(|h| *h != host) {
-            rights.extend(&host_rights(file, other));
+        for other in links(file).get(host).into_iter().flatten() {
+            subjects.push(Subject {
+                id: other.clone(),
+                matches: Match::Certificate(other.clone()),
+                rights: host_rights(file, other),
+                local: false,
+            });
         }
-        subjects.push(Subject {
-            id: GATEWAY.to_owned(),
-            matches: Match::User(GATEWAY.to_owned()),
-            rights,
-            local: false,
-        });
-        users.push((GATEWAY.to_owned(), gateway_password(keys, room)?));
+        users.push((HOST_USER.to_owned(), host_password(keys, room)?));
     }
-    Ok(RouterPolicy {
-        subjects,
-        users,
-        credentials: None,
-    })
-}
-
-/// The policy of the gateway of `host`: its own host's router on loopback, and each host
-/// it links to by certificate name, with the rights of the hosts reached through it.
-pub fn gateway_policy(
-    file: &LaunchFile,
-    host: &str,
-    keys: &KeyDir,
-) -> anyhow::Result<RouterPolicy> {
-    let room = file.room.get_ref();
-    let links = links(file);
-    let mut subjects = vec![Subject {
-        id: host.to_owned(),
-        matches: Match::HostRouter,
-        rights: host_rights(file, host),
-        local: false,
-    }];
-    for neighbour in links.get(host).into_iter().flatten() {
-        let mut rights = Rights::default();
-        for reached in beyond(&links, host, neighbour) {
-            rights.extend(&host_rights(file, &reached));
-        }
-        subjects.push(Subject {
-            id: neighbour.clone(),
-            matches: Match::Certificate(neighbour.clone()),
-            rights,
-            local: false,
-        });
-    }
-    let password = gateway_password(keys, room)?;
-    Ok(RouterPolicy {
-        subjects,
-        users: vec![(GATEWAY.to_owned(), password.clone())],
-        credentials: Some((GATEWAY.to_owned(), password)),
-    })
+    Ok(RouterPolicy { subjects, users })
 }
 
 /// The operators whose keys the keys directory holds.
@@ -486,7 +421,7 @@ impl RouterPolicy {
                 );
             }
             // A publisher learns whether anyone reads it; a local process where the files
-            // are served (another host's queries would only time out at its gateway).
+            // are served (another host may fetch only the clock).
             if subject.local {
                 rule(
                     "egress",
@@ -503,15 +438,16 @@ impl RouterPolicy {
             }
             let subject_id = format!("s{index}");
             subjects.push(match &subject.matches {
-                Match::User(user) => json!({ "id": subject_id, "usernames": [user] }),
+                // On loopback only: another host's processes hold the launcher's key too,
+                // and must not pass for this host's launcher.
+                Match::User(user) => json!({
+                    "id": subject_id,
+                    "usernames": [user],
+                    "interfaces": ["lo"],
+                }),
                 Match::Certificate(name) => {
                     json!({ "id": subject_id, "cert_common_names": [name] })
                 }
-                Match::HostRouter => json!({
-                    "id": subject_id,
-                    "interfaces": ["lo"],
-                    "link_protocols": ["tcp"],
-                }),
             });
             policies
                 .push(json!({ "id": format!("p{index}"), "rules": ids, "subjects": [subject_id] }));
@@ -585,22 +521,12 @@ impl RouterPolicy {
         write_private(&users, &text)?;
         let rules = dir.join(format!("{name}.rules.json"));
         write_private(&rules, &serde_json::to_string_pretty(&self.rules(room))?)?;
-        let mut args = vec![
+        let args = vec![
             "--users".to_owned(),
             users.display().to_string(),
             "--rules".to_owned(),
             rules.display().to_string(),
         ];
-        if let Some((user, password)) = &self.credentials {
-            let file = dir.join(format!("{name}.password"));
-            write_private(&file, password)?;
-            args.extend([
-                "--user".to_owned(),
-                user.clone(),
-                "--password-file".to_owned(),
-                file.display().to_string(),
-            ]);
-        }
         Ok(args)
     }
 
@@ -609,9 +535,8 @@ impl RouterPolicy {
         let mut out = format!("{router}: everything not listed is denied\n");
         for subject in &self.subjects {
             let who = match &subject.matches {
-                Match::User(user) => format!("user {user}"),
-                Match::Certificate(name) => format!("certificate {name}"),
-                Match::HostRouter => "this host's router, on loopback".to_owned(),
+                Match::User(user) => format!("user {user}, on loopback"),
+                Match::Certificate(name) => format!("host {name}'s certificate"),
             };
             out.push_str(&format!("  {} ({who})\n", subject.id));
             let r = &subject.rights;
@@ -635,7 +560,7 @@ impl RouterPolicy {
 }
 
 /// A new file only its owner may read (an old one of the same name is replaced).
-fn write_private(path: &Path, text: &str) -> anyhow::Result<()> {
+pub fn write_private(path: &Path, text: &str) -> anyhow::Result<()> {
     use std::io::Write;
     use std::os::unix::fs::OpenOptionsExt;
     let _ = std::fs::remove_file(path);
@@ -691,12 +616,6 @@ mod tests {
         let links = links(&file);
         assert_eq!(links["treatment"], set(["beam", "control"]));
         assert_eq!(links["beam"], set(["treatment"]));
-        // Through the treatment PC the beam PC reaches the control room too.
-        assert_eq!(
-            beyond(&links, "beam", "treatment"),
-            set(["treatment", "control"])
-        );
-        assert_eq!(beyond(&links, "treatment", "beam"), set(["beam"]));
         let beam = host_rights(&file, "beam");
         assert!(beam.subscribe.contains("gate") && !beam.subscribe.contains("**"));
         assert!(!beam.put.contains("gate") && !beam.put.contains("command"));
@@ -717,21 +636,27 @@ mod tests {
         crate::keys::ensure(&keys, &file, &[]).unwrap();
         let policy = router_policy(&file, Some("treatment"), &keys).unwrap();
         let ids: Vec<&str> = policy.subjects.iter().map(|s| s.id.as_str()).collect();
-        assert!(ids.contains(&"arbiter") && ids.contains(&GATEWAY) && !ids.contains(&"beamsim"));
+        assert!(ids.contains(&"arbiter") && ids.contains(&"beam") && !ids.contains(&"beamsim"));
         assert!(!ids.contains(&PLAYER), "the clinic admits no player");
         let rules = policy.rules("clinic");
         assert_eq!(rules["access_control"]["default_permission"], "deny");
         assert_eq!(rules["access_control"]["enabled"], true);
         let users: Vec<&str> = policy.users.iter().map(|(u, _)| u.as_str()).collect();
-        assert_eq!(users.len(), policy.subjects.len());
-        let gateway = gateway_policy(&file, "beam", &keys).unwrap();
-        assert!(
-            matches!(gateway.subjects[1].matches, Match::Certificate(ref n) if n == "treatment")
-        );
-        let args = gateway.write(&dir, "gateway", "clinic").unwrap();
-        assert!(args.contains(&"--password-file".to_owned()));
+        // One user a local subject, one for all the other hosts' processes.
+        assert_eq!(users.len(), policy.subjects.len() - 2 + 1);
+        // The other hosts by their certificates, with their rights.
+        let beam = policy.subjects.iter().find(|s| s.id == "beam").unwrap();
+        assert!(matches!(beam.matches, Match::Certificate(ref n) if n == "beam"));
+        assert!(beam.rights.subscribe.contains("gate") && !beam.rights.put.contains("gate"));
+        assert!(users.contains(&HOST_USER));
+        // Another host's processes cannot pass for this host's users: those match on
+        // loopback only.
+        let json = serde_json::to_string(&rules["access_control"]["subjects"]).unwrap();
+        assert!(json.contains(r#""interfaces":["lo"]"#), "{json}");
+        let args = policy.write(&dir, "router", "clinic").unwrap();
+        assert!(args.contains(&"--rules".to_owned()));
         use std::os::unix::fs::PermissionsExt;
-        let mode = std::fs::metadata(dir.join("gateway.users"))
+        let mode = std::fs::metadata(dir.join("router.users"))
             .unwrap()
             .permissions()
             .mode();

@@ -648,8 +648,8 @@ pub enum BusUser<'a> {
     Operator(&'a str),
     /// A node of the file, as itself.
     Node(&'a str),
-    /// A host's gateway (every host's shares it: the certificate tells hosts apart).
-    Gateway,
+    /// Another host's processes (every host's share it: the certificate tells hosts apart).
+    Host,
 }
 
 /// A room's keys directory as `eyegate keys generate` and `generate_keys` make it.
@@ -691,9 +691,9 @@ impl RoomKeys {
                 format!("operator.{name}"),
                 key(&format!("operators/{name}.key")).bus_password(&room),
             ),
-            BusUser::Gateway => (
-                "gateway".to_owned(),
-                key("nodes/eyegate.key").bus_password(&format!("{room}/gateway")),
+            BusUser::Host => (
+                "host".to_owned(),
+                key("nodes/eyegate.key").bus_password(&format!("{room}/host")),
             ),
             BusUser::Node(name) => (
                 name.to_owned(),
@@ -736,7 +736,7 @@ pub fn room_bus(
             connect: vec![format!("tcp/127.0.0.1:{port}")],
             low_latency: true,
             tls: None,
-            gateway: false,
+            remote_links: false,
             credentials: Some(keys.credentials(user)),
             policy: None,
         },

@@ -171,7 +171,7 @@ fn open(
             connect: vec![format!("tcp/127.0.0.1:{port}")],
             low_latency: true,
             tls: None,
-            gateway: false,
+            remote_links: false,
             credentials,
             policy: None,
         },

@@ -113,7 +113,7 @@ fn peer_bus(room: &str, port: u16, keys: &RoomKeys) -> Bus {
             connect: vec![format!("tcp/127.0.0.1:{port}")],
             low_latency: true,
             tls: None,
-            gateway: false,
+            remote_links: false,
             credentials: None,
             policy: None,
         },

@@ -376,10 +376,10 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     );
 
     // Who receives the room on the beam link: the beam PC's certificate (the control that
-    // the probe works), then strangers. Each shows the gateways' password too (every host
+    // the probe works), then strangers. Each shows the other hosts' password too (every host
     // holds it): the certificate decides.
     let keys = RoomKeys(scratch.join("keys"));
-    let gateway = keys.credentials(BusUser::Gateway);
+    let host_user = keys.credentials(BusUser::Host);
     let launcher = keys.credentials(BusUser::Launcher);
     let ca = pki.join("ca.pem");
     let (own_cert, own_key) = (pki.join("beam.pem"), pki.join("beam.key"));
@@ -391,7 +391,7 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
         &room,
         "tls/10.77.1.1:7448",
         Some([&ca, &own_cert, &own_key]),
-        &gateway,
+        &host_user,
         "gate",
     );
     eprintln!("the beam PC's certificate at the treatment PC: (samples, gate) {own:?}");
@@ -423,7 +423,7 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
             &room,
             endpoint,
             tls.map(|[a, b, c]| [a.as_path(), b, c]),
-            &gateway,
+            &host_user,
             "**",
         );
         assert_eq!(
@@ -463,7 +463,7 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
             &room,
             "tls/10.77.1.1:7448",
             putter,
-            &gateway,
+            &host_user,
             subscribe,
             puts,
             4000,
@@ -509,20 +509,32 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     );
 
     // The control link cut: the gate goes on as before, on the treatment PC and at the beam
-    // PC (the treatment PC's router never writes to another host's socket: its gateway does,
-    // and drops what it cannot send). Gate messages a second on each host's own router,
-    // against the same count just before the cut; and the beam on at its end. (Three hosts
-    // share this machine's two cores: a momentary beam-off is counted, not refused.)
-    let before = [
-        probe(treatment_ns, &room, local, None, &launcher, "**").map_or(0, |p| p.1),
-        probe(beam_ns, &room, local, None, &launcher, "**").map_or(0, |p| p.1),
-    ];
+    // PC (the other hosts' links are not low-latency: the router drops what the cut link
+    // cannot take and never blocks on it). Gate messages in 1.5 s on the treatment PC's
+    // loopback and at the beam PC (a client with its certificate, as its beam interface),
+    // against the same counts just before the cut, and again once the control PC has joined
+    // again: a subscription coming and going once cost the beam PC its gate for good
+    // (docs/clinic.md). (Three hosts share this machine's two cores: a momentary beam-off is
+    // counted, not refused.)
+    let beam_cert = [ca.as_path(), own_cert.as_path(), own_key.as_path()];
+    let rates = || {
+        [
+            probe(treatment_ns, &room, local, None, &launcher, "**").map_or(0, |p| p.1),
+            probe(
+                beam_ns,
+                &room,
+                "tls/10.77.1.1:7448",
+                Some(beam_cert),
+                &host_user,
+                "gate",
+            )
+            .map_or(0, |p| p.1),
+        ]
+    };
+    let before = rates();
     let mark = beam.mark();
     control_link.set_up(false);
-    let during = [
-        probe(treatment_ns, &room, local, None, &launcher, "**").map_or(0, |p| p.1),
-        probe(beam_ns, &room, local, None, &launcher, "**").map_or(0, |p| p.1),
-    ];
+    let during = rates();
     control_link.set_up(true);
     beam.drain();
     let off_lines: Vec<&String> = beam.seen[mark..]
@@ -535,15 +547,45 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
          {during:?} during it; {offs} momentary beam-offs during it, the first: {:?}",
         &off_lines[..offs.min(3)]
     );
-    // The treatment PC's rate is asserted; the beam PC's is shown, and its beam must be on
-    // at the end (below). Since the access control, a probe on the beam PC's own router
-    // received no gate at all in about half the runs while the beam interface beside it
-    // received it and switched the beam (not understood yet; docs/clinic.md).
-    let (b, d) = (before[0], during[0]);
+    for (host, b, d) in [
+        ("treatment", before[0], during[0]),
+        ("beam", before[1], during[1]),
+    ] {
+        assert!(
+            b > 0 && d * 2 >= b,
+            "host {host}: {d} gate messages during the control link's cut, {b} before"
+        );
+    }
+    // The link is back once a client of the control PC receives the gate again; its
+    // monitor dials again within 4 s of that (its retry period).
+    let (control_cert, control_key) = (pki.join("control.pem"), pki.join("control.key"));
+    let rejoined = Instant::now();
+    while probe(
+        control_ns,
+        &room,
+        "tls/10.77.2.1:7448",
+        Some([&ca, &control_cert, &control_key]),
+        &host_user,
+        "gate",
+    )
+    .is_none_or(|p| p.1 == 0)
+    {
+        assert!(
+            rejoined.elapsed() < Duration::from_secs(60),
+            "the control PC never linked again"
+        );
+    }
+    std::thread::sleep(Duration::from_secs(4));
+    let after = rates();
+    eprintln!("gate messages in 1.5 s (treatment, beam) after the control PC joined again: {after:?}");
     assert!(
-        b > 0 && d * 2 >= b,
-        "host treatment: {d} gate messages during the control link's cut, {b} before"
+        after[1] * 2 >= before[1],
+        "host beam: {} gate messages once the control PC joined again, {} before the cut",
+        after[1],
+        before[1]
     );
+    // And the beam on at the end (or on again soon).
+    beam.drain();
     if let Some(last) = beam.seen[mark..]
         .iter()
         .rev()
@@ -584,7 +626,7 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
         "the beam came on with its link cut:\n{}",
         beam.seen[mark..].join("\n")
     );
-    // Restored: on again with the arbiter's next fresh ENABLE, once both gateways have
+    // Restored: on again with the arbiter's next fresh ENABLE, once both ends have
     // closed the old link and the beam PC's has dialled again.
     let mark = beam.mark();
     let restored = Instant::now();

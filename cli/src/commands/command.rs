@@ -101,7 +101,7 @@ pub fn run(args: &CommandArgs) -> anyhow::Result<std::process::ExitCode> {
             connect,
             low_latency: true,
             tls: None,
-            gateway: false,
+            remote_links: false,
             credentials: Some(credentials),
             policy: None,
         },

@@ -47,8 +47,25 @@ pub struct NodeArgs {
     /// Join the router as this node's own user (its --name), the password derived from
     /// `--key`: a router the launcher started admits only the launch file's users (the
     /// launcher passes it to its nodes; give it to a node run by hand against one).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "bus_user")]
     pub bus_auth: bool,
+    /// Join the router as this user instead, its password read from `--bus-password-file`:
+    /// a node of a host without a router joins another host's as that host's user.
+    #[arg(long, requires = "bus_password_file")]
+    pub bus_user: Option<String>,
+    /// The file holding `--bus-user`'s password (mode 600; written by the launcher).
+    #[arg(long, value_name = "FILE", requires = "bus_user")]
+    pub bus_password_file: Option<std::path::PathBuf>,
+    /// The clinic's CA (PEM), for a node of a host without a router of its own: it joins
+    /// another host's router over mutual TLS (`--connect tls/...`), trusting only this CA.
+    #[arg(long, value_name = "FILE", requires_all = ["bus_tls_cert", "bus_tls_key"])]
+    pub bus_tls_ca: Option<std::path::PathBuf>,
+    /// This host's certificate (PEM): the other host's router knows the node's host by it.
+    #[arg(long, value_name = "FILE", requires_all = ["bus_tls_ca", "bus_tls_key"])]
+    pub bus_tls_cert: Option<std::path::PathBuf>,
+    /// The certificate's private key (PEM).
+    #[arg(long, value_name = "FILE", requires_all = ["bus_tls_ca", "bus_tls_cert"])]
+    pub bus_tls_key: Option<std::path::PathBuf>,
     /// Parse and check the arguments, print nothing on success, and exit (used by the
     /// launcher to refuse a bad launch file before starting anything).
     #[arg(long, hide = true)]
@@ -77,9 +94,26 @@ impl NodeArgs {
                 user: name.as_str().to_owned(),
                 password: secret.bus_password(room.as_str()),
             })
+        } else if let (Some(user), Some(file)) = (&self.bus_user, &self.bus_password_file) {
+            let password = crate::read_private(file)?.trim().to_owned();
+            anyhow::ensure!(!password.is_empty(), "{}: empty", file.display());
+            Some(transport::Credentials {
+                user: user.clone(),
+                password,
+            })
         } else {
             None
         };
+        let tls = match (&self.bus_tls_ca, &self.bus_tls_cert, &self.bus_tls_key) {
+            (Some(ca), Some(cert), Some(key)) => Some(transport::TlsFiles {
+                ca: ca.clone(),
+                cert: cert.clone(),
+                key: key.clone(),
+            }),
+            _ => None,
+        };
+        // Across hosts: a link that queues and drops, closed within a second of silence.
+        let remote = tls.is_some();
         Ok(BusConfig {
             mode: match self.zenoh_mode {
                 Mode::Client => ZenohMode::Client,
@@ -87,9 +121,9 @@ impl NodeArgs {
             },
             listen: self.listen.clone(),
             connect: self.connect.clone(),
-            low_latency: true,
-            tls: None,
-            gateway: false,
+            low_latency: !remote,
+            tls,
+            remote_links: remote,
             credentials,
             policy: None,
         })

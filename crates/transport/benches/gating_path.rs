@@ -66,7 +66,7 @@ fn bus(names: &Names, me: &str, mode: ZenohMode, endpoint: &str) -> Bus {
             connect,
             low_latency: true,
             tls: None,
-            gateway: false,
+            remote_links: false,
             credentials: None,
             policy: None,
         },

@@ -122,10 +122,12 @@ pub struct BusConfig {
     pub low_latency: bool,
     /// Mutual TLS for `tls/` endpoints: the links between hosts.
     pub tls: Option<TlsFiles>,
-    /// A host's gateway to other hosts (a router): its links queue and drop rather than
-    /// block, a silent link is closed within a second on both ends, and a closed one is
-    /// dialled again only after the other end has closed it too.
-    pub gateway: bool,
+    /// Links to other hosts (a router that other hosts' processes join, or such a process):
+    /// a silent link is closed within a second on both ends, and a closed one is dialled
+    /// again only after the other end has closed it too. (A link is low-latency only if
+    /// both ends offer it; a process of another host offers none, so the router queues and
+    /// drops what a cut or stalled link cannot take and never blocks on it.)
+    pub remote_links: bool,
     /// This process's user on the router it joins (Zenoh's user/password authentication):
     /// a launched router admits only the users of its policy.
     pub credentials: Option<Credentials>,
@@ -172,14 +174,14 @@ impl Default for BusConfig {
             connect: Vec::new(),
             low_latency: true,
             tls: None,
-            gateway: false,
+            remote_links: false,
             credentials: None,
             policy: None,
         }
     }
 }
 
-/// How long a gateway's link may stay silent before it is closed.
+/// How long a link between hosts may stay silent before it is closed.
 const GATEWAY_LEASE_MS: u64 = 1000;
 
 fn json_string(text: &str) -> String {
@@ -214,7 +216,7 @@ impl BusConfig {
             set("transport/unicast/lowlatency", "true".into())?;
             set("transport/unicast/qos/enabled", "false".into())?;
         }
-        if self.gateway {
+        if self.remote_links {
             // Both ends of a cut link must close it before it is dialled again: an end that
             // still holds the old link takes the new one as its own and then drops both,
             // with the other end's subscriptions, when the old one's lease runs out.

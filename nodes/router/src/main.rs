@@ -21,8 +21,8 @@ struct Cli {
     /// The room (for the log lines; the router forwards every key).
     #[arg(long)]
     room: String,
-    /// Endpoints to listen on, e.g. tcp/127.0.0.1:7447 (repeatable; none for a gateway
-    /// that only dials).
+    /// Endpoints to listen on, e.g. tcp/127.0.0.1:7447 and, for other hosts' processes,
+    /// tls/10.77.1.1:7448 (repeatable).
     #[arg(long)]
     listen: Vec<String>,
     /// Other hosts' routers to join (repeatable).
@@ -37,11 +37,11 @@ struct Cli {
     /// The certificate's private key (PEM).
     #[arg(long, requires_all = ["tls_ca", "tls_cert"])]
     tls_key: Option<PathBuf>,
-    /// The host's gateway to other hosts: no low-latency links (Zenoh negotiates one only
-    /// when both ends offer it), so its links queue and drop, never block; a silent link is
-    /// closed within a second.
+    /// Other hosts' processes join it (its `tls/` endpoints): a silent link is closed
+    /// within a second. Their links are not low-latency (Zenoh negotiates that only when
+    /// both ends offer it), so it queues and drops what a cut link cannot take.
     #[arg(long)]
-    gateway: bool,
+    remote_links: bool,
     /// The users this router admits, one `user:password` a line (mode 600; written by the
     /// launcher from the room's keys): with it, a link without a known user is refused.
     #[arg(long, value_name = "FILE", requires = "rules")]
@@ -51,12 +51,6 @@ struct Cli {
     /// shows it): everything else is denied.
     #[arg(long, value_name = "FILE", requires = "users")]
     rules: Option<PathBuf>,
-    /// This router's own user on the router it joins (a gateway joining its host's router).
-    #[arg(long, requires = "password_file")]
-    user: Option<String>,
-    /// The file holding that user's password (mode 600).
-    #[arg(long, value_name = "FILE", requires = "user")]
-    password_file: Option<PathBuf>,
     /// Check the arguments and exit.
     #[arg(long)]
     check_args: bool,
@@ -69,13 +63,6 @@ fn main() -> anyhow::Result<()> {
     }
     let room = Room::new(&cli.room).with_context(|| format!("--room {:?}", cli.room))?;
     transport::zenoh_log_to_stderr();
-    let credentials = match (&cli.user, &cli.password_file) {
-        (Some(user), Some(file)) => Some(transport::Credentials {
-            user: user.clone(),
-            password: read_secret(file)?,
-        }),
-        _ => None,
-    };
     let policy = match (cli.users, cli.rules) {
         (Some(users), Some(rules)) => Some(transport::RouterPolicy { users, rules }),
         _ => None,
@@ -86,13 +73,13 @@ fn main() -> anyhow::Result<()> {
             mode: ZenohMode::Router,
             listen: cli.listen.clone(),
             connect: cli.connect.clone(),
-            low_latency: !cli.gateway,
+            low_latency: true,
             tls: match (cli.tls_ca, cli.tls_cert, cli.tls_key) {
                 (Some(ca), Some(cert), Some(key)) => Some(TlsFiles { ca, cert, key }),
                 _ => None,
             },
-            gateway: cli.gateway,
-            credentials,
+            remote_links: cli.remote_links,
+            credentials: None,
             policy,
         },
         Names::new(room),
@@ -117,11 +104,4 @@ fn main() -> anyhow::Result<()> {
         std::thread::sleep(Duration::from_millis(50));
     }
     Ok(())
-}
-
-/// A password file's one line (its owner's alone).
-fn read_secret(path: &std::path::Path) -> anyhow::Result<String> {
-    let secret = nodekit::read_private(path)?.trim().to_owned();
-    anyhow::ensure!(!secret.is_empty(), "{}: empty", path.display());
-    Ok(secret)
 }

@@ -51,14 +51,16 @@ fn main() -> Result<(), String> {
     let connect = connect.ok_or(USAGE)?;
     let room = Room::new(&room.ok_or(USAGE)?).map_err(|e| e.to_string())?;
     let names = Names::new(room);
+    // Across hosts, as another host's node joins: no low-latency link.
+    let remote = tls.is_some();
     let bus = Bus::open(
         &BusConfig {
             mode: ZenohMode::Client,
             listen: Vec::new(),
             connect: vec![connect],
-            low_latency: true,
+            low_latency: !remote,
             tls,
-            gateway: false,
+            remote_links: remote,
             credentials: match (user, password) {
                 (Some(user), Some(password)) => Some(Credentials { user, password }),
                 (None, None) => None,

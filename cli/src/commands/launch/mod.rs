@@ -57,58 +57,70 @@ pub struct LaunchArgs {
 struct Prepared {
     checked: Checked,
     zenoh: ZenohSection,
-    /// The router's loopback endpoints, where this host's nodes and the launcher connect.
+    /// Where this host's nodes and the launcher connect: their router's loopback endpoints,
+    /// or, on a host without a router, another host's `tls/` endpoints.
     local: Vec<String>,
-    /// The host's Zenoh router, a process of its own (it carries the gating path).
-    router: Plan,
-    /// The router of the host's links to other hosts, if it has any.
-    gateway: Option<Plan>,
+    /// The host's Zenoh router, a process of its own (it carries the gating path); none on
+    /// a host whose processes join another host's router.
+    router: Option<Plan>,
+    /// This host's certificates, when its processes join another host's router over TLS.
+    remote_tls: Option<TlsFiles>,
     plans: Vec<Plan>,
 }
 
-/// The router of this host: listens where the nodes connect (loopback), at the launch file's
-/// `[zenoh] realtime` priority, restarted whenever it stops. Without a `tls` table it also
-/// joins the `connect` endpoints (other routers on loopback).
-fn router_plan(checked: &Checked, zenoh: &ZenohSection, here: bool) -> anyhow::Result<Plan> {
+/// The router of this host: listens where the nodes connect (loopback) and, on a host
+/// others join, on its `tls/` endpoints, at the launch file's `[zenoh] realtime` priority,
+/// restarted whenever it stops. It also joins the `connect` endpoints on loopback (other
+/// routers of this machine).
+///
+/// One router carries the whole clinic: other hosts run none, their processes join this one
+/// as clients over mutual TLS. Zenoh 1.10.2 loses routes between routers when a link or a
+/// subscription comes and goes (docs/clinic.md), so no message crosses from one router to
+/// another. Those clients offer no low-latency link, so the router queues and drops what a
+/// cut link cannot take and never blocks its other deliveries on another host's socket.
+fn router_plan(
+    checked: &Checked,
+    host: Option<&str>,
+    zenoh: &ZenohSection,
+    here: bool,
+) -> anyhow::Result<Plan> {
     let mut args = vec!["--room".to_owned(), checked.room.to_string()];
-    for endpoint in zenoh.listen.iter().filter(|e| is_local(e)) {
+    for endpoint in &zenoh.listen {
         args.extend(["--listen".to_owned(), endpoint.clone()]);
     }
     for endpoint in zenoh.connect.iter().filter(|e| is_local(e)) {
         args.extend(["--connect".to_owned(), endpoint.clone()]);
     }
+    if zenoh.listen.iter().any(|e| !is_local(e)) {
+        let files = host_tls(checked, host, zenoh)?;
+        for (flag, path) in [
+            ("--tls-ca", &files.ca),
+            ("--tls-cert", &files.cert),
+            ("--tls-key", &files.key),
+        ] {
+            args.extend([flag.to_owned(), path.display().to_string()]);
+        }
+        args.push("--remote-links".to_owned());
+    }
     router_process(checked, zenoh, here, "router", args)
 }
 
-/// A host with links to other hosts runs them in a second router, the gateway: it listens on
-/// the host's `tls/` endpoints, dials the others', and joins this host's router on loopback.
-/// It offers no low-latency links, so each of its links queues and drops what a cut or
-/// stalled link cannot take, and the host's own router, which carries the gating path on
-/// low-latency links, never writes to another host's socket (docs/clinic.md).
-fn gateway_plan(
+/// This host's certificates, checked: issued by the clinic's CA, valid, its key's, naming
+/// every address other hosts dial it at, and issued to the host's name in the file (the
+/// router knows another host's processes by their certificate's common name).
+fn host_tls(
     checked: &Checked,
     host: Option<&str>,
     zenoh: &ZenohSection,
-    local: &[String],
-    here: bool,
-) -> anyhow::Result<Option<Plan>> {
-    let Some(tls) = &zenoh.tls else {
-        return Ok(None);
-    };
+) -> anyhow::Result<TlsFiles> {
     let file = checked.source.path.as_path();
-    let mut args = vec![
-        "--room".to_owned(),
-        checked.room.to_string(),
-        "--gateway".to_owned(),
-    ];
-    for endpoint in zenoh.listen.iter().filter(|e| !is_local(e)) {
-        args.extend(["--listen".to_owned(), endpoint.clone()]);
-    }
-    for endpoint in zenoh.connect.iter().filter(|e| !is_local(e)).chain(local) {
-        args.extend(["--connect".to_owned(), endpoint.clone()]);
-    }
+    let tls = zenoh.tls.as_ref().with_context(|| {
+        format!(
+            "{}: a `tls/` endpoint needs the host's `tls = {{ ca, cert, key }}`",
+            file.display()
+        )
+    })?;
     let files = tls_files(checked, tls)?;
-    // The addresses other hosts dial this host at: its certificate must name them.
     let dialled: Vec<String> = zenoh
         .listen
         .iter()
@@ -118,7 +130,6 @@ fn gateway_plan(
         .collect();
     let facts = crate::pki::verify(&files.ca, &files.cert, &files.key, &dialled)
         .with_context(|| format!("{}: this host's TLS certificates", file.display()))?;
-    // The other hosts' routers grant this host its rights by its certificate's name.
     if let Some(host) = host
         && facts.common_name.as_deref() != Some(host)
     {
@@ -140,14 +151,7 @@ fn gateway_plan(
             facts.days_left
         );
     }
-    for (flag, path) in [
-        ("--tls-ca", &files.ca),
-        ("--tls-cert", &files.cert),
-        ("--tls-key", &files.key),
-    ] {
-        args.extend([flag.to_owned(), path.display().to_string()]);
-    }
-    router_process(checked, zenoh, here, "gateway", args).map(Some)
+    Ok(files)
 }
 
 /// An endpoint on this host only: plain TCP on loopback.
@@ -361,7 +365,19 @@ fn prepare(file: &Path, host: Option<&str>, here: bool) -> anyhow::Result<Prepar
             );
         }
     }
-    if zenoh.listen.is_empty() {
+    // A host that dials another host's `tls/` endpoint runs no router of its own.
+    let joins_remote = zenoh.connect.iter().any(|e| !is_local(e));
+    if joins_remote && !zenoh.listen.is_empty() {
+        anyhow::bail!(
+            "{}: host {}: a host that joins another host's router (`connect = [\"tls/...\"]`) \
+             runs no router of its own: drop its `listen` ({}); its nodes join the other \
+             host's router directly (docs/clinic.md)",
+            file.display(),
+            host.unwrap_or("(no host)"),
+            zenoh.listen.join(", ")
+        );
+    }
+    if !joins_remote && zenoh.listen.is_empty() {
         zenoh.listen.push(launchfile::DEFAULT_LISTEN.to_owned());
     }
     if zenoh.listen.iter().any(|l| l.ends_with(":0")) {
@@ -370,7 +386,17 @@ fn prepare(file: &Path, host: Option<&str>, here: bool) -> anyhow::Result<Prepar
             file.display()
         );
     }
-    let local = local_endpoints(file, &zenoh)?;
+    let (local, remote_tls) = if joins_remote {
+        let remote: Vec<String> = zenoh
+            .connect
+            .iter()
+            .filter(|e| !is_local(e))
+            .cloned()
+            .collect();
+        (remote, Some(host_tls(&checked, host, &zenoh)?))
+    } else {
+        (local_endpoints(file, &zenoh)?, None)
+    };
     let names = Names::new(checked.room.clone());
     let mut plans = Vec::new();
     for node in checked
@@ -388,6 +414,15 @@ fn prepare(file: &Path, host: Option<&str>, here: bool) -> anyhow::Result<Prepar
         ];
         for endpoint in &local {
             args.extend(["--connect".to_owned(), endpoint.clone()]);
+        }
+        if let Some(files) = &remote_tls {
+            for (flag, path) in [
+                ("--bus-tls-ca", &files.ca),
+                ("--bus-tls-cert", &files.cert),
+                ("--bus-tls-key", &files.key),
+            ] {
+                args.extend([flag.to_owned(), path.display().to_string()]);
+            }
         }
         if let Some(calibration) = &checked.file.calibration {
             let path = checked.relative(calibration.get_ref());
@@ -440,8 +475,11 @@ fn prepare(file: &Path, host: Option<&str>, here: bool) -> anyhow::Result<Prepar
         anyhow::bail!("{}: no node to run on this host", file.display());
     }
     refuse_auto_arm_with_real_cameras(&checked)?;
-    let router = router_plan(&checked, &zenoh, here)?;
-    let gateway = gateway_plan(&checked, host, &zenoh, &local, here)?;
+    let router = if joins_remote {
+        None
+    } else {
+        Some(router_plan(&checked, host, &zenoh, here)?)
+    };
     if let (Some(keys), Some(entry)) = (key_dir(&checked)?, &checked.file.keys)
         && !checked.file.generate_keys
         && let Err(e) = crate::keys::check(&keys, &checked.file, host)
@@ -464,35 +502,28 @@ fn prepare(file: &Path, host: Option<&str>, here: bool) -> anyhow::Result<Prepar
         zenoh,
         local,
         router,
-        gateway,
+        remote_tls,
         plans,
     })
 }
 
-/// The policies of this host's routers (crate::access): its router, and its gateway when it
-/// links to other hosts.
+/// The policy of this host's router (crate::access), if it runs one.
 fn policies(
     checked: &Checked,
     host: Option<&str>,
     keys: &crate::keys::KeyDir,
 ) -> anyhow::Result<Vec<(&'static str, crate::access::RouterPolicy)>> {
-    let mut out = vec![(
+    let zenoh = match host.and_then(|h| checked.file.hosts.get(h)) {
+        Some(section) => section,
+        None => &checked.file.zenoh,
+    };
+    if zenoh.connect.iter().any(|e| !is_local(e)) {
+        return Ok(Vec::new());
+    }
+    Ok(vec![(
         "router",
         crate::access::router_policy(&checked.file, host, keys)?,
-    )];
-    if let Some(host) = host
-        && checked
-            .file
-            .hosts
-            .get(host)
-            .is_some_and(|s| s.tls.is_some())
-    {
-        out.push((
-            "gateway",
-            crate::access::gateway_policy(&checked.file, host, keys)?,
-        ));
-    }
-    Ok(out)
+    )])
 }
 
 /// A directory only the launcher may read, removed when the launcher ends.
@@ -747,13 +778,8 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
             let dir = PolicyDir::create(&room_name)?;
             for (name, policy) in policies(&prepared.checked, args.host.as_deref(), keys)? {
                 let written = policy.write(&dir.0, name, &room_name)?;
-                match name {
-                    "router" => prepared.router.args.extend(written),
-                    _ => {
-                        if let Some(gateway) = &mut prepared.gateway {
-                            gateway.args.extend(written);
-                        }
-                    }
+                if let Some(router) = &mut prepared.router {
+                    router.args.extend(written);
                 }
             }
             Some(dir)
@@ -761,6 +787,32 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
         None => None,
     };
     let credentials = match &keys {
+        // A host without a router: its processes join another host's as this host's user.
+        Some(keys) if prepared.remote_tls.is_some() => {
+            let password = crate::access::host_password(keys, &room_name)?;
+            if let Some(dir) = &_policy_dir {
+                let file = dir.0.join("host.password");
+                crate::access::write_private(&file, &password)?;
+                for plan in &mut prepared.plans {
+                    let at = plan.args.iter().position(|a| a == "--bus-auth");
+                    if let Some(at) = at {
+                        plan.args.splice(
+                            at..=at,
+                            [
+                                "--bus-user".to_owned(),
+                                crate::access::HOST_USER.to_owned(),
+                                "--bus-password-file".to_owned(),
+                                file.display().to_string(),
+                            ],
+                        );
+                    }
+                }
+            }
+            Some(transport::Credentials {
+                user: crate::access::HOST_USER.to_owned(),
+                password,
+            })
+        }
         Some(keys) => Some(transport::Credentials {
             user: crate::keys::LAUNCHER.to_owned(),
             password: messages::SecretKey::load(&keys.node(crate::keys::LAUNCHER))?
@@ -772,10 +824,7 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
     let (log_tx, log_rx) = mpsc::channel::<LogLine>();
     // The router first: the launcher and the nodes are its clients (they retry their
     // connection in the background until it listens).
-    let mut routers: Vec<Supervised> = std::iter::once(prepared.router)
-        .chain(prepared.gateway)
-        .map(Supervised::new)
-        .collect();
+    let mut routers: Vec<Supervised> = prepared.router.into_iter().map(Supervised::new).collect();
     let mut routers_started = Vec::new();
     for router in &mut routers {
         routers_started.push(router.start(&log_tx).with_context(|| {
@@ -793,9 +842,9 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
             mode: transport::ZenohMode::Client,
             listen: Vec::new(),
             connect: prepared.local.clone(),
-            low_latency: true,
-            tls: None,
-            gateway: false,
+            low_latency: prepared.remote_tls.is_none(),
+            tls: prepared.remote_tls.clone(),
+            remote_links: prepared.remote_tls.is_some(),
             credentials,
             policy: None,
         },
@@ -851,7 +900,11 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
         "[eyegate] room {room}: {} nodes from {} (Zenoh on {})",
         prepared.plans.len(),
         args.file.display(),
-        prepared.zenoh.listen.join(", ")
+        if prepared.remote_tls.is_some() {
+            format!("joining {}", prepared.local.join(", "))
+        } else {
+            prepared.zenoh.listen.join(", ")
+        }
     ));
     let _awake = prepared
         .checked

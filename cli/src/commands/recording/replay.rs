@@ -41,7 +41,7 @@ pub fn open_bus(
             connect,
             low_latency: true,
             tls: None,
-            gateway: false,
+            remote_links: false,
             credentials,
             policy: None,
         },
