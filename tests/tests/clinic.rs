@@ -577,7 +577,9 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     }
     std::thread::sleep(Duration::from_secs(4));
     let after = rates();
-    eprintln!("gate messages in 1.5 s (treatment, beam) after the control PC joined again: {after:?}");
+    eprintln!(
+        "gate messages in 1.5 s (treatment, beam) after the control PC joined again: {after:?}"
+    );
     assert!(
         after[1] * 2 >= before[1],
         "host beam: {} gate messages once the control PC joined again, {} before the cut",
