@@ -104,11 +104,13 @@ async function main() {
   await page.waitForSelector("#operator-controls", { timeout: 10000 });
   const signedIn = await look(page);
   await page.click("[data-command=set_reference]");
+  // Beside two CPU hogs the page, Chromium and the graph share two cores: 5 s was too short
+  // for the command's event to show (2026-12-23); waiting on it costs nothing when quick.
   const logged = await page.waitForFunction(() => [...document.querySelectorAll("#events li")]
-    .some((li) => li.textContent.includes("operator operator: sent set_reference")), null, { timeout: 5000 })
+    .some((li) => li.textContent.includes("operator operator: sent set_reference")), null, { timeout: 30000 })
     .then(() => true, () => false);
   const answered = await page.waitForFunction(() => [...document.querySelectorAll("#events li")]
-    .some((li) => li.className === "CommandAccepted" || li.className === "CommandRejected"), null, { timeout: 5000 })
+    .some((li) => li.className === "CommandAccepted" || li.className === "CommandRejected"), null, { timeout: 30000 })
     .then(() => true, () => false);
   await page.screenshot({ path: screenshot, fullPage: true });
   await page.click("#signout");

@@ -577,6 +577,12 @@ pub fn access(file: &Path, host: Option<&str>, write: Option<&Path>) -> anyhow::
                 file.display()
             )
         })?;
+        if made.is_empty() {
+            println!(
+                "{label}: runs no router; its processes join another host's router, known there \
+                 by {label}'s certificate (see that host's policy)"
+            );
+        }
         for (name, policy) in made {
             print!("{}", policy.describe(&format!("{label} {name}")));
             if let Some(dir) = write {
