@@ -239,12 +239,6 @@ impl BusConfig {
                 "transport/link/tx/queue/congestion_control/drop/wait_before_drop",
                 "0".into(),
             )?;
-            // Nor a fragment of a large message (a preview) for 50 ms: the router's delivery
-            // of a producer's other messages (its features) waits behind it.
-            set(
-                "transport/link/tx/queue/congestion_control/drop/max_wait_before_drop_fragments",
-                "0".into(),
-            )?;
         }
         if let Some(tls) = &self.tls {
             let path = |p: &std::path::Path| json_string(&p.display().to_string());
