@@ -93,16 +93,22 @@ fn router_plan(
     }
     if zenoh.listen.iter().any(|e| !is_local(e)) {
         let files = host_tls(checked, host, zenoh)?;
-        for (flag, path) in [
-            ("--tls-ca", &files.ca),
-            ("--tls-cert", &files.cert),
-            ("--tls-key", &files.key),
-        ] {
-            args.extend([flag.to_owned(), path.display().to_string()]);
-        }
+        args.extend(tls_args("--tls", &files));
         args.push("--remote-links".to_owned());
     }
     router_process(checked, zenoh, here, "router", args)
+}
+
+/// `{prefix}-ca FILE {prefix}-cert FILE {prefix}-key FILE`.
+fn tls_args(prefix: &str, files: &TlsFiles) -> Vec<String> {
+    [
+        ("ca", &files.ca),
+        ("cert", &files.cert),
+        ("key", &files.key),
+    ]
+    .into_iter()
+    .flat_map(|(part, path)| [format!("{prefix}-{part}"), path.display().to_string()])
+    .collect()
 }
 
 /// This host's certificates, checked: issued by the clinic's CA, valid, its key's, naming
@@ -416,13 +422,7 @@ fn prepare(file: &Path, host: Option<&str>, here: bool) -> anyhow::Result<Prepar
             args.extend(["--connect".to_owned(), endpoint.clone()]);
         }
         if let Some(files) = &remote_tls {
-            for (flag, path) in [
-                ("--bus-tls-ca", &files.ca),
-                ("--bus-tls-cert", &files.cert),
-                ("--bus-tls-key", &files.key),
-            ] {
-                args.extend([flag.to_owned(), path.display().to_string()]);
-            }
+            args.extend(tls_args("--bus-tls", files));
         }
         if let Some(calibration) = &checked.file.calibration {
             let path = checked.relative(calibration.get_ref());
