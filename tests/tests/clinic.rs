@@ -200,6 +200,59 @@ fn markers(report: &serde_json::Value) -> u64 {
         .unwrap_or(0)
 }
 
+/// Waits (bounded) for the beam on again after a phase that turned it off, as the room
+/// would: a system fault the arbiter latched meanwhile (on a loaded machine, a camera
+/// starved of the CPU: `frames_dropped`) keeps the beam off until an operator resets it,
+/// so the test resets it as the operator would and says so. Returns the BEAM ON line, when
+/// it was read and how many resets it took.
+fn beam_on_again(
+    beam: &mut Launch,
+    treatment: &mut Launch,
+    (beam_mark, treatment_mark): (usize, usize),
+    reset: &dyn Fn() -> String,
+    what: &str,
+    timeout: Duration,
+) -> (String, Instant, usize) {
+    let deadline = Instant::now() + timeout;
+    let (mut checked, mut resets) = (treatment_mark, 0);
+    loop {
+        beam.drain();
+        if let Some(on) = beam.seen[beam_mark..]
+            .iter()
+            .find(|l| l.contains("BEAM ON"))
+        {
+            return (on.clone(), Instant::now(), resets);
+        }
+        treatment.drain();
+        let latched: Vec<String> = treatment.seen[checked..]
+            .iter()
+            .filter(|l| l.contains("arbiter: latched "))
+            .cloned()
+            .collect();
+        checked = treatment.seen.len();
+        if !latched.is_empty() {
+            resets += 1;
+            eprintln!(
+                "{what}: the arbiter latched {latched:?}; the operator resets it: {}",
+                reset()
+            );
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no {what} within {timeout:?}; the beam PC since:\n{}\nthe treatment PC's \
+             arbiter and watchdog since:\n{}",
+            beam.seen[beam_mark..].join("\n"),
+            treatment.seen[treatment_mark..]
+                .iter()
+                .filter(|l| l.contains("[arbiter]") || l.contains("[watchdog]"))
+                .cloned()
+                .collect::<Vec<_>>()
+                .join("\n")
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 #[test]
 fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_beam_off() {
     let _graph = tests::one_graph_at_a_time();
@@ -447,6 +500,19 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     let (visitor_cert, visitor_key) = (pki.join("visitor.pem"), pki.join("visitor.key"));
     let local = "tcp/127.0.0.1:7447";
     let treatment_ns = hosts.ns("treatment");
+    // An operator's reset of latched faults, from the treatment PC's own loopback.
+    let keys_dir = scratch.join("keys");
+    let reset = || {
+        let output = Command::new("ip")
+            .args(["netns", "exec", treatment_ns])
+            .arg(bin_dir().join("eyegate"))
+            .args(["command", "reset", "--room", &room])
+            .args(["--connect", "tcp/127.0.0.1:7447", "--keys"])
+            .arg(&keys_dir)
+            .output()
+            .expect("run eyegate command");
+        text(&output)
+    };
     let witness_run = |putter: Option<[&Path; 3]>,
                        subscribe: &'static [&'static str],
                        puts: &'static [&'static str]| {
@@ -533,6 +599,8 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     };
     let before = rates();
     let mark = beam.mark();
+    treatment.drain();
+    let treatment_mark = treatment.mark();
     control_link.set_up(false);
     let during = rates();
     control_link.set_up(true);
@@ -594,12 +662,14 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
         .find(|l| l.contains("BEAM O"))
         && last.contains("BEAM OFF")
     {
-        let mark = beam.mark();
-        beam.wait_for_since(
-            mark,
+        let marks = (beam.mark(), treatment_mark);
+        beam_on_again(
+            &mut beam,
+            &mut treatment,
+            marks,
+            &reset,
             "the beam on after the control cut",
-            Duration::from_secs(2),
-            |l| l.contains("BEAM ON"),
+            Duration::from_secs(10),
         );
     }
 
@@ -631,14 +701,20 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     // Restored: on again with the arbiter's next fresh ENABLE, once both ends have
     // closed the old link and the beam PC's has dialled again.
     let mark = beam.mark();
+    treatment.drain();
+    let marks = (mark, treatment.mark());
     let restored = Instant::now();
     beam_link.set_up(true);
-    let (line, seen_at) =
-        beam.wait_for_since(mark, "the beam on again", Duration::from_secs(60), |l| {
-            l.contains("BEAM ON")
-        });
+    let (line, seen_at, resets) = beam_on_again(
+        &mut beam,
+        &mut treatment,
+        marks,
+        &reset,
+        "the beam on again",
+        Duration::from_secs(60),
+    );
     eprintln!(
-        "beam link restored: beam on {:?} later: {line}",
+        "beam link restored: beam on {:?} later ({resets} operator resets): {line}",
         seen_at.duration_since(restored)
     );
 

@@ -294,6 +294,11 @@ pub struct Bus {
 
 impl Bus {
     pub fn open(config: &BusConfig, names: Names, identity: Identity) -> Result<Bus, BusError> {
+        // A link's troubles are Zenoh's to tell: shown when asked for, as on a host being
+        // debugged; never by default, for a node's output is its own.
+        if std::env::var_os("RUST_LOG").is_some() {
+            crate::zenoh_log();
+        }
         let session = zenoh::open(config.to_zenoh()?)
             .wait()
             .map_err(|e| BusError::Open {
@@ -360,6 +365,12 @@ impl Bus {
     pub fn raw_publisher(&self, key: &str) -> Result<Publisher<RawPayload>, BusError> {
         // The player replays recordings: a replayed message is never worth dropping.
         self.declare(key, true, CongestionControl::Block, Priority::Data)
+    }
+
+    /// A publisher of raw payloads dropped rather than queued when a link is busy, as the
+    /// gating path's are: for tools that flood a link.
+    pub fn raw_dropping_publisher(&self, key: &str) -> Result<Publisher<RawPayload>, BusError> {
+        self.declare(key, true, CongestionControl::Drop, Priority::Data)
     }
 
     /// [`Bus::raw_publisher`] sealing with `signer`: the player replays each recorded

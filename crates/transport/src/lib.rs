@@ -15,8 +15,9 @@ pub use frames::{
 };
 pub use geometry::{Aoi, FrameGeometry};
 
-/// Zenoh's own log lines on standard error (`RUST_LOG`, default warnings and errors): for
-/// the router, whose links' failures are otherwise silent.
-pub fn zenoh_log_to_stderr() {
+/// Zenoh's own log lines on standard output (`RUST_LOG`, default warnings and errors): for
+/// the router, whose links' failures are otherwise silent, and for any process started with
+/// `RUST_LOG` set (see [`Bus::open`]).
+pub fn zenoh_log() {
     zenoh::init_log_from_env_or("warn");
 }

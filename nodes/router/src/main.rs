@@ -62,7 +62,7 @@ fn main() -> anyhow::Result<()> {
         return Ok(());
     }
     let room = Room::new(&cli.room).with_context(|| format!("--room {:?}", cli.room))?;
-    transport::zenoh_log_to_stderr();
+    transport::zenoh_log();
     let policy = match (cli.users, cli.rules) {
         (Some(users), Some(rules)) => Some(transport::RouterPolicy { users, rules }),
         _ => None,

@@ -2,8 +2,11 @@
 //! endpoint as a Zenoh client (with the certificates it is given, or none), listens to a
 //! room for a while and prints one JSON line: how many samples of which keys reached it,
 //! and how many of them were another probe's markers. With `--put KEY` it also puts its
-//! marker on KEY every 10 ms (a forbidden put is one no probe's `markers` counts). A probe
-//! that receives nothing proves a refusal only beside one that receives something.
+//! marker on KEY every 10 ms (a forbidden put is one no probe's `markers` counts), padded to
+//! `--put-bytes` bytes, and dropped rather than queued on a busy link with `--drop`. With
+//! `--every-ms N` it also prints, every N ms, a JSON line of how many samples reached it so
+//! far. A probe that receives nothing proves a refusal only beside one that receives
+//! something.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -14,7 +17,8 @@ use messages::{Names, Room};
 use transport::{Bus, BusConfig, Credentials, Identity, TlsFiles, ZenohMode};
 
 const USAGE: &str = "bus_probe --connect ENDPOINT --room ROOM --for-ms N [--tls CA CERT KEY] \
-                     [--user USER --password PASSWORD] [--subscribe KEYEXPR]... [--put KEY]...";
+                     [--user USER --password PASSWORD] [--subscribe KEYEXPR]... [--put KEY]... \
+                     [--put-bytes N] [--drop] [--every-ms N]";
 
 /// What a probe puts: no message of the room begins so.
 const MARKER: &[u8] = b"bus_probe marker";
@@ -24,6 +28,7 @@ fn main() -> Result<(), String> {
     let (mut connect, mut room, mut for_ms, mut tls) = (None, None, 2000u64, None);
     let (mut user, mut password, mut puts) = (None, None, Vec::new());
     let mut subscribe = Vec::new();
+    let (mut put_bytes, mut every_ms, mut drop) = (MARKER.len(), None, false);
     while let Some(flag) = args.next() {
         let mut value = || {
             args.next()
@@ -45,6 +50,17 @@ fn main() -> Result<(), String> {
             "--password" => password = Some(value()?),
             "--put" => puts.push(value()?),
             "--subscribe" => subscribe.push(value()?),
+            "--drop" => drop = true,
+            "--put-bytes" => {
+                put_bytes = value()?.parse().map_err(|e| format!("--put-bytes: {e}"))?
+            }
+            "--every-ms" => {
+                every_ms = Some(
+                    value()?
+                        .parse::<u64>()
+                        .map_err(|e| format!("--every-ms: {e}"))?,
+                )
+            }
             other => return Err(format!("unknown argument {other:?}\n{USAGE}")),
         }
     }
@@ -97,17 +113,43 @@ fn main() -> Result<(), String> {
     }
     let publishers = puts
         .iter()
-        .map(|key| bus.raw_publisher(&format!("eyegate/{}/{key}", names.room())))
+        .map(|key| {
+            let key = format!("eyegate/{}/{key}", names.room());
+            if drop {
+                bus.raw_dropping_publisher(&key)
+            } else {
+                bus.raw_publisher(&key)
+            }
+        })
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| format!("{e:#}"))?;
-    let until = std::time::Instant::now() + Duration::from_millis(for_ms);
+    let mut marker = MARKER.to_vec();
+    marker.resize(put_bytes.max(MARKER.len()), b'.');
+    let start = std::time::Instant::now();
+    let until = start + Duration::from_millis(for_ms);
+    let mut next_report = every_ms.map(|ms| start + Duration::from_millis(ms));
     let mut put = 0u64;
     while std::time::Instant::now() < until {
         for publisher in &publishers {
             publisher
-                .put_bytes(MARKER.to_vec())
+                .put_bytes(marker.clone())
                 .map_err(|e| format!("{e:#}"))?;
             put += 1;
+        }
+        if let (Some(at), Some(ms)) = (next_report, every_ms)
+            && std::time::Instant::now() >= at
+        {
+            let received: u64 = seen
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .0
+                .values()
+                .sum();
+            println!(
+                "{}",
+                serde_json::json!({ "at_ms": start.elapsed().as_millis() as u64, "so_far": received })
+            );
+            next_report = Some(at + Duration::from_millis(ms));
         }
         std::thread::sleep(Duration::from_millis(10));
     }
