@@ -7,6 +7,8 @@
 //!   trust.toml              public: every node, the monitor and the beam interface read it
 //!   nodes/<node>.key        private, mode 600: handed to that node alone (--key)
 //!   operators/<name>.key    private, mode 600: an operator's console or sign-in secret
+//!   accounts.toml           private, mode 600: operators' keys sealed under their
+//!                           passwords, for the monitor's sign-in (`eyegate keys account`)
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -36,6 +38,10 @@ impl KeyDir {
 
     pub fn operator(&self, name: &str) -> PathBuf {
         self.0.join("operators").join(format!("{name}.key"))
+    }
+
+    pub fn accounts(&self) -> PathBuf {
+        self.0.join("accounts.toml")
     }
 
     pub fn load_trust(&self) -> anyhow::Result<Trust> {

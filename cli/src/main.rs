@@ -6,6 +6,7 @@ mod access;
 mod commands;
 mod keys;
 mod launchfile;
+mod password;
 mod pki;
 mod progress;
 mod stages;

@@ -69,6 +69,9 @@ fn clinic_file(room: &str, scratch: &Path) -> std::path::PathBuf {
     path
 }
 
+/// The operator's password for the monitor's sign-in (`eyegate keys account`).
+const OPERATOR_PASSWORD: &str = "a long passphrase of the operator's own";
+
 /// Where the control PC serves the monitor's page.
 const PAGE: &str = "10.77.2.2:8443";
 
@@ -269,6 +272,19 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
         "--launch",
         file_arg,
     ]);
+    // The operator signs in to the control room's page with a password of their own.
+    let password_file = scratch.join("operator.password");
+    std::fs::write(&password_file, format!("{OPERATOR_PASSWORD}\n")).unwrap();
+    let made = run_ok(&[
+        "keys",
+        "account",
+        scratch.join("keys").to_str().unwrap(),
+        "operator",
+        "--password-file",
+        password_file.to_str().unwrap(),
+    ]);
+    assert!(made.contains("signs in to the monitor"), "{made}");
+    std::fs::remove_file(&password_file).unwrap();
 
     // The whole file is checked, every host's certificates among it.
     let checked = run_ok(&["check", file_arg]);
@@ -403,9 +419,8 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
         own.contains("\"sign_in\":true") && own.contains("\"events\":[]"),
         "the feed before signing in shows nothing of the room: {own}"
     );
-    let mut answers = Vec::new();
-    for _ in 0..6 {
-        let (_, shown) = curl(
+    let login = |body: &str| {
+        curl(
             control_ns,
             &[
                 "--cacert",
@@ -414,18 +429,68 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
                 "-H",
                 "Content-Type: application/json",
                 "--data",
-                "{\"operator\":\"operator\",\"key\":\"00\"}",
+                body,
                 &format!("{page}/api/login"),
             ],
-        );
-        answers.push(shown.lines().next().unwrap_or("").to_owned());
+        )
+        .1
+    };
+    // The operator's password signs in; the session's cookie then opens the room.
+    let signed_in = login(&format!(
+        "{{\"operator\":\"operator\",\"password\":\"{OPERATOR_PASSWORD}\"}}"
+    ));
+    assert!(
+        signed_in.contains(" 200"),
+        "sign-in with the password: {signed_in}"
+    );
+    let cookie = signed_in
+        .lines()
+        .find_map(|l| {
+            l.to_ascii_lowercase()
+                .starts_with("set-cookie:")
+                .then(|| l[11..].trim())
+        })
+        .and_then(|c| c.split(';').next())
+        .expect("a session cookie")
+        .to_owned();
+    let (_, shown) = curl(
+        control_ns,
+        &[
+            "--cacert",
+            ca_arg,
+            "-H",
+            &format!("Cookie: {cookie}"),
+            &format!("{page}/api/recordings"),
+        ],
+    );
+    assert!(
+        !shown.contains("sign in"),
+        "the recordings once signed in: {shown}"
+    );
+    // The operator's key, a wrong password, then the pause: with accounts, the page takes
+    // the password only.
+    let key = std::fs::read_to_string(scratch.join("keys/operators/operator.key")).unwrap();
+    let mut answers = vec![login(&format!(
+        "{{\"operator\":\"operator\",\"key\":\"{}\"}}",
+        key.trim()
+    ))];
+    for _ in 0..5 {
+        answers.push(login(
+            "{\"operator\":\"operator\",\"password\":\"not the operator's password\"}",
+        ));
     }
+    let answers: Vec<String> = answers
+        .iter()
+        .map(|a| a.lines().next().unwrap_or("").to_owned())
+        .collect();
     assert!(
         answers[..5].iter().all(|a| a.contains(" 403")) && answers[5].contains(" 429"),
         "6 failed sign-ins: {answers:?}"
     );
     eprintln!(
-        "the control room's page: HTTPS only, locked before sign-in, own origin only, 6 failed sign-ins: {answers:?}"
+        "the control room's page: HTTPS only, locked before sign-in, own origin only, the \
+         operator's password signs in, their key and 4 wrong passwords refused, then paused: \
+         {answers:?}"
     );
 
     // Who receives the room on the beam link: the beam PC's certificate (the control that
@@ -717,6 +782,93 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
         "beam link restored: beam on {:?} later ({resets} operator resets): {line}",
         seen_at.duration_since(restored)
     );
+
+    // The beam link 1 % lossy for 10 s (iptables' statistic match in the beam PC's
+    // namespace: this kernel has no netem). A lost segment holds the TCP stream until it is
+    // sent again; an ENABLE held past its validity turns the beam off, saying why, and the
+    // beam comes on only with a fresh ENABLE.
+    let loss = [
+        "INPUT",
+        "-i",
+        "vtb1",
+        "-m",
+        "statistic",
+        "--mode",
+        "random",
+        "--probability",
+        "0.01",
+        "-j",
+        "DROP",
+    ];
+    let iptables = |args: &[&str]| {
+        let output = Command::new("ip")
+            .args(["netns", "exec", beam_ns, "iptables"])
+            .args(args)
+            .output()
+            .expect("run iptables (cargo xtask test installs it)");
+        assert!(
+            output.status.success(),
+            "iptables {}: {}",
+            args.join(" "),
+            text(&output)
+        );
+        text(&output)
+    };
+    beam.drain();
+    treatment.drain();
+    let mark = beam.mark();
+    iptables(&[&["-A"][..], &loss].concat());
+    std::thread::sleep(Duration::from_secs(10));
+    let counters = iptables(&["-L", "INPUT", "-v", "-x", "-n"]);
+    iptables(&[&["-D"][..], &loss].concat());
+    let dropped: u64 = counters
+        .lines()
+        .find(|l| l.contains("statistic"))
+        .and_then(|l| l.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0);
+    assert!(
+        dropped > 0,
+        "no packet dropped on the lossy link:\n{counters}"
+    );
+    beam.drain();
+    let lossy = beam.seen[mark..].to_vec();
+    let offs: Vec<&String> = lossy.iter().filter(|l| l.contains("BEAM OFF")).collect();
+    let ons: Vec<&String> = lossy.iter().filter(|l| l.contains("BEAM ON")).collect();
+    eprintln!(
+        "beam link 1 % lossy for 10 s: {dropped} packets dropped, {} beam-offs ({} expired), {} \
+         beam-ons; the first offs: {:?}",
+        offs.len(),
+        offs.iter().filter(|l| l.contains("expired")).count(),
+        ons.len(),
+        &offs[..offs.len().min(3)]
+    );
+    assert!(
+        offs.iter()
+            .all(|l| l.contains("expired: no fresh gate message") || l.contains("INHIBIT seq")),
+        "a beam-off on the lossy link without its reason:\n{}",
+        lossy.join("\n")
+    );
+    assert!(
+        ons.iter().all(|l| l.contains("(ENABLE seq")),
+        "a beam-on on the lossy link without a fresh ENABLE:\n{}",
+        lossy.join("\n")
+    );
+    // The loss over: the beam on again, with the arbiter's next fresh ENABLE.
+    if let Some(last) = lossy.iter().rev().find(|l| l.contains("BEAM O"))
+        && last.contains("BEAM OFF")
+    {
+        let marks = (beam.mark(), treatment.mark());
+        let (line, _, resets) = beam_on_again(
+            &mut beam,
+            &mut treatment,
+            marks,
+            &reset,
+            "the beam on once the loss ended",
+            Duration::from_secs(60),
+        );
+        eprintln!("beam link lossless again: {line} ({resets} operator resets)");
+    }
 
     // The treatment PC's realtime clock 30 ms ahead (libfaketime on its every process; the
     // monotonic clocks untouched), restarted so: the beam PC's launcher measures its own

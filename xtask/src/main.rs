@@ -251,6 +251,7 @@ const TRANSPORT_FREE: &[&str] = &[
     "calibrator",
     "recording",
     "pipeline",
+    "accounts",
 ];
 const TRANSPORT: &[&str] = &["zenoh", "iceoryx2"];
 /// The process on the gating path that every message passes through links only transport.

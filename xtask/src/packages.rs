@@ -48,8 +48,15 @@ fn run(program: &str, args: &[&str]) -> Result<(), String> {
 /// (playwright-core drives it; its own browser download does not work here), aravis' fake
 /// GigE Vision camera (aravis-tools), `ip` (iproute2) for the camera tests and the clinic's
 /// network namespaces, libfaketime (faketime) for its host whose clock is off, curl for its
-/// control room's page, and Node.js where the machine has none.
-const FOR_TESTS: &[&str] = &["chromium", "aravis-tools", "iproute2", "faketime", "curl"];
+/// control room's page, iptables for its lossy link, and Node.js where the machine has none.
+const FOR_TESTS: &[&str] = &[
+    "chromium",
+    "aravis-tools",
+    "iproute2",
+    "faketime",
+    "curl",
+    "iptables",
+];
 const NODE: &[&str] = &["nodejs", "npm"];
 
 pub fn ensure() -> Result<(), String> {

@@ -21,9 +21,10 @@ use nodekit::{NodeArgs, NodeContext, Shutdown};
     long_about = "eyegate monitor: the control room's live web page of the gate, the eye \
                   images, the plots and the nodes' health, and the review of recordings.\n\n\
                   The page is read-only. An operator of the room's trust file signs in with \
-                  their name and their own key (keys/operators/<name>.key), held for the \
-                  session only, and can then arm, disarm, set the reference and reset a \
-                  latched fault; each command is signed as that operator and every action \
+                  their name and their own key (keys/operators/<name>.key), or, with \
+                  --accounts, their password, which unseals their key; the key is held for \
+                  the session only. They can then arm, disarm, set the reference and reset \
+                  a latched fault; each command is signed as that operator and every action \
                   is published as an event.\n\n\
                   Off loopback the page is served over HTTPS only (--tls-cert, --tls-key) and \
                   shows nothing of the room until an operator signs in; a sign-in lasts 8 \
@@ -44,6 +45,11 @@ struct Cli {
     /// The certificate's private key (PEM, mode 600).
     #[arg(long, value_name = "FILE", requires = "tls_cert")]
     tls_key: Option<PathBuf>,
+    /// Operators sign in with their passwords: each one's key sealed under it in this file
+    /// (`eyegate keys account`, mode 600; the launcher passes the room's keys/accounts.toml
+    /// when there is one). Without it they sign in with their keys.
+    #[arg(long, value_name = "FILE")]
+    accounts: Option<PathBuf>,
     /// The folder of recordings the page can review.
     #[arg(long, default_value = "recordings")]
     recordings: PathBuf,
@@ -60,7 +66,13 @@ fn main() -> anyhow::Result<()> {
         "--http {}: off loopback the page is served over HTTPS only (--tls-cert, --tls-key)",
         cli.http
     );
+    // Read before joining the room: a bad file stops the monitor at once, saying which.
+    let accounts = cli
+        .accounts
+        .as_deref()
+        .map(accounts::Accounts::load)
+        .transpose()?;
     let shutdown = Shutdown::install();
     let context = NodeContext::open(&cli.node, "monitor")?;
-    node::run(&context, cli.http, tls, cli.recordings, shutdown)
+    node::run(&context, cli.http, tls, accounts, cli.recordings, shutdown)
 }

@@ -17,6 +17,7 @@ pub fn run(
     context: &NodeContext,
     http: SocketAddr,
     tls: Option<(PathBuf, PathBuf)>,
+    accounts: Option<accounts::Accounts>,
     recordings: PathBuf,
     shutdown: Shutdown,
 ) -> anyhow::Result<()> {
@@ -45,6 +46,7 @@ pub fn run(
         feed,
         files,
         trust,
+        accounts: accounts.map(Arc::new),
         bus: context.bus.clone(),
         events: context.bus.publisher(&context.names.events())?,
         sessions: Mutex::new(Default::default()),

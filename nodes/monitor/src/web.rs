@@ -46,6 +46,8 @@ pub struct App {
     pub files: Value,
     /// The room's trust file: an operator signs in with a key it lists as an operator's.
     pub trust: Option<Arc<Trust>>,
+    /// Operators' passwords: with them an operator signs in with a password, not a key.
+    pub accounts: Option<Arc<accounts::Accounts>>,
     pub bus: transport::Bus,
     pub events: transport::Publisher<messages::Event>,
     /// Session token -> the operator signed in with it.
@@ -177,6 +179,7 @@ async fn stream(app: Arc<App>, operator: Option<String>, mut socket: WebSocket) 
         "node": app.node,
         "operator": operator,
         "sign_in": app.trust.is_some(),
+        "sign_in_with": sign_in_with(&app),
         "files": app.files,
         "snapshot": app.feed.snapshot(),
     });
@@ -216,6 +219,7 @@ async fn locked(app: &App, mut socket: WebSocket) {
         "node": app.node,
         "operator": null,
         "sign_in": app.trust.is_some(),
+        "sign_in_with": sign_in_with(app),
         "files": {},
         "snapshot": {"health": [], "alive": {}, "cameras": [], "events": []},
     });
@@ -233,10 +237,22 @@ async fn locked(app: &App, mut socket: WebSocket) {
     }
 }
 
+/// What the sign-in asks for: a password where the room has accounts, else the key.
+fn sign_in_with(app: &App) -> &'static str {
+    if app.accounts.is_some() {
+        "password"
+    } else {
+        "key"
+    }
+}
+
 #[derive(Deserialize)]
 struct Login {
     operator: String,
-    key: String,
+    #[serde(default)]
+    key: Option<String>,
+    #[serde(default)]
+    password: Option<String>,
 }
 
 fn refuse(status: StatusCode, why: &str) -> Response {
@@ -310,17 +326,36 @@ async fn login(
             }
         }
     }
-    let Some(signer) = operator_signer(trust, name, &login.key) else {
+    // With accounts, the password only: a key typed into the page is not the room's way.
+    let signer = match (&app.accounts, &login.password, &login.key) {
+        (Some(accounts), Some(password), _) => {
+            let (accounts, who, password) = (accounts.clone(), name.to_owned(), password.clone());
+            // Argon2id takes tens of milliseconds of a CPU: not on the page's threads.
+            let opened = tokio::task::spawn_blocking(move || accounts.open(&who, &password))
+                .await
+                .ok()
+                .flatten();
+            opened.and_then(|secret| operator_signer(trust, name, &secret.to_hex()))
+        }
+        (None, _, Some(key)) => operator_signer(trust, name, key),
+        _ => None,
+    };
+    let Some(signer) = signer else {
         app.failures
             .lock()
             .unwrap_or_else(|e| e.into_inner())
             .entry(name.to_owned())
             .or_insert((0, Instant::now()))
             .0 += 1;
-        log_action(&app, name, "sign-in refused (not that operator's key)");
+        let what = sign_in_with(&app);
+        log_action(
+            &app,
+            name,
+            &format!("sign-in refused (not that operator's {what})"),
+        );
         return refuse(
             StatusCode::FORBIDDEN,
-            "not the key of an operator of this room by that name",
+            &format!("not the {what} of an operator of this room by that name"),
         );
     };
     let commands = match app

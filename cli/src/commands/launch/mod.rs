@@ -457,6 +457,14 @@ fn prepare(file: &Path, host: Option<&str>, here: bool) -> anyhow::Result<Prepar
                 // The routers admit only the file's users (crate::access).
                 "--bus-auth".to_owned(),
             ]);
+            // Operators sign in to the monitor with their passwords once the room has
+            // accounts (`eyegate keys account`).
+            if node.run.get_ref() == "monitor" && keys.accounts().is_file() {
+                args.extend([
+                    "--accounts".to_owned(),
+                    keys.accounts().display().to_string(),
+                ]);
+            }
         }
         for (_, words) in launchfile::node_arguments(node) {
             args.extend(words);

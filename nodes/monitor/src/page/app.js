@@ -455,14 +455,15 @@ function renderOperator(hello) {
   }
   if (!hello.operator) {
     const name = Object.assign(document.createElement("input"), { id: "signin-name", placeholder: "operator name", autocomplete: "username" });
-    const key = Object.assign(document.createElement("input"), { id: "signin-key", type: "password", placeholder: "operator key", autocomplete: "current-password" });
+    const password = hello.sign_in_with === "password";
+    const key = Object.assign(document.createElement("input"), { id: "signin-key", type: "password", placeholder: password ? "password" : "operator key", autocomplete: "current-password" });
     const button = Object.assign(document.createElement("button"), { id: "signin", type: "submit", textContent: "Sign in" });
     const note = Object.assign(document.createElement("span"), { id: "signin-note" });
     const form = Object.assign(document.createElement("form"), { id: "signin-form" });
     form.onsubmit = async (event) => {
       event.preventDefault();
       note.textContent = "";
-      const answer = await post("/api/login", { operator: name.value, key: key.value });
+      const answer = await post("/api/login", password ? { operator: name.value, password: key.value } : { operator: name.value, key: key.value });
       if (answer.ok) reconnect(); else note.textContent = answer.error || "refused";
     };
     form.append(name, key, button, note);
