@@ -204,8 +204,8 @@ fn markers(report: &serde_json::Value) -> u64 {
 }
 
 /// Waits (bounded) for the beam on again after a phase that turned it off, as the room
-/// would: a system fault the arbiter latched meanwhile (on a loaded machine, a camera
-/// starved of the CPU: `frames_dropped`) keeps the beam off until an operator resets it,
+/// would: a system fault the arbiter latched meanwhile (on a loaded machine, the watchdog
+/// frames behind: `frames_dropped`) keeps the beam off until an operator resets it,
 /// so the test resets it as the operator would and says so. Returns the BEAM ON line, when
 /// it was read and how many resets it took.
 fn beam_on_again(
