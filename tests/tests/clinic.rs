@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use tests::netns::Hosts;
+use tests::netns::{DelayRelay, Hosts};
 use tests::{
     BusUser, Launch, RoomKeys, bin_dir, eyegate, scratch_dir, text, unique_room, workspace,
 };
@@ -254,6 +254,28 @@ fn beam_on_again(
         );
         std::thread::sleep(Duration::from_millis(5));
     }
+}
+
+/// The beam PC's lines of a degraded link's phase: every beam-off gives its reason, every
+/// beam-on came with a fresh ENABLE. Returns (offs, of them expired ENABLEs, ons, the first
+/// offs).
+fn degraded_phase(phase: &str, lines: &[String]) -> (usize, usize, usize, Vec<String>) {
+    let offs: Vec<&String> = lines.iter().filter(|l| l.contains("BEAM OFF")).collect();
+    let ons: Vec<&String> = lines.iter().filter(|l| l.contains("BEAM ON")).collect();
+    assert!(
+        offs.iter()
+            .all(|l| l.contains("expired: no fresh gate message") || l.contains("INHIBIT seq")),
+        "{phase}: a beam-off without its reason:\n{}",
+        lines.join("\n")
+    );
+    assert!(
+        ons.iter().all(|l| l.contains("(ENABLE seq")),
+        "{phase}: a beam-on without a fresh ENABLE:\n{}",
+        lines.join("\n")
+    );
+    let expired = offs.iter().filter(|l| l.contains("expired")).count();
+    let first = offs.iter().take(3).map(|l| (*l).clone()).collect();
+    (offs.len(), expired, ons.len(), first)
 }
 
 #[test]
@@ -833,26 +855,10 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     );
     beam.drain();
     let lossy = beam.seen[mark..].to_vec();
-    let offs: Vec<&String> = lossy.iter().filter(|l| l.contains("BEAM OFF")).collect();
-    let ons: Vec<&String> = lossy.iter().filter(|l| l.contains("BEAM ON")).collect();
+    let (offs, expired, ons, first) = degraded_phase("the lossy beam link", &lossy);
     eprintln!(
-        "beam link 1 % lossy for 10 s: {dropped} packets dropped, {} beam-offs ({} expired), {} \
-         beam-ons; the first offs: {:?}",
-        offs.len(),
-        offs.iter().filter(|l| l.contains("expired")).count(),
-        ons.len(),
-        &offs[..offs.len().min(3)]
-    );
-    assert!(
-        offs.iter()
-            .all(|l| l.contains("expired: no fresh gate message") || l.contains("INHIBIT seq")),
-        "a beam-off on the lossy link without its reason:\n{}",
-        lossy.join("\n")
-    );
-    assert!(
-        ons.iter().all(|l| l.contains("(ENABLE seq")),
-        "a beam-on on the lossy link without a fresh ENABLE:\n{}",
-        lossy.join("\n")
+        "beam link 1 % lossy for 10 s: {dropped} packets dropped, {offs} beam-offs ({expired} \
+         expired), {ons} beam-ons; the first offs: {first:?}"
     );
     // The loss over: the beam on again, with the arbiter's next fresh ENABLE.
     if let Some(last) = lossy.iter().rev().find(|l| l.contains("BEAM O"))
@@ -868,6 +874,93 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
             Duration::from_secs(60),
         );
         eprintln!("beam link lossless again: {line} ({resets} operator resets)");
+    }
+
+    // The beam link 5 ms slower: a relay of the test's own in the beam PC's namespace that
+    // holds every byte 5 ms, the beam PC's connections to the treatment PC's router sent to
+    // it by a DNAT rule; its processes dial again through it once the link has been cut
+    // and restored. Wherever a fresh ENABLE fails to arrive in time, the beam goes off
+    // saying why; it comes on only with a fresh ENABLE.
+    tests::netns::ip(&["-n", beam_ns, "addr", "add", "10.77.1.3/24", "dev", "vtb1"]);
+    let relay = DelayRelay::start(
+        beam_ns,
+        "10.77.1.2:7449".parse().unwrap(),
+        "10.77.1.3".parse().unwrap(),
+        "10.77.1.1:7448".parse().unwrap(),
+        Duration::from_millis(5),
+    );
+    let dnat = [
+        "OUTPUT",
+        "-p",
+        "tcp",
+        "-d",
+        "10.77.1.1",
+        "--dport",
+        "7448",
+        "!",
+        "-s",
+        "10.77.1.3",
+        "-j",
+        "DNAT",
+        "--to-destination",
+        "10.77.1.2:7449",
+    ];
+    iptables(&[&["-t", "nat", "-A"][..], &dnat].concat());
+    beam.drain();
+    let mark = beam.mark();
+    beam_link.set_up(false);
+    std::thread::sleep(Duration::from_secs(2));
+    treatment.drain();
+    let marks = (mark, treatment.mark());
+    beam_link.set_up(true);
+    let (line, _, resets) = beam_on_again(
+        &mut beam,
+        &mut treatment,
+        marks,
+        &reset,
+        "the beam on through the 5 ms relay",
+        Duration::from_secs(60),
+    );
+    let carried = relay.carried.load(std::sync::atomic::Ordering::Relaxed);
+    assert!(
+        carried > 0,
+        "the beam PC's links did not go through the relay"
+    );
+    eprintln!("beam link 5 ms slower: {line} ({resets} operator resets)");
+    beam.drain();
+    let mark = beam.mark();
+    let before = relay.carried.load(std::sync::atomic::Ordering::Relaxed);
+    std::thread::sleep(Duration::from_secs(5));
+    beam.drain();
+    let relayed = relay.carried.load(std::sync::atomic::Ordering::Relaxed) - before;
+    let (offs, expired, ons, first) =
+        degraded_phase("the 5 ms slower beam link", &beam.seen[mark..]);
+    eprintln!(
+        "beam link 5 ms slower for 5 s: {relayed} bytes relayed, {offs} beam-offs ({expired} \
+         expired), {ons} beam-ons; the first offs: {first:?}"
+    );
+    assert!(relayed > 0, "nothing relayed in 5 s");
+    // Back to the cable alone: the relay's connections closed, the processes dial directly.
+    iptables(&[&["-t", "nat", "-D"][..], &dnat].concat());
+    drop(relay);
+    std::thread::sleep(Duration::from_secs(3));
+    beam.drain();
+    if let Some(last) = beam.seen[mark..]
+        .iter()
+        .rev()
+        .find(|l| l.contains("BEAM O"))
+        && last.contains("BEAM OFF")
+    {
+        let marks = (beam.mark(), treatment.mark());
+        let (line, _, resets) = beam_on_again(
+            &mut beam,
+            &mut treatment,
+            marks,
+            &reset,
+            "the beam on once the relay was gone",
+            Duration::from_secs(60),
+        );
+        eprintln!("beam link direct again: {line} ({resets} operator resets)");
     }
 
     // The treatment PC's realtime clock 30 ms ahead (libfaketime on its every process; the

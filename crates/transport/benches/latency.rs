@@ -20,7 +20,7 @@ use transport::{
     open_ipc_node,
 };
 
-use common::{now_ns, set_fifo};
+use common::{identity, now_ns, percentiles, set_fifo};
 
 const RATE_HZ: f64 = 224.0;
 const SAMPLES: usize = 2000;
@@ -28,19 +28,6 @@ const SAMPLES: usize = 2000;
 fn names(tag: &str) -> Names {
     Names::new(
         Room::new(&format!("bench-{tag}-{}", std::process::id())).unwrap_or_else(|e| panic!("{e}")),
-    )
-}
-
-fn percentiles(mut us: Vec<f64>) -> String {
-    us.sort_by(f64::total_cmp);
-    let at = |p: f64| us[((p / 100.0) * (us.len() - 1) as f64).round() as usize];
-    format!(
-        "n={} p50 {:.0} us, p99 {:.0} us, p99.9 {:.0} us, max {:.0} us",
-        us.len(),
-        at(50.0),
-        at(99.0),
-        at(99.9),
-        at(100.0)
     )
 }
 
@@ -138,21 +125,6 @@ fn gaze_message() -> Gaze {
     samples::gaze()
 }
 
-/// Both processes' identity: the sender signs as the solver, the receiver verifies it, as
-/// on the gating path.
-fn bench_identity(names: &Names) -> transport::Identity {
-    let secret = messages::SecretKey::from_bytes([1; 32]);
-    let signer = messages::Signer::new("solver", names.room().clone(), &secret, 7);
-    let mut trust = messages::Trust::new(names.room().clone());
-    trust.add(
-        "solver",
-        messages::Role::Node,
-        signer.public_key(),
-        vec!["gaze".into()],
-    );
-    transport::Identity::new(Some(signer), Some(trust))
-}
-
 fn zenoh_sender(variant: &str, busy: bool, fifo: bool) {
     let names = names("zenoh");
     let port = std::net::TcpListener::bind("127.0.0.1:0")
@@ -172,7 +144,7 @@ fn zenoh_sender(variant: &str, busy: bool, fifo: bool) {
             policy: None,
         },
         names.clone(),
-        bench_identity(&names),
+        identity(&names, "solver", "gaze"),
     )
     .unwrap_or_else(|e| panic!("{e}"));
     let publisher = bus
@@ -215,7 +187,7 @@ fn zenoh_receiver() {
             policy: None,
         },
         names.clone(),
-        bench_identity(&names),
+        identity(&names, "solver", "gaze"),
     )
     .unwrap_or_else(|e| panic!("{e}"));
     let (tx, rx) = std::sync::mpsc::channel();

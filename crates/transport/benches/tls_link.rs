@@ -7,8 +7,6 @@
 //! loopback, so the rows differ by TLS alone (the cable adds the same to each). Each row
 //! also gives the CPU time both processes spent during it. Rows alternate, twice each.
 
-// Its clock; this bench leaves scheduling as it is.
-#[allow(dead_code)]
 mod common;
 
 use std::path::{Path, PathBuf};
@@ -18,24 +16,11 @@ use std::time::{Duration, Instant};
 use messages::{Gate, Names, Room};
 use transport::{Bus, BusConfig, TlsFiles, ZenohMode};
 
-use common::now_ns;
+use common::{identity, now_ns, percentiles};
 
 const RATE_HZ: f64 = 224.0;
 const SAMPLES: usize = 2000;
 const WARM_UP: usize = 50;
-
-fn percentiles(mut us: Vec<f64>) -> String {
-    us.sort_by(f64::total_cmp);
-    let at = |p: f64| us[((p / 100.0) * (us.len() - 1) as f64).round() as usize];
-    format!(
-        "n={} p50 {:.0} us, p99 {:.0} us, p99.9 {:.0} us, max {:.0} us",
-        us.len(),
-        at(50.0),
-        at(99.0),
-        at(99.9),
-        at(100.0)
-    )
-}
 
 /// User + system CPU time of this process, ms.
 fn cpu_ms() -> f64 {
@@ -45,6 +30,15 @@ fn cpu_ms() -> f64 {
     unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) };
     let ms = |t: libc::timeval| t.tv_sec as f64 * 1e3 + t.tv_usec as f64 / 1e3;
     ms(usage.ru_utime) + ms(usage.ru_stime)
+}
+
+/// The run's CA and host certificate in `dir`.
+fn tls_files(dir: &Path) -> TlsFiles {
+    TlsFiles {
+        ca: dir.join("ca.pem"),
+        cert: dir.join("host.pem"),
+        key: dir.join("host.key"),
+    }
 }
 
 /// A CA and one certificate for 127.0.0.1, valid as server and client (as `eyegate pki`
@@ -73,29 +67,11 @@ fn make_pki(dir: &Path) -> TlsFiles {
         ExtendedKeyUsagePurpose::ClientAuth,
     ];
     let cert = host.signed_by(&key, &issuer).unwrap();
-    let files = TlsFiles {
-        ca: dir.join("ca.pem"),
-        cert: dir.join("host.pem"),
-        key: dir.join("host.key"),
-    };
+    let files = tls_files(dir);
     std::fs::write(&files.ca, ca_cert.pem()).unwrap();
     std::fs::write(&files.cert, cert.pem()).unwrap();
     std::fs::write(&files.key, key.serialize_pem()).unwrap();
     files
-}
-
-/// The sender signs as the arbiter, the receiver verifies it, as on the gating path.
-fn identity(names: &Names) -> transport::Identity {
-    let secret = messages::SecretKey::from_bytes([2; 32]);
-    let signer = messages::Signer::new("arbiter", names.room().clone(), &secret, 7);
-    let mut trust = messages::Trust::new(names.room().clone());
-    trust.add(
-        "arbiter",
-        messages::Role::Node,
-        signer.public_key(),
-        vec!["gate".into()],
-    );
-    transport::Identity::new(Some(signer), Some(trust))
 }
 
 fn gate_message() -> Gate {
@@ -128,11 +104,7 @@ fn receiver() {
     let names = Names::new(Room::new(&env("EYEGATE_BENCH_ROOM")).unwrap());
     let endpoint = env("EYEGATE_BENCH_ENDPOINT");
     let pki = PathBuf::from(env("EYEGATE_BENCH_PKI"));
-    let tls = endpoint.starts_with("tls/").then(|| TlsFiles {
-        ca: pki.join("ca.pem"),
-        cert: pki.join("host.pem"),
-        key: pki.join("host.key"),
-    });
+    let tls = endpoint.starts_with("tls/").then(|| tls_files(&pki));
     // As another host's node joins the treatment PC's router.
     let bus = Bus::open(
         &BusConfig {
@@ -146,7 +118,7 @@ fn receiver() {
             policy: None,
         },
         names.clone(),
-        identity(&names),
+        identity(&names, "arbiter", "gate"),
     )
     .unwrap();
     let (tx, rx) = std::sync::mpsc::channel();
@@ -182,11 +154,6 @@ fn row(link: &str, pki: &Path) {
         format!("tcp/127.0.0.1:{}", free_port()),
         format!("tls/127.0.0.1:{}", free_port()),
     );
-    let files = TlsFiles {
-        ca: pki.join("ca.pem"),
-        cert: pki.join("host.pem"),
-        key: pki.join("host.key"),
-    };
     // The treatment PC's router as the launcher starts it (`router --remote-links`).
     let bus = Bus::open(
         &BusConfig {
@@ -194,13 +161,13 @@ fn row(link: &str, pki: &Path) {
             listen: vec![tcp.clone(), tls.clone()],
             connect: vec![],
             low_latency: true,
-            tls: Some(files),
+            tls: Some(tls_files(pki)),
             remote_links: true,
             credentials: None,
             policy: None,
         },
         names.clone(),
-        identity(&names),
+        identity(&names, "arbiter", "gate"),
     )
     .unwrap();
     let publisher = bus.publisher(&names.gate()).unwrap();
