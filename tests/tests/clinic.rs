@@ -256,6 +256,29 @@ fn beam_on_again(
     }
 }
 
+/// [`beam_on_again`] if the beam's last change since `beam_mark` turned it off; the BEAM ON
+/// line and the resets it took, if it had to wait.
+fn on_again_if_off(
+    beam: &mut Launch,
+    treatment: &mut Launch,
+    (beam_mark, treatment_mark): (usize, usize),
+    reset: &dyn Fn() -> String,
+    what: &str,
+    timeout: Duration,
+) -> Option<(String, usize)> {
+    beam.drain();
+    let last = beam.seen[beam_mark..]
+        .iter()
+        .rev()
+        .find(|l| l.contains("BEAM O"))?;
+    if !last.contains("BEAM OFF") {
+        return None;
+    }
+    let marks = (beam.mark(), treatment_mark);
+    let (line, _, resets) = beam_on_again(beam, treatment, marks, reset, what, timeout);
+    Some((line, resets))
+}
+
 /// The beam PC's lines of a degraded link's phase: every beam-off gives its reason, every
 /// beam-on came with a fresh ENABLE. Returns (offs, of them expired ENABLEs, ons, the first
 /// offs).
@@ -742,23 +765,14 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
         before[1]
     );
     // And the beam on at the end (or on again soon).
-    beam.drain();
-    if let Some(last) = beam.seen[mark..]
-        .iter()
-        .rev()
-        .find(|l| l.contains("BEAM O"))
-        && last.contains("BEAM OFF")
-    {
-        let marks = (beam.mark(), treatment_mark);
-        beam_on_again(
-            &mut beam,
-            &mut treatment,
-            marks,
-            &reset,
-            "the beam on after the control cut",
-            Duration::from_secs(10),
-        );
-    }
+    on_again_if_off(
+        &mut beam,
+        &mut treatment,
+        (mark, treatment_mark),
+        &reset,
+        "the beam on after the control cut",
+        Duration::from_secs(10),
+    );
 
     // The beam link cut: the held ENABLE expires and the beam goes off, saying why.
     let mark = beam.mark();
@@ -861,18 +875,15 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
          expired), {ons} beam-ons; the first offs: {first:?}"
     );
     // The loss over: the beam on again, with the arbiter's next fresh ENABLE.
-    if let Some(last) = lossy.iter().rev().find(|l| l.contains("BEAM O"))
-        && last.contains("BEAM OFF")
-    {
-        let marks = (beam.mark(), treatment.mark());
-        let (line, _, resets) = beam_on_again(
-            &mut beam,
-            &mut treatment,
-            marks,
-            &reset,
-            "the beam on once the loss ended",
-            Duration::from_secs(60),
-        );
+    let marks = (mark, treatment.mark());
+    if let Some((line, resets)) = on_again_if_off(
+        &mut beam,
+        &mut treatment,
+        marks,
+        &reset,
+        "the beam on once the loss ended",
+        Duration::from_secs(60),
+    ) {
         eprintln!("beam link lossless again: {line} ({resets} operator resets)");
     }
 
@@ -944,22 +955,15 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     iptables(&[&["-t", "nat", "-D"][..], &dnat].concat());
     drop(relay);
     std::thread::sleep(Duration::from_secs(3));
-    beam.drain();
-    if let Some(last) = beam.seen[mark..]
-        .iter()
-        .rev()
-        .find(|l| l.contains("BEAM O"))
-        && last.contains("BEAM OFF")
-    {
-        let marks = (beam.mark(), treatment.mark());
-        let (line, _, resets) = beam_on_again(
-            &mut beam,
-            &mut treatment,
-            marks,
-            &reset,
-            "the beam on once the relay was gone",
-            Duration::from_secs(60),
-        );
+    let marks = (mark, treatment.mark());
+    if let Some((line, resets)) = on_again_if_off(
+        &mut beam,
+        &mut treatment,
+        marks,
+        &reset,
+        "the beam on once the relay was gone",
+        Duration::from_secs(60),
+    ) {
         eprintln!("beam link direct again: {line} ({resets} operator resets)");
     }
 
