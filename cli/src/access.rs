@@ -35,8 +35,10 @@ pub fn reference_host(file: &LaunchFile) -> Option<String> {
 
 /// The user another host's processes join a router as (their certificate names the host).
 pub const HOST_USER: &str = "host";
-/// The reference host's clock readings, the one query that crosses hosts.
+/// The reference host's clock readings, a query that crosses hosts.
 const CLOCK: &str = "clock";
+/// The recorder's closed recordings, the other: served to the control room.
+const RECORDINGS: &str = "recordings/**";
 
 /// The user of `eyegate recording play`, admitted where the file sets `playback`.
 pub const PLAYER: &str = "player";
@@ -75,17 +77,18 @@ impl Rights {
     }
 
     /// What crosses to or from another host on an identity's behalf: its data, its
-    /// liveliness and the clock's readings, never its files (each host serves its own).
+    /// liveliness, the clock's readings and the closed recordings, never its files (each
+    /// host serves its own).
     fn across_hosts(&self) -> Rights {
-        let clock = |keys: &BTreeSet<String>| {
+        let crossing = |keys: &BTreeSet<String>| {
             keys.iter()
-                .filter(|k| *k == CLOCK)
+                .filter(|k| *k == CLOCK || *k == RECORDINGS)
                 .cloned()
                 .collect::<BTreeSet<_>>()
         };
         Rights {
-            serve: clock(&self.serve),
-            fetch: clock(&self.fetch),
+            serve: crossing(&self.serve),
+            fetch: crossing(&self.fetch),
             ..self.clone()
         }
     }
@@ -94,7 +97,11 @@ impl Rights {
 /// A node's rights, by what it runs: what it publishes is the trust file's list.
 pub fn node_rights(node: &NodeSpec) -> Rights {
     let mut rights = Rights {
-        put: crate::keys::publishes(node).into_iter().collect(),
+        // The recorder's index is an answer, sealed, never put.
+        put: crate::keys::publishes(node)
+            .into_iter()
+            .filter(|k| k != crate::keys::RECORDINGS_INDEX)
+            .collect(),
         alive: set([&format!("alive/{}", node.name.get_ref())]),
         ..Rights::default()
     };
@@ -114,12 +121,13 @@ pub fn node_rights(node: &NodeSpec) -> Rights {
         "recorder" => {
             rights.subscribe = set(["**"]);
             rights.fetch = set(["calibration", "plan", "launch"]);
+            rights.serve = set([RECORDINGS]);
         }
         // The monitor sends the signed-in operator's commands, signed as the operator.
         "monitor" => {
             rights.put.insert("command".to_owned());
             rights.subscribe = set(["**"]);
-            rights.fetch = set(["calibration", "plan"]);
+            rights.fetch = set(["calibration", "plan", RECORDINGS]);
             rights.watch_alive = true;
         }
         _ => {}
@@ -421,7 +429,7 @@ impl RouterPolicy {
                 );
             }
             // A publisher learns whether anyone reads it; a local process where the files
-            // are served (another host may fetch only the clock).
+            // are served (another host may fetch only the clock and the recordings).
             if subject.local {
                 rule(
                     "egress",
@@ -433,7 +441,10 @@ impl RouterPolicy {
                 rule(
                     "egress",
                     &["declare_queryable"],
-                    vec![format!("eyegate/{room}/{CLOCK}")],
+                    vec![
+                        format!("eyegate/{room}/{CLOCK}"),
+                        format!("eyegate/{room}/{RECORDINGS}"),
+                    ],
                 );
             }
             let subject_id = format!("s{index}");
@@ -619,12 +630,17 @@ mod tests {
         let beam = host_rights(&file, "beam");
         assert!(beam.subscribe.contains("gate") && !beam.subscribe.contains("**"));
         assert!(!beam.put.contains("gate") && !beam.put.contains("command"));
-        // Of the files, only the clock's readings cross hosts.
+        // Of the files, only the clock's readings cross hosts, and the recordings to the
+        // control room alone.
         assert_eq!(beam.fetch, set(["clock"]));
         assert_eq!(beam.serve, set(["clock"]));
         let control = host_rights(&file, "control");
         assert!(control.put.contains("command") && control.subscribe.contains("**"));
         assert!(!control.put.contains("gate"));
+        assert_eq!(control.fetch, set(["clock", RECORDINGS]));
+        let treatment = host_rights(&file, "treatment");
+        assert!(treatment.serve.contains(RECORDINGS));
+        assert!(!treatment.put.contains(crate::keys::RECORDINGS_INDEX));
     }
 
     #[test]

@@ -80,6 +80,9 @@ pub fn launcher_publishes(file: &LaunchFile) -> Vec<String> {
 }
 
 /// What a node may publish, below `eyegate/<room>/`, by what it runs.
+/// The key the recorder seals its index of recordings under.
+pub const RECORDINGS_INDEX: &str = "recordings/index";
+
 pub fn publishes(node: &NodeSpec) -> Vec<String> {
     let name = node.name.get_ref();
     let camera = node
@@ -103,6 +106,8 @@ pub fn publishes(node: &NodeSpec) -> Vec<String> {
         "watchdog" => keys.push("motion".into()),
         "solver" => keys.push("gaze".into()),
         "arbiter" => keys.extend(["gate".into(), "reference".into()]),
+        // Its index of closed recordings, sealed (the files' hashes are in it).
+        "recorder" => keys.push(RECORDINGS_INDEX.into()),
         _ => {}
     }
     keys

@@ -200,6 +200,28 @@ impl Names {
         self.key("plan")
     }
 
+    /// Queryable of the recorder: its closed recordings, each with its SHA-256, sealed by
+    /// the recorder with the asker's `nonce` inside (a replayed answer names another).
+    pub fn recordings_index(&self, nonce: &str) -> String {
+        self.key(&format!("recordings/index/{nonce}"))
+    }
+
+    /// The key the recorder seals its index under (the trust file lists it as the
+    /// recorder's).
+    pub fn recordings_index_sealed(&self) -> String {
+        self.key("recordings/index")
+    }
+
+    /// Queryable of the recorder: `bytes` of a closed recording from `offset`.
+    pub fn recording_chunk(&self, name: &str, offset: u64) -> String {
+        self.key(&format!("recordings/chunk/{name}/{offset}"))
+    }
+
+    /// Every query the recorder serves.
+    pub fn recordings_all(&self) -> String {
+        self.key("recordings/**")
+    }
+
     /// Liveliness token of one node.
     pub fn alive(&self, node: &NodeName) -> String {
         self.key(&format!("alive/{node}"))

@@ -6,6 +6,7 @@ pub mod image;
 mod inspect;
 pub mod layout;
 mod read;
+pub mod remote;
 mod write;
 
 pub use inspect::{Info, RecoverError, Recovered, TopicInfo, info, recover};

@@ -565,6 +565,39 @@ impl Bus {
         })
     }
 
+    /// Queues every query on `key` (a key expression) for a thread of the caller's to
+    /// answer, so that slow answers (a file read) never hold up Zenoh's threads; past
+    /// `capacity` waiting, a query is refused at once as busy.
+    pub fn serve_queue(
+        &self,
+        key: &str,
+        capacity: usize,
+    ) -> Result<(Queryable, std::sync::mpsc::Receiver<Request>), BusError> {
+        let (tx, rx) = std::sync::mpsc::sync_channel(capacity);
+        let queryable = self
+            .session
+            .declare_queryable(key.to_owned())
+            .callback(move |query| {
+                if let Err(std::sync::mpsc::TrySendError::Full(request)) =
+                    tx.try_send(Request { query })
+                {
+                    request.refuse("busy: too many questions waiting");
+                }
+            })
+            .wait()
+            .map_err(|e| BusError::Declare {
+                what: "queryable",
+                key: key.to_owned(),
+                source: e,
+            })?;
+        Ok((
+            Queryable {
+                _queryable: queryable,
+            },
+            rx,
+        ))
+    }
+
     /// Asks for `key` and returns the first answer's bytes.
     pub fn fetch(&self, key: &str, timeout: Duration) -> Result<Vec<u8>, BusError> {
         let replies = self
@@ -660,6 +693,29 @@ pub struct Subscription {
 /// Keeps a liveliness token declared; dropping it withdraws it.
 pub struct AliveToken {
     _token: zenoh::liveliness::LivelinessToken,
+}
+
+/// One query waiting for its answer ([`Bus::serve_queue`]).
+pub struct Request {
+    query: zenoh::query::Query,
+}
+
+impl Request {
+    /// The key it asked for.
+    pub fn key(&self) -> &str {
+        self.query.key_expr().as_str()
+    }
+
+    pub fn answer(self, bytes: Vec<u8>) {
+        let key = self.query.key_expr().clone();
+        // A failed reply only means the asker went away.
+        let _ = self.query.reply(key, bytes).wait();
+    }
+
+    /// Answers with an error the asker reads as text.
+    pub fn refuse(self, why: &str) {
+        let _ = self.query.reply_err(why.to_owned()).wait();
+    }
 }
 
 /// Keeps a queryable declared.

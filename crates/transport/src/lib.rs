@@ -7,7 +7,7 @@ mod geometry;
 
 pub use bus::{
     AliveToken, Bus, BusConfig, BusError, Credentials, Identity, Publisher, Queryable, RawPayload,
-    RouterPolicy, Subscription, TlsFiles, ZenohMode,
+    Request, RouterPolicy, Subscription, TlsFiles, ZenohMode,
 };
 pub use frames::{
     ARCHIVE_BUFFER, Frame, FrameError, FramePublisher, FrameSubscriber, FrameWait, IpcNode,

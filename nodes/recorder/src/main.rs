@@ -10,6 +10,7 @@
 mod crop;
 mod node;
 mod retention;
+mod serve;
 
 use std::path::PathBuf;
 

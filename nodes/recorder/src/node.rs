@@ -41,6 +41,8 @@ struct Shared {
     /// Bus messages the full queue refused.
     bus_dropped: AtomicU64,
     stop: AtomicBool,
+    /// The files the writer holds (the closed ones are served to other hosts).
+    busy: crate::serve::Busy,
 }
 
 /// Bus messages queued for the writer at most: about ten seconds of the demo's ~1,500 a
@@ -57,7 +59,10 @@ pub fn run(context: &NodeContext, cli: &Cli, shutdown: Shutdown) -> anyhow::Resu
         dropped: [AtomicU64::new(0), AtomicU64::new(0)],
         bus_dropped: AtomicU64::new(0),
         stop: AtomicBool::new(false),
+        busy: Arc::default(),
     });
+    let _serving = crate::serve::start(context, cli.dir.clone(), shared.busy.clone(), shutdown)
+        .context("recorder: serving the closed recordings")?;
 
     let (bus_tx, bus_rx) = mpsc::sync_channel::<(String, Vec<u8>, i64)>(BUS_QUEUE);
     let names = context.names.clone();
@@ -187,7 +192,7 @@ fn session(context: &NodeContext, cli: &Cli) -> Session {
     }
 }
 
-fn hostname() -> String {
+pub fn hostname() -> String {
     std::fs::read_to_string("/proc/sys/kernel/hostname")
         .map(|h| h.trim().to_owned())
         .unwrap_or_default()
@@ -349,6 +354,11 @@ fn write(
     };
     let mut stats = RecorderStats::default();
     let (mut writer, mut opened) = open(0)?;
+    let hold = |paths: &[&Path]| {
+        *shared.busy.lock().unwrap_or_else(|e| e.into_inner()) =
+            paths.iter().map(|p| p.to_path_buf()).collect();
+    };
+    hold(&[writer.path()]);
     let policy = Policy {
         keep_bytes: cli.keep_gb.map(|gb| (gb * 1e9) as u64),
         keep_age: cli
@@ -468,11 +478,13 @@ fn write(
                 stats.file_index += 1;
                 let (next, at) = open(stats.file_index)?;
                 let done = std::mem::replace(&mut writer, next);
+                hold(&[writer.path(), done.path()]);
                 opened = at;
                 let synced = sync_text(done.sync_cost())
                     .map(|s| format!(" ({s})"))
                     .unwrap_or_default();
                 let path = done.finish(&stats)?;
+                hold(&[writer.path()]);
                 eprintln!("recorder: closed {}{synced}", path.display());
                 last_retention = Some(Instant::now());
                 apply_retention(&cli.dir, &room, &policy, &mut writer)?;

@@ -35,7 +35,6 @@ struct Closed {
 /// This room's recordings (`<room>-<UTC>-<NNN>.mcap`) in `dir`: the closed ones oldest first,
 /// and the bytes of all of them.
 fn recordings(dir: &Path, room: &str, open: &Path) -> std::io::Result<(Vec<Closed>, u64)> {
-    let prefix = format!("{room}-");
     let mut closed = Vec::new();
     let mut total = 0;
     for entry in std::fs::read_dir(dir)? {
@@ -43,12 +42,7 @@ fn recordings(dir: &Path, room: &str, open: &Path) -> std::io::Result<(Vec<Close
         let name = entry.file_name();
         let name = name.to_string_lossy();
         // `.recovered.mcap` and other files are a person's, not the recorder's to delete.
-        let ours = name.starts_with(&prefix)
-            && name.ends_with(".mcap")
-            && name[prefix.len()..name.len() - ".mcap".len()]
-                .chars()
-                .all(|c| c.is_ascii_digit() || c == 'T' || c == 'Z' || c == '-');
-        if !ours {
+        if !recording::remote::is_rooms_recording(&name, room) {
             continue;
         }
         let meta = entry.metadata()?;

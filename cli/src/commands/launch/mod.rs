@@ -659,6 +659,49 @@ fn refuse_auto_arm_with_real_cameras(checked: &Checked) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A Zenoh session as `host`'s processes join another host's router over mutual TLS, for a
+/// command run on that host beside its launcher (`eyegate recording fetch`): it reads the
+/// room's trust file, and signs nothing.
+pub fn remote_host_bus(file: &Path, host: &str) -> anyhow::Result<(Bus, Names)> {
+    let prepared = prepare(file, Some(host), false)?;
+    let Some(tls) = prepared.remote_tls.clone() else {
+        anyhow::bail!(
+            "{}: host {host} runs the room's router and joins no other host: what its \
+             recorder wrote is on this host already (the recorder's --dir)",
+            file.display()
+        );
+    };
+    let keys = key_dir(&prepared.checked)?.with_context(|| {
+        format!(
+            "{}: no `keys` directory: a host joins another over TLS with the room's keys",
+            file.display()
+        )
+    })?;
+    let room = prepared.checked.room.clone();
+    let trust = keys.load_trust()?;
+    let password = crate::access::host_password(&keys, room.as_str())?;
+    let names = Names::new(room);
+    let bus = Bus::open(
+        &BusConfig {
+            mode: transport::ZenohMode::Client,
+            listen: Vec::new(),
+            connect: prepared.local.clone(),
+            low_latency: false,
+            tls: Some(tls),
+            remote_links: true,
+            credentials: Some(transport::Credentials {
+                user: crate::access::HOST_USER.to_owned(),
+                password,
+            }),
+            policy: None,
+        },
+        names.clone(),
+        transport::Identity::new(None, Some(trust)),
+    )
+    .with_context(|| format!("{}: a Zenoh session of host {host}", file.display()))?;
+    Ok((bus, names))
+}
+
 /// The launch file's keys directory, as an absolute path.
 pub fn key_dir(checked: &Checked) -> anyhow::Result<Option<crate::keys::KeyDir>> {
     let Some(entry) = &checked.file.keys else {

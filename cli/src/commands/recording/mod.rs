@@ -1,7 +1,9 @@
-//! `eyegate recording info|latency|recover|play|reprocess`: what a recording holds, its
-//! gating path's latency by stage, a complete copy of one whose recorder was killed, playing
-//! it into a live graph, and re-processing it through today's methods.
+//! `eyegate recording info|latency|recover|fetch|play|reprocess`: what a recording holds,
+//! its gating path's latency by stage, a complete copy of one whose recorder was killed,
+//! taking one from the recorder's host, playing it into a live graph, and re-processing it
+//! through today's methods.
 
+mod fetch;
 mod info;
 mod latency;
 mod play;
@@ -32,6 +34,10 @@ pub enum RecordingCommand {
         #[arg(long, short)]
         output: Option<PathBuf>,
     },
+    /// List the closed recordings of a clinic's recorder host, or fetch them to this host
+    /// over the bus (mutual TLS, the room's access control), each checked against the
+    /// SHA-256 the recorder sealed: a file that arrives altered is not kept.
+    Fetch(fetch::FetchArgs),
     /// Play a recording into a live graph (frames to shared memory, results to Zenoh) at its
     /// pace, faster, or a frame at a time.
     Play(play::PlayArgs),
@@ -47,6 +53,7 @@ pub fn run(command: &RecordingCommand) -> anyhow::Result<ExitCode> {
         RecordingCommand::Info { file } => info::run(file),
         RecordingCommand::Latency(args) => latency::run(args),
         RecordingCommand::Recover { file, output } => recover(file, output.as_deref()),
+        RecordingCommand::Fetch(args) => fetch::run(args),
         RecordingCommand::Play(args) => play::run(args),
         RecordingCommand::Reprocess(args) => reprocess::run(args),
     }

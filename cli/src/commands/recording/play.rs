@@ -14,8 +14,18 @@ use super::replay::{Output, Pace, Progress, Replayed, open_bus};
 
 #[derive(Args, Debug)]
 pub struct PlayArgs {
-    /// The recording (.mcap).
+    /// The recording (.mcap); with --fetch-from, its name on the recorder's host.
     pub file: PathBuf,
+    /// Fetch the recording first from a clinic's recorder host, as `eyegate recording
+    /// fetch` does (SHA-256 checked), as this host of that launch file (--fetch-host).
+    #[arg(long, value_name = "FILE", requires = "fetch_host")]
+    pub fetch_from: Option<PathBuf>,
+    /// This host's name in the --fetch-from launch file.
+    #[arg(long, value_name = "HOST", requires = "fetch_from")]
+    pub fetch_host: Option<String>,
+    /// Folder a fetched recording lands in.
+    #[arg(long, value_name = "DIR", default_value = "recordings")]
+    pub into: PathBuf,
     /// The graph to play into: its room and this host's router (default: the recorded room on
     /// tcp/127.0.0.1:7447).
     #[arg(long, value_name = "FILE")]
@@ -43,7 +53,13 @@ pub fn run(args: &PlayArgs) -> anyhow::Result<ExitCode> {
         args.speed.is_finite() && args.speed > 0.0,
         "--speed must be a positive number"
     );
-    let recording = Recording::open(&args.file)?;
+    let file = match (&args.fetch_from, &args.fetch_host) {
+        (Some(launch), Some(host)) => {
+            super::fetch::fetch_named(launch, host, &args.file, &args.into)?
+        }
+        _ => args.file.clone(),
+    };
+    let recording = Recording::open(&file)?;
     let (room, connect, keys) = match &args.launch {
         Some(file) => {
             let (room, listen, keys) = crate::launchfile::room_endpoints_keys(file)?;
@@ -83,10 +99,7 @@ pub fn run(args: &PlayArgs) -> anyhow::Result<ExitCode> {
             Ok(entry) => entry,
             Err(d) => {
                 progress.clear();
-                eprintln!(
-                    "{}: {d} (playing on with what is valid)",
-                    args.file.display()
-                );
+                eprintln!("{}: {d} (playing on with what is valid)", file.display());
                 damage.push(d);
                 continue;
             }
@@ -125,7 +138,7 @@ pub fn run(args: &PlayArgs) -> anyhow::Result<ExitCode> {
     progress.clear();
     println!(
         "played {played} messages of {} into room {}{}",
-        args.file.display(),
+        file.display(),
         names.room(),
         if out.unsigned > 0 {
             format!(
