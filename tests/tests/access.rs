@@ -500,6 +500,39 @@ fn every_identity_may_do_what_the_policy_allows_and_nothing_else() {
         "a detector served the launch file: {answer:?}"
     );
 
+    // Recordings: the recorder serves its closed recordings and the monitor may ask for
+    // them; no other identity may ask, and no other may serve them.
+    let index = format!("eyegate/{room}/recordings/index/0123abcd");
+    let served = recorder
+        .serve(
+            &format!("eyegate/{room}/recordings/**"),
+            b"an index".to_vec(),
+        )
+        .unwrap();
+    let monitor = session(&room, port, Some(user_of(&keys, "monitor")));
+    let deadline = Instant::now() + Duration::from_secs(15);
+    let answer = loop {
+        match monitor.fetch(&index, Duration::from_secs(1)) {
+            Ok(answer) => break answer,
+            Err(e) => assert!(Instant::now() < deadline, "the monitor's index: {e}"),
+        }
+    };
+    assert_eq!(answer, b"an index");
+    for user in ["detector-left", "arbiter", "beamsim", "player", "eyegate"] {
+        let asker = session(&room, port, Some(user_of(&keys, user)));
+        let answer = asker.fetch(&index, Duration::from_secs(1));
+        assert!(answer.is_err(), "{user} fetched the recordings' index");
+    }
+    drop(served);
+    let _forged = detector
+        .serve(&format!("eyegate/{room}/recordings/**"), b"forged".to_vec())
+        .unwrap();
+    let answer = monitor.fetch(&index, Duration::from_secs(1));
+    assert!(
+        answer.is_err(),
+        "a detector served the recordings: {answer:?}"
+    );
+
     // Liveliness: a detector may hold its own token, not the arbiter's.
     let watcher = session(&room, port, Some(user_of(&keys, "arbiter")));
     let alive: Arc<Mutex<BTreeSet<String>>> = Arc::default();

@@ -16,22 +16,24 @@ use tests::{
 use transport::Credentials;
 
 /// The clinic's launch file for this test: its own room, its files in `scratch`, the
-/// functional camera rate on a short loop of steady fixation, no recorder (it would write
-/// tens of MB a second for nothing this test reads).
+/// functional camera rate on a short loop of steady fixation, the recorder's files small
+/// (small crops, no whole frames, a new file every 6 s) and in a folder of the treatment
+/// PC's, the monitor's in one of the control room's (the namespaces share one disk).
 fn clinic_file(room: &str, scratch: &Path) -> std::path::PathBuf {
-    let text = std::fs::read_to_string(workspace().join("launch/clinic.toml")).unwrap();
-    let at = text
-        .find("\n[[node]]\nname = \"recorder\"")
-        .expect("launch/clinic.toml has its recorder");
-    let end = at + 1 + text[at + 1..].find("\n[[node]]").unwrap();
-    let mut text = format!("{}{}", &text[..at], &text[end..]);
+    let mut text = std::fs::read_to_string(workspace().join("launch/clinic.toml")).unwrap();
     let period_ms = 1000.0 / f64::from(tests::FUNCTIONAL_FPS);
     for (from, to) in [
         (
             tests::DEMO_LOOP,
             "loop_s = 0.3, loop_start_s = [13.5]".to_owned(),
         ),
-        ("wait_subscribers = 3", "wait_subscribers = 2".to_owned()),
+        (
+            "args = { dir = \"recordings\", keep_gb = 20, full_hz = 5 }",
+            format!(
+                "args = {{ dir = \"{}/treatment-recordings\", full_hz = 0, crop_px = \"64x64\", rotate_min = 0.1, no_fsync = true }}",
+                scratch.display()
+            ),
+        ),
         ("fps = 224,", format!("fps = {},", tests::FUNCTIONAL_FPS)),
         (
             "run = \"watchdog\"\nhost = \"treatment\"\n",
@@ -53,7 +55,7 @@ fn clinic_file(room: &str, scratch: &Path) -> std::path::PathBuf {
         (
             "args = { http = \"127.0.0.1:8080\" }",
             format!(
-                "args = {{ http = \"{PAGE}\", tls_cert = \"{0}/pki/control.pem\", tls_key = \"{0}/pki/control.key\" }}",
+                "args = {{ http = \"{PAGE}\", tls_cert = \"{0}/pki/control.pem\", tls_key = \"{0}/pki/control.key\", recordings = \"{0}/control-recordings\" }}",
                 scratch.display()
             ),
         ),
@@ -966,6 +968,198 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     ) {
         eprintln!("beam link direct again: {line} ({resets} operator resets)");
     }
+
+    // Incident review from the control room: the treatment PC's closed recordings listed
+    // on the page and one reviewed there, fetched over the bus; one fetched by `eyegate
+    // recording fetch`, one by `recording play --fetch-from`; each here byte for byte the
+    // treatment PC's (SHA-256). The beam PC may not fetch them.
+    let in_netns = |netns: &str, args: &[&str]| {
+        let output = Command::new("ip")
+            .args(["netns", "exec", netns])
+            .arg(bin_dir().join("eyegate"))
+            .args(args)
+            .stdin(std::process::Stdio::null())
+            .output()
+            .expect("run eyegate");
+        (output.status.success(), text(&output))
+    };
+    let beam_fetch = {
+        let (ns, file) = (beam_ns.to_owned(), file_arg.to_owned());
+        let into = scratch.join("beam-recordings");
+        std::thread::spawn(move || {
+            let output = Command::new("ip")
+                .args(["netns", "exec", &ns])
+                .arg(bin_dir().join("eyegate"))
+                .args([
+                    "recording",
+                    "fetch",
+                    "--launch",
+                    &file,
+                    "--host",
+                    "beam",
+                    "--all",
+                ])
+                .arg("--into")
+                .arg(&into)
+                .stdin(std::process::Stdio::null())
+                .output()
+                .expect("run eyegate");
+            (output.status.success(), text(&output))
+        })
+    };
+    let api = |path: &str, body: Option<String>| -> serde_json::Value {
+        let cookie_header = format!("Cookie: {cookie}");
+        let origin_header = format!("Origin: {page}");
+        let url = format!("{page}{path}");
+        let mut args = vec![
+            "--cacert",
+            ca_arg,
+            "--max-time",
+            "10",
+            "-H",
+            &cookie_header,
+            "-H",
+            &origin_header,
+        ];
+        if let Some(body) = &body {
+            args.extend(["-H", "Content-Type: application/json", "--data", body]);
+        }
+        args.push(&url);
+        let (_, shown) = curl(control_ns, &args);
+        serde_json::from_str(&shown).unwrap_or_else(|_| serde_json::json!({ "shown": shown }))
+    };
+    let treatment_dir = scratch.join("treatment-recordings");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let (listed, remote) = loop {
+        let listed = api("/api/recordings", None);
+        let remote: Vec<String> = listed["recordings"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter(|r| r["at"] != "here")
+            .filter_map(|r| r["name"].as_str().map(str::to_owned))
+            .collect();
+        if remote.len() >= 3 {
+            break (listed, remote);
+        }
+        assert!(
+            Instant::now() < deadline,
+            "three closed recordings of the treatment PC on the page: {listed}"
+        );
+        std::thread::sleep(Duration::from_millis(500));
+    };
+    eprintln!(
+        "review: the page lists {} recordings of {}",
+        remote.len(),
+        listed["remote"]
+    );
+    let same_as_source = |fetched: &Path, name: &str| {
+        let source = recording::remote::sha256_file(&treatment_dir.join(name)).unwrap();
+        let here = recording::remote::sha256_file(fetched).unwrap();
+        assert_eq!(
+            here,
+            source,
+            "{}: not the treatment PC's file",
+            fetched.display()
+        );
+        here
+    };
+    let opened = api(
+        "/api/review/open",
+        Some(format!("{{\"name\":\"{}\"}}", remote[0])),
+    );
+    assert_eq!(opened["ok"], true, "opening {}: {opened}", remote[0]);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let status = loop {
+        let status = api("/api/review/status", None);
+        match status["state"].as_str() {
+            Some("ready") => break status,
+            Some("fetching" | "indexing") => {}
+            _ => panic!("reviewing {}: {status}", remote[0]),
+        }
+        assert!(
+            Instant::now() < deadline,
+            "reviewing {}: {status}",
+            remote[0]
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let sha = same_as_source(
+        &scratch.join("control-recordings").join(&remote[0]),
+        &remote[0],
+    );
+    let seconds =
+        (status["end_ns"].as_i64().unwrap() - status["start_ns"].as_i64().unwrap()) as f64 / 1e9;
+    eprintln!(
+        "review: {} fetched by the page and reviewed ({seconds:.1} s recorded), SHA-256 {sha} \
+         as the treatment PC's",
+        remote[0]
+    );
+    let cli_dir = scratch.join("cli-recordings");
+    let cli_dir_arg = cli_dir.to_str().unwrap();
+    let (ok, shown) = in_netns(
+        control_ns,
+        &[
+            "recording",
+            "fetch",
+            "--launch",
+            file_arg,
+            "--host",
+            "control",
+        ],
+    );
+    assert!(ok && shown.contains(&remote[1]), "the list: {shown}");
+    let (ok, shown) = in_netns(
+        control_ns,
+        &[
+            "recording",
+            "fetch",
+            "--launch",
+            file_arg,
+            "--host",
+            "control",
+            "--into",
+            cli_dir_arg,
+            &remote[1],
+        ],
+    );
+    assert!(ok, "eyegate recording fetch {}: {shown}", remote[1]);
+    let sha = same_as_source(&cli_dir.join(&remote[1]), &remote[1]);
+    eprintln!("review: {shown} (SHA-256 {sha})");
+    let (ok, shown) = in_netns(
+        control_ns,
+        &[
+            "recording",
+            "play",
+            &remote[2],
+            "--fetch-from",
+            file_arg,
+            "--fetch-host",
+            "control",
+            "--into",
+            cli_dir_arg,
+            "--room",
+            &format!("{room}play"),
+            "--speed",
+            "20",
+        ],
+    );
+    assert!(
+        ok,
+        "eyegate recording play --fetch-from {}: {shown}",
+        remote[2]
+    );
+    same_as_source(&cli_dir.join(&remote[2]), &remote[2]);
+    eprintln!("review: played after fetching: {shown}");
+    let (ok, shown) = beam_fetch.join().unwrap();
+    assert!(
+        !ok && shown.contains("asking the recorder"),
+        "the beam PC fetched the recordings: {shown}"
+    );
+    assert!(
+        !scratch.join("beam-recordings").exists(),
+        "the beam PC made a folder of recordings"
+    );
 
     // The treatment PC's realtime clock 30 ms ahead (libfaketime on its every process; the
     // monotonic clocks untouched), restarted so: the beam PC's launcher measures its own

@@ -50,7 +50,15 @@ pub fn run(
         bus: context.bus.clone(),
         events: context.bus.publisher(&context.names.events())?,
         sessions: Mutex::new(Default::default()),
-        reviews: review::Reviews::new(recordings),
+        // The recorder's closed recordings, wherever it runs: its index is sealed, so only
+        // with the trust file.
+        reviews: review::Reviews::new(
+            recordings,
+            context.bus.trust().map(|_| review::Remote {
+                bus: context.bus.clone(),
+                names: context.names.clone(),
+            }),
+        ),
         open_view: http.ip().is_loopback(),
         https: tls.is_some(),
         failures: Mutex::new(Default::default()),

@@ -1,7 +1,9 @@
 //! Review of a recording on the same page: one pass over the file with the player's reader
 //! (`recording`) indexes every result by the time it was recorded and makes a preview of
 //! each camera ten times a second of recorded time (crops put over the newest whole frame,
-//! as the player rebuilds frames); the page then scrubs through it.
+//! as the player rebuilds frames); the page then scrubs through it. A recording of the
+//! recorder's host is first fetched over the bus into the folder (its SHA-256 checked
+//! against the recorder's sealed index) and then reviewed as one of the folder's.
 
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -9,9 +11,13 @@ use std::sync::{Arc, Mutex};
 use anyhow::Context;
 use serde_json::{Value, json};
 
-use messages::{CameraId, Event, Features, FrameStamp, Gate, Gaze, Motion, TopicKind};
+use std::time::Duration;
+
+use messages::{CameraId, Event, Features, FrameStamp, Gate, Gaze, Motion, Names, TopicKind};
 use recording::layout::{self, Channels, FrameKind, FrameRecord};
+use recording::remote::{self, Index};
 use recording::{Entry, Recording};
+use transport::Bus;
 
 use crate::feed;
 
@@ -24,13 +30,43 @@ const PLOT_EVERY_NS: i64 = 16_000_000;
 pub struct Reviews {
     dir: PathBuf,
     state: Arc<Mutex<State>>,
+    remote: Option<Remote>,
+    /// The recorder's index as last asked.
+    listed: Mutex<Option<Index>>,
+}
+
+/// The room's recorder, asked over the bus.
+#[derive(Clone)]
+pub struct Remote {
+    pub bus: Bus,
+    pub names: Names,
+}
+
+/// The recorder's index or a chunk: each answer within this.
+const ANSWER: Duration = Duration::from_secs(3);
+
+impl Remote {
+    fn ask(&self, key: &str) -> Result<Vec<u8>, String> {
+        self.bus.fetch(key, ANSWER).map_err(|e| e.to_string())
+    }
 }
 
 enum State {
     Closed,
-    Indexing { name: String, progress: f64 },
+    Fetching {
+        name: String,
+        from: String,
+        progress: f64,
+    },
+    Indexing {
+        name: String,
+        progress: f64,
+    },
     Ready(Arc<Review>),
-    Failed { name: String, error: String },
+    Failed {
+        name: String,
+        error: String,
+    },
 }
 
 /// One series of JSON texts in recorded-time order.
@@ -84,10 +120,12 @@ struct Review {
 }
 
 impl Reviews {
-    pub fn new(dir: PathBuf) -> Reviews {
+    pub fn new(dir: PathBuf, remote: Option<Remote>) -> Reviews {
         Reviews {
             dir,
             state: Arc::new(Mutex::new(State::Closed)),
+            remote,
+            listed: Mutex::new(None),
         }
     }
 
@@ -99,23 +137,55 @@ impl Reviews {
         self.state.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    /// The recordings of the folder, newest name first.
-    pub fn list(&self) -> anyhow::Result<Vec<Value>> {
-        let entries = std::fs::read_dir(&self.dir)
-            .with_context(|| format!("recordings folder {}", self.dir.display()))?;
-        let mut list: Vec<(String, u64)> = entries
-            .flatten()
-            .filter_map(|e| {
-                let name = e.file_name().into_string().ok()?;
-                let meta = e.metadata().ok()?;
-                (name.ends_with(".mcap") && meta.is_file()).then_some((name, meta.len()))
-            })
-            .collect();
+    /// The recordings of the folder and the recorder's closed ones not fetched yet, newest
+    /// name first; and what the recorder answered (blocks up to [`ANSWER`]).
+    pub fn list(&self) -> anyhow::Result<Value> {
+        let mut list: Vec<(String, u64, Value)> = match std::fs::read_dir(&self.dir) {
+            Ok(entries) => entries
+                .flatten()
+                .filter_map(|e| {
+                    let name = e.file_name().into_string().ok()?;
+                    let meta = e.metadata().ok()?;
+                    (name.ends_with(".mcap") && !name.starts_with('.') && meta.is_file())
+                        .then_some((name, meta.len(), json!("here")))
+                })
+                .collect(),
+            // The folder is made by the first fetch.
+            Err(_) if self.remote.is_some() => Vec::new(),
+            Err(e) => {
+                return Err(e).with_context(|| format!("recordings folder {}", self.dir.display()));
+            }
+        };
+        let remote = match &self.remote {
+            None => Value::Null,
+            Some(remote) => match self.ask_index(remote) {
+                Ok(index) => {
+                    for file in &index.files {
+                        if !list.iter().any(|(name, _, _)| *name == file.name) {
+                            list.push((file.name.clone(), file.bytes, json!(index.host)));
+                        }
+                    }
+                    json!({"host": index.host, "files": index.files.len()})
+                }
+                Err(e) => json!({"error": format!("{e:#}")}),
+            },
+        };
         list.sort_by(|a, b| b.0.cmp(&a.0));
-        Ok(list
+        let recordings: Vec<Value> = list
             .into_iter()
-            .map(|(name, bytes)| json!({"name": name, "mb": bytes as f64 / 1e6}))
-            .collect())
+            .map(|(name, bytes, at)| json!({"name": name, "mb": bytes as f64 / 1e6, "at": at}))
+            .collect();
+        Ok(json!({"recordings": recordings, "remote": remote}))
+    }
+
+    fn ask_index(&self, remote: &Remote) -> anyhow::Result<Index> {
+        let trust = remote
+            .bus
+            .trust()
+            .context("no trust file: the recorder's index cannot be checked")?;
+        let index = remote::ask_index(|key| remote.ask(key), trust, &remote.names)?;
+        *self.listed.lock().unwrap_or_else(|e| e.into_inner()) = Some(index.clone());
+        Ok(index)
     }
 
     /// Starts indexing `name` (a file of the folder) in the background.
@@ -125,20 +195,90 @@ impl Reviews {
             "{name:?}: not a recording of the folder"
         );
         let path = self.dir.join(name);
-        anyhow::ensure!(path.is_file(), "{}: no such recording", path.display());
-        if let State::Indexing { name: busy, .. } = &*self.lock() {
-            anyhow::bail!("still indexing {busy}");
+        // Not here: the recorder's, fetched first.
+        let fetch = if path.is_file() {
+            None
+        } else {
+            let listed = self
+                .listed
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .clone();
+            let (Some(remote), Some(index)) = (&self.remote, listed) else {
+                anyhow::bail!("{}: no such recording", path.display());
+            };
+            let file = index
+                .files
+                .iter()
+                .find(|f| f.name == name)
+                .cloned()
+                .with_context(|| format!("{name}: neither here nor the recorder's"))?;
+            Some((remote.clone(), index.host, file))
+        };
+        if let State::Indexing { name: busy, .. } | State::Fetching { name: busy, .. } =
+            &*self.lock()
+        {
+            anyhow::bail!("still opening {busy}");
         }
-        *self.lock() = State::Indexing {
-            name: name.to_owned(),
-            progress: 0.0,
+        *self.lock() = match &fetch {
+            Some((_, from, _)) => State::Fetching {
+                name: name.to_owned(),
+                from: from.clone(),
+                progress: 0.0,
+            },
+            None => State::Indexing {
+                name: name.to_owned(),
+                progress: 0.0,
+            },
         };
         let state = self.state.clone();
         let name = name.to_owned();
+        let dir = self.dir.clone();
         std::thread::Builder::new()
             .name("review".into())
             .spawn(move || {
                 let _ = nodekit::sched::this_thread(None);
+                let set = |new: State| *state.lock().unwrap_or_else(|e| e.into_inner()) = new;
+                if let Some((remote, from, file)) = fetch {
+                    let fetched = std::fs::create_dir_all(&dir)
+                        .with_context(|| format!("recordings folder {}", dir.display()))
+                        .and_then(|()| {
+                            Ok(remote::download(
+                                |key| remote.ask(key),
+                                &remote.names,
+                                &file,
+                                &dir,
+                                |done, total| {
+                                    set(State::Fetching {
+                                        name: name.clone(),
+                                        from: from.clone(),
+                                        progress: done as f64 / total.max(1) as f64,
+                                    })
+                                },
+                            )?)
+                        });
+                    match fetched {
+                        Ok(fetched) => eprintln!(
+                            "monitor: fetched {} from {from}, SHA-256 {} as the recorder's \
+                             ({} chunks asked again)",
+                            fetched.path.display(),
+                            file.sha256.as_deref().unwrap_or_default(),
+                            fetched.retried
+                        ),
+                        Err(e) => {
+                            eprintln!("monitor: fetching {name} from {from}: {e:#}");
+                            set(State::Failed {
+                                name,
+                                error: format!("{e:#}"),
+                            });
+                            return;
+                        }
+                    }
+                    set(State::Indexing {
+                        name: name.clone(),
+                        progress: 0.0,
+                    });
+                }
                 let progress_state = state.clone();
                 let progress_name = name.clone();
                 let result = index(&path, &name, &move |progress| {
@@ -161,6 +301,11 @@ impl Reviews {
     pub fn status(&self) -> Value {
         match &*self.lock() {
             State::Closed => json!({"state": "closed"}),
+            State::Fetching {
+                name,
+                from,
+                progress,
+            } => json!({"state": "fetching", "name": name, "from": from, "progress": progress}),
             State::Indexing { name, progress } => {
                 json!({"state": "indexing", "name": name, "progress": progress})
             }

@@ -472,10 +472,16 @@ async fn recordings(State(app): State<Arc<App>>, headers: HeaderMap) -> Response
     if !may_view(&app, &headers) {
         return sign_in_first();
     }
-    match app.reviews.list() {
-        Ok(list) => Json(json!({"ok": true, "dir": app.reviews.dir_text(), "recordings": list}))
-            .into_response(),
-        Err(e) => refuse(StatusCode::NOT_FOUND, &format!("{e:#}")),
+    // Asking the recorder blocks for its answer: off the async threads.
+    let listing = app.clone();
+    match tokio::task::spawn_blocking(move || listing.reviews.list()).await {
+        Ok(Ok(mut list)) => {
+            list["ok"] = json!(true);
+            list["dir"] = json!(app.reviews.dir_text());
+            Json(list).into_response()
+        }
+        Ok(Err(e)) => refuse(StatusCode::NOT_FOUND, &format!("{e:#}")),
+        Err(e) => refuse(StatusCode::INTERNAL_SERVER_ERROR, &e.to_string()),
     }
 }
 

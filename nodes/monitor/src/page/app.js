@@ -503,9 +503,11 @@ async function listRecordings() {
   select.replaceChildren();
   if (!answer.ok) { $("review-status").textContent = answer.error || "no recordings"; return; }
   for (const r of answer.recordings) {
-    select.append(Object.assign(document.createElement("option"), { value: r.name, textContent: `${r.name} (${r.mb.toFixed(0)} MB)` }));
+    const where = r.at === "here" ? "" : ` · on ${r.at}`;
+    select.append(Object.assign(document.createElement("option"), { value: r.name, textContent: `${r.name} (${r.mb.toFixed(0)} MB${where})` }));
   }
-  if (!answer.recordings.length) $("review-status").textContent = `no recordings in ${answer.dir}`;
+  const remote = answer.remote && answer.remote.error ? ` · the recorder: ${answer.remote.error}` : "";
+  $("review-status").textContent = answer.recordings.length ? remote.slice(3) : `no recordings in ${answer.dir}${remote}`;
 }
 
 async function openRecording() {
@@ -519,7 +521,10 @@ async function openRecording() {
 async function pollReview() {
   const status = await (await fetch("/api/review/status")).json();
   review.status = status;
-  if (status.state === "indexing") {
+  if (status.state === "fetching") {
+    $("review-status").textContent = `fetching ${status.name} from ${status.from}: ${(status.progress * 100).toFixed(0)} %`;
+    setTimeout(pollReview, 300);
+  } else if (status.state === "indexing") {
     $("review-status").textContent = `indexing ${status.name}: ${(status.progress * 100).toFixed(0)} %`;
     setTimeout(pollReview, 300);
   } else if (status.state === "failed") {
