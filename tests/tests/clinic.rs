@@ -16,9 +16,10 @@ use tests::{
 use transport::Credentials;
 
 /// The clinic's launch file for this test: its own room, its files in `scratch`, the
-/// functional camera rate on a short loop of steady fixation, the recorder's files small
-/// (small crops, no whole frames, a new file every 6 s) and in a folder of the treatment
-/// PC's, the monitor's in one of the control room's (the namespaces share one disk).
+/// functional camera rate on a short loop of steady fixation, the recorder on the bus alone
+/// (its frames would load the treatment PC for nothing this test reads) with a new file
+/// every 6 s in a folder of the treatment PC's, the monitor's in one of the control room's
+/// (the namespaces share one disk).
 fn clinic_file(room: &str, scratch: &Path) -> std::path::PathBuf {
     let mut text = std::fs::read_to_string(workspace().join("launch/clinic.toml")).unwrap();
     let period_ms = 1000.0 / f64::from(tests::FUNCTIONAL_FPS);
@@ -27,10 +28,11 @@ fn clinic_file(room: &str, scratch: &Path) -> std::path::PathBuf {
             tests::DEMO_LOOP,
             "loop_s = 0.3, loop_start_s = [13.5]".to_owned(),
         ),
+        ("wait_subscribers = 3", "wait_subscribers = 2".to_owned()),
         (
             "args = { dir = \"recordings\", keep_gb = 20, full_hz = 5 }",
             format!(
-                "args = {{ dir = \"{}/treatment-recordings\", full_hz = 0, crop_px = \"64x64\", rotate_min = 0.1, no_fsync = true }}",
+                "args = {{ dir = \"{}/treatment-recordings\", no_frames = true, rotate_min = 0.1, no_fsync = true }}",
                 scratch.display()
             ),
         ),

@@ -15,10 +15,14 @@ use sha2::{Digest, Sha256};
 
 use messages::{Names, Signer, Trust};
 
-/// Bytes of one chunk at most: well below the routers' 1 MiB bound on a reply.
-pub const CHUNK_BYTES: u64 = 256 * 1024;
-/// Files one index lists at most, newest first: keeps the sealed index within its bound.
+/// Bytes of one chunk at most. The recorder's loopback link is a low-latency one, which
+/// does not fragment: an answer of 49,100 bytes never arrived and broke the link
+/// (crates/transport/tests/bus.rs); 32 KiB keeps well below.
+pub const CHUNK_BYTES: u64 = 32 * 1024;
+/// Files one index lists at most, newest first.
 pub const MAX_LISTED: usize = 400;
+/// Bytes of an index's body at most, as of a chunk (the oldest files are left off to fit).
+pub const MAX_INDEX_BYTES: usize = CHUNK_BYTES as usize;
 /// Tries of one chunk before the download fails: a lossy link loses a reply now and then.
 const CHUNK_TRIES: u32 = 3;
 
@@ -124,6 +128,7 @@ pub fn new_nonce() -> std::io::Result<String> {
     Ok(messages::to_hex(&messages::random_bytes()?[..16]))
 }
 
+/// The index sealed, its oldest files left off until it fits [`MAX_INDEX_BYTES`].
 pub fn seal_index(
     signer: &Signer,
     names: &Names,
@@ -131,7 +136,13 @@ pub fn seal_index(
     sent_ns: i64,
     index: &Index,
 ) -> Vec<u8> {
-    let body = serde_json::to_vec(index).unwrap_or_default();
+    let mut index = index.clone();
+    let mut body = serde_json::to_vec(&index).unwrap_or_default();
+    while body.len() > MAX_INDEX_BYTES && !index.files.is_empty() {
+        let keep = index.files.len() * MAX_INDEX_BYTES / body.len();
+        index.files.truncate(keep.min(index.files.len() - 1));
+        body = serde_json::to_vec(&index).unwrap_or_default();
+    }
     signer.seal(&names.recordings_index_sealed(), seq, sent_ns, &body)
 }
 
@@ -584,6 +595,31 @@ mod tests {
         escaping.files[0].name = "../../etc/x.mcap".into();
         let sealed = seal_index(&signer, &names, 2, 0, &escaping);
         assert!(open_index(&trust, &names, &sealed, "abc").is_err());
+    }
+
+    #[test]
+    fn a_long_index_keeps_its_newest_files_within_its_bound() {
+        let names = names();
+        let secret = SecretKey::from_bytes([7; 32]);
+        let signer = Signer::new("recorder", names.room().clone(), &secret, 1);
+        let index = Index {
+            nonce: "abc".into(),
+            host: "treatment".into(),
+            files: (0..MAX_LISTED)
+                .map(|i| Listed {
+                    name: format!("ward-20261224T{i:06}Z-000.mcap"),
+                    bytes: 4_000_000_000,
+                    sha256: Some("f".repeat(64)),
+                    modified_ns: 1_800_000_000_000_000_000,
+                })
+                .collect(),
+        };
+        let sealed = seal_index(&signer, &names, 1, 0, &index);
+        let body = messages::open(&sealed).unwrap().body;
+        assert!(body.len() <= MAX_INDEX_BYTES, "{}", body.len());
+        let kept: Index = serde_json::from_slice(body).unwrap();
+        assert!(kept.files.len() > 100, "{}", kept.files.len());
+        assert_eq!(kept.files[..], index.files[..kept.files.len()]);
     }
 
     #[test]

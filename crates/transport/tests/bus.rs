@@ -229,3 +229,42 @@ fn a_queryable_serves_a_file() {
     }
     assert_eq!(answer.expect("an answer within 10 s"), b"format = 1");
 }
+
+#[test]
+fn a_queued_queryable_answers_a_recordings_chunk_over_a_low_latency_link() {
+    // A low-latency link does not fragment: here an answer of 49,100 bytes never arrived,
+    // and the link broke (nothing arrived after it). The recorder's chunks stay well below.
+    let (a, b) = pair("chunks");
+    let key = b.names().recordings_all();
+    let (_served, requests) = b.serve_queue(&key, 4).unwrap();
+    std::thread::spawn(move || {
+        while let Ok(request) = requests.recv() {
+            match request.key().rsplit('/').next().unwrap().parse::<usize>() {
+                Ok(size) => request.answer(vec![7u8; size]),
+                Err(_) => request.refuse("not a size"),
+            }
+        }
+    });
+    let chunk = |size: usize| a.names().recording_chunk("x.mcap", size as u64);
+    let ask = |key: &str| a.fetch(key, Duration::from_millis(500));
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while ask(&chunk(10)).is_err() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no answer within 10 s"
+        );
+    }
+    let size = recording_chunk_bytes();
+    for _ in 0..3 {
+        assert_eq!(ask(&chunk(size)).unwrap().len(), size);
+    }
+    match ask(&format!("{key}/x").replace("**/", "")) {
+        Err(transport::BusError::ErrorReply { reply, .. }) => assert_eq!(reply, "not a size"),
+        other => panic!("{other:?}"),
+    }
+}
+
+/// `recording::remote::CHUNK_BYTES` (the transport does not depend on the recordings).
+fn recording_chunk_bytes() -> usize {
+    32 * 1024
+}

@@ -36,6 +36,10 @@ pub struct Cli {
     /// Size of the eye crop kept of every frame, centred on the pupil.
     #[arg(long, default_value = "512x448")]
     crop_px: CropSize,
+    /// Record the bus alone, no frame (an audit trail of every result and command without
+    /// the images; the cameras then need not wait for the recorder).
+    #[arg(long)]
+    no_frames: bool,
     /// Whole frames per second and camera (0: none).
     #[arg(long, default_value_t = 5.0)]
     full_hz: f64,

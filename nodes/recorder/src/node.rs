@@ -115,7 +115,12 @@ pub fn run(context: &NodeContext, cli: &Cli, shutdown: Shutdown) -> anyhow::Resu
     let realtime = current_policy_is_realtime();
     let geometry = cli.aoi.geometry();
     std::thread::scope(|scope| {
-        let workers: Vec<_> = CameraId::BOTH
+        let cameras = if cli.no_frames {
+            Vec::new()
+        } else {
+            CameraId::BOTH.to_vec()
+        };
+        let workers: Vec<_> = cameras
             .into_iter()
             .map(|camera| {
                 let frame_tx = frame_tx.clone();
@@ -421,6 +426,9 @@ fn write(
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => frames_open = false,
             }
+        } else if !stopping {
+            // The bus alone (--no-frames): its queue is looked at as often as with frames.
+            std::thread::sleep(Duration::from_millis(2));
         }
         if stopping && !frames_open {
             // Both camera threads ended and their queue is empty; the bus queue was drained
