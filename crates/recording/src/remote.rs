@@ -408,37 +408,37 @@ mod tests {
     }
 
     /// A recorder's folder with one closed file of `bytes` and one open.
-    fn recorder(tag: &str, bytes: usize) -> (Catalogue, PathBuf, Vec<u8>) {
+    fn recorder(tag: &str, bytes: usize) -> (Catalogue, Vec<PathBuf>, Vec<u8>) {
         let dir = folder(tag);
         let data: Vec<u8> = (0..bytes).map(|i| (i * 7 + i / 1000) as u8).collect();
         std::fs::write(dir.join("ward-20261224T010000Z-000.mcap"), &data).unwrap();
         let open = dir.join("ward-20261224T020000Z-001.mcap");
         std::fs::write(&open, b"growing").unwrap();
         std::fs::write(dir.join("notes.mcap"), b"a person's").unwrap();
-        (Catalogue::new(&dir, "ward"), open, data)
+        (Catalogue::new(&dir, "ward"), vec![open], data)
     }
 
     #[test]
     fn the_catalogue_lists_closed_files_of_the_room_only_and_hashes_each_once() {
         let (mut catalogue, open, data) = recorder("list", 1000);
-        let unhashed = catalogue.list(&[open.clone()], false).unwrap();
+        let unhashed = catalogue.list(&open, false).unwrap();
         assert_eq!(unhashed.len(), 1);
         assert_eq!(unhashed[0].sha256, None);
-        let listed = catalogue.list(&[open.clone()], true).unwrap();
+        let listed = catalogue.list(&open, true).unwrap();
         assert_eq!(listed[0].name, "ward-20261224T010000Z-000.mcap");
         assert_eq!(listed[0].bytes, 1000);
         assert_eq!(listed[0].sha256, Some(hex_of(Sha256::digest(&data))));
         // Hashed once: listed again unhashed-allowed, the hash is still there.
-        assert_eq!(catalogue.list(&[open.clone()], false).unwrap(), listed);
+        assert_eq!(catalogue.list(&open, false).unwrap(), listed);
         assert!(
             catalogue
-                .chunk("ward-20261224T020000Z-001.mcap", 0, &[open.clone()])
+                .chunk("ward-20261224T020000Z-001.mcap", 0, &open)
                 .is_err()
         );
-        assert!(catalogue.chunk("notes.mcap", 0, &[open.clone()]).is_err());
+        assert!(catalogue.chunk("notes.mcap", 0, &open).is_err());
         assert!(
             catalogue
-                .chunk("ward-20261224T010000Z-000.mcap", 1000, &[open.clone()])
+                .chunk("ward-20261224T010000Z-000.mcap", 1000, &open)
                 .is_err()
         );
     }
@@ -476,7 +476,7 @@ mod tests {
     fn a_file_of_several_chunks_arrives_whole_and_hashes_the_same() {
         let bytes = (CHUNK_BYTES * 2 + 12_345) as usize;
         let (mut catalogue, open, data) = recorder("whole", bytes);
-        let listed = catalogue.list(&[open.clone()], true).unwrap().remove(0);
+        let listed = catalogue.list(&open, true).unwrap().remove(0);
         let (into, result) = fetch_into("whole", &catalogue, &listed, |_, _| Ok(()));
         let fetched = result.unwrap();
         assert!(!fetched.already_here);
@@ -500,7 +500,7 @@ mod tests {
     #[test]
     fn an_altered_byte_is_refused_and_nothing_is_kept() {
         let (mut catalogue, open, _) = recorder("altered", (CHUNK_BYTES + 10) as usize);
-        let listed = catalogue.list(&[open.clone()], true).unwrap().remove(0);
+        let listed = catalogue.list(&open, true).unwrap().remove(0);
         let (into, result) = fetch_into("altered", &catalogue, &listed, |offset, chunk| {
             if offset > 0 {
                 chunk[3] ^= 1;
@@ -526,7 +526,7 @@ mod tests {
     #[test]
     fn a_lost_answer_is_asked_again_and_a_link_gone_fails_the_download() {
         let (mut catalogue, open, _) = recorder("lost", (CHUNK_BYTES * 3) as usize);
-        let listed = catalogue.list(&[open.clone()], true).unwrap().remove(0);
+        let listed = catalogue.list(&open, true).unwrap().remove(0);
         let mut lost = 0;
         let (_, result) = fetch_into("lost", &catalogue, &listed, |offset, _| {
             if offset == CHUNK_BYTES && lost < 2 {
