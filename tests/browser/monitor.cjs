@@ -7,48 +7,9 @@
 "use strict";
 
 const path = require("path");
-const readline = require("readline");
-const { chromium } = require(path.join(process.env.EYEGATE_NODE_MODULES, "playwright-core"));
+const { nextLine, say, launch, look, msUntil } = require(path.join(__dirname, "page.cjs"));
 
 const [url, operatorKey, screenshot] = process.argv.slice(2);
-const lines = readline.createInterface({ input: process.stdin });
-const waiting = [];
-lines.on("line", (line) => { const w = waiting.shift(); if (w) w(line.trim()); });
-const nextLine = () => new Promise((resolve) => waiting.push(resolve));
-const say = (phase, data) => console.log(JSON.stringify({ phase, ...data }));
-
-// What the page shows, read from the DOM.
-const look = (page) => page.evaluate(() => {
-  const d = (id) => document.getElementById(id);
-  return {
-    state: d("gate").dataset.state,
-    title: d("gate-state").textContent,
-    why: d("gate-why").textContent,
-    seq: d("gate").dataset.seq,
-    reasons: [...d("gate-reasons").children].map((li) => li.textContent),
-    left: Number(d("camera-left").dataset.drawn),
-    right: Number(d("camera-right").dataset.drawn),
-    leftFrame: d("camera-left").dataset.frame,
-    rightFrame: d("camera-right").dataset.frame,
-    displacementEnd: d("plot-displacement").dataset.end,
-    displacementSamples: Number(d("plot-displacement").dataset.samples),
-    rotationEnd: d("plot-rotation").dataset.end,
-    healthRows: d("health").children.length,
-    events: d("events").children.length,
-    controls: document.querySelectorAll("#operator-controls, [data-command]").length,
-    signIn: !!d("signin"),
-  };
-});
-
-// Milliseconds until what the page shows meets `shows`, read every 20 ms; null after `limitMs`.
-const msUntil = async (page, shows, limitMs) => {
-  const from = Date.now();
-  while (Date.now() - from < limitMs) {
-    if (shows(await look(page))) return Date.now() - from;
-    await page.waitForTimeout(20);
-  }
-  return null;
-};
 
 // For the error line: what the page showed and threw when a wait ran out.
 let current = null;
@@ -56,11 +17,7 @@ const errors = [];
 const ACTION_TIMEOUT_MS = 20000;
 
 async function main() {
-  const browser = await chromium.launch({
-    executablePath: "/usr/bin/chromium",
-    args: ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-      "--disable-background-networking", "--disable-component-update", "--disable-sync"],
-  });
+  const browser = await launch();
   const page = await browser.newPage({ viewport: { width: 1600, height: 1300 } });
   // Every action's own bound (fill, click, screenshot, evaluate): a step that runs out fails
   // with its name; the test's bounds per phase are past the sum of its steps' bounds.

@@ -11,6 +11,7 @@ use std::sync::mpsc::{self, Receiver};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
+pub mod browser;
 pub mod netns;
 
 /// Runs `eyegate` with `args` to its end, with nothing on its standard input.

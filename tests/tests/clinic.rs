@@ -3,12 +3,16 @@
 //! beam PC and the control-room PC, their routers joined by mutual TLS with a lab CA. The
 //! beam comes on across the link; strangers on the clinic's network receive nothing; a cut
 //! control link leaves the gate alone; a cut beam link turns the beam off by the dead-man
-//! rule, and it comes back only with a fresh ENABLE once the link is back.
+//! rule, and it comes back only with a fresh ENABLE once the link is back. The control
+//! room's page in headless Chromium shows the live room, NO DATA when its link is cut, and
+//! reviews a recording of the treatment PC fetched over the bus.
 
+use std::io::Write;
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+use tests::browser::{Lines, node_modules};
 use tests::netns::{DelayRelay, Hosts};
 use tests::{
     BusUser, Launch, RoomKeys, bin_dir, eyegate, scratch_dir, text, unique_room, workspace,
@@ -283,6 +287,39 @@ fn on_again_if_off(
     Some((line, resets))
 }
 
+/// Waits (bounded) until the beam has been on for a whole second without a beam-off, as
+/// [`beam_on_again`] resets a latch: a phase that must see its own beam-off first starts
+/// from a steady beam, not from a momentary inhibit of a loaded machine.
+fn steadily_on(
+    beam: &mut Launch,
+    treatment: &mut Launch,
+    reset: &dyn Fn() -> String,
+    what: &str,
+    timeout: Duration,
+) {
+    let deadline = Instant::now() + timeout;
+    let since = beam.mark();
+    loop {
+        beam.drain();
+        let last = beam.seen.iter().rev().find(|l| l.contains("BEAM O"));
+        if last.is_none_or(|l| l.contains("BEAM OFF")) {
+            let marks = (beam.mark(), treatment.mark());
+            beam_on_again(beam, treatment, marks, reset, what, timeout);
+        }
+        let mark = beam.mark();
+        std::thread::sleep(Duration::from_secs(1));
+        beam.drain();
+        if !beam.seen[mark..].iter().any(|l| l.contains("BEAM OFF")) {
+            return;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{what}: the beam never stayed on for a second within {timeout:?}:\n{}",
+            beam.seen[since..].join("\n")
+        );
+    }
+}
+
 /// The beam PC's lines of a degraded link's phase: every beam-off gives its reason, every
 /// beam-on came with a fresh ENABLE. Returns (offs, of them expired ENABLEs, ons, the first
 /// offs).
@@ -516,6 +553,56 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
         !shown.contains("sign in"),
         "the recordings once signed in: {shown}"
     );
+    // The page in a browser of the control room (headless Chromium, its own session): the
+    // live room once signed in with the password, and how late it shows the verdicts and
+    // the previews.
+    let mut browser = Lines::spawn(
+        Command::new("ip")
+            .args(["netns", "exec", control_ns, "node"])
+            .arg(workspace().join("tests/browser/control_room.cjs"))
+            .args([&page, "operator", OPERATOR_PASSWORD])
+            .env("EYEGATE_NODE_MODULES", node_modules()),
+    );
+    let live = browser.wait_for(
+        "the live room in the browser",
+        Duration::from_secs(180),
+        |l| l.contains("\"phase\":\"live\"") || l.contains("\"phase\":\"error\""),
+    );
+    let live: serde_json::Value = serde_json::from_str(&live).unwrap();
+    if live["phase"] == "error" {
+        control.drain();
+        treatment.drain();
+        panic!(
+            "the browser: {live}\nthe control PC:\n{}\nthe treatment PC's last:\n{}",
+            control.seen.join("\n"),
+            treatment.seen[treatment.seen.len().saturating_sub(40)..].join("\n")
+        );
+    }
+    assert!(
+        live["before"]["signIn"] == true && live["before"]["state"] == "nodata",
+        "the page before signing in: {live}"
+    );
+    let shown = &live["shown"];
+    assert!(
+        shown["state"] != "nodata" && shown["left"].as_u64() > Some(0),
+        "the live room in the control room's browser: {live}"
+    );
+    control.drain();
+    let again: Vec<&String> = control
+        .seen
+        .iter()
+        .filter(|l| l.contains("subscribed to the room again"))
+        .collect();
+    eprintln!(
+        "the control room's browser: {} (gate shown late by {}, previews by {}, ms); the \
+         monitor subscribed again {} time(s): {again:?}",
+        shown["title"],
+        live["gateMs"],
+        live["previewMs"],
+        again.len()
+    );
+    browser.phase("ready-for-cut", Duration::from_secs(10));
+
     // The operator's key, a wrong password, then the pause: with accounts, the page takes
     // the password only.
     let key = std::fs::read_to_string(scratch.join("keys/operators/operator.key")).unwrap();
@@ -716,8 +803,19 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     treatment.drain();
     let treatment_mark = treatment.mark();
     control_link.set_up(false);
+    writeln!(browser.stdin(), "cut").unwrap();
     let during = rates();
+    let cut = browser.phase("cut", Duration::from_secs(20));
     control_link.set_up(true);
+    writeln!(browser.stdin(), "restored").unwrap();
+    let no_data_ms = cut["noDataMs"]
+        .as_u64()
+        .unwrap_or_else(|| panic!("the control link cut never turned the page to NO DATA: {cut}"));
+    eprintln!("the control link cut: the page showed NO DATA {no_data_ms} ms later");
+    assert!(
+        no_data_ms < 1000,
+        "NO DATA {no_data_ms} ms after the cut: {cut}"
+    );
     beam.drain();
     let off_lines: Vec<&String> = beam.seen[mark..]
         .iter()
@@ -757,6 +855,14 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
             "the control PC never linked again"
         );
     }
+    let recovered = browser.phase("recovered", Duration::from_secs(120));
+    let recovered_ms = recovered["recoveredMs"]
+        .as_u64()
+        .unwrap_or_else(|| panic!("the page did not recover by itself: {recovered}"));
+    eprintln!(
+        "the control link restored: the page live again {recovered_ms} ms later, {}",
+        recovered["shown"]["title"]
+    );
     std::thread::sleep(Duration::from_secs(4));
     let after = rates();
     eprintln!(
@@ -778,7 +884,199 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
         Duration::from_secs(10),
     );
 
+    // Incident review from the control room: the treatment PC's closed recordings listed
+    // on the page and one reviewed there, fetched over the bus; one fetched by `eyegate
+    // recording fetch`, one by `recording play --fetch-from`; each here byte for byte the
+    // treatment PC's (SHA-256). The beam PC may not fetch them.
+    let in_netns = |netns: &str, args: &[&str]| {
+        let output = Command::new("ip")
+            .args(["netns", "exec", netns])
+            .arg(bin_dir().join("eyegate"))
+            .args(args)
+            .stdin(std::process::Stdio::null())
+            .output()
+            .expect("run eyegate");
+        (output.status.success(), text(&output))
+    };
+    let beam_fetch = {
+        let (ns, file) = (beam_ns.to_owned(), file_arg.to_owned());
+        let into = scratch.join("beam-recordings");
+        std::thread::spawn(move || {
+            let output = Command::new("ip")
+                .args(["netns", "exec", &ns])
+                .arg(bin_dir().join("eyegate"))
+                .args([
+                    "recording",
+                    "fetch",
+                    "--launch",
+                    &file,
+                    "--host",
+                    "beam",
+                    "--all",
+                ])
+                .arg("--into")
+                .arg(&into)
+                .stdin(std::process::Stdio::null())
+                .output()
+                .expect("run eyegate");
+            (output.status.success(), text(&output))
+        })
+    };
+    let api = |path: &str, body: Option<String>| -> serde_json::Value {
+        let cookie_header = format!("Cookie: {cookie}");
+        let origin_header = format!("Origin: {page}");
+        let url = format!("{page}{path}");
+        let mut args = vec![
+            "--cacert",
+            ca_arg,
+            "--max-time",
+            "10",
+            "-H",
+            &cookie_header,
+            "-H",
+            &origin_header,
+        ];
+        if let Some(body) = &body {
+            args.extend(["-H", "Content-Type: application/json", "--data", body]);
+        }
+        args.push(&url);
+        let (_, shown) = curl(control_ns, &args);
+        serde_json::from_str(&shown).unwrap_or_else(|_| serde_json::json!({ "shown": shown }))
+    };
+    let treatment_dir = scratch.join("treatment-recordings");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let (listed, remote) = loop {
+        let listed = api("/api/recordings", None);
+        let remote: Vec<String> = listed["recordings"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter(|r| r["at"] != "here")
+            .filter_map(|r| r["name"].as_str().map(str::to_owned))
+            .collect();
+        if remote.len() >= 3 {
+            break (listed, remote);
+        }
+        assert!(
+            Instant::now() < deadline,
+            "three closed recordings of the treatment PC on the page: {listed}"
+        );
+        std::thread::sleep(Duration::from_millis(500));
+    };
+    eprintln!(
+        "review: the page lists {} recordings of {}",
+        remote.len(),
+        listed["remote"]
+    );
+    let same_as_source = |fetched: &Path, name: &str| {
+        let source = recording::remote::sha256_file(&treatment_dir.join(name)).unwrap();
+        let here = recording::remote::sha256_file(fetched).unwrap();
+        assert_eq!(
+            here,
+            source,
+            "{}: not the treatment PC's file",
+            fetched.display()
+        );
+        here
+    };
+    writeln!(browser.stdin(), "{}", remote[0]).unwrap();
+    let reviewed = browser.phase("review", Duration::from_secs(200));
+    drop(browser);
+    let status = api("/api/review/status", None);
+    assert!(
+        status["state"] == "ready" && status["name"] == remote[0].as_str(),
+        "the page's review of {}: {reviewed}\n{status}",
+        remote[0]
+    );
+    eprintln!(
+        "review in the browser: {} in {} ms; listed {}",
+        reviewed["status"], reviewed["reviewMs"], reviewed["listed"]
+    );
+    let sha = same_as_source(
+        &scratch.join("control-recordings").join(&remote[0]),
+        &remote[0],
+    );
+    let seconds =
+        (status["end_ns"].as_i64().unwrap() - status["start_ns"].as_i64().unwrap()) as f64 / 1e9;
+    eprintln!(
+        "review: {} fetched by the page and reviewed ({seconds:.1} s recorded), SHA-256 {sha} \
+         as the treatment PC's",
+        remote[0]
+    );
+    let cli_dir = scratch.join("cli-recordings");
+    let cli_dir_arg = cli_dir.to_str().unwrap();
+    let (ok, shown) = in_netns(
+        control_ns,
+        &[
+            "recording",
+            "fetch",
+            "--launch",
+            file_arg,
+            "--host",
+            "control",
+        ],
+    );
+    assert!(ok && shown.contains(&remote[1]), "the list: {shown}");
+    let (ok, shown) = in_netns(
+        control_ns,
+        &[
+            "recording",
+            "fetch",
+            "--launch",
+            file_arg,
+            "--host",
+            "control",
+            "--into",
+            cli_dir_arg,
+            &remote[1],
+        ],
+    );
+    assert!(ok, "eyegate recording fetch {}: {shown}", remote[1]);
+    let sha = same_as_source(&cli_dir.join(&remote[1]), &remote[1]);
+    eprintln!("review: {shown} (SHA-256 {sha})");
+    let (ok, shown) = in_netns(
+        control_ns,
+        &[
+            "recording",
+            "play",
+            &remote[2],
+            "--fetch-from",
+            file_arg,
+            "--fetch-host",
+            "control",
+            "--into",
+            cli_dir_arg,
+            "--room",
+            &format!("{room}play"),
+            "--speed",
+            "20",
+        ],
+    );
+    assert!(
+        ok,
+        "eyegate recording play --fetch-from {}: {shown}",
+        remote[2]
+    );
+    same_as_source(&cli_dir.join(&remote[2]), &remote[2]);
+    eprintln!("review: played after fetching: {shown}");
+    let (ok, shown) = beam_fetch.join().unwrap();
+    assert!(
+        !ok && shown.contains("asking the recorder"),
+        "the beam PC fetched the recordings: {shown}"
+    );
+    assert!(
+        !scratch.join("beam-recordings").exists(),
+        "the beam PC made a folder of recordings"
+    );
+
     // The beam link cut: the held ENABLE expires and the beam goes off, saying why.
+    steadily_on(
+        &mut beam,
+        &mut treatment,
+        &reset,
+        "the beam on before its link is cut",
+        Duration::from_secs(60),
+    );
     let mark = beam.mark();
     let cut = Instant::now();
     beam_link.set_up(false);
@@ -970,198 +1268,6 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     ) {
         eprintln!("beam link direct again: {line} ({resets} operator resets)");
     }
-
-    // Incident review from the control room: the treatment PC's closed recordings listed
-    // on the page and one reviewed there, fetched over the bus; one fetched by `eyegate
-    // recording fetch`, one by `recording play --fetch-from`; each here byte for byte the
-    // treatment PC's (SHA-256). The beam PC may not fetch them.
-    let in_netns = |netns: &str, args: &[&str]| {
-        let output = Command::new("ip")
-            .args(["netns", "exec", netns])
-            .arg(bin_dir().join("eyegate"))
-            .args(args)
-            .stdin(std::process::Stdio::null())
-            .output()
-            .expect("run eyegate");
-        (output.status.success(), text(&output))
-    };
-    let beam_fetch = {
-        let (ns, file) = (beam_ns.to_owned(), file_arg.to_owned());
-        let into = scratch.join("beam-recordings");
-        std::thread::spawn(move || {
-            let output = Command::new("ip")
-                .args(["netns", "exec", &ns])
-                .arg(bin_dir().join("eyegate"))
-                .args([
-                    "recording",
-                    "fetch",
-                    "--launch",
-                    &file,
-                    "--host",
-                    "beam",
-                    "--all",
-                ])
-                .arg("--into")
-                .arg(&into)
-                .stdin(std::process::Stdio::null())
-                .output()
-                .expect("run eyegate");
-            (output.status.success(), text(&output))
-        })
-    };
-    let api = |path: &str, body: Option<String>| -> serde_json::Value {
-        let cookie_header = format!("Cookie: {cookie}");
-        let origin_header = format!("Origin: {page}");
-        let url = format!("{page}{path}");
-        let mut args = vec![
-            "--cacert",
-            ca_arg,
-            "--max-time",
-            "10",
-            "-H",
-            &cookie_header,
-            "-H",
-            &origin_header,
-        ];
-        if let Some(body) = &body {
-            args.extend(["-H", "Content-Type: application/json", "--data", body]);
-        }
-        args.push(&url);
-        let (_, shown) = curl(control_ns, &args);
-        serde_json::from_str(&shown).unwrap_or_else(|_| serde_json::json!({ "shown": shown }))
-    };
-    let treatment_dir = scratch.join("treatment-recordings");
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let (listed, remote) = loop {
-        let listed = api("/api/recordings", None);
-        let remote: Vec<String> = listed["recordings"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .filter(|r| r["at"] != "here")
-            .filter_map(|r| r["name"].as_str().map(str::to_owned))
-            .collect();
-        if remote.len() >= 3 {
-            break (listed, remote);
-        }
-        assert!(
-            Instant::now() < deadline,
-            "three closed recordings of the treatment PC on the page: {listed}"
-        );
-        std::thread::sleep(Duration::from_millis(500));
-    };
-    eprintln!(
-        "review: the page lists {} recordings of {}",
-        remote.len(),
-        listed["remote"]
-    );
-    let same_as_source = |fetched: &Path, name: &str| {
-        let source = recording::remote::sha256_file(&treatment_dir.join(name)).unwrap();
-        let here = recording::remote::sha256_file(fetched).unwrap();
-        assert_eq!(
-            here,
-            source,
-            "{}: not the treatment PC's file",
-            fetched.display()
-        );
-        here
-    };
-    let opened = api(
-        "/api/review/open",
-        Some(format!("{{\"name\":\"{}\"}}", remote[0])),
-    );
-    assert_eq!(opened["ok"], true, "opening {}: {opened}", remote[0]);
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let status = loop {
-        let status = api("/api/review/status", None);
-        match status["state"].as_str() {
-            Some("ready") => break status,
-            Some("fetching" | "indexing") => {}
-            _ => panic!("reviewing {}: {status}", remote[0]),
-        }
-        assert!(
-            Instant::now() < deadline,
-            "reviewing {}: {status}",
-            remote[0]
-        );
-        std::thread::sleep(Duration::from_millis(200));
-    };
-    let sha = same_as_source(
-        &scratch.join("control-recordings").join(&remote[0]),
-        &remote[0],
-    );
-    let seconds =
-        (status["end_ns"].as_i64().unwrap() - status["start_ns"].as_i64().unwrap()) as f64 / 1e9;
-    eprintln!(
-        "review: {} fetched by the page and reviewed ({seconds:.1} s recorded), SHA-256 {sha} \
-         as the treatment PC's",
-        remote[0]
-    );
-    let cli_dir = scratch.join("cli-recordings");
-    let cli_dir_arg = cli_dir.to_str().unwrap();
-    let (ok, shown) = in_netns(
-        control_ns,
-        &[
-            "recording",
-            "fetch",
-            "--launch",
-            file_arg,
-            "--host",
-            "control",
-        ],
-    );
-    assert!(ok && shown.contains(&remote[1]), "the list: {shown}");
-    let (ok, shown) = in_netns(
-        control_ns,
-        &[
-            "recording",
-            "fetch",
-            "--launch",
-            file_arg,
-            "--host",
-            "control",
-            "--into",
-            cli_dir_arg,
-            &remote[1],
-        ],
-    );
-    assert!(ok, "eyegate recording fetch {}: {shown}", remote[1]);
-    let sha = same_as_source(&cli_dir.join(&remote[1]), &remote[1]);
-    eprintln!("review: {shown} (SHA-256 {sha})");
-    let (ok, shown) = in_netns(
-        control_ns,
-        &[
-            "recording",
-            "play",
-            &remote[2],
-            "--fetch-from",
-            file_arg,
-            "--fetch-host",
-            "control",
-            "--into",
-            cli_dir_arg,
-            "--room",
-            &format!("{room}play"),
-            "--speed",
-            "20",
-        ],
-    );
-    assert!(
-        ok,
-        "eyegate recording play --fetch-from {}: {shown}",
-        remote[2]
-    );
-    same_as_source(&cli_dir.join(&remote[2]), &remote[2]);
-    eprintln!("review: played after fetching: {shown}");
-    let (ok, shown) = beam_fetch.join().unwrap();
-    assert!(
-        !ok && shown.contains("asking the recorder"),
-        "the beam PC fetched the recordings: {shown}"
-    );
-    assert!(
-        !scratch.join("beam-recordings").exists(),
-        "the beam PC made a folder of recordings"
-    );
 
     // The treatment PC's realtime clock 30 ms ahead (libfaketime on its every process; the
     // monotonic clocks untouched), restarted so: the beam PC's launcher measures its own

@@ -2,6 +2,7 @@
 //! to what a screen can show, with a snapshot for a page that joins late.
 
 use std::collections::{BTreeMap, VecDeque};
+use std::sync::atomic::{AtomicI64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -40,6 +41,8 @@ pub struct Feed {
     inner: Mutex<Inner>,
     /// Counts gate messages (their capture -> monitor latency) for the monitor's own health.
     reporter: Mutex<Option<nodekit::HealthReporter>>,
+    /// When a gate message last arrived (realtime ns), verified or not: the room's pulse.
+    gate_heard_ns: AtomicI64,
 }
 
 /// Features as received; `sealed` is dropped once they are verified.
@@ -81,7 +84,14 @@ impl Feed {
             updates,
             inner: Mutex::new(Inner::default()),
             reporter: Mutex::new(reporter),
+            gate_heard_ns: AtomicI64::new(nodekit::realtime_ns()),
         }
+    }
+
+    /// How long since a gate message last arrived.
+    pub fn gate_silence(&self) -> Duration {
+        let ns = nodekit::realtime_ns() - self.gate_heard_ns.load(Ordering::Relaxed);
+        Duration::from_nanos(ns.max(0) as u64)
     }
 
     /// Publishes the monitor's health when a period has passed: gate messages received per
@@ -148,6 +158,10 @@ impl Feed {
         let Some(kind) = self.names.classify(key) else {
             return;
         };
+        if kind == TopicKind::Gate {
+            self.gate_heard_ns
+                .store(nodekit::realtime_ns(), Ordering::Relaxed);
+        }
         let opened = match messages::open(sealed) {
             Ok(opened) => opened,
             Err(e) => return self.refused(key, &kind, &e),

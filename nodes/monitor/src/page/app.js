@@ -107,6 +107,8 @@ function onGate(g) {
   live.gate = g;
   live.gateAt = performance.now();
   live.gateCount += 1;
+  // When the arbiter made it (realtime ms): how late the control room sees its verdicts.
+  $("gate").dataset.producedMs = String(g.produced_ns / 1e6);
   $("calibration-id").textContent = g.calibration_id;
   $("plan-id").textContent = g.plan_id;
   showGate();
@@ -134,6 +136,7 @@ function onPreview(p) {
     const canvas = $("camera-" + p.camera);
     drawCamera(canvas, image, p, p.features);
     canvas.dataset.frame = String(p.frame_id);
+    canvas.dataset.captureMs = String(p.capture_ns / 1e6);
     canvas.dataset.drawn = String(Number(canvas.dataset.drawn) + 1);
     const f = p.features;
     $("camera-" + p.camera + "-info").textContent = `frame ${p.frame_id}` +
