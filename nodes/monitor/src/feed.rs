@@ -289,6 +289,9 @@ impl Feed {
         update["enabled_now"] = json!(gate.enables_at(nodekit::realtime_ns()));
         // Whose verdict: the page shows NO DATA at once when that node leaves the room.
         update["from"] = json!(producer);
+        // Its age on arrival: the page counts its silence from when the verdict was made,
+        // so that a backlog let through after a cut does not hold off NO DATA.
+        update["age_ms"] = json!(((nodekit::realtime_ns() - gate.produced_ns).max(0)) as f64 / 1e6);
         update["t"] = json!("gate");
         self.send(update);
     }

@@ -105,7 +105,9 @@ function onHello(h) {
 
 function onGate(g) {
   live.gate = g;
-  live.gateAt = performance.now();
+  // As of when the arbiter made it (its age on reaching the monitor): a backlog flushed
+  // after a cut must not hold off NO DATA.
+  live.gateAt = performance.now() - Math.min(Math.max(g.age_ms || 0, 0), STALE_MS);
   live.gateCount += 1;
   // When the arbiter made it (realtime ms): how late the control room sees its verdicts.
   $("gate").dataset.producedMs = String(g.produced_ns / 1e6);
