@@ -473,6 +473,7 @@ impl RouterPolicy {
             "features/*",
             "camera/*",
             "health/*",
+            "clock/*",
         ];
         json!({
             "access_control": {

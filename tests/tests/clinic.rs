@@ -102,6 +102,18 @@ fn curl(netns: &str, args: &[&str]) -> (bool, String) {
     (output.status.success(), text(&output))
 }
 
+/// `eyegate ARGS...` inside `netns`: its status and output.
+fn eyegate_in(netns: &str, args: &[&str]) -> (bool, String) {
+    let output = Command::new("ip")
+        .args(["netns", "exec", netns])
+        .arg(bin_dir().join("eyegate"))
+        .args(args)
+        .stdin(std::process::Stdio::null())
+        .output()
+        .expect("run eyegate");
+    (output.status.success(), text(&output))
+}
+
 fn run_ok(args: &[&str]) -> String {
     let output = eyegate(args);
     let shown = text(&output);
@@ -888,38 +900,12 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     // on the page and one reviewed there, fetched over the bus; one fetched by `eyegate
     // recording fetch`, one by `recording play --fetch-from`; each here byte for byte the
     // treatment PC's (SHA-256). The beam PC may not fetch them.
-    let in_netns = |netns: &str, args: &[&str]| {
-        let output = Command::new("ip")
-            .args(["netns", "exec", netns])
-            .arg(bin_dir().join("eyegate"))
-            .args(args)
-            .stdin(std::process::Stdio::null())
-            .output()
-            .expect("run eyegate");
-        (output.status.success(), text(&output))
-    };
     let beam_fetch = {
         let (ns, file) = (beam_ns.to_owned(), file_arg.to_owned());
-        let into = scratch.join("beam-recordings");
+        let into = scratch.join("beam-recordings").display().to_string();
         std::thread::spawn(move || {
-            let output = Command::new("ip")
-                .args(["netns", "exec", &ns])
-                .arg(bin_dir().join("eyegate"))
-                .args([
-                    "recording",
-                    "fetch",
-                    "--launch",
-                    &file,
-                    "--host",
-                    "beam",
-                    "--all",
-                ])
-                .arg("--into")
-                .arg(&into)
-                .stdin(std::process::Stdio::null())
-                .output()
-                .expect("run eyegate");
-            (output.status.success(), text(&output))
+            let fetch = ["recording", "fetch", "--launch", &file, "--host", "beam"];
+            eyegate_in(&ns, &[&fetch[..], &["--all", "--into", &into]].concat())
         })
     };
     let api = |path: &str, body: Option<String>| -> serde_json::Value {
@@ -1005,36 +991,24 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     );
     let cli_dir = scratch.join("cli-recordings");
     let cli_dir_arg = cli_dir.to_str().unwrap();
-    let (ok, shown) = in_netns(
-        control_ns,
-        &[
-            "recording",
-            "fetch",
-            "--launch",
-            file_arg,
-            "--host",
-            "control",
-        ],
-    );
+    let fetch = [
+        "recording",
+        "fetch",
+        "--launch",
+        file_arg,
+        "--host",
+        "control",
+    ];
+    let (ok, shown) = eyegate_in(control_ns, &fetch);
     assert!(ok && shown.contains(&remote[1]), "the list: {shown}");
-    let (ok, shown) = in_netns(
+    let (ok, shown) = eyegate_in(
         control_ns,
-        &[
-            "recording",
-            "fetch",
-            "--launch",
-            file_arg,
-            "--host",
-            "control",
-            "--into",
-            cli_dir_arg,
-            &remote[1],
-        ],
+        &[&fetch[..], &["--into", cli_dir_arg, &remote[1]]].concat(),
     );
     assert!(ok, "eyegate recording fetch {}: {shown}", remote[1]);
     let sha = same_as_source(&cli_dir.join(&remote[1]), &remote[1]);
     eprintln!("review: {shown} (SHA-256 {sha})");
-    let (ok, shown) = in_netns(
+    let (ok, shown) = eyegate_in(
         control_ns,
         &[
             "recording",

@@ -7,7 +7,7 @@
 //!
 //! One graph takes the process faults (SIGSTOP and SIGKILL of every node on the gating
 //! path), garbage on every topic the gate consumes, forged gate messages, forged and replayed
-//! operator commands, calibration and plan id mismatches and clock jumps; a second graph, the
+//! operator commands, a host's clock off and forged, replayed and oversized ones, calibration and plan id mismatches and clock jumps; a second graph, the
 //! demo's on a 50 ms settle plan, takes the treatment scenario's blinks, saccades and tolerance
 //! breaches, each attacked while it lasts by forged inputs that would turn the beam on.
 
@@ -238,6 +238,8 @@ impl Console {
             ),
             raw_publisher(&console, &n.command()),
             raw_publisher(&inject, &n.gate()),
+            // Hosts' clocks are the launchers' to publish.
+            raw_publisher(&bus, &n.clock(&messages::NodeName::new("beam").unwrap())),
         ]
         .into_iter()
         .collect();
@@ -760,6 +762,10 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
     }
 
     // Garbage on every topic the gate's path consumes.
+    let clock_key = names
+        .clock(&messages::NodeName::new("beam").unwrap())
+        .key()
+        .to_owned();
     let topics = [
         (
             names.features(CameraId::Left).key().to_owned(),
@@ -787,6 +793,7 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
             &["bad_input"],
         ),
         (names.command().key().to_owned(), &["bad_input"]),
+        (clock_key.clone(), &["bad_input"]),
     ];
     for round in 0..16 {
         garbage_round(&mut r, &mut launch, &topics, &room, round, &mut outcomes);
@@ -986,6 +993,69 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
         ));
     }
     let _ = features_key;
+
+    // A host's clock 30 ms off: from its launcher's key, latched until an operator reset;
+    // forged (another key), replayed (the launcher's, once more), oversized: refused, the
+    // beam off for the bad input alone.
+    for round in 0..3 {
+        let off = || {
+            messages::encode(&messages::ClockOffset {
+                host: "beam".into(),
+                offset_ns: -30 * MS,
+                round_trip_ns: MS,
+                measured_ns: realtime_ns(),
+            })
+        };
+        let launcher = r.keys.node("eyegate");
+        let sealed = launcher.seal(&clock_key, 1, realtime_ns(), &off());
+        let replay = sealed.clone();
+        outcomes.push(r.fault(
+            &mut launch,
+            &format!("a host's clock 30 ms off #{round}"),
+            &["clock_skew"],
+            |r| r.put_raw(&clock_key, sealed),
+            |r, _, _| reset_after(r, Duration::from_millis(500)),
+        ));
+        outcomes.push(r.fault(
+            &mut launch,
+            &format!("that host clock replayed #{round}"),
+            &["bad_input"],
+            |r| r.put_raw(&clock_key, replay),
+            |_, _, t0| t0,
+        ));
+        outcomes.push(r.fault(
+            &mut launch,
+            &format!("forged host clock #{round}"),
+            &["bad_input"],
+            |r| {
+                let forged =
+                    forger("eyegate", r.room.clone()).seal(&clock_key, 1, realtime_ns(), &off());
+                r.put_raw(&clock_key, forged);
+            },
+            |_, _, t0| t0,
+        ));
+        outcomes.push(r.fault(
+            &mut launch,
+            &format!("oversized host clock #{round}"),
+            &["bad_input"],
+            |r| {
+                let long = messages::ClockOffset {
+                    host: "b".repeat(4096),
+                    offset_ns: 0,
+                    round_trip_ns: MS,
+                    measured_ns: realtime_ns(),
+                };
+                let sealed = r.keys.node("eyegate").seal(
+                    &clock_key,
+                    1,
+                    realtime_ns(),
+                    &messages::encode(&long),
+                );
+                r.put_raw(&clock_key, sealed);
+            },
+            |_, _, t0| t0,
+        ));
+    }
 
     // Inputs from another calibration or plan, and a producer whose clock jumped, signed
     // with the producer's own key (a node gone wrong): all latch until an operator reset.
