@@ -79,10 +79,10 @@ pub fn launcher_publishes(file: &LaunchFile) -> Vec<String> {
     keys
 }
 
-/// What a node may publish, below `eyegate/<room>/`, by what it runs.
 /// The key the recorder seals its index of recordings under.
 pub const RECORDINGS_INDEX: &str = "recordings/index";
 
+/// What a node may publish, below `eyegate/<room>/`, by what it runs.
 pub fn publishes(node: &NodeSpec) -> Vec<String> {
     let name = node.name.get_ref();
     let camera = node

@@ -599,19 +599,9 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
         shown["state"] != "nodata" && shown["left"].as_u64() > Some(0),
         "the live room in the control room's browser: {live}"
     );
-    control.drain();
-    let again: Vec<&String> = control
-        .seen
-        .iter()
-        .filter(|l| l.contains("subscribed to the room again"))
-        .collect();
     eprintln!(
-        "the control room's browser: {} (gate shown late by {}, previews by {}, ms); the \
-         monitor subscribed again {} time(s): {again:?}",
-        shown["title"],
-        live["gateMs"],
-        live["previewMs"],
-        again.len()
+        "the control room's browser: {} (gate shown late by {}, previews by {}, ms)",
+        shown["title"], live["gateMs"], live["previewMs"]
     );
     browser.phase("ready-for-cut", Duration::from_secs(10));
 

@@ -7,7 +7,8 @@
 //!
 //! One graph takes the process faults (SIGSTOP and SIGKILL of every node on the gating
 //! path), garbage on every topic the gate consumes, forged gate messages, forged and replayed
-//! operator commands, a host's clock off and forged, replayed and oversized ones, calibration and plan id mismatches and clock jumps; a second graph, the
+//! operator commands, hosts' clocks the trust file does not allow, forged or oversized,
+//! calibration and plan id mismatches and clock jumps; a second graph, the
 //! demo's on a 50 ms settle plan, takes the treatment scenario's blinks, saccades and tolerance
 //! breaches, each attacked while it lasts by forged inputs that would turn the beam on.
 
@@ -994,9 +995,10 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
     }
     let _ = features_key;
 
-    // A host's clock 30 ms off: from its launcher's key, latched until an operator reset;
-    // forged (another key), replayed (the launcher's, once more), oversized: refused, the
-    // beam off for the bad input alone.
+    // A host's clock 30 ms off, from the launcher's own key: in a room of one host no
+    // launcher measures a clock, so the trust file lets none publish one, and it is refused
+    // like one forged with another key, and one oversized (the latch on a real host's
+    // clock is the clinic test's, tests/tests/clinic.rs).
     for round in 0..3 {
         let off = || {
             messages::encode(&messages::ClockOffset {
@@ -1006,55 +1008,40 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
                 measured_ns: realtime_ns(),
             })
         };
-        let launcher = r.keys.node("eyegate");
-        let sealed = launcher.seal(&clock_key, 1, realtime_ns(), &off());
-        let replay = sealed.clone();
-        outcomes.push(r.fault(
-            &mut launch,
-            &format!("a host's clock 30 ms off #{round}"),
-            &["clock_skew"],
-            |r| r.put_raw(&clock_key, sealed),
-            |r, _, _| reset_after(r, Duration::from_millis(500)),
-        ));
-        outcomes.push(r.fault(
-            &mut launch,
-            &format!("that host clock replayed #{round}"),
-            &["bad_input"],
-            |r| r.put_raw(&clock_key, replay),
-            |_, _, t0| t0,
-        ));
-        outcomes.push(r.fault(
-            &mut launch,
-            &format!("forged host clock #{round}"),
-            &["bad_input"],
-            |r| {
-                let forged =
-                    forger("eyegate", r.room.clone()).seal(&clock_key, 1, realtime_ns(), &off());
-                r.put_raw(&clock_key, forged);
-            },
-            |_, _, t0| t0,
-        ));
-        outcomes.push(r.fault(
-            &mut launch,
-            &format!("oversized host clock #{round}"),
-            &["bad_input"],
-            |r| {
-                let long = messages::ClockOffset {
-                    host: "b".repeat(4096),
-                    offset_ns: 0,
-                    round_trip_ns: MS,
-                    measured_ns: realtime_ns(),
-                };
-                let sealed = r.keys.node("eyegate").seal(
-                    &clock_key,
-                    1,
-                    realtime_ns(),
-                    &messages::encode(&long),
-                );
-                r.put_raw(&clock_key, sealed);
-            },
-            |_, _, t0| t0,
-        ));
+        let long = || {
+            messages::encode(&messages::ClockOffset {
+                host: "b".repeat(4096),
+                offset_ns: 0,
+                round_trip_ns: MS,
+                measured_ns: realtime_ns(),
+            })
+        };
+        for (what, sealed) in [
+            (
+                "the launcher's host clock in a room of one host",
+                r.keys
+                    .node("eyegate")
+                    .seal(&clock_key, 1, realtime_ns(), &off()),
+            ),
+            (
+                "forged host clock",
+                forger("eyegate", r.room.clone()).seal(&clock_key, 1, realtime_ns(), &off()),
+            ),
+            (
+                "oversized host clock",
+                r.keys
+                    .node("eyegate")
+                    .seal(&clock_key, 1, realtime_ns(), &long()),
+            ),
+        ] {
+            outcomes.push(r.fault(
+                &mut launch,
+                &format!("{what} #{round}"),
+                &["bad_input"],
+                |r| r.put_raw(&clock_key, sealed),
+                |_, _, t0| t0,
+            ));
+        }
     }
 
     // Inputs from another calibration or plan, and a producer whose clock jumped, signed

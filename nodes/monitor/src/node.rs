@@ -4,7 +4,7 @@
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::Context;
 use serde_json::{Value, json};
@@ -30,43 +30,33 @@ pub fn run(
         trust.clone(),
         Some(reporter),
     ));
-    let subscribe = {
-        let (bus, names, feed) = (context.bus.clone(), context.names.clone(), feed.clone());
-        move || {
-            let on_sample = feed.clone();
-            bus.subscribe_raw(&names.everything(), move |key, bytes| {
-                on_sample.on_sample(key, bytes)
-            })
-        }
-    };
-    let everything = Mutex::new(subscribe()?);
-    // A subscription across hosts that stopped receiving with its link up (seen in
-    // tests/tests/clinic.rs: the control room's monitor heard the room for a moment after it
-    // joined, then nothing for 60 s, its link open and the other hosts' clients served):
-    // declared again after a silence of the gate, which the arbiter sends many times a
-    // second. While the room is silent for good reason (a cut link, a stopped arbiter) this
-    // only declares it again now and then.
+    let on_sample = feed.clone();
+    let _everything = context
+        .bus
+        .subscribe_raw(&context.names.everything(), move |key, bytes| {
+            on_sample.on_sample(key, bytes)
+        })?;
+    // Says when the room's gate falls silent here and when it is heard again. A control-room
+    // monitor has been seen hearing nothing for minutes with its link open and the other
+    // hosts served (docs/clinic.md); declaring its subscription again did not bring it back,
+    // so this only makes it visible in the log.
     let watched = feed.clone();
     std::thread::Builder::new()
-        .name("resubscribe".into())
+        .name("gate-silence".into())
         .spawn(move || {
-            let mut declared = Instant::now();
+            let mut silent = false;
             while !shutdown.requested() {
                 std::thread::sleep(Duration::from_millis(250));
                 let silence = watched.gate_silence();
-                if silence < RESUBSCRIBE_AFTER || declared.elapsed() < RESUBSCRIBE_AFTER {
-                    continue;
-                }
-                declared = Instant::now();
-                match subscribe() {
-                    Ok(fresh) => {
-                        *everything.lock().unwrap_or_else(|e| e.into_inner()) = fresh;
-                        eprintln!(
-                            "monitor: no gate message for {:.1} s: subscribed to the room again",
-                            silence.as_secs_f64()
-                        );
-                    }
-                    Err(e) => eprintln!("monitor: subscribing to the room again: {e}"),
+                if !silent && silence >= SILENCE_LOGGED {
+                    eprintln!(
+                        "monitor: no gate message for {:.1} s",
+                        silence.as_secs_f64()
+                    );
+                    silent = true;
+                } else if silent && silence < SILENCE_LOGGED {
+                    eprintln!("monitor: gate messages again");
+                    silent = false;
                 }
             }
         })?;
@@ -148,8 +138,8 @@ pub fn run(
     })
 }
 
-/// A gate silent this long has the monitor declare its subscription again.
-const RESUBSCRIBE_AFTER: Duration = Duration::from_secs(3);
+/// A gate silent this long is logged.
+const SILENCE_LOGGED: Duration = Duration::from_secs(3);
 
 /// The page's TLS: this host's certificate chain and key (the clinic's PKI, or the
 /// hospital's), TLS 1.2 and 1.3 of rustls with ring.
