@@ -546,14 +546,21 @@ impl Bus {
     where
         F: Fn() -> Vec<u8> + Send + Sync + 'static,
     {
+        self.queryable(key, move |query| {
+            let reply_key = query.key_expr().clone();
+            // A failed reply only means the asker went away.
+            let _ = query.reply(reply_key, answer()).wait();
+        })
+    }
+
+    fn queryable<F>(&self, key: &str, on_query: F) -> Result<Queryable, BusError>
+    where
+        F: Fn(zenoh::query::Query) + Send + Sync + 'static,
+    {
         let queryable = self
             .session
             .declare_queryable(key.to_owned())
-            .callback(move |query| {
-                let reply_key = query.key_expr().clone();
-                // A failed reply only means the asker went away.
-                let _ = query.reply(reply_key, answer()).wait();
-            })
+            .callback(on_query)
             .wait()
             .map_err(|e| BusError::Declare {
                 what: "queryable",
@@ -574,28 +581,14 @@ impl Bus {
         capacity: usize,
     ) -> Result<(Queryable, std::sync::mpsc::Receiver<Request>), BusError> {
         let (tx, rx) = std::sync::mpsc::sync_channel(capacity);
-        let queryable = self
-            .session
-            .declare_queryable(key.to_owned())
-            .callback(move |query| {
-                if let Err(std::sync::mpsc::TrySendError::Full(request)) =
-                    tx.try_send(Request { query })
-                {
-                    request.refuse("busy: too many questions waiting");
-                }
-            })
-            .wait()
-            .map_err(|e| BusError::Declare {
-                what: "queryable",
-                key: key.to_owned(),
-                source: e,
-            })?;
-        Ok((
-            Queryable {
-                _queryable: queryable,
-            },
-            rx,
-        ))
+        let queryable = self.queryable(key, move |query| {
+            if let Err(std::sync::mpsc::TrySendError::Full(request)) =
+                tx.try_send(Request { query })
+            {
+                request.refuse("busy: too many questions waiting");
+            }
+        })?;
+        Ok((queryable, rx))
     }
 
     /// Asks for `key` and returns the first answer's bytes.

@@ -70,15 +70,15 @@ pub fn start(
             let _ = nodekit::sched::this_thread(None);
             let catalogue = Catalogue::new(&dir, &room);
             let mut seq = 0u64;
+            let all = names.recordings_all();
+            let prefix = all.trim_end_matches("**").to_owned();
             while !shutdown.requested() {
                 let request = match requests.recv_timeout(Duration::from_millis(200)) {
                     Ok(request) => request,
                     Err(RecvTimeoutError::Timeout) => continue,
                     Err(RecvTimeoutError::Disconnected) => break,
                 };
-                let prefix = names.recordings_all();
-                let prefix = prefix.trim_end_matches("**");
-                let asked = request.key().strip_prefix(prefix).unwrap_or("").to_owned();
+                let asked = request.key().strip_prefix(&prefix).unwrap_or("").to_owned();
                 let answer = match asked.split('/').collect::<Vec<_>>()[..] {
                     ["index", nonce] => {
                         seq += 1;
