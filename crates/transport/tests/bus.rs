@@ -268,3 +268,81 @@ fn a_queued_queryable_answers_a_recordings_chunk_over_a_low_latency_link() {
 fn recording_chunk_bytes() -> usize {
     32 * 1024
 }
+
+/// The control room's case (docs/clinic.md): a router whose own links are low-latency (so it
+/// runs without QoS) forwards droppable messages to a client that offers no low-latency link.
+/// When that client stalls, the router drops what its queue to it cannot take; once the
+/// client reads again, what is published afterwards must reach it. Zenoh 1.10.2 marked the
+/// queue congested under the message's priority but cleared it under the queue's, so every
+/// droppable message to that client was dropped from then on (patches/zenoh-transport).
+#[test]
+fn a_client_that_stalled_hears_the_room_again() {
+    let names = Names::new(Room::new(&format!("t-stall-{}", std::process::id())).unwrap());
+    let hub = format!("tcp/127.0.0.1:{}", free_port());
+    let open = |mode, listen: &[String], connect: &[String], low_latency| {
+        Bus::open(
+            &BusConfig {
+                mode,
+                listen: listen.to_vec(),
+                connect: connect.to_vec(),
+                low_latency,
+                tls: None,
+                remote_links: false,
+                credentials: None,
+                policy: None,
+            },
+            names.clone(),
+            identity(&names),
+        )
+        .unwrap()
+    };
+    let _router = open(ZenohMode::Router, std::slice::from_ref(&hub), &[], true);
+    // Not low-latency either: a low-latency link does not fragment.
+    let publisher_bus = open(ZenohMode::Client, &[], std::slice::from_ref(&hub), false);
+    let listener = open(ZenohMode::Client, &[], std::slice::from_ref(&hub), false);
+
+    let flood_key = format!("eyegate/{}/flood", names.room().as_str());
+    let after_key = format!("eyegate/{}/after", names.room().as_str());
+    let (tx, rx) = mpsc::channel::<String>();
+    let stalled = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let stall = stalled.clone();
+    let _subscription = listener
+        .subscribe_raw(&format!("eyegate/{}/*", names.room().as_str()), move |key, _| {
+            // A client too slow to read: the router's link to it backs up.
+            while stall.load(std::sync::atomic::Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            let _ = tx.send(key.to_owned());
+        })
+        .unwrap();
+    let flood = publisher_bus.raw_dropping_publisher(&flood_key).unwrap();
+    let after = publisher_bus.raw_dropping_publisher(&after_key).unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    while !flood.has_subscribers() {
+        assert!(std::time::Instant::now() < deadline, "the listener never subscribed");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // Large messages (fragmented) while the listener stalls, far more than the link's
+    // socket buffers and the router's queue hold: the router has to drop.
+    for _ in 0..2000 {
+        flood.put_bytes(vec![7; 30_000]).unwrap();
+    }
+    stalled.store(false, std::sync::atomic::Ordering::Relaxed);
+    // The backlog drains; then small messages, as the gate's, must come through.
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let mut heard = false;
+    let mut floods = 0;
+    while !heard && std::time::Instant::now() < deadline {
+        after.put_bytes(vec![1; 64]).unwrap();
+        let until = std::time::Instant::now() + Duration::from_millis(20);
+        while let Ok(key) = rx.recv_timeout(until.saturating_duration_since(std::time::Instant::now())) {
+            if key == after_key {
+                heard = true;
+                break;
+            }
+            floods += 1;
+        }
+    }
+    eprintln!("floods heard {floods}");
+    assert!(heard, "after its stall the listener heard nothing published for 10 s");
+}

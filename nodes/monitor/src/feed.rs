@@ -28,8 +28,28 @@ const EVENTS_KEPT: usize = 200;
 /// A sample older than this on arrival is the past: dropped, counted.
 const LATE: Duration = Duration::from_secs(1);
 
-/// One JSON text per update, shared by every page.
-pub type Update = Arc<str>;
+/// A live update queued for a page longer than this is skipped: the page would show it
+/// as now, and its next one replaces it anyway (a page that falls behind must still turn to
+/// NO DATA within its 0.5 s of silence; docs/monitor.md).
+pub const STALE_IN_QUEUE: Duration = Duration::from_millis(200);
+
+/// One update, its JSON text made once and shared by every page.
+pub type Update = Arc<Made>;
+
+pub struct Made {
+    pub text: String,
+    pub at: Instant,
+    /// A sample of a stream the page draws (gate, gaze, motion, preview), which the next
+    /// one replaces; state (health, liveliness, cameras, events) is never skipped.
+    pub live: bool,
+}
+
+impl Made {
+    /// Whether a page's socket took too long to take it (see [`STALE_IN_QUEUE`]).
+    pub fn stale(&self) -> bool {
+        self.live && self.at.elapsed() > STALE_IN_QUEUE
+    }
+}
 
 pub struct Feed {
     names: Names,
@@ -66,6 +86,8 @@ struct Inner {
     forged_gates: u64,
     /// Samples that arrived more than [`LATE`] after they were sent.
     late: u64,
+    /// Live updates skipped for a page too slow to take them.
+    skipped: u64,
     /// Refused samples per key, for the log.
     refused: BTreeMap<String, u64>,
 }
@@ -97,9 +119,9 @@ impl Feed {
     /// Publishes the monitor's health when a period has passed: gate messages received per
     /// second and their latency from capture, the pages connected, what did not decode.
     pub fn report_health(&self) -> Result<(), transport::BusError> {
-        let (undecodable, forged, late) = {
+        let (undecodable, forged, late, skipped) = {
             let inner = self.lock();
-            (inner.undecodable, inner.forged_gates, inner.late)
+            (inner.undecodable, inner.forged_gates, inner.late, inner.skipped)
         };
         let pages = self.updates.receiver_count();
         let state = messages::HealthState::degraded_if(undecodable + forged > 0);
@@ -108,7 +130,8 @@ impl Feed {
             Some(r) => r.maybe_report(nodekit::realtime_ns(), state, || {
                 format!(
                     "{pages} page(s) connected, {undecodable} undecodable, \
-                     {forged} gate(s) failing authentication, {late} late (dropped)"
+                     {forged} gate(s) failing authentication, {late} late (dropped), \
+                     {skipped} skipped for slow pages"
                 )
             }),
             None => Ok(()),
@@ -139,8 +162,26 @@ impl Feed {
     }
 
     fn send(&self, update: Value) {
+        self.publish(update, false);
+    }
+
+    fn send_live(&self, update: Value) {
+        self.publish(update, true);
+    }
+
+    fn publish(&self, update: Value, live: bool) {
+        let made = Made {
+            text: update.to_string(),
+            at: Instant::now(),
+            live,
+        };
         // No page connected is not an error.
-        let _ = self.updates.send(Arc::from(update.to_string()));
+        let _ = self.updates.send(Arc::new(made));
+    }
+
+    /// Counts a live update a page was too slow to take (the monitor's health shows it).
+    pub fn skipped(&self, n: u64) {
+        self.lock().skipped += n;
     }
 
     pub fn on_alive(&self, node: NodeName, alive: bool) {
@@ -293,7 +334,7 @@ impl Feed {
         // so that a backlog let through after a cut does not hold off NO DATA.
         update["age_ms"] = json!(((nodekit::realtime_ns() - gate.produced_ns).max(0)) as f64 / 1e6);
         update["t"] = json!("gate");
-        self.send(update);
+        self.send_live(update);
     }
 
     fn gaze(&self, gaze: &Gaze, authentic: impl FnOnce() -> bool) {
@@ -309,7 +350,7 @@ impl Feed {
         self.lock().gaze_sent = Some((now, solved));
         let mut update = gaze_json(gaze);
         update["t"] = json!("gaze");
-        self.send(update);
+        self.send_live(update);
     }
 
     fn motion(&self, motion: &Motion, authentic: impl FnOnce() -> bool) {
@@ -326,7 +367,7 @@ impl Feed {
         self.lock().motion_sent[i] = Some((now, shape));
         let mut update = motion_json(motion);
         update["t"] = json!("motion");
-        self.send(update);
+        self.send_live(update);
     }
 
     /// Kept unverified: only the features drawn over a preview are verified, when it is.
@@ -382,7 +423,7 @@ impl Feed {
         let mut update = preview_json(preview);
         update["t"] = json!("preview");
         update["features"] = features.unwrap_or(Value::Null);
-        self.send(update);
+        self.send_live(update);
     }
 
     fn health(&self, health: &Health) {
@@ -656,7 +697,7 @@ mod tests {
     fn next(rx: &mut broadcast::Receiver<Update>) -> Option<Value> {
         rx.try_recv()
             .ok()
-            .and_then(|u| serde_json::from_str(&u).ok())
+            .and_then(|u| serde_json::from_str(&u.text).ok())
     }
 
     #[test]
@@ -743,5 +784,19 @@ mod tests {
         feed.on_sample(names.gaze().key(), b"\x04\x00garbage");
         assert!(next(&mut rx).is_none());
         assert_eq!(feed.snapshot()["undecodable"], 1);
+    }
+
+    #[test]
+    fn a_gate_left_in_a_page_s_queue_goes_stale_and_its_state_does_not() {
+        let (feed, mut rx, names) = feed();
+        let g = gate(1, GateState::Enable, &[], 10_000_000);
+        feed.on_sample(names.gate().key(), &sealed(&arbiter(7), &names, &g));
+        feed.on_alive(NodeName::new("arbiter").unwrap_or_else(|e| panic!("{e}")), false);
+        let gate = rx.try_recv().unwrap_or_else(|e| panic!("{e}"));
+        let alive = rx.try_recv().unwrap_or_else(|e| panic!("{e}"));
+        assert!(!gate.stale(), "fresh");
+        std::thread::sleep(STALE_IN_QUEUE + Duration::from_millis(20));
+        assert!(gate.stale(), "a gate queued past STALE_IN_QUEUE is skipped");
+        assert!(!alive.stale(), "liveliness is state: never skipped");
     }
 }

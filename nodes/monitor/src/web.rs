@@ -193,13 +193,15 @@ async fn stream(app: Arc<App>, operator: Option<String>, mut socket: WebSocket) 
     loop {
         tokio::select! {
             update = updates.recv() => match update {
-                Ok(text) => {
-                    if socket.send(WsMessage::Text(text.as_ref().into())).await.is_err() {
+                // A page too slow to keep up loses the oldest live updates, never the
+                // newest, so that what it shows is never older than it looks.
+                Ok(update) if update.stale() => app.feed.skipped(1),
+                Ok(update) => {
+                    if socket.send(WsMessage::Text(update.text.as_str().into())).await.is_err() {
                         return;
                     }
                 }
-                // A page too slow to keep up loses the oldest updates, never the newest.
-                Err(RecvError::Lagged(_)) => {}
+                Err(RecvError::Lagged(n)) => app.feed.skipped(n),
                 Err(RecvError::Closed) => return,
             },
             incoming = socket.recv() => match incoming {
