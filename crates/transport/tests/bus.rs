@@ -307,19 +307,25 @@ fn a_client_that_stalled_hears_the_room_again() {
     let stalled = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
     let stall = stalled.clone();
     let _subscription = listener
-        .subscribe_raw(&format!("eyegate/{}/*", names.room().as_str()), move |key, _| {
-            // A client too slow to read: the router's link to it backs up.
-            while stall.load(std::sync::atomic::Ordering::Relaxed) {
-                std::thread::sleep(Duration::from_millis(5));
-            }
-            let _ = tx.send(key.to_owned());
-        })
+        .subscribe_raw(
+            &format!("eyegate/{}/*", names.room().as_str()),
+            move |key, _| {
+                // A client too slow to read: the router's link to it backs up.
+                while stall.load(std::sync::atomic::Ordering::Relaxed) {
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                let _ = tx.send(key.to_owned());
+            },
+        )
         .unwrap();
     let flood = publisher_bus.raw_dropping_publisher(&flood_key).unwrap();
     let after = publisher_bus.raw_dropping_publisher(&after_key).unwrap();
     let deadline = std::time::Instant::now() + Duration::from_secs(5);
     while !flood.has_subscribers() {
-        assert!(std::time::Instant::now() < deadline, "the listener never subscribed");
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the listener never subscribed"
+        );
         std::thread::sleep(Duration::from_millis(10));
     }
     // Large messages (fragmented) while the listener stalls, far more than the link's
@@ -335,7 +341,9 @@ fn a_client_that_stalled_hears_the_room_again() {
     while !heard && std::time::Instant::now() < deadline {
         after.put_bytes(vec![1; 64]).unwrap();
         let until = std::time::Instant::now() + Duration::from_millis(20);
-        while let Ok(key) = rx.recv_timeout(until.saturating_duration_since(std::time::Instant::now())) {
+        while let Ok(key) =
+            rx.recv_timeout(until.saturating_duration_since(std::time::Instant::now()))
+        {
             if key == after_key {
                 heard = true;
                 break;
@@ -344,5 +352,8 @@ fn a_client_that_stalled_hears_the_room_again() {
         }
     }
     eprintln!("floods heard {floods}");
-    assert!(heard, "after its stall the listener heard nothing published for 10 s");
+    assert!(
+        heard,
+        "after its stall the listener heard nothing published for 10 s"
+    );
 }

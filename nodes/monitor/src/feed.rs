@@ -39,15 +39,42 @@ pub type Update = Arc<Made>;
 pub struct Made {
     pub text: String,
     pub at: Instant,
-    /// A sample of a stream the page draws (gate, gaze, motion, preview), which the next
-    /// one replaces; state (health, liveliness, cameras, events) is never skipped.
-    pub live: bool,
+    pub class: Class,
+    /// A gate's production time (realtime ns): its age is added as it leaves for a page.
+    pub produced_ns: Option<i64>,
+}
+
+/// What a page may go without when it falls behind.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Class {
+    /// Health, liveliness, cameras, events: never skipped.
+    State,
+    /// A sample of a stream the page draws (gate, gaze, motion): the next one replaces it.
+    Live,
+    /// A preview: the bulk of the feed, held back first.
+    Bulk,
 }
 
 impl Made {
+    /// The text as it leaves now: a gate with its age, so that the page counts its silence
+    /// from when the arbiter made the verdict, not from when a lagging socket let it through.
+    pub fn text_now(&self) -> String {
+        match self.produced_ns {
+            // The text is a JSON object: its closing brace gives way to one more field.
+            Some(produced_ns) if self.text.ends_with('}') => {
+                let age_ms = (nodekit::realtime_ns() - produced_ns).max(0) as f64 / 1e6;
+                format!(
+                    "{},\"age_ms\":{age_ms}}}",
+                    &self.text[..self.text.len() - 1]
+                )
+            }
+            _ => self.text.clone(),
+        }
+    }
+
     /// Whether a page's socket took too long to take it (see [`STALE_IN_QUEUE`]).
     pub fn stale(&self) -> bool {
-        self.live && self.at.elapsed() > STALE_IN_QUEUE
+        self.class != Class::State && self.at.elapsed() > STALE_IN_QUEUE
     }
 }
 
@@ -86,7 +113,8 @@ struct Inner {
     forged_gates: u64,
     /// Samples that arrived more than [`LATE`] after they were sent.
     late: u64,
-    /// Live updates skipped for a page too slow to take them.
+    /// Live updates skipped for a page too slow to take them (stale in the queue, or held
+    /// back while too much was on the way to it).
     skipped: u64,
     /// Refused samples per key, for the log.
     refused: BTreeMap<String, u64>,
@@ -121,7 +149,12 @@ impl Feed {
     pub fn report_health(&self) -> Result<(), transport::BusError> {
         let (undecodable, forged, late, skipped) = {
             let inner = self.lock();
-            (inner.undecodable, inner.forged_gates, inner.late, inner.skipped)
+            (
+                inner.undecodable,
+                inner.forged_gates,
+                inner.late,
+                inner.skipped,
+            )
         };
         let pages = self.updates.receiver_count();
         let state = messages::HealthState::degraded_if(undecodable + forged > 0);
@@ -162,18 +195,19 @@ impl Feed {
     }
 
     fn send(&self, update: Value) {
-        self.publish(update, false);
+        self.publish(update, Class::State, None);
     }
 
     fn send_live(&self, update: Value) {
-        self.publish(update, true);
+        self.publish(update, Class::Live, None);
     }
 
-    fn publish(&self, update: Value, live: bool) {
+    fn publish(&self, update: Value, class: Class, produced_ns: Option<i64>) {
         let made = Made {
             text: update.to_string(),
             at: Instant::now(),
-            live,
+            class,
+            produced_ns,
         };
         // No page connected is not an error.
         let _ = self.updates.send(Arc::new(made));
@@ -330,11 +364,11 @@ impl Feed {
         update["enabled_now"] = json!(gate.enables_at(nodekit::realtime_ns()));
         // Whose verdict: the page shows NO DATA at once when that node leaves the room.
         update["from"] = json!(producer);
-        // Its age on arrival: the page counts its silence from when the verdict was made,
-        // so that a backlog let through after a cut does not hold off NO DATA.
-        update["age_ms"] = json!(((nodekit::realtime_ns() - gate.produced_ns).max(0)) as f64 / 1e6);
+        // Its age is added as it leaves for each page (Made::text_now): the page counts its
+        // silence from when the verdict was made, so that a backlog let through after a cut
+        // does not hold off NO DATA.
         update["t"] = json!("gate");
-        self.send_live(update);
+        self.publish(update, Class::Live, Some(gate.produced_ns));
     }
 
     fn gaze(&self, gaze: &Gaze, authentic: impl FnOnce() -> bool) {
@@ -423,7 +457,7 @@ impl Feed {
         let mut update = preview_json(preview);
         update["t"] = json!("preview");
         update["features"] = features.unwrap_or(Value::Null);
-        self.send_live(update);
+        self.publish(update, Class::Bulk, None);
     }
 
     fn health(&self, health: &Health) {
@@ -697,7 +731,7 @@ mod tests {
     fn next(rx: &mut broadcast::Receiver<Update>) -> Option<Value> {
         rx.try_recv()
             .ok()
-            .and_then(|u| serde_json::from_str(&u.text).ok())
+            .and_then(|u| serde_json::from_str(&u.text_now()).ok())
     }
 
     #[test]
@@ -791,10 +825,19 @@ mod tests {
         let (feed, mut rx, names) = feed();
         let g = gate(1, GateState::Enable, &[], 10_000_000);
         feed.on_sample(names.gate().key(), &sealed(&arbiter(7), &names, &g));
-        feed.on_alive(NodeName::new("arbiter").unwrap_or_else(|e| panic!("{e}")), false);
+        feed.on_alive(
+            NodeName::new("arbiter").unwrap_or_else(|e| panic!("{e}")),
+            false,
+        );
         let gate = rx.try_recv().unwrap_or_else(|e| panic!("{e}"));
         let alive = rx.try_recv().unwrap_or_else(|e| panic!("{e}"));
         assert!(!gate.stale(), "fresh");
+        let sent: Value = serde_json::from_str(&gate.text_now()).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(sent["seq"], 1);
+        assert!(
+            sent["age_ms"].as_f64().is_some_and(|ms| ms >= 0.0),
+            "{sent}"
+        );
         std::thread::sleep(STALE_IN_QUEUE + Duration::from_millis(20));
         assert!(gate.stale(), "a gate queued past STALE_IN_QUEUE is skipped");
         assert!(!alive.stale(), "liveliness is state: never skipped");

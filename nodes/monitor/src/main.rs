@@ -2,6 +2,7 @@
 //! over Zenoh only, so it runs on a control-room PC as well as beside the cameras.
 
 mod feed;
+mod flow;
 mod node;
 mod review;
 mod web;

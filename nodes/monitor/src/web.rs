@@ -15,6 +15,8 @@ use serde::Deserialize;
 use serde_json::{Value, json};
 use tokio::sync::broadcast::error::RecvError;
 
+use crate::flow::InFlight;
+
 use messages::{Command, EventKind, OperatorCommand, Room, SecretKey, Signer, Trust};
 
 use crate::feed::Feed;
@@ -183,29 +185,39 @@ async fn stream(app: Arc<App>, operator: Option<String>, mut socket: WebSocket) 
         "files": app.files,
         "snapshot": app.feed.snapshot(),
     });
-    if socket
-        .send(WsMessage::Text(hello.to_string().into()))
-        .await
-        .is_err()
-    {
+    let hello = hello.to_string();
+    let hello_len = hello.len();
+    if socket.send(WsMessage::Text(hello.into())).await.is_err() {
         return;
     }
+    let mut flight = InFlight::default();
+    flight.sent(hello_len, Instant::now());
     loop {
         tokio::select! {
             update = updates.recv() => match update {
-                // A page too slow to keep up loses the oldest live updates, never the
-                // newest, so that what it shows is never older than it looks.
-                Ok(update) if update.stale() => app.feed.skipped(1),
+                // A page too slow to keep up loses live updates, never state, and what it
+                // shows is never older than it looks (crate::flow).
+                Ok(update) if update.stale() || !flight.admits(&update, Instant::now()) => {
+                    app.feed.skipped(1)
+                }
                 Ok(update) => {
-                    if socket.send(WsMessage::Text(update.text.as_str().into())).await.is_err() {
+                    let text = update.text_now();
+                    let bytes = text.len();
+                    if socket.send(WsMessage::Text(text.into())).await.is_err() {
                         return;
                     }
+                    flight.sent(bytes, Instant::now());
                 }
                 Err(RecvError::Lagged(n)) => app.feed.skipped(n),
                 Err(RecvError::Closed) => return,
             },
             incoming = socket.recv() => match incoming {
                 Some(Ok(WsMessage::Close(_))) | Some(Err(_)) | None => return,
+                Some(Ok(WsMessage::Text(text))) => {
+                    if let Some(n) = crate::flow::ack_of(text.as_str()) {
+                        flight.acked(n);
+                    }
+                }
                 Some(Ok(_)) => {}
             },
         }

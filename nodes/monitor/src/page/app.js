@@ -4,6 +4,9 @@
 "use strict";
 
 const STALE_MS = 500;
+// How often the page acknowledges what it has handled (flow.rs holds back what a slow page
+// cannot take).
+const ACK_EVERY_MS = 50;
 const PLOT_S = 10;
 const KEEP_NS = (PLOT_S + 2) * 1e9;
 
@@ -52,6 +55,9 @@ const live = {
   health: new Map(),
   alive: new Map(),
   cameras: new Map(),
+  received: 0,
+  acked: 0,
+  ackedAt: -Infinity,
 };
 
 // ---------------------------------------------------------------- the feed
@@ -60,6 +66,8 @@ function connect() {
   const url = (location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/feed";
   const socket = new WebSocket(url);
   live.socket = socket;
+  live.received = 0;
+  live.acked = 0;
   socket.onopen = () => { live.open = true; };
   socket.onclose = () => {
     live.open = false;
@@ -69,10 +77,22 @@ function connect() {
     }
   };
   socket.onmessage = (message) => {
+    live.received += 1;
     let update;
     try { update = JSON.parse(message.data); } catch (e) { return; }
     handle(update);
+    if (performance.now() - live.ackedAt > ACK_EVERY_MS) ack();
   };
+}
+
+// What this page has handled: the monitor holds back live updates while too much is on
+// the way (flow.rs), so a page slower than the feed skips, never falls seconds behind.
+function ack() {
+  const socket = live.socket;
+  if (!socket || socket.readyState !== WebSocket.OPEN || live.acked === live.received) return;
+  socket.send(JSON.stringify({ t: "ack", n: live.received }));
+  live.acked = live.received;
+  live.ackedAt = performance.now();
 }
 
 function handle(u) {
@@ -631,6 +651,7 @@ $("scrub").oninput = () => {
 
 // Freshness is judged ten times a second, whatever arrives.
 setInterval(showGate, 100);
+setInterval(ack, ACK_EVERY_MS);
 setInterval(() => {
   drawPlots("", live.gaze, live.motion, live.latestNs);
   drawGeometry();
