@@ -34,39 +34,41 @@ fn identity(names: &Names) -> transport::Identity {
     transport::Identity::new(Some(signer), Some(trust))
 }
 
+fn open_bus(
+    names: &Names,
+    mode: ZenohMode,
+    listen: &[String],
+    connect: &[String],
+    low_latency: bool,
+) -> Bus {
+    Bus::open(
+        &BusConfig {
+            mode,
+            listen: listen.to_vec(),
+            connect: connect.to_vec(),
+            low_latency,
+            tls: None,
+            remote_links: false,
+            credentials: None,
+            policy: None,
+        },
+        names.clone(),
+        identity(names),
+    )
+    .unwrap()
+}
+
 fn pair(test: &str) -> (Bus, Bus) {
     let names = Names::new(Room::new(&format!("t-{test}-{}", std::process::id())).unwrap());
     let hub = format!("tcp/127.0.0.1:{}", free_port());
-    let a = Bus::open(
-        &BusConfig {
-            mode: ZenohMode::Router,
-            listen: vec![hub.clone()],
-            connect: vec![],
-            low_latency: true,
-            tls: None,
-            remote_links: false,
-            credentials: None,
-            policy: None,
-        },
-        names.clone(),
-        identity(&names),
-    )
-    .unwrap();
-    let b = Bus::open(
-        &BusConfig {
-            mode: ZenohMode::Client,
-            listen: vec![],
-            connect: vec![hub],
-            low_latency: true,
-            tls: None,
-            remote_links: false,
-            credentials: None,
-            policy: None,
-        },
-        names.clone(),
-        identity(&names),
-    )
-    .unwrap();
+    let a = open_bus(
+        &names,
+        ZenohMode::Router,
+        std::slice::from_ref(&hub),
+        &[],
+        true,
+    );
+    let b = open_bus(&names, ZenohMode::Client, &[], &[hub], true);
     (a, b)
 }
 
@@ -150,23 +152,8 @@ fn a_publisher_knows_whether_another_client_subscribes() {
     // The graph's shape: a router, and the publisher and the subscriber clients of it.
     let names = Names::new(Room::new(&format!("t-matching-{}", std::process::id())).unwrap());
     let hub = format!("tcp/127.0.0.1:{}", free_port());
-    let open = |mode, listen: &[String], connect: &[String]| {
-        Bus::open(
-            &BusConfig {
-                mode,
-                listen: listen.to_vec(),
-                connect: connect.to_vec(),
-                low_latency: true,
-                tls: None,
-                remote_links: false,
-                credentials: None,
-                policy: None,
-            },
-            names.clone(),
-            identity(&names),
-        )
-        .unwrap()
-    };
+    let open =
+        |mode, listen: &[String], connect: &[String]| open_bus(&names, mode, listen, connect, true);
     let _router = open(ZenohMode::Router, std::slice::from_ref(&hub), &[]);
     let a = open(ZenohMode::Client, &[], std::slice::from_ref(&hub));
     let b = open(ZenohMode::Client, &[], std::slice::from_ref(&hub));
@@ -280,21 +267,7 @@ fn a_client_that_stalled_hears_the_room_again() {
     let names = Names::new(Room::new(&format!("t-stall-{}", std::process::id())).unwrap());
     let hub = format!("tcp/127.0.0.1:{}", free_port());
     let open = |mode, listen: &[String], connect: &[String], low_latency| {
-        Bus::open(
-            &BusConfig {
-                mode,
-                listen: listen.to_vec(),
-                connect: connect.to_vec(),
-                low_latency,
-                tls: None,
-                remote_links: false,
-                credentials: None,
-                policy: None,
-            },
-            names.clone(),
-            identity(&names),
-        )
-        .unwrap()
+        open_bus(&names, mode, listen, connect, low_latency)
     };
     let _router = open(ZenohMode::Router, std::slice::from_ref(&hub), &[], true);
     // Not low-latency either: a low-latency link does not fragment.
@@ -351,7 +324,7 @@ fn a_client_that_stalled_hears_the_room_again() {
             floods += 1;
         }
     }
-    eprintln!("floods heard {floods}");
+    eprintln!("flood messages heard: {floods} of 2000");
     assert!(
         heard,
         "after its stall the listener heard nothing published for 10 s"
