@@ -355,21 +355,29 @@ impl Launch {
         timeout: Duration,
         matches: impl Fn(&str) -> bool,
     ) -> (String, Instant) {
+        self.try_wait_for(timeout, matches).unwrap_or_else(|| {
+            panic!(
+                "no {what} within {timeout:?}; output so far:\n{}",
+                self.seen.join("\n")
+            )
+        })
+    }
+
+    /// [`Launch::wait_for`] that returns `None` at the deadline, for a test that shows the
+    /// other hosts' output before failing.
+    pub fn try_wait_for(
+        &mut self,
+        timeout: Duration,
+        matches: impl Fn(&str) -> bool,
+    ) -> Option<(String, Instant)> {
         let deadline = Instant::now() + timeout;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
-            match self.lines.recv_timeout(left) {
-                Ok(line) => {
-                    let hit = matches(&line);
-                    self.seen.push(line.clone());
-                    if hit {
-                        return (line, Instant::now());
-                    }
-                }
-                Err(_) => panic!(
-                    "no {what} within {timeout:?}; output so far:\n{}",
-                    self.seen.join("\n")
-                ),
+            let line = self.lines.recv_timeout(left).ok()?;
+            let hit = matches(&line);
+            self.seen.push(line.clone());
+            if hit {
+                return Some((line, Instant::now()));
             }
         }
     }

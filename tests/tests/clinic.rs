@@ -448,9 +448,17 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
 
     // The beam PC's beam comes on from the treatment PC's arbiter, across the TLS link.
     let minutes = Duration::from_secs(240);
-    beam.wait_for("the beam on across the link", minutes, |l| {
-        l.contains("BEAM ON")
-    });
+    if beam
+        .try_wait_for(minutes, |l| l.contains("BEAM ON"))
+        .is_none()
+    {
+        treatment.drain();
+        panic!(
+            "no beam on across the link within {minutes:?}\nthe beam PC:\n{}\nthe treatment PC's last:\n{}",
+            beam.seen.join("\n"),
+            treatment.seen[treatment.seen.len().saturating_sub(60)..].join("\n")
+        );
+    }
     treatment.drain();
     control.drain();
 
