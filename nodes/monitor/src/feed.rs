@@ -61,13 +61,10 @@ impl Made {
     pub fn text_now(&self) -> String {
         match self.produced_ns {
             // The text is a JSON object: its closing brace gives way to one more field.
-            // When it left (realtime ms) too: the page tells from it how long the way took.
             Some(produced_ns) if self.text.ends_with('}') => {
-                let now_ns = nodekit::realtime_ns();
-                let age_ms = (now_ns - produced_ns).max(0) as f64 / 1e6;
-                let sent_ms = now_ns as f64 / 1e6;
+                let age_ms = (nodekit::realtime_ns() - produced_ns).max(0) as f64 / 1e6;
                 format!(
-                    "{},\"age_ms\":{age_ms},\"sent_ms\":{sent_ms}}}",
+                    "{},\"age_ms\":{age_ms}}}",
                     &self.text[..self.text.len() - 1]
                 )
             }
@@ -839,10 +836,6 @@ mod tests {
         assert_eq!(sent["seq"], 1);
         assert!(
             sent["age_ms"].as_f64().is_some_and(|ms| ms >= 0.0),
-            "{sent}"
-        );
-        assert!(
-            sent["sent_ms"].as_f64().is_some_and(|ms| ms > 0.0),
             "{sent}"
         );
         std::thread::sleep(STALE_IN_QUEUE + Duration::from_millis(20));

@@ -123,25 +123,11 @@ function onHello(h) {
   drawGeometry();
 }
 
-// The way from the monitor to this page: this page's clock against the monitor's (which
-// may differ by any offset) at each gate's arrival; the least of the last ones is the way
-// when nothing waits, so one that is more waited on the way by that much.
-const WAY_KEPT = 256;
-const ways = [];
-
-function wayMs(g) {
-  if (typeof g.sent_ms !== "number") return 0;
-  ways.push(Date.now() - g.sent_ms);
-  if (ways.length > WAY_KEPT) ways.shift();
-  return ways[ways.length - 1] - Math.min(...ways);
-}
-
 function onGate(g) {
   live.gate = g;
-  // As of when the arbiter made it (its age as it left the monitor, and how long it then
-  // waited on the way here): a backlog flushed after a cut must not hold off NO DATA.
-  const age = Math.max(g.age_ms || 0, 0) + wayMs(g);
-  live.gateAt = performance.now() - Math.min(age, STALE_MS);
+  // As of when the arbiter made it (its age on reaching the monitor): a backlog flushed
+  // after a cut must not hold off NO DATA.
+  live.gateAt = performance.now() - Math.min(Math.max(g.age_ms || 0, 0), STALE_MS);
   live.gateCount += 1;
   // When the arbiter made it (realtime ms): how late the control room sees its verdicts.
   $("gate").dataset.producedMs = String(g.produced_ns / 1e6);
