@@ -15,11 +15,10 @@ use serde::Deserialize;
 use serde_json::{Value, json};
 use tokio::sync::broadcast::error::RecvError;
 
-use crate::flow::InFlight;
-
 use messages::{Command, EventKind, OperatorCommand, Room, SecretKey, Signer, Trust};
 
 use crate::feed::Feed;
+use crate::flow::InFlight;
 use crate::review::Reviews;
 
 const SESSION_COOKIE: &str = "eyegate_session";
