@@ -348,6 +348,11 @@ impl Launch {
         self.wait_for(what, timeout, matches)
     }
 
+    /// The last `n` lines read, for a failure's message.
+    pub fn last_lines(&self, n: usize) -> String {
+        self.seen[self.seen.len().saturating_sub(n)..].join("\n")
+    }
+
     /// Waits (bounded) for a line matching `matches`; returns it and when it was read.
     pub fn wait_for(
         &mut self,

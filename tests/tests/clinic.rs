@@ -456,7 +456,7 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
         panic!(
             "no beam on across the link within {minutes:?}\nthe beam PC:\n{}\nthe treatment PC's last:\n{}",
             beam.seen.join("\n"),
-            treatment.seen[treatment.seen.len().saturating_sub(60)..].join("\n")
+            treatment.last_lines(60)
         );
     }
     treatment.drain();
@@ -595,7 +595,7 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
         panic!(
             "the browser: {live}\nthe control PC:\n{}\nthe treatment PC's last:\n{}",
             control.seen.join("\n"),
-            treatment.seen[treatment.seen.len().saturating_sub(40)..].join("\n")
+            treatment.last_lines(40)
         );
     }
     assert!(

@@ -329,7 +329,7 @@ impl Console {
                 &self.texts[self.texts.len().saturating_sub(12)..],
                 {
                     launch.drain();
-                    launch.seen[launch.seen.len().saturating_sub(40)..].join("\n")
+                    launch.last_lines(40)
                 }
             );
             if reset_at.elapsed() > Duration::from_millis(500) {

@@ -36,10 +36,9 @@ pub fn run(
         .subscribe_raw(&context.names.everything(), move |key, bytes| {
             on_sample.on_sample(key, bytes)
         })?;
-    // Says when the room's gate falls silent here and when it is heard again. A control-room
-    // monitor has been seen hearing nothing for minutes with its link open and the other
-    // hosts served (docs/clinic.md); declaring its subscription again did not bring it back,
-    // so this only makes it visible in the log.
+    // Says when the room's gate falls silent here and when it is heard again: a cut link, a
+    // stopped arbiter, or a link dropping everything it carries, as Zenoh's did before
+    // patches/zenoh-transport (docs/clinic.md), show in the monitor's log.
     let watched = feed.clone();
     std::thread::Builder::new()
         .name("gate-silence".into())
