@@ -34,7 +34,7 @@ fn clinic_file(room: &str, scratch: &Path) -> std::path::PathBuf {
         ),
         ("wait_subscribers = 3", "wait_subscribers = 2".to_owned()),
         (
-            "args = { dir = \"recordings\", keep_gb = 20, full_hz = 5 }",
+            "args = { dir = \"recordings\", keep_gb = 200, full_hz = 1, crop_px = \"pupil\", crop_without_watchdog = true }",
             format!(
                 "args = {{ dir = \"{}/treatment-recordings\", no_frames = true, rotate_min = 0.1, no_fsync = true }}",
                 scratch.display()

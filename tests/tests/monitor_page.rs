@@ -18,6 +18,9 @@ use tests::{
     recording_launch_file, scratch_dir, unique_room, workspace,
 };
 
+/// The demo's recorder settings this test replaces.
+const PUPIL_CROP: &str = "full_hz = 1, crop_px = \"pupil\", crop_without_watchdog = true";
+
 #[test]
 fn the_page_shows_the_live_room_turns_to_no_data_and_reviews_the_recording() {
     let modules = node_modules();
@@ -26,14 +29,14 @@ fn the_page_shows_the_live_room_turns_to_no_data_and_reviews_the_recording() {
     let port = free_port();
     let dir = scratch_dir(&room).join("recordings");
     let file = recording_launch_file(&room, port, Some(&dir), |text| {
-        // Small crops and few whole frames: the review needs frames, not 90 MB a second.
+        // Small crops and few whole frames: the review needs frames, not 50 MB a second.
         assert!(
-            text.contains("full_hz = 5 }"),
+            text.contains(PUPIL_CROP),
             "launch/sim.toml changed its recorder"
         );
         at_rate(text, FUNCTIONAL_FPS)
             .replace(DEMO_LOOP, "loop_s = 0.3, loop_start_s = [13.5]")
-            .replace("full_hz = 5 }", "full_hz = 2, crop_px = \"192x160\" }")
+            .replace(PUPIL_CROP, "full_hz = 2, crop_px = \"192x160\"")
     });
     let mut launch = Launch::start(&file, &[]);
     // Printed once the keys exist (generate_keys) and the router listens.

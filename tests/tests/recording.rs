@@ -18,6 +18,18 @@ fn short_loop(text: String) -> String {
     at_rate(text, FUNCTIONAL_FPS).replace(DEMO_LOOP, "loop_s = 0.3, loop_start_s = [13.5]")
 }
 
+/// The demo's recorder crops the pupil alone.
+const PUPIL_ALONE: &str = ", crop_px = \"pupil\", crop_without_watchdog = true";
+
+/// The recorder's default crops instead: each holds the watchdog's window too.
+fn holding_the_watchdog(text: String) -> String {
+    assert!(
+        text.contains(PUPIL_ALONE),
+        "launch/sim.toml changed its recorder"
+    );
+    text.replace(PUPIL_ALONE, "")
+}
+
 fn recordings_in(dir: &Path) -> Vec<PathBuf> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .map(|d| d.flatten().map(|e| e.path()).collect())
@@ -25,6 +37,14 @@ fn recordings_in(dir: &Path) -> Vec<PathBuf> {
     files.retain(|p| p.extension().is_some_and(|e| e == "mcap"));
     files.sort();
     files
+}
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
 }
 
 /// The standard `mcap` reader (PyPI) on a file: `cargo xtask test` installs it and names its
@@ -158,7 +178,9 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
     let _graph = one_graph_at_a_time();
     let room = unique_room("record");
     let dir = scratch_dir(&room).join("recordings");
-    let file = recording_launch_file(&room, free_port(), Some(&dir), short_loop);
+    let file = recording_launch_file(&room, free_port(), Some(&dir), |text| {
+        holding_the_watchdog(short_loop(text))
+    });
     let mut launch = Launch::start(&file, &[]);
     // 3 s of both cameras at 112 fps once the arbiter has its reference (an event), which
     // it takes from the first 50 steady samples after the loops are pre-rendered.
@@ -203,7 +225,7 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
     assert!(shown.status.success(), "{shown_text}");
     for needle in [
         "closed cleanly",
-        "foxglove.RawImage",
+        "foxglove.CompressedImage",
         "eyegate.Gaze",
         "results 0",
         "launch.toml",
@@ -212,16 +234,36 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
     }
 
     // The standard reader decodes the same messages: JSON by its schema, frames as
-    // foxglove.RawImage.
+    // foxglove.CompressedImage holding PNGs that a decoder written from the PNG
+    // specification makes into the very pixels ours does.
     let python = python_read(path);
     for (topic, t) in &info.topics {
         assert_eq!(python["counts"][topic], t.messages, "{topic}");
     }
     assert_eq!(
         python["schemas"][key("frames/left/crop")],
-        "foxglove.RawImage"
+        "foxglove.CompressedImage"
     );
-    assert_eq!(python["image"]["encoding"], "mono8");
+    assert_eq!(python["image"]["encoding"], "png");
+    let first_crop = python["image"]["topic"].as_str().unwrap();
+    let ours = recording
+        .entries()
+        .flatten()
+        .find_map(|entry| match entry {
+            recording::Entry::Message { channel, data, .. } if channel.topic == first_crop => Some(
+                recording::image::Pixels::decode(&data)
+                    .unwrap()
+                    .data
+                    .into_owned(),
+            ),
+            _ => None,
+        })
+        .unwrap();
+    assert_eq!(
+        python["image"]["sha256"].as_str().unwrap(),
+        sha256_hex(&ours),
+        "{first_crop}: the standard decoder's pixels differ from ours"
+    );
     let (w, h) = (
         python["image"]["width"].as_u64().unwrap(),
         python["image"]["height"].as_u64().unwrap(),
@@ -499,8 +541,23 @@ fn a_rotating_recorder_killed_mid_file_leaves_files_that_recover_and_reprocess()
         .sum();
     assert_eq!(total, readable.messages());
 
-    // The first file holds the graph's start: re-processed, it differs in nothing.
-    reprocess(closed[0], &scratch_dir(&room).join("outputs.jsonl"));
+    // The demo's crops are the pupil's, squares sized from it (the rig's: 288 or 320 px; 128
+    // before the detector's first pupil).
+    let (w, h) = (&python["image"]["width"], &python["image"]["height"]);
+    assert_eq!(w, h, "{}", python["image"]);
+    assert!(
+        (128..=352).contains(&w.as_u64().unwrap()),
+        "{}",
+        python["image"]
+    );
+
+    // The first file holds the graph's start: re-processed, it differs in nothing it can
+    // compare, and says what it cannot (the crops leave out the watchdog's window).
+    let (report, _) = reprocess(closed[0], &scratch_dir(&room).join("outputs.jsonl"));
+    assert!(
+        report.contains("motion/left, motion/right, gate not compared"),
+        "{report}"
+    );
     let _ = std::fs::remove_dir_all(scratch_dir(&room));
 }
 

@@ -28,14 +28,38 @@ const SAMPLE_EVERY: Duration = Duration::from_secs(1);
 struct Options {
     seconds: u64,
     settle: u64,
-    rates: Vec<f64>,
+    /// The recorder's arguments of each run, over the demo's (`key = value` pairs of its
+    /// `args` table); one run each, side by side.
+    variants: Vec<Vec<(String, String)>>,
+}
+
+/// `key = value, key = value` (TOML inline-table entries whose values hold no comma).
+fn parse_pairs(text: &str) -> Result<Vec<(String, String)>, String> {
+    text.split(',')
+        .map(str::trim)
+        .filter(|p| !p.is_empty())
+        .map(|pair| {
+            pair.split_once('=')
+                .map(|(k, v)| (k.trim().to_owned(), v.trim().to_owned()))
+                .filter(|(k, v)| !k.is_empty() && !v.is_empty())
+                .ok_or(format!("{pair:?} is not `key = value`"))
+        })
+        .collect()
+}
+
+fn variant_label(variant: &[(String, String)]) -> String {
+    if variant.is_empty() {
+        return "the demo's recorder".to_owned();
+    }
+    let pairs: Vec<String> = variant.iter().map(|(k, v)| format!("{k} = {v}")).collect();
+    format!("recorder {}", pairs.join(", "))
 }
 
 fn parse_args(args: &[String]) -> Result<Options, String> {
     let mut options = Options {
         seconds: 60,
         settle: 60,
-        rates: vec![5.0],
+        variants: Vec::new(),
     };
     let mut i = 0;
     while i < args.len() {
@@ -52,17 +76,23 @@ fn parse_args(args: &[String]) -> Result<Options, String> {
             "--for" => options.seconds = seconds()?,
             "--settle" => options.settle = seconds()?,
             "--full-hz" => {
-                options.rates = value
-                    .split(',')
-                    .map(|r| match r.parse::<f64>() {
-                        Ok(hz) if hz >= 0.0 => Ok(hz),
-                        _ => Err(format!("--full-hz {value:?}: rates >= 0, e.g. 5 or 2,5")),
-                    })
-                    .collect::<Result<_, _>>()?
+                for r in value.split(',') {
+                    match r.parse::<f64>() {
+                        Ok(hz) if hz >= 0.0 => options
+                            .variants
+                            .push(vec![("full_hz".to_owned(), hz.to_string())]),
+                        _ => {
+                            return Err(format!("--full-hz {value:?}: rates >= 0, e.g. 5 or 2,5"));
+                        }
+                    }
+                }
             }
+            "--recorder" => options
+                .variants
+                .push(parse_pairs(value).map_err(|e| format!("--recorder: {e}"))?),
             other => {
                 return Err(format!(
-                    "soak: unknown argument {other:?} (cargo xtask soak [--for S] [--settle S] [--full-hz HZ,...])"
+                    "soak: unknown argument {other:?} (cargo xtask soak [--for S] [--settle S] [--full-hz HZ,...] [--recorder 'KEY = VALUE, ...']...)"
                 ));
             }
         }
@@ -70,6 +100,9 @@ fn parse_args(args: &[String]) -> Result<Options, String> {
     }
     if options.seconds == 0 {
         return Err("--for must be at least 1 s".into());
+    }
+    if options.variants.is_empty() {
+        options.variants.push(Vec::new());
     }
     Ok(options)
 }
@@ -115,7 +148,11 @@ fn free_port() -> Result<u16, String> {
 /// `launch/sim.toml` as the demo runs it, in a room and on ports of its own, with files
 /// under `dir` and the recorder rotating every minute (the soak deletes closed files, so a
 /// long soak does not fill the disk).
-fn launch_file(room: &str, dir: &Path, full_hz: f64) -> Result<(PathBuf, u16), String> {
+fn launch_file(
+    room: &str,
+    dir: &Path,
+    recorder: &[(String, String)],
+) -> Result<(PathBuf, u16), String> {
     let (zenoh, http) = (free_port()?, free_port()?);
     let mut text =
         std::fs::read_to_string(workspace().join("launch/sim.toml")).map_err(|e| e.to_string())?;
@@ -139,13 +176,7 @@ fn launch_file(room: &str, dir: &Path, full_hz: f64) -> Result<(PathBuf, u16), S
             "keys = \"keys\"".to_owned(),
             format!("keys = \"{}/keys\"", dir.display()),
         ),
-        (
-            "args = { dir = \"recordings\", keep_gb = 20, full_hz = 5 }".to_owned(),
-            format!(
-                "args = {{ dir = \"{}\", full_hz = {full_hz}, rotate_min = 1 }}",
-                recordings.display()
-            ),
-        ),
+        recorder_args(&text, &recordings, recorder)?,
         (
             "args = { http = \"127.0.0.1:8080\", recordings = \"recordings\" }".to_owned(),
             format!(
@@ -161,9 +192,42 @@ fn launch_file(room: &str, dir: &Path, full_hz: f64) -> Result<(PathBuf, u16), S
         }
         text = text.replace(&from, &to);
     }
-    let file = dir.join("soak.toml");
+    let file = dir.join(format!("soak-{room}.toml"));
     std::fs::write(&file, text).map_err(|e| format!("{}: {e}", file.display()))?;
     Ok((file, http))
+}
+
+/// The demo's recorder line and what replaces it: files under `recordings`, rotating every
+/// minute (the soak deletes them as they close), no retention, `overrides` over the rest.
+fn recorder_args(
+    launch: &str,
+    recordings: &Path,
+    overrides: &[(String, String)],
+) -> Result<(String, String), String> {
+    let line = launch
+        .lines()
+        .find(|l| l.starts_with("args = { dir = \"recordings\""))
+        .ok_or("launch/sim.toml has no recorder line `args = { dir = \"recordings\", ... }` any more: update xtask/src/soak.rs")?;
+    let inner = line
+        .trim_start_matches("args = {")
+        .trim_end()
+        .trim_end_matches('}');
+    let mut pairs = parse_pairs(inner)?;
+    pairs.retain(|(k, _)| k != "keep_gb");
+    let mut set = |key: &str, value: String| match pairs.iter_mut().find(|(k, _)| k == key) {
+        Some(pair) => pair.1 = value,
+        None => pairs.push((key.to_owned(), value)),
+    };
+    set("dir", format!("\"{}\"", recordings.display()));
+    set("rotate_min", "1".to_owned());
+    for (key, value) in overrides {
+        set(key, value.clone());
+    }
+    let entries: Vec<String> = pairs.iter().map(|(k, v)| format!("{k} = {v}")).collect();
+    Ok((
+        line.to_owned(),
+        format!("args = {{ {} }}", entries.join(", ")),
+    ))
 }
 
 /// What the launcher's log says.
@@ -229,7 +293,8 @@ struct Sample {
 }
 
 struct Run {
-    full_hz: f64,
+    /// What the recorder ran with, over the demo's.
+    label: String,
     summary: Value,
     /// The last file's `eyegate recording info`: the recorder's counts.
     recorder_counts: String,
@@ -302,10 +367,15 @@ fn stop(child: &mut Child, signal: i32, within: Duration) -> bool {
     false
 }
 
-fn one(options: &Options, full_hz: f64, dir: &Path) -> Result<Run, String> {
-    let room = format!("soak-{}", std::process::id());
-    let (file, http) = launch_file(&room, dir, full_hz)?;
-    let summary = dir.join(format!("summary-{full_hz}hz.json"));
+fn one(
+    options: &Options,
+    index: usize,
+    recorder: &[(String, String)],
+    dir: &Path,
+) -> Result<Run, String> {
+    let room = format!("soak-{}-{index}", std::process::id());
+    let (file, http) = launch_file(&room, dir, recorder)?;
+    let summary = dir.join(format!("summary-{index}.json"));
     let eyegate = target_dir().join("release/eyegate");
     let began = Instant::now();
     let mut launcher = Command::new(&eyegate)
@@ -318,7 +388,7 @@ fn one(options: &Options, full_hz: f64, dir: &Path) -> Result<Run, String> {
         .stderr(Stdio::piped())
         .spawn()
         .map_err(|e| format!("cannot run {}: {e}", eyegate.display()))?;
-    let log = dir.join(format!("launch-{full_hz}hz.log"));
+    let log = dir.join(format!("launch-{index}.log"));
     let lines = spawn_log_reader(&mut launcher, log.clone())?;
     let mut nodes = BTreeMap::new();
     // The launcher itself: the supervisor and the summary's collector.
@@ -330,7 +400,7 @@ fn one(options: &Options, full_hz: f64, dir: &Path) -> Result<Run, String> {
         },
     );
     let mut run = Run {
-        full_hz,
+        label: variant_label(recorder),
         summary: Value::Null,
         recorder_counts: String::new(),
         bytes: 0,
@@ -469,8 +539,8 @@ fn report(options: &Options, run: &Run) -> bool {
     let mut met = true;
     let measured = run.stopped_at - run.settled_at;
     println!(
-        "\n### Soak: launch/sim.toml, whole frames {} Hz, {:.0} s measured after {} s of settling (cameras streaming {:.0} s after the start)\n",
-        run.full_hz, measured, options.settle, run.streaming_at
+        "\n### Soak: launch/sim.toml, {}, {:.0} s measured after {} s of settling (cameras streaming {:.0} s after the start)\n",
+        run.label, measured, options.settle, run.streaming_at
     );
     println!("| stage | samples | p50 ms | p99 ms | p99.9 ms | max ms |");
     println!("|---|---|---|---|---|---|");
@@ -655,12 +725,16 @@ pub fn run(args: &[String]) -> Result<(), String> {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
     let mut all_met = true;
-    for &full_hz in &options.rates {
+    for (index, variant) in options.variants.iter().enumerate() {
         eprintln!(
-            "xtask: soak of launch/sim.toml with whole frames at {full_hz} Hz: {} s settling, {} s measured",
-            options.settle, options.seconds
+            "xtask: soak {} of {}: launch/sim.toml with {}: {} s settling, {} s measured",
+            index + 1,
+            options.variants.len(),
+            variant_label(variant),
+            options.settle,
+            options.seconds
         );
-        let run = one(&options, full_hz, &dir)?;
+        let run = one(&options, index, variant, &dir)?;
         all_met &= report(&options, &run);
     }
     // The recordings are gone (deleted as they closed); the launcher's log and summary stay.
@@ -675,6 +749,29 @@ pub fn run(args: &[String]) -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_recorder_line_takes_the_soaks_folder_and_overrides() {
+        let launch = "x\nargs = { dir = \"recordings\", keep_gb = 20, full_hz = 1 }\ny";
+        let (from, to) = recorder_args(
+            launch,
+            Path::new("/tmp/s"),
+            &[
+                ("full_hz".into(), "5".into()),
+                ("images".into(), "\"raw\"".into()),
+            ],
+        )
+        .unwrap();
+        assert_eq!(
+            from,
+            "args = { dir = \"recordings\", keep_gb = 20, full_hz = 1 }"
+        );
+        assert_eq!(
+            to,
+            "args = { dir = \"/tmp/s\", full_hz = 5, rotate_min = 1, images = \"raw\" }"
+        );
+        assert!(recorder_args("args = { http = 1 }", Path::new("/t"), &[]).is_err());
+    }
 
     #[test]
     fn the_launchers_lines_are_read() {
@@ -702,7 +799,14 @@ mod tests {
     fn arguments_are_checked() {
         let args = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
         let o = parse_args(&args(&["--for", "600", "--full-hz", "2,5"])).unwrap();
-        assert_eq!((o.seconds, o.settle, o.rates), (600, 60, vec![2.0, 5.0]));
+        let rates: Vec<_> = o.variants.iter().map(|v| v[0].1.as_str()).collect();
+        assert_eq!((o.seconds, o.settle, rates), (600, 60, vec!["2", "5"]));
+        let o = parse_args(&args(&["--recorder", "crop_px = \"pupil\", full_hz = 1"])).unwrap();
+        assert_eq!(o.variants.len(), 1);
+        assert_eq!(o.variants[0][0], ("crop_px".into(), "\"pupil\"".into()));
+        assert!(parse_args(&args(&["--recorder", "crop_px"])).is_err());
+        let o = parse_args(&args(&[])).unwrap();
+        assert_eq!(o.variants, vec![Vec::new()]);
         assert!(parse_args(&args(&["--for"])).is_err());
         assert!(parse_args(&args(&["--for", "ten"])).is_err());
         assert!(parse_args(&args(&["--full-hz", "-1"])).is_err());

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 
 use messages::{CameraId, Names};
 
-use crate::image::{ImageError, RawImage};
+use crate::image::{ImageError, Pixels};
 use crate::layout::{self, Channels, FrameKind, FrameRecord, TranscodeError};
 
 /// Frames held back to put both cameras in trigger order: more than the recorder's two
@@ -136,7 +136,7 @@ impl Frames {
     /// frame and the crop of the same frame are one frame).
     fn lay(&mut self, i: usize, record: &FrameRecord, data: &[u8]) -> Result<bool, FrameError> {
         let camera = record.camera;
-        let image = RawImage::decode(data).map_err(|source| FrameError::Image {
+        let image = Pixels::decode(data).map_err(|source| FrameError::Image {
             camera,
             frame_id: record.frame_id,
             source,

@@ -9,7 +9,10 @@ mod read;
 pub mod remote;
 mod write;
 
+pub use image::ImageCodec;
 pub use inspect::{Info, RecoverError, Recovered, TopicInfo, info, recover};
 pub use layout::{Deletion, FrameKind, FrameRecord, RecorderStats};
 pub use read::{Ahead, ChannelInfo, Damage, Entries, Entry, OpenError, Recording};
-pub use write::{Compressor, RecordingWriter, Session, SyncCost, WriteError, WriterOptions};
+pub use write::{
+    Compressor, RecordingWriter, Session, SyncCost, WriteError, WriterOptions, encode_frame,
+};

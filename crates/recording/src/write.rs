@@ -14,7 +14,7 @@ use mcap::{Attachment, Compression, WriteOptions};
 
 use messages::Names;
 
-use crate::image::{self, RawImage};
+use crate::image::{self, ImageCodec};
 use crate::layout::{
     self, Channels, Deletion, FrameRecord, JSON, JSON_SCHEMA, PROFILE, RecorderStats, Undecodable,
 };
@@ -49,6 +49,8 @@ pub struct WriterOptions {
     /// waits on the disk: a power cut then loses what was not yet flushed and the sync under
     /// way. A killed process loses only what was not yet flushed, with or without it.
     pub sync: bool,
+    /// How frames' pixels are stored.
+    pub images: ImageCodec,
 }
 
 impl Default for WriterOptions {
@@ -57,6 +59,7 @@ impl Default for WriterOptions {
             compression: Compressor::Zstd,
             chunk_bytes: 4 << 20,
             sync: true,
+            images: ImageCodec::Png,
         }
     }
 }
@@ -167,6 +170,18 @@ pub enum WriteError {
     },
 }
 
+/// A frame's image message (its window's pixels, rows packed) in `codec`.
+pub fn encode_frame(codec: ImageCodec, record: &FrameRecord, pixels: &[u8]) -> Vec<u8> {
+    let [_, _, width, height] = record.window_px;
+    codec.encode(
+        record.capture_ns,
+        record.camera.as_str(),
+        width,
+        height,
+        pixels,
+    )
+}
+
 /// One open MCAP file of a room's recording.
 pub struct RecordingWriter {
     mcap: mcap::Writer<BufWriter<File>>,
@@ -176,6 +191,7 @@ pub struct RecordingWriter {
     schemas: HashMap<String, u16>,
     sequences: HashMap<u16, u32>,
     image_schema: u16,
+    images: ImageCodec,
     /// Payload bytes handed to the writer (before compression).
     payload_bytes: u64,
     syncer: Option<Syncer>,
@@ -248,9 +264,9 @@ impl RecordingWriter {
         }
         let image_schema = mcap
             .add_schema(
-                image::SCHEMA_NAME,
+                options.images.schema_name(),
                 image::SCHEMA_ENCODING,
-                &image::schema_descriptor(),
+                &options.images.schema_descriptor(),
             )
             .map_err(|e| io(e.into()))?;
         let mut writer = RecordingWriter {
@@ -261,6 +277,7 @@ impl RecordingWriter {
             schemas: HashMap::new(),
             sequences: HashMap::new(),
             image_schema,
+            images: options.images,
             payload_bytes: 0,
             syncer,
         };
@@ -400,6 +417,17 @@ impl RecordingWriter {
         pixels: &[u8],
         received_ns: i64,
     ) -> Result<(), WriteError> {
+        let image = encode_frame(self.images, record, pixels);
+        self.write_encoded_frame(record, &image, received_ns)
+    }
+
+    /// A frame's header and its image as [`encode_frame`] made it with this file's codec.
+    fn write_encoded_frame(
+        &mut self,
+        record: &FrameRecord,
+        image: &[u8],
+        received_ns: i64,
+    ) -> Result<(), WriteError> {
         let channels = Channels::new(&self.names);
         let header_topic = channels.frame_header(record.camera);
         let image_topic = channels.frame_image(record.camera, record.kind);
@@ -409,17 +437,7 @@ impl RecordingWriter {
         let image_id = self.image_channel(&image_topic)?;
         let json = serde_json::to_vec(record).map_err(|e| self.io(e))?;
         self.put(header_id, received_ns, record.published_ns, &json)?;
-        let [_, _, width, height] = record.window_px;
-        let image = RawImage {
-            timestamp_ns: record.capture_ns,
-            frame_id: record.camera.as_str(),
-            width,
-            height,
-            encoding: image::MONO8,
-            step: width,
-            data: pixels,
-        };
-        self.put(image_id, received_ns, record.published_ns, &image.encode())
+        self.put(image_id, received_ns, record.published_ns, image)
     }
 
     /// The recorder's counts.

@@ -88,7 +88,7 @@ fn count(recording: &Recording) -> (u64, u64, u64, usize) {
                     assert_eq!(health.node, "solver");
                     bus += 1;
                 } else if channel.topic.ends_with("/crop") {
-                    let image = recording::image::RawImage::decode(&data).unwrap();
+                    let image = recording::image::Pixels::decode(&data).unwrap();
                     assert_eq!((image.width, image.height), (64, 48));
                     images += 1;
                 } else if channel.topic.ends_with("/undecodable") {

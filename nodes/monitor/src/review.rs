@@ -490,7 +490,7 @@ fn bus_message(
 
 /// Puts a recorded image into its camera's canvas; a preview of the canvas when one is due.
 fn paste(canvas: &mut Option<Canvas>, record: &FrameRecord, data: &[u8], t: i64) -> Option<Value> {
-    let image = recording::image::RawImage::decode(data).ok()?;
+    let image = recording::image::Pixels::decode(data).ok()?;
     let (width, height) = (
         record.frame_width_px as usize,
         record.frame_height_px as usize,

@@ -17,10 +17,10 @@ use std::path::PathBuf;
 use clap::Parser;
 
 use nodekit::{NodeArgs, NodeContext, Shutdown};
-use recording::Compressor;
+use recording::{Compressor, ImageCodec};
 use transport::Aoi;
 
-use crate::crop::CropSize;
+use crate::crop::CropSpec;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -33,15 +33,28 @@ pub struct Cli {
     /// Folder of the recordings (created if missing).
     #[arg(long, default_value = "recordings")]
     dir: PathBuf,
-    /// Size of the eye crop kept of every frame, centred on the pupil.
+    /// The eye crop kept of every frame, centred on the pupil: WIDTHxHEIGHT, or `pupil`
+    /// for a square sized from the pupil that holds what the detector reads while it tracks
+    /// (the smallest recording; docs/recording.md).
     #[arg(long, default_value = "512x448")]
-    crop_px: CropSize,
+    crop_px: CropSpec,
+    /// Crop the pupil's window alone. By default each crop grows to hold the window the
+    /// watchdog last said it read, so that re-processing gives the watchdog the very pixels it
+    /// had live; without it, re-processing fills the rest of the watchdog's window from the
+    /// newest whole frame and does not compare its verdicts (docs/recording.md).
+    #[arg(long)]
+    crop_without_watchdog: bool,
+    /// How the pixels are stored: png (lossless, `foxglove.CompressedImage`) or raw
+    /// (`foxglove.RawImage`, Mono8; chunk compression only).
+    #[arg(long, default_value = "png")]
+    images: ImageCodec,
     /// Record the bus alone, no frame (an audit trail of every result and command without
     /// the images; the cameras then need not wait for the recorder).
     #[arg(long)]
     no_frames: bool,
-    /// Whole frames per second and camera (0: none).
-    #[arg(long, default_value_t = 5.0)]
+    /// Whole frames per second and camera (0: none): what the player and re-processing lay
+    /// each crop over, and what a person sees of the rest of the frame.
+    #[arg(long, default_value_t = 1.0)]
     full_hz: f64,
     /// Chunk compression: zstd (default: measured in BENCHMARKS.md), lz4 or none.
     #[arg(long, default_value = "zstd")]

@@ -30,10 +30,13 @@ struct FrameCopy {
     received_ns: i64,
 }
 
+/// A pupil's centre (sensor pixels) and semi-major axis.
+type PupilSeen = ([f64; 2], f64);
+
 /// What the frame threads and the bus callback share with the writer.
 struct Shared {
-    /// The newest pupil centre of each camera (sensor pixels), for the crop.
-    pupils: [Mutex<Option<[f64; 2]>>; 2],
+    /// The newest pupil of each camera, for the crop.
+    pupils: [Mutex<Option<PupilSeen>>; 2],
     /// The window of each camera's frames the watchdog last said it read (frame pixels):
     /// kept in every crop, so that re-processing reads what the watchdog read.
     watched: [Mutex<Option<[u32; 4]>>; 2],
@@ -80,7 +83,7 @@ pub fn run(context: &NodeContext, cli: &Cli, shutdown: Shutdown) -> anyhow::Resu
                         && let Some(pupil) = features.pupil.found()
                         && let Ok(mut slot) = pupils.pupils[camera.index()].lock()
                     {
-                        *slot = Some(pupil.ellipse.centre_px);
+                        *slot = Some((pupil.ellipse.centre_px, pupil.ellipse.semi_axes_px[0]));
                     }
                 }
                 Some(TopicKind::Motion) => {
@@ -186,10 +189,12 @@ fn session(context: &NodeContext, cli: &Cli) -> Session {
         plan: fetch(names.plan(), "plan"),
         launch: fetch(names.launch_file(), "launch file"),
         extra: vec![
+            ("crop_px".into(), cli.crop_px.to_string()),
             (
-                "crop_px".into(),
-                format!("{}x{}", cli.crop_px.width_px, cli.crop_px.height_px),
+                "crop_holds_watchdog".into(),
+                (!cli.crop_without_watchdog).to_string(),
             ),
+            ("images".into(), format!("{:?}", cli.images).to_lowercase()),
             ("full_hz".into(), cli.full_hz.to_string()),
             ("compression".into(), format!("{:?}", cli.compression)),
             ("host".into(), hostname()),
@@ -277,15 +282,20 @@ fn take_frames(
             .lock()
             .ok()
             .and_then(|p| *p)
-            .map(|p| {
-                [
-                    p[0] - f64::from(header.offset_x_px),
-                    p[1] - f64::from(header.offset_y_px),
-                ]
+            .map(|(centre, semi_major)| {
+                (
+                    [
+                        centre[0] - f64::from(header.offset_x_px),
+                        centre[1] - f64::from(header.offset_y_px),
+                    ],
+                    semi_major,
+                )
             });
         window.follow(pupil);
-        let watched = shared.watched[camera.index()].lock().ok().and_then(|w| *w);
-        window.keep(watched);
+        if !cli.crop_without_watchdog {
+            let watched = shared.watched[camera.index()].lock().ok().and_then(|w| *w);
+            window.keep(watched);
+        }
         let record = |kind: FrameKind, window_px: [u32; 4]| FrameRecord {
             camera,
             kind,
@@ -308,24 +318,22 @@ fn take_frames(
         let full = cli.full_hz > 0.0 && last_full_period != Some(period);
         let full_pixels = full.then(|| frame.pixels().to_vec());
         drop(frame);
+        // Copies only: the writer encodes them, behind the frame queue, whose slack takes up
+        // the moments the gating path holds the CPUs (shared memory keeps eight frames).
+        let copy = |record: FrameRecord, pixels: Vec<u8>| FrameCopy {
+            record,
+            pixels,
+            received_ns,
+        };
         // The whole frame first: the player lays each crop over the newest whole frame.
         if let Some(pixels) = full_pixels {
             last_full_period = Some(period);
             let whole = [0, 0, header.width_px, header.height_px];
-            let copy = FrameCopy {
-                record: record(FrameKind::Full, whole),
-                pixels,
-                received_ns,
-            };
-            if send(copy).is_err() {
+            if send(copy(record(FrameKind::Full, whole), pixels)).is_err() {
                 break;
             }
         }
-        let crop = FrameCopy {
-            record: record(FrameKind::Crop, window.window()),
-            pixels,
-            received_ns,
-        };
+        let crop = copy(record(FrameKind::Crop, window.window()), pixels);
         if send(crop).is_err() {
             break;
         }
@@ -349,6 +357,7 @@ fn write(
     let options = WriterOptions {
         compression: cli.compression,
         sync: !cli.no_fsync,
+        images: cli.images,
         ..WriterOptions::default()
     };
     let open = |index: u32| -> anyhow::Result<(RecordingWriter, Instant)> {

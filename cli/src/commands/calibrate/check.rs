@@ -219,10 +219,9 @@ fn recorded_frames(
         } else if let Some(camera) = images.iter().position(|t| *t == channel.topic)
             && let Some(record) = pending[camera].take()
         {
-            let image = recording::image::RawImage::decode(&data)?;
-            let view =
-                pupil::Image::new(image.data, image.width as usize, image.height as usize)
-                    .ok_or_else(|| anyhow::anyhow!("frame {}: image too small", record.frame_id))?;
+            let image = recording::image::Pixels::decode(&data)?;
+            let view = pupil::Image::new(&image.data, image.width as usize, image.height as usize)
+                .ok_or_else(|| anyhow::anyhow!("frame {}: image too small", record.frame_id))?;
             detectors[camera].lose_track();
             let offset = [f64::from(record.offset_x_px), f64::from(record.offset_y_px)];
             found.entry(record.frame_id).or_default()[camera] =

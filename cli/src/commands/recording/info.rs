@@ -20,14 +20,21 @@ pub fn run(file: &std::path::Path) -> anyhow::Result<ExitCode> {
             "NOT closed cleanly (recorder killed or file damaged; `eyegate recording recover` it)"
         }
     );
+    // Recordings before these keys: the watchdog's window held, raw images.
+    let watchdog = match session.get("crop_holds_watchdog").map(String::as_str) {
+        Some("false") => " (the pupil's alone)",
+        _ => " (holding the watchdog's window)",
+    };
     println!(
-        "room {}, eyegate {}, wire version {}, host {}, crop {}, full frames {} Hz, {}",
+        "room {}, eyegate {}, wire version {}, host {}, crop {}{watchdog}, full frames {} Hz, \
+         images {}, chunks {}",
         get("room"),
         get("software_version"),
         get("wire_version"),
         get("host"),
         get("crop_px"),
         get("full_hz"),
+        session.get("images").map_or("raw", String::as_str),
         get("compression")
     );
     println!(

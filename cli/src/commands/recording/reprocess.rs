@@ -146,6 +146,9 @@ pub fn run(args: &ReprocessArgs) -> anyhow::Result<ExitCode> {
     )
     .with_context(|| format!("re-processing {}", file.display()))?;
     progress.clear();
+    let skipped = not_comparable(&recording);
+    let mut old = old;
+    old.retain(|(topic, _), _| !skipped.contains(&topic.as_str()));
     for damage in &outcome.damage {
         eprintln!("{}: {damage} (re-processed what is valid)", file.display());
     }
@@ -177,6 +180,7 @@ pub fn run(args: &ReprocessArgs) -> anyhow::Result<ExitCode> {
             args.tolerance,
             was_replayed,
             replayed_span,
+            skipped,
         );
         let written = written.map(|w| w.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
         (written, report)
@@ -201,6 +205,14 @@ pub fn run(args: &ReprocessArgs) -> anyhow::Result<ExitCode> {
         outcome.frames_span_ns as f64 / 1e9,
     );
     print!("{}", report.text);
+    if !skipped.is_empty() {
+        println!(
+            "  {} not compared: the recorder cropped the pupil alone (crop_without_watchdog), \
+             so the watchdog's window was re-made partly from older whole frames, and its \
+             verdicts and the gates made of them follow other pixels",
+            skipped.join(", ")
+        );
+    }
     if report.not_recorded > 0 {
         println!(
             "  the recording lacks frames the nodes saw ({} results without their frame): \
@@ -223,6 +235,20 @@ pub fn run(args: &ReprocessArgs) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// The topics whose re-made results are not compared: the recording does not hold every
+/// pixel their nodes read live.
+fn not_comparable(recording: &Recording) -> &'static [&'static str] {
+    let held = recording
+        .session()
+        .get("crop_holds_watchdog")
+        .is_none_or(|v| v != "false");
+    if held {
+        &[]
+    } else {
+        &["motion/left", "motion/right", "gate"]
+    }
 }
 
 /// A result's identity: its topic, camera and frame; `None` for one without a frame.
@@ -356,6 +382,7 @@ fn compare(
     tolerance: f64,
     was_replayed: impl Fn(&str, u64) -> bool,
     replayed_span: impl Fn(&str) -> Option<(u64, u64)>,
+    skipped: &[&str],
 ) -> Report {
     let new = by_identity(outputs);
     let mut topics: BTreeMap<String, TopicReport> = BTreeMap::new();
@@ -411,7 +438,7 @@ fn compare(
         }
     }
     for (topic, frame) in new.keys() {
-        if !old.contains_key(&(topic.clone(), *frame)) {
+        if !skipped.contains(&topic.as_str()) && !old.contains_key(&(topic.clone(), *frame)) {
             topics.entry(topic.clone()).or_default().extra += 1;
         }
     }
@@ -495,6 +522,7 @@ mod tests {
             1e-9,
             |_, _| true,
             |_| Some((1, 3)),
+            &[],
         );
         // Frame 2 differs, frame 3 is missing, frame 4 extra (not a difference).
         assert_eq!(report.differences, 2, "{}", report.text);
@@ -509,6 +537,7 @@ mod tests {
             1e-9,
             |_, _| true,
             |_| Some((1, 3)),
+            &[],
         );
         assert_eq!(same.differences, 0, "{}", same.text);
         // A result of a frame the recording lacks is not compared.
@@ -518,8 +547,22 @@ mod tests {
             1e-9,
             |_, f| f == 1,
             |_| Some((1, 3)),
+            &[],
         );
         assert_eq!(lacking.differences, 0, "{}", lacking.text);
+        // A topic not compared counts neither its missing nor its extra results.
+        let mut old = by_identity(&recorded);
+        old.retain(|(topic, _), _| topic != "gaze");
+        let skipped = compare(
+            &old,
+            &remade,
+            1e-9,
+            |_, _| true,
+            |_| Some((1, 3)),
+            &["gaze"],
+        );
+        assert_eq!(skipped.differences, 0, "{}", skipped.text);
+        assert!(!skipped.text.contains("gaze"), "{}", skipped.text);
     }
 
     #[test]
