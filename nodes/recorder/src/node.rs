@@ -75,15 +75,23 @@ pub fn run(context: &NodeContext, cli: &Cli, shutdown: Shutdown) -> anyhow::Resu
         .bus
         .subscribe_raw(&names.everything(), move |key, bytes| {
             let received_ns = realtime_ns();
-            // Only where to crop: the signature is checked by the writer, off this thread.
+            // Only where to crop: signatures are checked by the writer, off this thread, and
+            // here only where the crop could grow (rarely).
             let body = messages::open(bytes).map(|o| o.body).unwrap_or(bytes);
             match names.classify(key) {
                 Some(TopicKind::Features(camera)) => {
                     if let Ok(features) = messages::decode::<Features>(body)
                         && let Some(pupil) = features.pupil.found()
                         && let Ok(mut slot) = pupils.pupils[camera.index()].lock()
+                        && let Some(seen) = pupil_seen(
+                            *slot,
+                            (pupil.ellipse.centre_px, pupil.ellipse.semi_axes_px[0]),
+                            key,
+                            bytes,
+                            trust.as_deref(),
+                        )
                     {
-                        *slot = Some((pupil.ellipse.centre_px, pupil.ellipse.semi_axes_px[0]));
+                        *slot = Some(seen);
                     }
                 }
                 Some(TopicKind::Motion) => {
@@ -215,6 +223,22 @@ fn file_name(names: &Names, started_ns: i64, index: u32) -> String {
         names.room(),
         nodekit::utc_stamp(started_ns)
     )
+}
+
+/// The pupil `seen` in a features message (sealed as `sealed` on `key`) for the crop: a
+/// pupil that changes the size of a pupil-sized crop can grow it to the whole frame, so it
+/// is taken only if its detector signed it (rarely checked: the size moves in 32 px steps);
+/// one that only moves the crop is taken as it comes.
+fn pupil_seen(
+    current: Option<PupilSeen>,
+    seen: PupilSeen,
+    key: &str,
+    sealed: &[u8],
+    trust: Option<&Trust>,
+) -> Option<PupilSeen> {
+    let resizes =
+        current.is_none_or(|(_, a)| crate::crop::pupil_side(a) != crate::crop::pupil_side(seen.1));
+    (!resizes || trust.is_none_or(|t| t.verify(key, sealed).is_ok())).then_some(seen)
 }
 
 /// The watchdog's window in `motion` (sealed as `sealed` on `key`) for the crop, if it is
@@ -613,6 +637,53 @@ mod tests {
         let ns = 1_797_213_842_i64 * 1_000_000_000;
         assert_eq!(file_name(&names, ns, 7), "room1-20261214T020402Z-007.mcap");
         assert_eq!(file_name(&names, 0, 0), "room1-19700101T000000Z-000.mcap");
+    }
+
+    #[test]
+    fn only_the_detectors_own_pupil_resizes_the_crop() {
+        use messages::{Role, SecretKey, Signer};
+        let room = messages::Room::new("room1").unwrap();
+        let names = Names::new(room.clone());
+        let key = names.features(CameraId::Left).key().to_owned();
+        let signer = |seed: u8| {
+            Signer::new(
+                "detector-left",
+                room.clone(),
+                &SecretKey::from_bytes([seed; 32]),
+                1,
+            )
+        };
+        let mut trust = Trust::new(room.clone());
+        trust.add(
+            "detector-left",
+            Role::Node,
+            signer(1).public_key(),
+            vec!["features/left".into()],
+        );
+        let genuine = signer(1).seal(&key, 1, 0, b"features");
+        let forged = signer(2).seal(&key, 1, 0, b"features");
+        let trust = Some(&trust);
+        let pupil = ([600.0, 500.0], 58.0);
+        assert_eq!(pupil_seen(None, pupil, &key, &genuine, trust), Some(pupil));
+        assert_eq!(pupil_seen(None, pupil, &key, &forged, trust), None);
+        // Moved, the same size: taken whoever sent it (it cannot grow the crop).
+        let moved = ([640.0, 480.0], 57.0);
+        assert_eq!(
+            pupil_seen(Some(pupil), moved, &key, &forged, trust),
+            Some(moved)
+        );
+        // A huge pupil: only the detector's own.
+        let huge = ([640.0, 512.0], 900.0);
+        assert_eq!(pupil_seen(Some(pupil), huge, &key, &forged, trust), None);
+        assert_eq!(
+            pupil_seen(Some(pupil), huge, &key, &genuine, trust),
+            Some(huge)
+        );
+        // A room without a trust file (a bare test graph): taken as it comes.
+        assert_eq!(
+            pupil_seen(Some(pupil), huge, &key, &forged, None),
+            Some(huge)
+        );
     }
 
     #[test]
