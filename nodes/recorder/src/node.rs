@@ -639,27 +639,26 @@ mod tests {
         assert_eq!(file_name(&names, 0, 0), "room1-19700101T000000Z-000.mcap");
     }
 
-    #[test]
-    fn only_the_detectors_own_pupil_resizes_the_crop() {
+    /// A signer for `node` in room1 from `seed`, and a trust file that knows `node` by the
+    /// key of seed 1, for `topic`.
+    fn signed_as(node: &str, topic: &str) -> (impl Fn(u8) -> messages::Signer, Trust) {
         use messages::{Role, SecretKey, Signer};
         let room = messages::Room::new("room1").unwrap();
-        let names = Names::new(room.clone());
-        let key = names.features(CameraId::Left).key().to_owned();
-        let signer = |seed: u8| {
-            Signer::new(
-                "detector-left",
-                room.clone(),
-                &SecretKey::from_bytes([seed; 32]),
-                1,
-            )
+        let name = node.to_owned();
+        let signer = {
+            let room = room.clone();
+            move |seed: u8| Signer::new(&name, room.clone(), &SecretKey::from_bytes([seed; 32]), 1)
         };
-        let mut trust = Trust::new(room.clone());
-        trust.add(
-            "detector-left",
-            Role::Node,
-            signer(1).public_key(),
-            vec!["features/left".into()],
-        );
+        let mut trust = Trust::new(room);
+        trust.add(node, Role::Node, signer(1).public_key(), vec![topic.into()]);
+        (signer, trust)
+    }
+
+    #[test]
+    fn only_the_detectors_own_pupil_resizes_the_crop() {
+        let names = Names::new(messages::Room::new("room1").unwrap());
+        let key = names.features(CameraId::Left).key().to_owned();
+        let (signer, trust) = signed_as("detector-left", "features/left");
         let genuine = signer(1).seal(&key, 1, 0, b"features");
         let forged = signer(2).seal(&key, 1, 0, b"features");
         let trust = Some(&trust);
@@ -688,25 +687,10 @@ mod tests {
 
     #[test]
     fn only_the_watchdogs_own_new_window_grows_the_crop() {
-        use messages::{EyeState, Role, SecretKey, Signer};
-        let room = messages::Room::new("room1").unwrap();
-        let names = Names::new(room.clone());
+        use messages::EyeState;
+        let names = Names::new(messages::Room::new("room1").unwrap());
         let key = names.motion().key().to_owned();
-        let signer = |seed: u8| {
-            Signer::new(
-                "watchdog",
-                room.clone(),
-                &SecretKey::from_bytes([seed; 32]),
-                1,
-            )
-        };
-        let mut trust = Trust::new(room.clone());
-        trust.add(
-            "watchdog",
-            Role::Node,
-            signer(1).public_key(),
-            vec!["motion".into()],
-        );
+        let (signer, trust) = signed_as("watchdog", "motion");
         let motion = Motion {
             camera: CameraId::Left,
             stamp: Default::default(),
