@@ -13,6 +13,4 @@ pub use image::ImageCodec;
 pub use inspect::{Info, RecoverError, Recovered, TopicInfo, info, recover};
 pub use layout::{Deletion, FrameKind, FrameRecord, RecorderStats};
 pub use read::{Ahead, ChannelInfo, Damage, Entries, Entry, OpenError, Recording};
-pub use write::{
-    Compressor, RecordingWriter, Session, SyncCost, WriteError, WriterOptions, encode_frame,
-};
+pub use write::{Compressor, RecordingWriter, Session, SyncCost, WriteError, WriterOptions};

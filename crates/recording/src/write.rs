@@ -170,18 +170,6 @@ pub enum WriteError {
     },
 }
 
-/// A frame's image message (its window's pixels, rows packed) in `codec`.
-pub fn encode_frame(codec: ImageCodec, record: &FrameRecord, pixels: &[u8]) -> Vec<u8> {
-    let [_, _, width, height] = record.window_px;
-    codec.encode(
-        record.capture_ns,
-        record.camera.as_str(),
-        width,
-        height,
-        pixels,
-    )
-}
-
 /// One open MCAP file of a room's recording.
 pub struct RecordingWriter {
     mcap: mcap::Writer<BufWriter<File>>,
@@ -410,22 +398,12 @@ impl RecordingWriter {
         }
     }
 
-    /// A frame's header and image (a crop or a whole frame).
+    /// A frame's header and image (a crop or a whole frame: the window's pixels, rows
+    /// packed), the image in this file's codec.
     pub fn write_frame(
         &mut self,
         record: &FrameRecord,
         pixels: &[u8],
-        received_ns: i64,
-    ) -> Result<(), WriteError> {
-        let image = encode_frame(self.images, record, pixels);
-        self.write_encoded_frame(record, &image, received_ns)
-    }
-
-    /// A frame's header and its image as [`encode_frame`] made it with this file's codec.
-    fn write_encoded_frame(
-        &mut self,
-        record: &FrameRecord,
-        image: &[u8],
         received_ns: i64,
     ) -> Result<(), WriteError> {
         let channels = Channels::new(&self.names);
@@ -437,7 +415,15 @@ impl RecordingWriter {
         let image_id = self.image_channel(&image_topic)?;
         let json = serde_json::to_vec(record).map_err(|e| self.io(e))?;
         self.put(header_id, received_ns, record.published_ns, &json)?;
-        self.put(image_id, received_ns, record.published_ns, image)
+        let [_, _, width, height] = record.window_px;
+        let image = self.images.encode(
+            record.capture_ns,
+            record.camera.as_str(),
+            width,
+            height,
+            pixels,
+        );
+        self.put(image_id, received_ns, record.published_ns, &image)
     }
 
     /// The recorder's counts.
