@@ -103,6 +103,7 @@ pub fn trace(image: &Image, blob: &Blob, rays: usize) -> BoundaryPoints {
     out.pupil_level = pupil;
     let mut iris_levels = Vec::with_capacity(rays);
     let mut profile = Vec::with_capacity(256);
+    let (mut xs, mut ys) = (Vec::with_capacity(256), Vec::with_capacity(256));
     for k in 0..rays {
         let (theta, dx, dy, r0, r1) = ray(k);
         profile.clear();
@@ -115,10 +116,15 @@ pub fn trace(image: &Image, blob: &Blob, rays: usize) -> BoundaryPoints {
         // sample is, and the loop needs no test per sample.
         let (first, last) = (at(0), at(n.saturating_sub(1)));
         if n > 0 && image.contains(first.0, first.1) && image.contains(last.0, last.1) {
-            profile.extend((0..n).map(|i| {
-                let (x, y) = at(i);
-                image.bilinear(x, y)
-            }));
+            xs.resize(n, 0.0);
+            ys.resize(n, 0.0);
+            // `at`, in a loop the compiler vectorises.
+            for (i, (x, y)) in xs.iter_mut().zip(ys.iter_mut()).enumerate() {
+                let r = r0 + i as f32 * STEP;
+                (*x, *y) = (cx + r * dx, cy + r * dy);
+            }
+            profile.resize(n, 0.0);
+            image.bilinear_many(&xs, &ys, &mut profile);
         } else {
             for i in 0..n {
                 let (x, y) = at(i);

@@ -97,6 +97,8 @@ impl Signature {
             let (u, v) = (u * a, v * b);
             *step = (u * ce - v * se, u * se + v * ce);
         }
+        let (mut xs, mut ys) = ([0f64; ANGLES], [0f64; ANGLES]);
+        let (mut px, mut py, mut sampled) = ([0f32; ANGLES], [0f32; ANGLES], [0f32; ANGLES]);
         for ring in 0..RINGS {
             let radius = inner + (outer - inner) * ring as f64 / (RINGS - 1) as f64;
             let k = radius / a;
@@ -113,21 +115,37 @@ impl Signature {
                     lid[wrap(m)] = true;
                 }
             }
-            for (m, (&hidden, &(dx, dy))) in lid.iter().zip(&steps).enumerate() {
+            // The ring's points, then their samples in one pass (a point outside the image
+            // is sampled at the origin and not used).
+            for ((&(dx, dy), x), y) in steps.iter().zip(xs.iter_mut()).zip(ys.iter_mut()) {
+                (*x, *y) = (e.centre[0] + k * dx, e.centre[1] + k * dy);
+            }
+            for (((p, q), &x), &y) in px.iter_mut().zip(py.iter_mut()).zip(&xs).zip(&ys) {
+                let inside = image.contains(x as f32, y as f32);
+                (*p, *q) = if inside {
+                    (x as f32, y as f32)
+                } else {
+                    (0.0, 0.0)
+                };
+            }
+            image.bilinear_many(&px, &py, &mut sampled);
+            for (m, &hidden) in lid.iter().enumerate() {
                 let i = ring * ANGLES + m;
                 self.values[i] = 0.0;
                 self.weights[i] = 0.0;
-                let x = e.centre[0] + k * dx;
-                let y = e.centre[1] + k * dy;
+                let (x, y) = (xs[m], ys[m]);
                 if hidden || !image.contains(x as f32, y as f32) {
                     continue;
                 }
-                let value = image.bilinear(x as f32, y as f32);
+                let value = sampled[m];
+                if value > bright || value < dark {
+                    continue;
+                }
                 let near_glint = annulus.glints.iter().any(|g| {
                     let (dx, dy) = (g[0] - x, g[1] - y);
                     dx * dx + dy * dy < 16.0
                 });
-                if value > bright || value < dark || near_glint {
+                if near_glint {
                     continue;
                 }
                 self.values[i] = value;
@@ -195,23 +213,10 @@ impl Signature {
                     &self.weights[c.clone()],
                     &self.squares[c],
                 );
-                // Masked samples are zero, so products need no weights. Eight lanes of
-                // sums, which the compiler keeps in vector registers.
-                const LANES: usize = 8;
-                let (mut lxy, mut lxx, mut lyy, mut ln) =
-                    ([0f32; LANES], [0f32; LANES], [0f32; LANES], [0f32; LANES]);
-                let whole = len - len % LANES;
-                // Equal lengths, said once: the loop below then needs no bounds checks.
+                // Equal lengths, said once: the loops below then need no bounds checks.
                 assert!([rv, rw, rq, cv, cw, cq].iter().all(|v| v.len() == len));
-                for k0 in (0..whole).step_by(LANES) {
-                    for l in 0..LANES {
-                        let k = k0 + l;
-                        lxy[l] += rv[k] * cv[k];
-                        lxx[l] += rq[k] * cw[k];
-                        lyy[l] += cq[k] * rw[k];
-                        ln[l] += rw[k] * cw[k];
-                    }
-                }
+                let whole = len - len % LANES;
+                let [lxy, lxx, lyy, ln] = lane_sums([rv, rw, rq, cv, cw, cq].map(|v| &v[..whole]));
                 for k in whole..len {
                     xy += rv[k] * cv[k];
                     xx += rq[k] * cw[k];
@@ -241,6 +246,71 @@ impl Signature {
                 out.weights[i] *= k;
                 out.squares[i] *= k;
             }
+        }
+        out
+    }
+}
+
+/// Lanes of the correlation's sums.
+const LANES: usize = 8;
+
+/// The correlation's four sums over `[rv, rw, rq, cv, cw, cq]` (lengths a multiple of
+/// [`LANES`]), lane by lane. Masked samples are zero, so products need no weights.
+fn lane_sums(v: [&[f32]; 6]) -> [[f32; LANES]; 4] {
+    let len = v[0].len();
+    assert!(len % LANES == 0 && v.iter().all(|s| s.len() == len));
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above; the lengths are asserted.
+        return unsafe { avx2::lane_sums(v) };
+    }
+    scalar_lane_sums(v)
+}
+
+fn scalar_lane_sums(v: [&[f32]; 6]) -> [[f32; LANES]; 4] {
+    let len = v[0].len();
+    let [rv, rw, rq, cv, cw, cq] = v;
+    let mut sums = [[0f32; LANES]; 4];
+    for k0 in (0..len).step_by(LANES) {
+        for l in 0..LANES {
+            let k = k0 + l;
+            sums[0][l] += rv[k] * cv[k];
+            sums[1][l] += rq[k] * cw[k];
+            sums[2][l] += cq[k] * rw[k];
+            sums[3][l] += rw[k] * cw[k];
+        }
+    }
+    sums
+}
+
+/// [`lane_sums`] in AVX registers: the compiler left the lanes in SSE halves with scalar
+/// loads. The same multiplies and adds per lane, so the same sums.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::LANES;
+
+    /// # Safety
+    /// The CPU must have AVX2; the six slices must have one length, a multiple of 8.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn lane_sums(v: [&[f32]; 6]) -> [[f32; LANES]; 4] {
+        let len = v[0].len();
+        let [rv, rw, rq, cv, cw, cq] = v.map(<[f32]>::as_ptr);
+        let mut acc = [_mm256_setzero_ps(); 4];
+        for k in (0..len).step_by(LANES) {
+            // SAFETY: k + 8 <= len, the length of every slice.
+            let load = |p: *const f32| unsafe { _mm256_loadu_ps(p.add(k)) };
+            let (a, b, c, d, e, f) = (load(rv), load(rw), load(rq), load(cv), load(cw), load(cq));
+            acc[0] = _mm256_add_ps(acc[0], _mm256_mul_ps(a, d));
+            acc[1] = _mm256_add_ps(acc[1], _mm256_mul_ps(c, e));
+            acc[2] = _mm256_add_ps(acc[2], _mm256_mul_ps(f, b));
+            acc[3] = _mm256_add_ps(acc[3], _mm256_mul_ps(b, e));
+        }
+        let mut out = [[0f32; LANES]; 4];
+        for (o, a) in out.iter_mut().zip(acc) {
+            // SAFETY: `o` holds eight f32.
+            unsafe { _mm256_storeu_ps(o.as_mut_ptr(), a) };
         }
         out
     }
@@ -434,6 +504,15 @@ fn disagreement_mask(reference: &Signature, current: &Signature, shift: i64) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_vector_sums_equal_the_scalar_ones_to_the_bit() {
+        let data: Vec<Vec<f32>> = (0..6)
+            .map(|k| (0..720).map(|i| ((i * 37 + k * 11) % 97) as f32 / 9.7 - 5.0).collect())
+            .collect();
+        let v = [0, 1, 2, 3, 4, 5].map(|k| &data[k][..]);
+        assert_eq!(lane_sums(v), scalar_lane_sums(v));
+    }
 
     /// A textured signature turned by `bins` samples (a torsion of bins x 0.5°): smoothed
     /// pseudo-random values, as an iris's texture, correlated over a few samples.
