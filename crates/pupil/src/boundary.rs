@@ -98,8 +98,8 @@ pub fn trace(image: &Image, blob: &Blob, rays: usize) -> BoundaryPoints {
     if inner.is_empty() {
         return out;
     }
-    inner.sort_by(f32::total_cmp);
-    let pupil = inner[inner.len() / 2];
+    let middle = inner.len() / 2;
+    let pupil = *inner.select_nth_unstable_by(middle, f32::total_cmp).1;
     out.pupil_level = pupil;
     let mut iris_levels = Vec::with_capacity(rays);
     let mut profile = Vec::with_capacity(256);
@@ -152,8 +152,8 @@ pub fn trace(image: &Image, blob: &Blob, rays: usize) -> BoundaryPoints {
     }
     out.drop_arc_ends(2);
     if !iris_levels.is_empty() {
-        iris_levels.sort_by(f32::total_cmp);
-        out.iris_level = iris_levels[iris_levels.len() / 2];
+        let middle = iris_levels.len() / 2;
+        out.iris_level = *iris_levels.select_nth_unstable_by(middle, f32::total_cmp).1;
     }
     out
 }

@@ -243,8 +243,8 @@ fn fit_spot(
             return None;
         }
         let mid = |v: &mut Vec<f64>| {
-            v.sort_by(f64::total_cmp);
-            v[v.len() / 2]
+            let middle = v.len() / 2;
+            *v.select_nth_unstable_by(middle, f64::total_cmp).1
         };
         Some((e, mid(&mut inner), mid(&mut outer)))
     });

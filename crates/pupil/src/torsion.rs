@@ -477,16 +477,15 @@ fn disagreement_mask(reference: &Signature, current: &Signature, shift: i64) -> 
             if n > 0.0 { s / n } else { f32::NAN }
         })
         .collect();
-    let mut sorted: Vec<f32> = smooth.iter().copied().filter(|v| v.is_finite()).collect();
-    if sorted.is_empty() {
+    let mut finite: Vec<f32> = smooth.iter().copied().filter(|v| v.is_finite()).collect();
+    if finite.is_empty() {
         return vec![1.0; ANGLES];
     }
-    sorted.sort_by(f32::total_cmp);
-    let median = sorted[sorted.len() / 2];
+    let middle = finite.len() / 2;
+    let median = *finite.select_nth_unstable_by(middle, f32::total_cmp).1;
     let mad = {
-        let mut dev: Vec<f32> = sorted.iter().map(|v| (v - median).abs()).collect();
-        dev.sort_by(f32::total_cmp);
-        dev[dev.len() / 2]
+        let mut dev: Vec<f32> = finite.iter().map(|v| (v - median).abs()).collect();
+        *dev.select_nth_unstable_by(middle, f32::total_cmp).1
     };
     let limit = median + 4.0 * 1.4826 * mad.max(0.02);
     smooth
