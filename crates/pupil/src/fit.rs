@@ -475,7 +475,8 @@ fn refine(
             }
             let rt = residuals(&trial);
             if cost(&rt, &trial) <= before {
-                let small = step.iter().take(4).all(|s| s.abs() < 1e-5);
+                // A ten-thousandth of a pixel: a hundred times below the fit's own noise.
+                let small = step.iter().take(4).all(|s| s.abs() < 1e-4);
                 q = trial;
                 r = rt;
                 lambda = (lambda / 10.0).max(1e-9);

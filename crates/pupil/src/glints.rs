@@ -69,6 +69,10 @@ impl GlintFinder {
         // The saturated core of a reflection is wider than two pixels: a sparse scan finds it.
         for y in (window.y0..window.y1).step_by(2) {
             let row = image.row(y);
+            // Most rows hold nothing that bright: one pass the compiler vectorises says so.
+            if row[window.x0..window.x1].iter().fold(0, |m, &v| m.max(v)) < threshold {
+                continue;
+            }
             for x in (window.x0..window.x1).step_by(2) {
                 if row[x] < threshold || self.mask[(y - window.y0) * w + (x - window.x0)] {
                     continue;

@@ -169,13 +169,8 @@ impl Signature {
                 self.weights[ring * ANGLES..(ring + 1) * ANGLES].fill(0.0);
                 continue;
             }
-            let mean = v.iter().zip(w).map(|(x, w)| x * w).sum::<f32>() / n;
-            let var = v
-                .iter()
-                .zip(w)
-                .map(|(x, w)| w * (x - mean) * (x - mean))
-                .sum::<f32>()
-                / n;
+            let mean = lane_sum(v, w, |x, w| x * w) / n;
+            let var = lane_sum(v, w, |x, w| w * (x - mean) * (x - mean)) / n;
             let sd = var.sqrt().max(1e-3);
             for (x, w) in v.iter_mut().zip(w) {
                 *x = if *w > 0.0 { (*x - mean) / sd } else { 0.0 };
@@ -249,6 +244,20 @@ impl Signature {
         }
         out
     }
+}
+
+/// The sum of `f` over `a` and `b` in eight lanes: one long chain of dependent adds is
+/// what made these sums slow.
+fn lane_sum(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) -> f32 {
+    let whole = a.len() - a.len() % LANES;
+    let mut lanes = [0f32; LANES];
+    for (ca, cb) in a[..whole].chunks_exact(LANES).zip(b[..whole].chunks_exact(LANES)) {
+        for l in 0..LANES {
+            lanes[l] += f(ca[l], cb[l]);
+        }
+    }
+    let tail: f32 = a[whole..].iter().zip(&b[whole..]).map(|(&x, &y)| f(x, y)).sum();
+    lanes.iter().sum::<f32>() + tail
 }
 
 /// Lanes of the correlation's sums.
