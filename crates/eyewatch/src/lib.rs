@@ -833,6 +833,62 @@ impl<'a> Patch<'a> {
 
     /// The correlation with the patch of `b` (as wide as this image) shifted by `shift`.
     fn ncc(&self, b: &[f32], shift: [i64; 2]) -> f64 {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            return unsafe { self.ncc_avx2(b, shift) };
+        }
+        self.ncc_in(b, shift)
+    }
+
+    /// [`Patch::ncc`] with its eight lanes in one AVX register (the compiler left them in
+    /// two SSE halves with scalar loads): the same adds and multiplies per lane, so the same
+    /// result.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn ncc_avx2(&self, b: &[f32], shift: [i64; 2]) -> f64 {
+        use std::arch::x86_64::*;
+        let (mut sb, mut sbb, mut sab) = (
+            _mm256_setzero_ps(),
+            _mm256_setzero_ps(),
+            _mm256_setzero_ps(),
+        );
+        let (mut tb, mut tbb, mut tab) = (0f32, 0f32, 0f32);
+        let (size, width) = (self.size, self.width);
+        let (bx, by) = (
+            (self.origin[0] as i64 + shift[0]) as usize,
+            (self.origin[1] as i64 + shift[1]) as usize,
+        );
+        for y in 0..size {
+            let row_a = &self.a[(self.origin[1] + y) * width + self.origin[0]..][..size];
+            let row_b = &b[(by + y) * width + bx..][..size];
+            let (chunks_a, chunks_b) = (row_a.chunks_exact(LANES), row_b.chunks_exact(LANES));
+            for (&va, &vb) in chunks_a.remainder().iter().zip(chunks_b.remainder()) {
+                tb += vb;
+                tbb += vb * vb;
+                tab += va * vb;
+            }
+            for (ca, cb) in chunks_a.zip(chunks_b) {
+                // SAFETY: both chunks hold eight f32.
+                let (va, vb) = unsafe { (_mm256_loadu_ps(ca.as_ptr()), _mm256_loadu_ps(cb.as_ptr())) };
+                sb = _mm256_add_ps(sb, vb);
+                sbb = _mm256_add_ps(sbb, _mm256_mul_ps(vb, vb));
+                sab = _mm256_add_ps(sab, _mm256_mul_ps(va, vb));
+            }
+        }
+        let lanes = |v: __m256| {
+            let mut out = [0f32; LANES];
+            // SAFETY: `out` holds eight f32.
+            unsafe { _mm256_storeu_ps(out.as_mut_ptr(), v) };
+            out
+        };
+        self.ncc_of([lanes(sb), lanes(sbb), lanes(sab)], [tb, tbb, tab])
+    }
+
+    fn ncc_in(&self, b: &[f32], shift: [i64; 2]) -> f64 {
         let (mut sb, mut sbb, mut sab) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
         let (mut tb, mut tbb, mut tab) = (0f32, 0f32, 0f32);
         let (size, width) = (self.size, self.width);
@@ -858,9 +914,16 @@ impl<'a> Patch<'a> {
                 }
             }
         }
+        self.ncc_of([sb, sbb, sab], [tb, tbb, tab])
+    }
+
+    /// The correlation from the lanes and the rows' remainders of the shifted patch's sum,
+    /// sum of squares and product sum.
+    fn ncc_of(&self, lanes: [[f32; LANES]; 3], rest: [f32; 3]) -> f64 {
         let total = |lanes: [f32; LANES], rest: f32| lanes.iter().sum::<f32>() + rest;
         let (sa, saa) = (self.sum, self.squares);
-        let (sb, sbb, sab) = (total(sb, tb), total(sbb, tbb), total(sab, tab));
+        let [sb, sbb, sab] = [0, 1, 2].map(|k| total(lanes[k], rest[k]));
+        let size = self.size;
         let n = (size * size) as f32;
         let cov = sab - sa * sb / n;
         let var = (saa - sa * sa / n) * (sbb - sb * sb / n);
@@ -868,6 +931,30 @@ impl<'a> Patch<'a> {
             f64::from(cov / var.sqrt())
         } else {
             0.0
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_vector_correlation_equals_the_scalar_one_to_the_bit() {
+        let width = 64;
+        let image = |seed: usize| -> Vec<f32> {
+            (0..width * width)
+                .map(|i| ((i * 7919 + seed * 104_729) % 1021) as f32 / 4.0)
+                .collect()
+        };
+        let (a, b) = (image(1), image(2));
+        // Patch sizes with and without a remainder after the lanes.
+        for size in [24, 29, 48] {
+            let patch = Patch::new(&a, width, [8, 8], size);
+            for shift in [[0, 0], [-3, 2], [5, -6]] {
+                let scalar = patch.ncc_in(&b, shift);
+                assert_eq!(patch.ncc(&b, shift).to_bits(), scalar.to_bits(), "{size} {shift:?}");
+            }
         }
     }
 }
