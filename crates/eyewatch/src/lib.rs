@@ -474,10 +474,19 @@ impl EyeWatch {
     /// Centre and radius (half-resolution cells) of the darkest region of the crop, and its
     /// threshold; found on the quarter-resolution image, which is plenty for a pupil.
     fn dark_centre(&self) -> Option<([f64; 2], f64, f32)> {
-        let mut histogram = [0u32; 256];
-        for &v in &self.quarter {
-            histogram[(v as usize).min(255)] += 1;
+        // Four histograms, summed after: counting into one made every increment wait for the
+        // last (neighbouring cells share a level). Through i32: the levels are 0..=255.
+        let mut partial = [[0u32; 256]; 4];
+        let mut chunks = self.quarter.chunks_exact(4);
+        for chunk in &mut chunks {
+            for (h, &v) in partial.iter_mut().zip(chunk) {
+                h[(v as i32).clamp(0, 255) as usize] += 1;
+            }
         }
+        for &v in chunks.remainder() {
+            partial[0][(v as i32).clamp(0, 255) as usize] += 1;
+        }
+        let histogram: [u32; 256] = std::array::from_fn(|k| partial.iter().map(|h| h[k]).sum());
         let total = self.quarter.len() as u32;
         let at = |fraction: f64| {
             let target = (f64::from(total) * fraction) as u32;
