@@ -465,6 +465,14 @@ impl EyeWatch {
         self.cells.resize(cw * ch, 0.0);
         for cy in 0..ch {
             let y = origin[1] + cy * HALF;
+            // The rows four cells on, asked for now: the frame is new in memory, and without
+            // this the halving waited on it for a fifth of the watchdog's time.
+            if cy + PREFETCH_CELLS < ch {
+                for dy in 0..HALF {
+                    let row = y + PREFETCH_CELLS * HALF + dy;
+                    prefetch(&pixels[row * self.width + origin[0]..][..cw * HALF]);
+                }
+            }
             let a = &pixels[y * self.width + origin[0]..][..cw * HALF];
             let b = &pixels[(y + 1) * self.width + origin[0]..][..cw * HALF];
             halve_rows(a, b, &mut self.cells[cy * cw..(cy + 1) * cw]);
@@ -683,6 +691,21 @@ impl EyeWatch {
     }
 }
 
+/// How far ahead (cells) the halving asks for the frame's rows.
+const PREFETCH_CELLS: usize = 4;
+
+/// Asks for `bytes`' cache lines ahead of their use.
+fn prefetch(bytes: &[u8]) {
+    #[cfg(target_arch = "x86_64")]
+    for line in bytes.chunks(64) {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        // SAFETY: a prefetch never faults, and the address is inside `bytes`.
+        unsafe { _mm_prefetch::<_MM_HINT_T0>(line.as_ptr().cast()) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = bytes;
+}
+
 /// Cells of the half-resolution image per block of the loops below: fixed-size blocks let
 /// the compiler turn the pairwise sums into vector shuffles.
 const BLOCK: usize = 16;
@@ -882,7 +905,8 @@ impl<'a> Patch<'a> {
             }
             for (ca, cb) in chunks_a.zip(chunks_b) {
                 // SAFETY: both chunks hold eight f32.
-                let (va, vb) = unsafe { (_mm256_loadu_ps(ca.as_ptr()), _mm256_loadu_ps(cb.as_ptr())) };
+                let (va, vb) =
+                    unsafe { (_mm256_loadu_ps(ca.as_ptr()), _mm256_loadu_ps(cb.as_ptr())) };
                 sb = _mm256_add_ps(sb, vb);
                 sbb = _mm256_add_ps(sbb, _mm256_mul_ps(vb, vb));
                 sab = _mm256_add_ps(sab, _mm256_mul_ps(va, vb));
@@ -962,7 +986,11 @@ mod tests {
             let patch = Patch::new(&a, width, [8, 8], size);
             for shift in [[0, 0], [-3, 2], [5, -6]] {
                 let scalar = patch.ncc_in(&b, shift);
-                assert_eq!(patch.ncc(&b, shift).to_bits(), scalar.to_bits(), "{size} {shift:?}");
+                assert_eq!(
+                    patch.ncc(&b, shift).to_bits(),
+                    scalar.to_bits(),
+                    "{size} {shift:?}"
+                );
             }
         }
     }

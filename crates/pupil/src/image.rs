@@ -137,7 +137,12 @@ mod avx2 {
                 };
                 _mm256_cvtepi32_ps(_mm256_and_si256(v, byte))
             };
-            let (p00, p01, p10, p11) = (pixel(upper, 0), pixel(upper, 8), pixel(lower, 0), pixel(lower, 8));
+            let (p00, p01, p10, p11) = (
+                pixel(upper, 0),
+                pixel(upper, 8),
+                pixel(lower, 0),
+                pixel(lower, 8),
+            );
             let fx = _mm256_sub_ps(x, _mm256_cvtepi32_ps(xi));
             let fy = _mm256_sub_ps(y, _mm256_cvtepi32_ps(yi));
             // As `bilinear`: p0 + (p1 - p0) * f, no fused multiply-add.

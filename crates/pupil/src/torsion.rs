@@ -251,12 +251,19 @@ impl Signature {
 fn lane_sum(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) -> f32 {
     let whole = a.len() - a.len() % LANES;
     let mut lanes = [0f32; LANES];
-    for (ca, cb) in a[..whole].chunks_exact(LANES).zip(b[..whole].chunks_exact(LANES)) {
+    for (ca, cb) in a[..whole]
+        .chunks_exact(LANES)
+        .zip(b[..whole].chunks_exact(LANES))
+    {
         for l in 0..LANES {
             lanes[l] += f(ca[l], cb[l]);
         }
     }
-    let tail: f32 = a[whole..].iter().zip(&b[whole..]).map(|(&x, &y)| f(x, y)).sum();
+    let tail: f32 = a[whole..]
+        .iter()
+        .zip(&b[whole..])
+        .map(|(&x, &y)| f(x, y))
+        .sum();
     lanes.iter().sum::<f32>() + tail
 }
 
@@ -516,7 +523,11 @@ mod tests {
     #[test]
     fn the_vector_sums_equal_the_scalar_ones_to_the_bit() {
         let data: Vec<Vec<f32>> = (0..6)
-            .map(|k| (0..720).map(|i| ((i * 37 + k * 11) % 97) as f32 / 9.7 - 5.0).collect())
+            .map(|k| {
+                (0..720)
+                    .map(|i| ((i * 37 + k * 11) % 97) as f32 / 9.7 - 5.0)
+                    .collect()
+            })
             .collect();
         let v = [0, 1, 2, 3, 4, 5].map(|k| &data[k][..]);
         assert_eq!(lane_sums(v), scalar_lane_sums(v));
