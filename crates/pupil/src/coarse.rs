@@ -91,6 +91,13 @@ impl Coarse {
         self.cells.clear();
         self.cells.resize(cw * ch, 0);
         for cy in 0..ch {
+            // The rows two cells on, asked for now: the frame is new in memory.
+            if cy + 2 < ch {
+                for dy in 0..CELL {
+                    let row = window.y0 + (cy + 2) * CELL + dy;
+                    crate::image::prefetch(&image.row(row)[window.x0..window.x0 + cw * CELL]);
+                }
+            }
             let out = &mut self.cells[cy * cw..(cy + 1) * cw];
             for dy in 0..CELL {
                 let row = &image.row(window.y0 + cy * CELL + dy)[window.x0..window.x0 + cw * CELL];
@@ -199,10 +206,20 @@ impl Coarse {
 /// its darkest substantial mode (the pupil), whatever the exposure. `None` when the window
 /// has no contrast at all.
 fn dark_threshold(cells: &[u16], min_cells: f64) -> Option<u16> {
-    let mut histogram = [0f64; 256];
-    for &c in cells {
-        histogram[usize::from(c / 16)] += 1.0;
+    // Four counts interleaved, summed after: neighbouring cells share a level, and counting
+    // into one made every increment wait for the last.
+    let mut partial = [[0u32; 256]; 4];
+    let mut chunks = cells.chunks_exact(4);
+    for chunk in &mut chunks {
+        for (h, &c) in partial.iter_mut().zip(chunk) {
+            h[usize::from(c / 16)] += 1;
+        }
     }
+    for &c in chunks.remainder() {
+        partial[0][usize::from(c / 16)] += 1;
+    }
+    let histogram: [f64; 256] =
+        std::array::from_fn(|k| f64::from(partial.iter().map(|h| h[k]).sum::<u32>()));
     // The dark level: where the darkest min_cells/2 cells end.
     let mut seen = 0.0;
     let mut dark = 0;

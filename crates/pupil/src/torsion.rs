@@ -413,32 +413,32 @@ pub fn measure(
         None => (0, ACQUIRE_BINS),
     };
     let scan = |reference: &Signature, from: i64, to: i64| {
-        let mut best: Option<(i64, f64)> = None;
+        let mut best: Option<(i64, f64, f64)> = None;
         let mut values = Vec::with_capacity((to - from + 1) as usize);
         for s in from..=to {
-            let (c, _) = current.correlation(reference, s);
+            let (c, n) = current.correlation(reference, s);
             values.push(c);
-            if best.is_none_or(|(_, b)| c > b) {
-                best = Some((s, c));
+            if best.is_none_or(|(_, b, _)| c > b) {
+                best = Some((s, c, n));
             }
         }
         best.map(|b| (b, values))
     };
-    let ((mut peak_shift, tracked), _) = scan(reference, centre - reach, centre + reach)?;
+    let ((mut peak_shift, tracked, _), _) = scan(reference, centre - reach, centre + reach)?;
     // A best match on the tracking window's edge is no peak, and one far worse than the
     // previous frame's is another: the iris turned (or the image jumped, after a saccade)
     // further than tracking follows. Search the whole range again.
     if let Some(previous) = previous
         && ((peak_shift - centre).abs() >= reach || tracked < previous.peak - PEAK_DROP)
     {
-        let ((shift, best), _) = scan(reference, -ACQUIRE_BINS, ACQUIRE_BINS)?;
+        let ((shift, best, _), _) = scan(reference, -ACQUIRE_BINS, ACQUIRE_BINS)?;
         if best > tracked {
             peak_shift = shift;
         }
     }
     // Second pass: mask the angles that disagree at the peak (lids over the iris, lashes).
     let agreeing = reference.masked(&disagreement_mask(reference, current, peak_shift));
-    let ((shift, peak), values) = scan(&agreeing, peak_shift - 2, peak_shift + 2)?;
+    let ((shift, peak, n), values) = scan(&agreeing, peak_shift - 2, peak_shift + 2)?;
     let k = (shift - (peak_shift - 2)) as usize;
     if k == 0 || k + 1 >= values.len() {
         return None;
@@ -449,7 +449,6 @@ pub fn measure(
         return None;
     }
     let offset = 0.5 * (l - r) / curvature;
-    let (_, n) = current.correlation(&agreeing, shift);
     let independent = (n / CORRELATION_SAMPLES).max(1.0);
     let sigma_bins = ((1.0 - peak).max(1e-4) / (independent * -curvature)).sqrt();
     Some(TorsionEstimate {
@@ -462,29 +461,42 @@ pub fn measure(
 /// Per-angle weights for the reference's angles: 0 where the two signatures, aligned at
 /// `shift`, differ far more than elsewhere.
 fn disagreement_mask(reference: &Signature, current: &Signature, shift: i64) -> Vec<f32> {
-    let mut error = vec![0f32; ANGLES];
-    let mut count = vec![0f32; ANGLES];
+    let (mut error, mut count) = ([0f32; ANGLES], [0f32; ANGLES]);
+    let s = wrap(shift);
     for ring in 0..RINGS {
         let base = ring * ANGLES;
-        for m in 0..ANGLES {
-            let j = base + wrap(m as i64 + shift);
-            let w = reference.weights[base + m] * current.weights[j];
-            let d = reference.values[base + m] - current.values[j];
-            error[m] += w * d * d;
-            count[m] += w;
+        // ref[m] against cur[m + shift], in the two contiguous runs of the wrap.
+        for (from, to, j0) in [(0, ANGLES - s, s), (ANGLES - s, ANGLES, 0)] {
+            let r = base + from..base + to;
+            let c = base + j0..base + j0 + (to - from);
+            let (rv, rw) = (&reference.values[r.clone()], &reference.weights[r]);
+            let (cv, cw) = (&current.values[c.clone()], &current.weights[c]);
+            let out = error[from..to].iter_mut().zip(&mut count[from..to]);
+            for ((((e, n), rv), rw), (cv, cw)) in out.zip(rv).zip(rw).zip(cv.iter().zip(cw)) {
+                let w = rw * cw;
+                let d = rv - cv;
+                *e += w * d * d;
+                *n += w;
+            }
         }
     }
-    let rms: Vec<f32> = error
-        .iter()
-        .zip(&count)
-        .map(|(e, n)| if *n > 0.0 { (e / n).sqrt() } else { f32::NAN })
-        .collect();
+    // The rms per angle, with four more on each side for the smoothing's wrap.
+    const SMOOTH: usize = 4;
+    let mut rms = [0f32; ANGLES + 2 * SMOOTH];
+    for (k, v) in rms.iter_mut().enumerate() {
+        let m = (k + ANGLES - SMOOTH) % ANGLES;
+        *v = if count[m] > 0.0 {
+            (error[m] / count[m]).sqrt()
+        } else {
+            f32::NAN
+        };
+    }
     // Smooth over ±4 bins: a lid hides a sector, not single angles.
-    let smooth: Vec<f32> = (0..ANGLES)
-        .map(|m| {
+    let smooth: Vec<f32> = rms
+        .windows(2 * SMOOTH + 1)
+        .map(|window| {
             let (mut s, mut n) = (0.0, 0.0);
-            for d in -4i64..=4 {
-                let v = rms[wrap(m as i64 + d)];
+            for &v in window {
                 if v.is_finite() {
                     s += v;
                     n += 1.0;
