@@ -274,7 +274,7 @@ const LANES: usize = 8;
 /// [`LANES`]), lane by lane. Masked samples are zero, so products need no weights.
 fn lane_sums(v: [&[f32]; 6]) -> [[f32; LANES]; 4] {
     let len = v[0].len();
-    assert!(len % LANES == 0 && v.iter().all(|s| s.len() == len));
+    assert!(len.is_multiple_of(LANES) && v.iter().all(|s| s.len() == len));
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2, checked just above; the lengths are asserted.
@@ -288,6 +288,8 @@ fn scalar_lane_sums(v: [&[f32]; 6]) -> [[f32; LANES]; 4] {
     let [rv, rw, rq, cv, cw, cq] = v;
     let mut sums = [[0f32; LANES]; 4];
     for k0 in (0..len).step_by(LANES) {
+        // Lane by lane, as the vector version adds them.
+        #[allow(clippy::needless_range_loop)]
         for l in 0..LANES {
             let k = k0 + l;
             sums[0][l] += rv[k] * cv[k];
