@@ -8,6 +8,10 @@
 //! wire bytes put and decoded bare. The latency is from the features' publication to the
 //! beam interface's decoding of the gate, 224 Hz, paced.
 //!
+//! `cargo bench -p transport --bench gating_path -- topology` instead compares the router's
+//! extra hop with direct links: the same four processes as a chain of peers, each linked to
+//! the one before it alone (gossip off), all signed.
+//!
 //! Only the transport and the signatures are measured: the relays do no solving. The
 //! processes are this same binary, re-run with EYEGATE_BENCH_ROLE set.
 
@@ -54,11 +58,69 @@ fn identity(names: &Names, me: &str) -> Identity {
     Identity::new(signer, Some(trust))
 }
 
-fn bus(names: &Names, me: &str, mode: ZenohMode, endpoint: &str) -> Bus {
-    let (listen, connect) = match mode {
-        ZenohMode::Router => (vec![endpoint.to_owned()], vec![]),
-        _ => (vec![], vec![endpoint.to_owned()]),
+/// How the path's processes are linked.
+#[derive(Clone, Copy, PartialEq)]
+enum Topology {
+    /// Every process a client of the first one's router, as the nodes of a host are.
+    Router,
+    /// Each process a peer linked to the one before it alone (gossip off): no router hop.
+    Direct,
+}
+
+/// The processes' endpoints: the router's, or each peer's own (producer, solver, arbiter).
+fn endpoints(topology: Topology) -> Vec<String> {
+    let port = || {
+        std::net::TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.local_addr())
+            .map(|a| a.port())
+            .unwrap()
     };
+    let count = if topology == Topology::Router { 1 } else { 3 };
+    (0..count)
+        .map(|_| format!("tcp/127.0.0.1:{}", port()))
+        .collect()
+}
+
+/// The bus of process `index` of the path (0 producer, 1 solver, 2 arbiter, 3 beam).
+fn path_bus(
+    names: &Names,
+    me: &str,
+    topology: Topology,
+    endpoints: &[String],
+    index: usize,
+) -> Bus {
+    match topology {
+        Topology::Router if index == 0 => {
+            bus(names, me, ZenohMode::Router, endpoints[0].clone(), None)
+        }
+        Topology::Router => bus(
+            names,
+            me,
+            ZenohMode::Client,
+            None,
+            Some(endpoints[0].clone()),
+        ),
+        Topology::Direct => bus(
+            names,
+            me,
+            ZenohMode::Peer,
+            endpoints.get(index).cloned(),
+            index.checked_sub(1).map(|i| endpoints[i].clone()),
+        ),
+    }
+}
+
+fn bus(
+    names: &Names,
+    me: &str,
+    mode: ZenohMode,
+    listen: impl Into<Option<String>>,
+    connect: Option<String>,
+) -> Bus {
+    let (listen, connect) = (
+        listen.into().into_iter().collect(),
+        connect.into_iter().collect(),
+    );
     Bus::open(
         &BusConfig {
             mode,
@@ -118,8 +180,9 @@ fn features() -> Features {
 }
 
 /// The solver's and the arbiter's part: each message in gives one out, its stamp carried.
-fn relay(role: &str, names: &Names, endpoint: &str, signed: bool) {
-    let bus = bus(names, role, ZenohMode::Client, endpoint);
+fn relay(role: &str, names: &Names, topology: Topology, endpoints: &[String], signed: bool) {
+    let index = if role == "solver" { 1 } else { 2 };
+    let bus = path_bus(names, role, topology, endpoints, index);
     let (tx, rx) = mpsc::channel::<messages::FrameStamp>();
     let _sub = match role {
         "solver" => subscribe(&bus, &names.features(CameraId::Left), signed, move |f| {
@@ -151,8 +214,8 @@ fn relay(role: &str, names: &Names, endpoint: &str, signed: bool) {
 }
 
 /// The beam interface's part: the path's latency per gate, printed as one line of µs.
-fn sink(names: &Names, endpoint: &str, signed: bool) {
-    let bus = bus(names, "beam", ZenohMode::Client, endpoint);
+fn sink(names: &Names, topology: Topology, endpoints: &[String], signed: bool) {
+    let bus = path_bus(names, "beam", topology, endpoints, 3);
     let (tx, rx) = mpsc::channel::<(u64, i64)>();
     let _sub = subscribe(&bus, &names.gate(), signed, move |g: Gate| {
         let now = now_ns();
@@ -171,11 +234,25 @@ fn sink(names: &Names, endpoint: &str, signed: bool) {
     println!("LATENCIES {}", us.join(" "));
 }
 
-fn child(role: &str, names: &Names, endpoint: &str, signed: bool) -> Child {
+fn child(
+    role: &str,
+    names: &Names,
+    topology: Topology,
+    endpoints: &[String],
+    signed: bool,
+) -> Child {
     Command::new(std::env::current_exe().unwrap())
         .env("EYEGATE_BENCH_ROLE", role)
         .env("EYEGATE_BENCH_ROOM", names.room().as_str())
-        .env("EYEGATE_BENCH_ENDPOINT", endpoint)
+        .env("EYEGATE_BENCH_ENDPOINTS", endpoints.join(" "))
+        .env(
+            "EYEGATE_BENCH_DIRECT",
+            if topology == Topology::Direct {
+                "1"
+            } else {
+                "0"
+            },
+        )
         .env("EYEGATE_BENCH_SIGNED", if signed { "1" } else { "0" })
         .stdout(if role == "sink" {
             std::process::Stdio::piped()
@@ -187,26 +264,23 @@ fn child(role: &str, names: &Names, endpoint: &str, signed: bool) -> Child {
 }
 
 /// One run of the path: the latencies in µs.
-fn run(signed: bool) -> Vec<f64> {
+fn run(signed: bool, topology: Topology) -> Vec<f64> {
     let names = Names::new(
         Room::new(&format!(
-            "bench-path-{}-{}",
+            "bench-path-{}-{}-{}",
             std::process::id(),
-            u8::from(signed)
+            u8::from(signed),
+            u8::from(topology == Topology::Direct)
         ))
         .unwrap(),
     );
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .unwrap();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    let router = bus(&names, "detector-left", ZenohMode::Router, &endpoint);
-    let features_out = router.publisher(&names.features(CameraId::Left)).unwrap();
-    let sink = child("sink", &names, &endpoint, signed);
+    let endpoints = endpoints(topology);
+    let producer = path_bus(&names, "detector-left", topology, &endpoints, 0);
+    let features_out = producer.publisher(&names.features(CameraId::Left)).unwrap();
+    let sink = child("sink", &names, topology, &endpoints, signed);
     let relays = [
-        child("solver", &names, &endpoint, signed),
-        child("arbiter", &names, &endpoint, signed),
+        child("solver", &names, topology, &endpoints, signed),
+        child("arbiter", &names, topology, &endpoints, signed),
     ];
     // Time for the three clients to connect and declare their subscriptions.
     std::thread::sleep(Duration::from_secs(3));
@@ -244,15 +318,23 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 fn main() {
     if let Ok(role) = std::env::var("EYEGATE_BENCH_ROLE") {
         let room = std::env::var("EYEGATE_BENCH_ROOM").unwrap();
-        let endpoint = std::env::var("EYEGATE_BENCH_ENDPOINT").unwrap();
+        let endpoints: Vec<String> = std::env::var("EYEGATE_BENCH_ENDPOINTS")
+            .unwrap()
+            .split(' ')
+            .map(str::to_owned)
+            .collect();
+        let topology = match std::env::var("EYEGATE_BENCH_DIRECT").as_deref() {
+            Ok("1") => Topology::Direct,
+            _ => Topology::Router,
+        };
         let signed = std::env::var("EYEGATE_BENCH_SIGNED").as_deref() == Ok("1");
         let names = Names::new(Room::new(&room).unwrap());
         if !set_fifo(50) {
             eprintln!("  ({role}: SCHED_FIFO refused: normal priority)");
         }
         match role.as_str() {
-            "sink" => sink(&names, &endpoint, signed),
-            _ => relay(&role, &names, &endpoint, signed),
+            "sink" => sink(&names, topology, &endpoints, signed),
+            _ => relay(&role, &names, topology, &endpoints, signed),
         }
         return;
     }
@@ -260,34 +342,79 @@ fn main() {
         "gating path, features -> solver -> arbiter -> beam interface, {RATE_HZ} Hz, {SAMPLES} samples each, features of {} B:",
         messages::encode(&features()).len()
     );
+    // `-- topology`: the router against direct links, both signed as the nodes are; else
+    // signed against unsigned through the router.
+    let topology = std::env::args().any(|a| a == "topology");
+    let runs: Vec<(bool, Topology, &str)> = if topology {
+        println!(
+            "  (signed; router: every process a client of the first; direct: a chain of peers, gossip off)"
+        );
+        [
+            Topology::Router,
+            Topology::Direct,
+            Topology::Router,
+            Topology::Direct,
+        ]
+        .into_iter()
+        .map(|t| {
+            (
+                true,
+                t,
+                if t == Topology::Router {
+                    "router"
+                } else {
+                    "direct"
+                },
+            )
+        })
+        .collect()
+    } else {
+        [false, true, false, true]
+            .into_iter()
+            .map(|signed| {
+                (
+                    signed,
+                    Topology::Router,
+                    if signed { "signed" } else { "unsigned" },
+                )
+            })
+            .collect()
+    };
     // Alternated, twice each: a drift of the machine during the run shows as a difference
     // between the two runs of the same kind.
     let mut rows = Vec::new();
-    for signed in [false, true, false, true] {
-        let mut us = run(signed);
-        assert!(us.len() >= SAMPLES / 2, "the path lost its samples");
+    for &(signed, topology, label) in &runs {
+        let mut us = run(signed, topology);
+        assert!(
+            us.len() >= SAMPLES / 2,
+            "the path lost its samples ({label})"
+        );
         us.sort_by(f64::total_cmp);
         let (p50, p99) = (percentile(&us, 50.0), percentile(&us, 99.0));
         println!(
-            "  {:<9} n={} p50 {p50:.0} us, p99 {p99:.0} us, p99.9 {:.0} us, max {:.0} us",
-            if signed { "signed" } else { "unsigned" },
+            "  {label:<9} n={} p50 {p50:.0} us, p99 {p99:.0} us, p99.9 {:.0} us, max {:.0} us",
             us.len(),
             percentile(&us, 99.9),
             percentile(&us, 100.0),
         );
-        rows.push((signed, p50, p99));
+        rows.push((label, p50, p99));
     }
-    let mean = |signed: bool, k: usize| {
+    let mean = |label: &str, k: usize| {
         let v: Vec<f64> = rows
             .iter()
-            .filter(|r| r.0 == signed)
+            .filter(|r| r.0 == label)
             .map(|r| if k == 0 { r.1 } else { r.2 })
             .collect();
         v.iter().sum::<f64>() / v.len() as f64
     };
+    let (base, other, what) = if topology {
+        ("router", "direct", "direct links change")
+    } else {
+        ("unsigned", "signed", "signatures add")
+    };
     println!(
-        "  signatures add p50 {:+.0} us, p99 {:+.0} us (means of the two runs each)",
-        mean(true, 0) - mean(false, 0),
-        mean(true, 1) - mean(false, 1)
+        "  {what} p50 {:+.0} us, p99 {:+.0} us (means of the two runs each)",
+        mean(other, 0) - mean(base, 0),
+        mean(other, 1) - mean(base, 1)
     );
 }

@@ -1,9 +1,9 @@
 //! Typed Zenoh topics: one session per process, configured from the launch file.
 //!
 //! Defaults are the safe ones for a clinic: listening only where told (loopback unless the
-//! launch file names the clinic's addresses), multicast scouting off, gossip on (it only
-//! travels over existing links), and the low-latency transport for small messages. On one
-//! host the launcher is the router and every node its client.
+//! launch file names the clinic's addresses), multicast scouting and gossip off (every link
+//! is one the launch file or the command line names), and the low-latency transport for
+//! small messages. On one host the launcher is the router and every node its client.
 
 use std::marker::PhantomData;
 use std::sync::{Arc, Mutex};
@@ -90,7 +90,9 @@ fn realtime_ns() -> i64 {
 pub enum ZenohMode {
     /// Routes for its clients: the launcher of each host.
     Router,
-    /// Talks directly to other peers it meets.
+    /// Talks directly to the peers and routers it links to (listens for or connects to),
+    /// and learns of no others: a fixed topology. (A peer mesh found by gossip deadlocked
+    /// in Zenoh 1.10.2.)
     Peer,
     /// Talks only through the router it connects to: every node. Clients never gossip, so
     /// the graph's links do not churn when nodes come and go.
@@ -209,9 +211,9 @@ impl BusConfig {
         set("connect/timeout_ms", "3000".into())?;
         set("connect/exit_on_failure", "false".into())?;
         set("scouting/multicast/enabled", "false".into())?;
-        // A router's links are the launch file's alone: it learns no other host's addresses.
-        let gossip = self.mode != ZenohMode::Router;
-        set("scouting/gossip/enabled", gossip.to_string())?;
+        // Every process's links are the ones it is told: a router learns no other host's
+        // addresses, a peer no other peers (clients never gossip).
+        set("scouting/gossip/enabled", "false".into())?;
         if self.low_latency {
             set("transport/unicast/lowlatency", "true".into())?;
             set("transport/unicast/qos/enabled", "false".into())?;
