@@ -25,8 +25,9 @@ pub struct LaunchFile {
     /// with `eyegate keys generate` and handed out).
     #[serde(default)]
     pub generate_keys: bool,
-    /// Keep this host's CPUs from sleeping while the graph runs (no deep idle states, and an
-    /// idle-priority spinner on each CPU): a CPU the gating path wakes is then already running.
+    /// Keep this host's CPUs from sleeping while the graph runs (a latency request of 0: where
+    /// the kernel has an idle driver, idle CPUs poll): a CPU the gating path wakes is then
+    /// already running.
     /// For a host that runs the gate; it costs the CPUs' idle time (and their power).
     #[serde(default)]
     pub keep_cpus_awake: bool,

@@ -77,36 +77,9 @@ impl CpuSet {
     }
 }
 
-/// Pins the calling thread to `cpu` under SCHED_IDLE: it then runs only when nothing else
-/// on that CPU wants to.
-pub fn this_thread_idle_on(cpu: usize) -> std::io::Result<()> {
-    CpuSet::of(&[cpu]).apply_to_this_thread()?;
-    let param = libc::sched_param { sched_priority: 0 };
-    // SAFETY: plain syscall on the calling thread with a valid parameter.
-    if unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } != 0 {
-        return Err(std::io::Error::last_os_error());
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn a_thread_goes_idle_on_one_of_the_allowed_cpus() {
-        let cpus = allowed_cpus().unwrap();
-        assert!(!cpus.is_empty());
-        let cpu = *cpus.last().unwrap();
-        let (policy, now_allowed) = std::thread::spawn(move || {
-            this_thread_idle_on(cpu).unwrap();
-            (policy_of_this_thread(), allowed_cpus().unwrap())
-        })
-        .join()
-        .unwrap();
-        assert_eq!(policy, libc::SCHED_IDLE);
-        assert_eq!(now_allowed, vec![cpu]);
-    }
 
     #[test]
     fn a_cpu_set_holds_the_thread_and_is_read_back_by_pid() {
