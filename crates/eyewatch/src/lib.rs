@@ -889,14 +889,7 @@ impl<'a> Patch<'a> {
             _mm256_setzero_ps(),
         );
         let (mut tb, mut tbb, mut tab) = (0f32, 0f32, 0f32);
-        let (size, width) = (self.size, self.width);
-        let (bx, by) = (
-            (self.origin[0] as i64 + shift[0]) as usize,
-            (self.origin[1] as i64 + shift[1]) as usize,
-        );
-        for y in 0..size {
-            let row_a = &self.a[(self.origin[1] + y) * width + self.origin[0]..][..size];
-            let row_b = &b[(by + y) * width + bx..][..size];
+        for (row_a, row_b) in self.rows(b, shift) {
             let (chunks_a, chunks_b) = (row_a.chunks_exact(LANES), row_b.chunks_exact(LANES));
             for (&va, &vb) in chunks_a.remainder().iter().zip(chunks_b.remainder()) {
                 tb += vb;
@@ -924,14 +917,7 @@ impl<'a> Patch<'a> {
     fn ncc_in(&self, b: &[f32], shift: [i64; 2]) -> f64 {
         let (mut sb, mut sbb, mut sab) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
         let (mut tb, mut tbb, mut tab) = (0f32, 0f32, 0f32);
-        let (size, width) = (self.size, self.width);
-        let (bx, by) = (
-            (self.origin[0] as i64 + shift[0]) as usize,
-            (self.origin[1] as i64 + shift[1]) as usize,
-        );
-        for y in 0..size {
-            let row_a = &self.a[(self.origin[1] + y) * width + self.origin[0]..][..size];
-            let row_b = &b[(by + y) * width + bx..][..size];
+        for (row_a, row_b) in self.rows(b, shift) {
             let (chunks_a, chunks_b) = (row_a.chunks_exact(LANES), row_b.chunks_exact(LANES));
             for (&va, &vb) in chunks_a.remainder().iter().zip(chunks_b.remainder()) {
                 tb += vb;
@@ -948,6 +934,25 @@ impl<'a> Patch<'a> {
             }
         }
         self.ncc_of([sb, sbb, sab], [tb, tbb, tab])
+    }
+
+    /// The patch's rows beside those of `b`'s patch shifted by `shift`.
+    fn rows<'b>(
+        &self,
+        b: &'b [f32],
+        shift: [i64; 2],
+    ) -> impl Iterator<Item = (&'a [f32], &'b [f32])> {
+        let (a, size, width, origin) = (self.a, self.size, self.width, self.origin);
+        let (bx, by) = (
+            (origin[0] as i64 + shift[0]) as usize,
+            (origin[1] as i64 + shift[1]) as usize,
+        );
+        (0..size).map(move |y| {
+            (
+                &a[(origin[1] + y) * width + origin[0]..][..size],
+                &b[(by + y) * width + bx..][..size],
+            )
+        })
     }
 
     /// The correlation from the lanes and the rows' remainders of the shifted patch's sum,
