@@ -888,14 +888,10 @@ impl<'a> Patch<'a> {
             _mm256_setzero_ps(),
             _mm256_setzero_ps(),
         );
-        let (mut tb, mut tbb, mut tab) = (0f32, 0f32, 0f32);
+        let mut rest = [0f32; 3];
         for (row_a, row_b) in self.rows(b, shift) {
             let (chunks_a, chunks_b) = (row_a.chunks_exact(LANES), row_b.chunks_exact(LANES));
-            for (&va, &vb) in chunks_a.remainder().iter().zip(chunks_b.remainder()) {
-                tb += vb;
-                tbb += vb * vb;
-                tab += va * vb;
-            }
+            Self::add_rest(&mut rest, chunks_a.remainder(), chunks_b.remainder());
             for (ca, cb) in chunks_a.zip(chunks_b) {
                 // SAFETY: both chunks hold eight f32.
                 let (va, vb) =
@@ -911,19 +907,15 @@ impl<'a> Patch<'a> {
             unsafe { _mm256_storeu_ps(out.as_mut_ptr(), v) };
             out
         };
-        self.ncc_of([lanes(sb), lanes(sbb), lanes(sab)], [tb, tbb, tab])
+        self.ncc_of([lanes(sb), lanes(sbb), lanes(sab)], rest)
     }
 
     fn ncc_in(&self, b: &[f32], shift: [i64; 2]) -> f64 {
         let (mut sb, mut sbb, mut sab) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
-        let (mut tb, mut tbb, mut tab) = (0f32, 0f32, 0f32);
+        let mut rest = [0f32; 3];
         for (row_a, row_b) in self.rows(b, shift) {
             let (chunks_a, chunks_b) = (row_a.chunks_exact(LANES), row_b.chunks_exact(LANES));
-            for (&va, &vb) in chunks_a.remainder().iter().zip(chunks_b.remainder()) {
-                tb += vb;
-                tbb += vb * vb;
-                tab += va * vb;
-            }
+            Self::add_rest(&mut rest, chunks_a.remainder(), chunks_b.remainder());
             for (ca, cb) in chunks_a.zip(chunks_b) {
                 for k in 0..LANES {
                     let (va, vb) = (ca[k], cb[k]);
@@ -933,7 +925,16 @@ impl<'a> Patch<'a> {
                 }
             }
         }
-        self.ncc_of([sb, sbb, sab], [tb, tbb, tab])
+        self.ncc_of([sb, sbb, sab], rest)
+    }
+
+    /// The rows' remainders after the lanes into `rest` (sum, sum of squares, product sum).
+    fn add_rest(rest: &mut [f32; 3], a: &[f32], b: &[f32]) {
+        for (&va, &vb) in a.iter().zip(b) {
+            rest[0] += vb;
+            rest[1] += vb * vb;
+            rest[2] += va * vb;
+        }
     }
 
     /// The patch's rows beside those of `b`'s patch shifted by `shift`.
