@@ -218,6 +218,19 @@ pub struct Gate {
     pub stamp: Option<FrameStamp>,
     pub calibration_id: CalibrationId,
     pub plan_id: PlanId,
+    /// Per camera (left, right), the newest watchdog verdict this verdict used.
+    pub motion: [Option<MotionHeld>; 2],
+}
+
+/// A watchdog verdict as the arbiter held it. The motion deadline counts from its receipt,
+/// which only the arbiter knows: re-processing a recording takes it from here.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct MotionHeld {
+    pub frame_id: u64,
+    /// The verdict's own `produced_ns` (a stalled camera's verdicts repeat a frame).
+    pub produced_ns: i64,
+    /// When the arbiter received it (its CLOCK_REALTIME, as the gate's `produced_ns`).
+    pub received_ns: i64,
 }
 
 impl Gate {

@@ -32,7 +32,7 @@ pub use features::{
     TorsionSample,
 };
 pub use frame::{CameraId, FRAME_HEADER_TYPE, FrameFlags, FrameHeader, PixelFormat};
-pub use gate::{ArbiterMode, Gate, GateState, Reason, ReasonSet};
+pub use gate::{ArbiterMode, Gate, GateState, MotionHeld, Reason, ReasonSet};
 pub use gaze::{Conditioning, EyePose, Gaze, GazeSource, PoseUncertainty};
 pub use health::{Health, HealthState};
 pub use ids::{CalibrationId, FrameStamp, PlanId};

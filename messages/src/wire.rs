@@ -4,7 +4,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 /// Bumped on every change to any wire type; a peer with another version is refused.
-pub const WIRE_VERSION: u16 = 5;
+pub const WIRE_VERSION: u16 = 6;
 
 /// A type that travels over Zenoh. Only the types of this crate implement it.
 pub trait Message: Serialize + DeserializeOwned + Bounded {

@@ -47,7 +47,7 @@ fn snake(name: &str) -> String {
 
 #[test]
 fn wire_version_is_pinned() {
-    assert_eq!(WIRE_VERSION, 5);
+    assert_eq!(WIRE_VERSION, 6);
 }
 
 #[test]

@@ -1241,6 +1241,7 @@ fn forged_enable() -> Gate {
         stamp: None,
         calibration_id: Default::default(),
         plan_id: Default::default(),
+        motion: [None, None],
     }
 }
 

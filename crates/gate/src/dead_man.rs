@@ -244,6 +244,7 @@ mod tests {
             stamp: None,
             calibration_id: Default::default(),
             plan_id: Default::default(),
+            motion: [None, None],
         }
     }
 

@@ -10,8 +10,8 @@ use std::collections::BTreeMap;
 
 use messages::{
     ArbiterMode, CalibrationId, CameraId, CameraState, CameraStatus, Command, Gate, GateState,
-    Gaze, GazeSource, Health, HealthState, MissingReason, Motion, MotionFlags, NodeName, PlanId,
-    Reason, ReasonSet,
+    Gaze, GazeSource, Health, HealthState, MissingReason, Motion, MotionFlags, MotionHeld,
+    NodeName, PlanId, Reason, ReasonSet,
 };
 
 /// The measurement's own uncertainty counted against a tolerance: a displacement plus two
@@ -150,8 +150,9 @@ pub struct GateLogic {
     reference: Option<Reference>,
     capture: Option<Capture>,
     gaze: Option<(Gaze, i64)>,
-    /// Each camera's newest motion verdicts with their arrival (monotonic), newest last.
-    motion: [std::collections::VecDeque<(Motion, i64)>; 2],
+    /// Each camera's newest motion verdicts with their arrival (monotonic, realtime), newest
+    /// last.
+    motion: [std::collections::VecDeque<(Motion, i64, i64)>; 2],
     /// The reference epoch in force (0: none).
     epoch: u64,
     cameras: [Option<CameraStatus>; 2],
@@ -395,7 +396,7 @@ impl GateLogic {
             real_ns,
         );
         let history = &mut self.motion[motion.camera.index()];
-        history.push_back((motion, mono_ns));
+        history.push_back((motion, mono_ns, real_ns));
         if history.len() > MOTION_HISTORY {
             history.pop_front();
         }
@@ -654,19 +655,19 @@ impl GateLogic {
             // side: the two arrive in either order), and none of the verdicts around it
             // flagged.
             let history = &self.motion[camera.index()];
-            let mut flags = history.back().map(|(m, _)| m.flags).unwrap_or_default();
+            let mut flags = history.back().map(|(m, ..)| m.flags).unwrap_or_default();
             if let Some((gaze, _)) = &self.gaze {
                 let frame = gaze.stamp.frame_id;
                 let near = |m: &Motion| m.stamp.frame_id.abs_diff(frame) <= 1;
-                if !history.iter().any(|(m, _)| near(m)) {
+                if !history.iter().any(|(m, ..)| near(m)) {
                     reasons.insert(Reason::StaleMotion);
                 }
-                for (m, _) in history.iter().filter(|(m, _)| near(m)) {
+                for (m, ..) in history.iter().filter(|(m, ..)| near(m)) {
                     flags = MotionFlags(flags.0 | m.flags.0);
                 }
             }
             match history.back() {
-                Some((_, at)) if mono_ns - at <= self.settings.motion_deadline_ns => {
+                Some((_, at, _)) if mono_ns - at <= self.settings.motion_deadline_ns => {
                     let map = [
                         (MotionFlags::BLINK, Reason::Blink),
                         (MotionFlags::SACCADE, Reason::Saccade),
@@ -769,6 +770,13 @@ impl GateLogic {
             stamp: self.gaze.as_ref().map(|(g, _)| g.stamp),
             calibration_id: self.settings.calibration_id,
             plan_id: self.settings.plan_id,
+            motion: self.motion.each_ref().map(|history| {
+                history.back().map(|(m, _, received_ns)| MotionHeld {
+                    frame_id: m.stamp.frame_id,
+                    produced_ns: m.produced_ns,
+                    received_ns: *received_ns,
+                })
+            }),
         };
         (gate, transition)
     }

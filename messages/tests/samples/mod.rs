@@ -134,6 +134,14 @@ pub fn gate() -> Gate {
         stamp: Some(stamp()),
         calibration_id: CalibrationId(7),
         plan_id: PlanId(9),
+        motion: [
+            Some(MotionHeld {
+                frame_id: 41,
+                produced_ns: 1_700_000_000_119_000_000,
+                received_ns: 1_700_000_000_120_000_000,
+            }),
+            None,
+        ],
     }
 }
 

@@ -694,6 +694,7 @@ mod tests {
             stamp: Some(FrameStamp::default()),
             calibration_id: CalibrationId(1),
             plan_id: PlanId(2),
+            motion: [None, None],
         }
     }
 

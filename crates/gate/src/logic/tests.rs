@@ -753,3 +753,27 @@ fn another_hosts_clock_beyond_its_bound_latches_within_it_does_not() {
     let (gate, _) = logic.on_tick(t + 3 * MS, t + 3 * MS, 0).expect("heartbeat");
     assert_eq!(gate.mode, ArbiterMode::LatchedFault);
 }
+
+/// Each gate message names the newest verdict of each camera it used and when the arbiter
+/// received it (its realtime clock): a recording holds what the motion deadline counted
+/// from, however late the verdict was on its way.
+#[test]
+fn the_gate_names_each_cameras_newest_verdict_and_its_receipt() {
+    let (mut logic, t) = enabled_logic();
+    let late = motion(CameraId::Left, t, 0);
+    // Produced at t, received 3 ms later on the monotonic clock, at t + 1003 ms realtime.
+    logic.on_motion(late, t + 3 * MS, t + 1_003 * MS);
+    let gate = logic.on_gaze(gaze(t, 0.0), t + 4 * MS, t + 1_004 * MS).0;
+    assert_eq!(
+        gate.motion[0],
+        Some(MotionHeld {
+            frame_id: t as u64,
+            produced_ns: t,
+            received_ns: t + 1_003 * MS,
+        })
+    );
+    // The right camera's newest is still the steady run's last.
+    let right = gate.motion[1].unwrap();
+    assert_eq!(right.frame_id, (t - MS) as u64);
+    assert_eq!(right.received_ns, t - MS);
+}
