@@ -5,6 +5,7 @@
 //! World frame = the left camera's frame, OpenCV convention (x right, y down, z forward), mm.
 //! Every reader and writer of the file uses these types, so the names exist once.
 
+pub mod eye_safety;
 pub mod lens;
 pub mod plan;
 pub mod subject;
@@ -65,6 +66,9 @@ pub struct RigidTransform {
 pub struct Led {
     pub name: String,
     pub position_mm: [f64; 3],
+    /// What it emits, for the eye-safety check (`eyegate calibrate eye-safety`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub emission: Option<eye_safety::Emission>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -138,7 +142,27 @@ impl Calibration {
                 self.leds.len()
             ));
         }
+        for led in &self.leds {
+            if let Some(emission) = &led.emission {
+                emission
+                    .check()
+                    .map_err(|message| format!("leds.{}.emission: {message}", led.name))?;
+            }
+        }
         Ok(())
+    }
+
+    /// The LEDs against the eye-safety limits for a cornea at `eye_mm` (world, mm).
+    pub fn eye_safety(
+        &self,
+        eye_mm: [f64; 3],
+    ) -> Result<eye_safety::Assessment, eye_safety::SafetyError> {
+        let leds: Vec<_> = self
+            .leds
+            .iter()
+            .map(|l| (l.name.clone(), l.position_mm, l.emission))
+            .collect();
+        eye_safety::assess(&leds, eye_mm)
     }
 
     fn check_cameras(&self) -> Result<(), String> {

@@ -25,6 +25,30 @@ pub struct TargetFit {
     /// angle it makes at the eye (degrees).
     pub error_mm: f64,
     pub error_deg: f64,
+    /// The thesis's Table 5-2 for this target: with the fitted offset, the visual axis
+    /// against the line from the cornea's centre to the target, over the target's samples:
+    /// the mean error (horizontal, vertical; degrees) and the standard deviation of the
+    /// visual axis's angle to the y-z, z-x and x-y planes (degrees).
+    pub mean_error_deg: [f64; 2],
+    pub std_plane_deg: [f64; 3],
+}
+
+/// The angles (degrees) a direction makes with the y-z, z-x and x-y planes, as the thesis's
+/// Table 5-2 measures them.
+pub fn plane_angles_deg(v: [f64; 3]) -> [f64; 3] {
+    let n = norm(v);
+    v.map(|c| (c / n).clamp(-1.0, 1.0).asin().to_degrees())
+}
+
+/// The mean and the sample standard deviation (0 for a single value).
+pub fn mean_std(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    if values.len() < 2 {
+        return (mean, 0.0);
+    }
+    let ss: f64 = values.iter().map(|v| (v - mean).powi(2)).sum();
+    (mean, (ss / (n - 1.0)).sqrt())
 }
 
 #[derive(Clone, Debug)]
@@ -101,12 +125,25 @@ pub fn estimate(fixations: &[Fixation]) -> Result<SubjectResult, CalibrateError>
                     ))
                 })
                 .collect();
+            let (mut error, mut planes): ([Vec<f64>; 2], [Vec<f64>; 3]) = Default::default();
+            for (c, optic) in &f.samples {
+                let visual = axis.direction(*optic);
+                let (tv, pv) = angles(sub(f.target_mm, *c));
+                let (ts, ps) = angles(visual);
+                error[0].push((ts - tv).to_degrees());
+                error[1].push((ps - pv).to_degrees());
+                for (plane, angle) in planes.iter_mut().zip(plane_angles_deg(visual)) {
+                    plane.push(angle);
+                }
+            }
             TargetFit {
                 target: f.target.clone(),
                 samples: f.samples.len(),
                 offset_deg: *own,
                 error_mm: median(errors.iter().map(|e| e.0).collect()),
                 error_deg: median(errors.iter().map(|e| e.1).collect()),
+                mean_error_deg: error.map(|e| mean_std(&e).0),
+                std_plane_deg: planes.map(|p| mean_std(&p).1),
             }
         })
         .collect();
@@ -120,6 +157,18 @@ pub fn estimate(fixations: &[Fixation]) -> Result<SubjectResult, CalibrateError>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn plane_angles_and_spread_are_the_tables() {
+        // Straight ahead: 0 to the y-z and z-x planes, -90 to the x-y plane (out of the eye).
+        let a = plane_angles_deg([0.0, 0.0, -2.0]);
+        assert!(a[0].abs() < 1e-12 && a[1].abs() < 1e-12 && (a[2] + 90.0).abs() < 1e-12);
+        let a = plane_angles_deg([1.0, 0.0, -1.0]);
+        assert!((a[0] - 45.0).abs() < 1e-9);
+        let (mean, std) = mean_std(&[1.0, 2.0, 3.0, 4.0]);
+        assert!((mean - 2.5).abs() < 1e-12 && (std - 1.2909944487358056).abs() < 1e-12);
+        assert_eq!(mean_std(&[3.0]), (3.0, 0.0));
+    }
 
     #[test]
     fn exact_fixations_give_the_offset_back() {
@@ -146,6 +195,9 @@ mod tests {
         );
         for t in &r.targets {
             assert!(t.error_mm < 1e-6, "{t:?}");
+            // Identical samples on the true offset: no error, no spread.
+            assert!(t.mean_error_deg.iter().all(|e| e.abs() < 1e-9), "{t:?}");
+            assert!(t.std_plane_deg.iter().all(|s| s.abs() < 1e-9), "{t:?}");
         }
         // One target is not enough.
         assert!(estimate(&fixations[..1]).is_err());

@@ -24,6 +24,14 @@ pub struct Layout {
 
 const FOCAL_MM: f64 = 50.0;
 const PIXEL_MM: f64 = 0.0048;
+/// The rig's LEDs are the thesis's (§4-1-1): OSRAM SFH4554 at 1 A DC, 550 mW/sr at 860 nm,
+/// a 0.3 x 0.3 mm die, lit all the time (the strobe's worst case).
+pub const LED_EMISSION: calibration::eye_safety::Emission = calibration::eye_safety::Emission {
+    radiant_intensity_mw_sr: 550.0,
+    peak_wavelength_nm: 860.0,
+    source_mm: [0.3, 0.3],
+    duty_cycle: 1.0,
+};
 /// A mild, realistic distortion (k1 k2 p1 p2 k3) for each camera.
 const DISTORTION: [[f64; 5]; 2] = [
     [-0.05, 0.10, 0.0002, -0.0001, 0.0],
@@ -93,6 +101,7 @@ impl Layout {
                 .map(|(i, p)| Led {
                     name: format!("led{}", i + 1),
                     position_mm: [p.x, p.y, p.z],
+                    emission: Some(LED_EMISSION),
                 })
                 .collect(),
             eye: None,
@@ -133,6 +142,20 @@ mod tests {
                     "{name}: {p}"
                 );
             }
+        }
+    }
+
+    /// The rig's LEDs (the thesis's, lit all the time) keep both IEC 62471 limits at the
+    /// rig's cornea, with the margins docs/eye-safety.md shows.
+    #[test]
+    fn the_rigs_leds_are_eye_safe_at_its_eye() {
+        for name in Layout::NAMES {
+            let l = Layout::named(name).unwrap();
+            // The cornea's apex, 13.5 mm in front of the eye's rotation centre.
+            let cornea = [l.eye_centre.x, l.eye_centre.y, l.eye_centre.z - 13.5];
+            let a = l.calibration().eye_safety(cornea).unwrap();
+            println!("{name} layout, cornea at {cornea:?} mm:\n{}", a.table());
+            assert!(a.safe(), "{name}:\n{}", a.table());
         }
     }
 

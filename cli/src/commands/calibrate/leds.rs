@@ -134,6 +134,7 @@ pub fn run(args: &LedsArgs) -> anyhow::Result<()> {
             None => calibration.leds.push(Led {
                 name: name.clone(),
                 position_mm: *p,
+                emission: None,
             }),
         }
     }

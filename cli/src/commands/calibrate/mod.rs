@@ -1,8 +1,9 @@
-//! `eyegate calibrate cameras|leds|subject|check`: the physicist's calibration at the rig,
+//! `eyegate calibrate cameras|leds|subject|check|led-emission|eye-safety`: the physicist's calibration at the rig,
 //! with the numbers that say whether to trust it. The verbs' shared helpers live here.
 
 mod cameras;
 mod check;
+mod eye_safety;
 mod leds;
 mod subject;
 
@@ -30,6 +31,13 @@ pub enum CalibrateCommand {
     /// Whether a calibration still fits the rig: epipolar error of the pupil and glints
     /// matched in stereo frames and the LED planes' agreement. Exits 1 when it does not fit.
     Check(check::CheckArgs),
+    /// Each LED's emission from its data sheet and drive (radiant intensity, peak
+    /// wavelength, source size, strobe duty cycle), kept in the calibration for the
+    /// eye-safety check.
+    LedEmission(eye_safety::LedEmissionArgs),
+    /// The LEDs against IEC 62471's eye-safety limits (cornea/lens irradiance, retinal
+    /// thermal radiance) at the eye, with the margins. Exits 1 above a limit.
+    EyeSafety(eye_safety::EyeSafetyArgs),
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -76,6 +84,10 @@ pub fn run(command: &CalibrateCommand) -> anyhow::Result<ExitCode> {
         CalibrateCommand::Leds(args) => leds::run(args).map(|_| ExitCode::SUCCESS),
         CalibrateCommand::Subject(args) => subject::run(args).map(|_| ExitCode::SUCCESS),
         CalibrateCommand::Check(args) => check::run(args),
+        CalibrateCommand::LedEmission(args) => {
+            eye_safety::run_emission(args).map(|_| ExitCode::SUCCESS)
+        }
+        CalibrateCommand::EyeSafety(args) => eye_safety::run_check(args),
     }
 }
 

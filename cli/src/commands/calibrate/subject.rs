@@ -35,6 +35,61 @@ pub struct SubjectArgs {
     pub out: Option<PathBuf>,
 }
 
+/// The thesis's Table 5-2 (40 measurements per gaze direction of a real subject): the
+/// standard deviation of the gaze's angle to the y-z, z-x and x-y planes, degrees.
+const THESIS_TABLE_5_2: [[f64; 3]; 9] = [
+    [0.4186, 0.5287, 0.5735],
+    [0.3149, 0.2722, 0.3150],
+    [0.3587, 0.2652, 0.2070],
+    [0.6917, 0.5557, 0.4224],
+    [0.7885, 0.7489, 0.6279],
+    [0.5348, 0.5015, 0.2680],
+    [0.8499, 0.5433, 0.6087],
+    [0.8038, 0.4280, 0.4057],
+    [0.3532, 0.3447, 0.3936],
+];
+const THESIS_MEAN: [f64; 3] = [0.5682, 0.4653, 0.4247];
+
+/// Per target, the visual axis's mean error and its spread to the three planes, with the
+/// thesis's figures for the same target number beside them.
+fn accuracy_table(targets: &[subject::TargetFit]) -> String {
+    let mut out = String::from(
+        "nine-point accuracy (the thesis's Table 5-2 beside: std of the angle to the y-z, z-x, x-y planes)\n\
+         target  samples  mean error h, v (deg)   std y-z, z-x, x-y (deg)       thesis y-z, z-x, x-y\n",
+    );
+    let mut sums = [0.0; 3];
+    for (i, t) in targets.iter().enumerate() {
+        let thesis = THESIS_TABLE_5_2
+            .get(i)
+            .map(|r| format!("{:.4} {:.4} {:.4}", r[0], r[1], r[2]))
+            .unwrap_or_default();
+        out.push_str(&format!(
+            "{:<7} {:>7}  {:>+9.4} {:>+9.4}     {:.4} {:.4} {:.4}        {thesis}\n",
+            t.target,
+            t.samples,
+            t.mean_error_deg[0],
+            t.mean_error_deg[1],
+            t.std_plane_deg[0],
+            t.std_plane_deg[1],
+            t.std_plane_deg[2],
+        ));
+        for (sum, s) in sums.iter_mut().zip(t.std_plane_deg) {
+            *sum += s;
+        }
+    }
+    let n = targets.len().max(1) as f64;
+    out.push_str(&format!(
+        "mean                                       {:.4} {:.4} {:.4}        {:.4} {:.4} {:.4}\n",
+        sums[0] / n,
+        sums[1] / n,
+        sums[2] / n,
+        THESIS_MEAN[0],
+        THESIS_MEAN[1],
+        THESIS_MEAN[2],
+    ));
+    out
+}
+
 pub fn run(args: &SubjectArgs) -> anyhow::Result<()> {
     let mut calibration = Calibration::load(&args.calibration)?;
     let targets_path = args
@@ -114,6 +169,7 @@ pub fn run(args: &SubjectArgs) -> anyhow::Result<()> {
             t.target, t.samples, t.offset_deg[0], t.offset_deg[1], t.error_mm, t.error_deg
         );
     }
+    print!("{}", accuracy_table(&result.targets));
     let [a, b] = result.axis.offset_deg;
     println!(
         "visual axis: alpha {a:+.3} ± {:.3} deg, beta {b:+.3} ± {:.3} deg (± = standard error over {} targets)",
