@@ -9,6 +9,7 @@ pub mod keys;
 pub mod launch;
 pub mod pki;
 pub mod recording;
+pub mod report;
 pub mod rig;
 pub mod sensitivity;
 pub mod solve;
@@ -69,6 +70,12 @@ pub enum Command {
     /// Inspect, recover, play or re-process an MCAP recording.
     #[command(subcommand)]
     Recording(recording::RecordingCommand),
+    /// A treatment fraction's report from its recording(s) alone: one self-contained HTML
+    /// page (plan, calibration, reference, beam-on time, inhibits, the eye against the
+    /// tolerance over time, breaches and their time to beam off, latency, faults, operator
+    /// actions, every file with its SHA-256). Exit 1 if a file is damaged (it is still
+    /// reported).
+    Report(report::ReportArgs),
     /// The GenICam cameras this host sees, and stereo pairs of a running graph's cameras.
     #[command(subcommand)]
     Cameras(cameras::CamerasCommand),
@@ -104,6 +111,7 @@ impl Command {
             Command::Watch(args) => watch::run(args).map(done),
             Command::Sensitivity(args) => sensitivity::run(args).map(done),
             Command::Recording(command) => recording::run(&command),
+            Command::Report(args) => report::run(&args),
             Command::Cameras(command) => cameras::run(&command),
             Command::Keys(command) => keys::run(command).map(done),
             Command::Pki(command) => pki::run(&command).map(done),

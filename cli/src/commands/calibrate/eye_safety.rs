@@ -139,7 +139,7 @@ fn recorded_eye(path: &std::path::Path) -> anyhow::Result<[f64; 3]> {
     let recording = Recording::open(path).with_context(|| format!("opening {}", path.display()))?;
     let mut centres: [Vec<f64>; 3] = Default::default();
     recording.entries_ahead(|entries| {
-        while let Some(entry) = entries.next() {
+        for entry in entries.by_ref() {
             let Ok(Entry::Message { channel, data, .. }) = entry else {
                 continue;
             };
