@@ -412,3 +412,141 @@ fn the_nine_point_fixations_give_the_subject_visual_axis_and_optics() {
         "{e}"
     );
 }
+
+#[test]
+fn the_leds_eye_safety_check_keeps_the_thesis_figures_and_refuses_an_led_above_a_limit() {
+    let dir = scratch_dir(&unique_room("eye-safety"));
+    let rig = workspace().join("launch/rig/thesis.calibration.toml");
+    // The thesis's worked example (its equation 4-1): two SFH4554 at 200 mm.
+    let shown = ok(&[
+        "calibrate",
+        "eye-safety",
+        "--calibration",
+        p(&rig),
+        "--distance-mm",
+        "200",
+    ]);
+    assert!(shown.contains("cornea/lens: 27.50 W/m2"), "{shown}");
+    assert!(shown.contains("SAFE"), "{shown}");
+    // The rig's own cornea, as JSON.
+    let json = ok(&[
+        "calibrate",
+        "eye-safety",
+        "--calibration",
+        p(&rig),
+        "--eye-mm",
+        "0,0,400",
+        "--json",
+    ]);
+    let value: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(value["safe"], true, "{value}");
+    assert!(value["cornea_margin"].as_f64().unwrap() > 10.0, "{value}");
+
+    // One LED driven to 20 W/sr: 500 W/m² at 200 mm, above the cornea's 100.
+    let hot = dir.join("hot.calibration.toml");
+    ok(&[
+        "calibrate",
+        "led-emission",
+        "--calibration",
+        p(&rig),
+        "--out",
+        p(&hot),
+        "--led",
+        "led1",
+        "--intensity-mw-sr",
+        "20000",
+        "--wavelength-nm",
+        "860",
+        "--source-mm",
+        "0.3x0.3",
+        "--duty-cycle",
+        "1",
+    ]);
+    let o = eyegate(&[
+        "calibrate",
+        "eye-safety",
+        "--calibration",
+        p(&hot),
+        "--distance-mm",
+        "200",
+    ]);
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{t}");
+    assert!(t.contains("ABOVE THE LIMIT") && t.contains("REFUSED"), "{t}");
+    // The same LED strobed at 10 %: its time average keeps the limits.
+    let strobed = dir.join("strobed.calibration.toml");
+    ok(&[
+        "calibrate",
+        "led-emission",
+        "--calibration",
+        p(&hot),
+        "--out",
+        p(&strobed),
+        "--led",
+        "led1",
+        "--intensity-mw-sr",
+        "20000",
+        "--wavelength-nm",
+        "860",
+        "--source-mm",
+        "0.3x0.3",
+        "--duty-cycle",
+        "0.1",
+    ]);
+    ok(&[
+        "calibrate",
+        "eye-safety",
+        "--calibration",
+        p(&strobed),
+        "--distance-mm",
+        "200",
+    ]);
+
+    // Bad figures and names are refused with what was wrong.
+    let base = [
+        "calibrate",
+        "led-emission",
+        "--calibration",
+        p(&rig),
+        "--out",
+        p(&hot),
+        "--intensity-mw-sr",
+        "550",
+        "--source-mm",
+        "0.3x0.3",
+    ];
+    let with = |extra: &[&str]| [&base[..], extra].concat();
+    let e = refused(&with(&["--wavelength-nm", "860", "--duty-cycle", "0"]));
+    assert!(e.contains("duty_cycle"), "{e}");
+    let e = refused(&with(&["--wavelength-nm", "550", "--duty-cycle", "1"]));
+    assert!(e.contains("780"), "{e}");
+    let e = refused(&with(&[
+        "--wavelength-nm",
+        "860",
+        "--duty-cycle",
+        "1",
+        "--led",
+        "led9",
+    ]));
+    assert!(e.contains("no such LED"), "{e}");
+    // A calibration without the LEDs' figures: the check says which command gives them.
+    let text_of_rig = std::fs::read_to_string(&rig).unwrap();
+    let bare_text: Vec<&str> = text_of_rig
+        .split("\n\n")
+        .filter(|block| !block.trim_start().starts_with("[leds.emission]"))
+        .collect();
+    let bare = dir.join("bare.calibration.toml");
+    std::fs::write(&bare, bare_text.join("\n\n")).unwrap();
+    let e = refused(&[
+        "calibrate",
+        "eye-safety",
+        "--calibration",
+        p(&bare),
+        "--distance-mm",
+        "200",
+    ]);
+    assert!(e.contains("calibrate led-emission"), "{e}");
+    let e = refused(&["calibrate", "eye-safety", "--calibration", p(&rig)]);
+    assert!(e.contains("where is the eye"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

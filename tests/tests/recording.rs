@@ -173,6 +173,29 @@ fn reprocess(file: &Path, outputs: &Path) -> (String, Vec<u8>) {
     (report, std::fs::read(outputs).unwrap())
 }
 
+/// What headless Chromium shows of a report (tests/browser/report.cjs).
+fn report_shown(page: &Path) -> serde_json::Value {
+    let mut browser = tests::browser::Lines::spawn(
+        std::process::Command::new("node")
+            .arg(tests::workspace().join("tests/browser/report.cjs"))
+            .arg(page)
+            .env("EYEGATE_NODE_MODULES", tests::browser::node_modules()),
+    );
+    browser.phase("shown", Duration::from_secs(60))
+}
+
+/// An attachment's bytes.
+fn attachment(recording: &Recording, name: &str) -> Vec<u8> {
+    recording
+        .entries()
+        .flatten()
+        .find_map(|e| match e {
+            recording::Entry::Attachment { name: n, data, .. } if n == name => Some(data.to_vec()),
+            _ => None,
+        })
+        .unwrap_or_else(|| panic!("no attachment {name}"))
+}
+
 #[test]
 fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
     let _graph = one_graph_at_a_time();
@@ -340,6 +363,49 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
         assert!(table_text.contains(row), "{row}:\n{table_text}");
     }
 
+    // The fraction's report from the recording alone, opened in headless Chromium.
+    let page_path = scratch.join("report.html");
+    let made = eyegate(&[
+        "report",
+        path.to_str().unwrap(),
+        "-o",
+        page_path.to_str().unwrap(),
+    ]);
+    assert!(made.status.success(), "{}", text(&made));
+    let shown = report_shown(&page_path);
+    assert_eq!(
+        shown["sections"],
+        serde_json::json!([
+            "setup",
+            "qa",
+            "reference",
+            "beam",
+            "motion",
+            "breaches",
+            "latency",
+            "faults",
+            "operators",
+            "files"
+        ]),
+        "{shown}"
+    );
+    assert_eq!(shown["errors"], serde_json::json!([]), "{shown}");
+    // Two time plots and the latency histogram.
+    assert_eq!(shown["plots"], 3, "{shown}");
+    let page_text = shown["text"].as_str().unwrap();
+    assert!(shown["beamOn"].as_str().unwrap().starts_with("Beam enabled"), "{shown}");
+    assert!(page_text.contains(&sha256_hex(&std::fs::read(path).unwrap())), "{page_text}");
+    assert!(page_text.contains("closed cleanly"), "{page_text}");
+    // The reference the arbiter took, and the plan's and calibration's ids as attached.
+    assert!(page_text.contains("tumour (mm, world)"), "{page_text}");
+    let plan = calibration::plan::Plan::parse(
+        &String::from_utf8(attachment(&recording, "plan.toml")).unwrap(),
+        "plan.toml",
+    )
+    .unwrap();
+    assert!(page_text.contains(&format!("id {}", plan.id())), "{page_text}");
+    assert!(page_text.contains("frame -> gate (whole path)"), "{page_text}");
+
     // Re-processing through today's nodes: no difference, and the same outputs twice.
     let (report, first) = reprocess(path, &scratch.join("outputs-1.jsonl"));
     // Its speed, for the log (BENCHMARKS.md has the figures; no test asserts a time).
@@ -374,6 +440,19 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
         shown_text.contains("offset ") && shown_text.contains("truncated"),
         "{shown_text}"
     );
+    // A cut file's report says it is damaged and still shows what it holds.
+    let cut_page = scratch.join("cut.html");
+    let made = eyegate(&[
+        "report",
+        cut.to_str().unwrap(),
+        "-o",
+        cut_page.to_str().unwrap(),
+    ]);
+    assert_eq!(made.status.code(), Some(1), "{}", text(&made));
+    let shown = report_shown(&cut_page);
+    assert_eq!(shown["damaged"], true, "{shown}");
+    assert!(shown["text"].as_str().unwrap().contains("truncated"), "{shown}");
+    assert_eq!(shown["plots"], 3, "{shown}");
     // A cut file's latency is of what it holds, and says it is damaged.
     let measured = eyegate(&["recording", "latency", cut.to_str().unwrap(), "--json"]);
     assert_eq!(measured.status.code(), Some(1), "{}", text(&measured));
