@@ -472,7 +472,10 @@ fn the_leds_eye_safety_check_keeps_the_thesis_figures_and_refuses_an_led_above_a
     ]);
     let t = text(&o);
     assert_eq!(o.status.code(), Some(1), "{t}");
-    assert!(t.contains("ABOVE THE LIMIT") && t.contains("REFUSED"), "{t}");
+    assert!(
+        t.contains("ABOVE THE LIMIT") && t.contains("REFUSED"),
+        "{t}"
+    );
     // The same LED strobed at 10 %: its time average keeps the limits.
     let strobed = dir.join("strobed.calibration.toml");
     ok(&[
@@ -515,19 +518,30 @@ fn the_leds_eye_safety_check_keeps_the_thesis_figures_and_refuses_an_led_above_a
         "--source-mm",
         "0.3x0.3",
     ];
-    let with = |extra: &[&str]| [&base[..], extra].concat();
-    let e = refused(&with(&["--wavelength-nm", "860", "--duty-cycle", "0"]));
+    fn with<'a>(base: &[&'a str], extra: &[&'a str]) -> Vec<&'a str> {
+        [base, extra].concat()
+    }
+    let e = refused(&with(
+        &base,
+        &["--wavelength-nm", "860", "--duty-cycle", "0"],
+    ));
     assert!(e.contains("duty_cycle"), "{e}");
-    let e = refused(&with(&["--wavelength-nm", "550", "--duty-cycle", "1"]));
+    let e = refused(&with(
+        &base,
+        &["--wavelength-nm", "550", "--duty-cycle", "1"],
+    ));
     assert!(e.contains("780"), "{e}");
-    let e = refused(&with(&[
-        "--wavelength-nm",
-        "860",
-        "--duty-cycle",
-        "1",
-        "--led",
-        "led9",
-    ]));
+    let e = refused(&with(
+        &base,
+        &[
+            "--wavelength-nm",
+            "860",
+            "--duty-cycle",
+            "1",
+            "--led",
+            "led9",
+        ],
+    ));
     assert!(e.contains("no such LED"), "{e}");
     // A calibration without the LEDs' figures: the check says which command gives them.
     let text_of_rig = std::fs::read_to_string(&rig).unwrap();

@@ -393,8 +393,17 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
     // Two time plots and the latency histogram.
     assert_eq!(shown["plots"], 3, "{shown}");
     let page_text = shown["text"].as_str().unwrap();
-    assert!(shown["beamOn"].as_str().unwrap().starts_with("Beam enabled"), "{shown}");
-    assert!(page_text.contains(&sha256_hex(&std::fs::read(path).unwrap())), "{page_text}");
+    assert!(
+        shown["beamOn"]
+            .as_str()
+            .unwrap()
+            .starts_with("Beam enabled"),
+        "{shown}"
+    );
+    assert!(
+        page_text.contains(&sha256_hex(&std::fs::read(path).unwrap())),
+        "{page_text}"
+    );
     assert!(page_text.contains("closed cleanly"), "{page_text}");
     // The reference the arbiter took, and the plan's and calibration's ids as attached.
     assert!(page_text.contains("tumour (mm, world)"), "{page_text}");
@@ -403,8 +412,14 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
         "plan.toml",
     )
     .unwrap();
-    assert!(page_text.contains(&format!("id {}", plan.id())), "{page_text}");
-    assert!(page_text.contains("frame -> gate (whole path)"), "{page_text}");
+    assert!(
+        page_text.contains(&format!("id {}", plan.id())),
+        "{page_text}"
+    );
+    assert!(
+        page_text.contains("frame -> gate (whole path)"),
+        "{page_text}"
+    );
 
     // Re-processing through today's nodes: no difference, and the same outputs twice.
     let (report, first) = reprocess(path, &scratch.join("outputs-1.jsonl"));
@@ -451,7 +466,10 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
     assert_eq!(made.status.code(), Some(1), "{}", text(&made));
     let shown = report_shown(&cut_page);
     assert_eq!(shown["damaged"], true, "{shown}");
-    assert!(shown["text"].as_str().unwrap().contains("truncated"), "{shown}");
+    assert!(
+        shown["text"].as_str().unwrap().contains("truncated"),
+        "{shown}"
+    );
     assert_eq!(shown["plots"], 3, "{shown}");
     // A cut file's latency is of what it holds, and says it is damaged.
     let measured = eyegate(&["recording", "latency", cut.to_str().unwrap(), "--json"]);
