@@ -376,6 +376,22 @@ fn the_nine_point_fixations_give_the_subject_visual_axis_and_optics() {
         "--optics",
     ]);
     eprintln!("{report}");
+    // The thesis's Table 5-2 beside ours: per target the visual axis's spread to the three
+    // planes. The rig's eye holds still on each target (no fixational movement, sensor noise
+    // alone): 0.004-0.010 deg per target over 40 frames on 2026-12-24, the thesis's subject
+    // 0.21-0.85 deg.
+    assert!(report.contains("nine-point accuracy"), "{report}");
+    let mean: Vec<f64> = report
+        .lines()
+        .find(|l| l.starts_with("mean "))
+        .unwrap_or_else(|| panic!("no mean row:\n{report}"))
+        .split_whitespace()
+        .skip(1)
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert_eq!(mean.len(), 6, "{report}");
+    assert!(mean[..3].iter().all(|s| *s < 0.05), "{report}");
+    assert_eq!(&mean[3..], [0.5682, 0.4653, 0.4247], "{report}");
     let c = Calibration::load(&made).unwrap();
     let [alpha, beta] = c.subject.unwrap().offset_deg;
     let eye = c.eye.unwrap();
