@@ -429,6 +429,28 @@ fn the_nine_point_fixations_give_the_subject_visual_axis_and_optics() {
     );
 }
 
+/// `from` with its led1 at 20 W/sr and `duty`, written to `to`.
+fn drive_led1_at_20_w_per_sr(from: &Path, to: &Path, duty: &str) {
+    ok(&[
+        "calibrate",
+        "led-emission",
+        "--calibration",
+        p(from),
+        "--out",
+        p(to),
+        "--led",
+        "led1",
+        "--intensity-mw-sr",
+        "20000",
+        "--wavelength-nm",
+        "860",
+        "--source-mm",
+        "0.3x0.3",
+        "--duty-cycle",
+        duty,
+    ]);
+}
+
 #[test]
 fn the_leds_eye_safety_check_keeps_the_thesis_figures_and_refuses_an_led_above_a_limit() {
     let dir = scratch_dir(&unique_room("eye-safety"));
@@ -460,24 +482,7 @@ fn the_leds_eye_safety_check_keeps_the_thesis_figures_and_refuses_an_led_above_a
 
     // One LED driven to 20 W/sr: 500 W/m² at 200 mm, above the cornea's 100.
     let hot = dir.join("hot.calibration.toml");
-    ok(&[
-        "calibrate",
-        "led-emission",
-        "--calibration",
-        p(&rig),
-        "--out",
-        p(&hot),
-        "--led",
-        "led1",
-        "--intensity-mw-sr",
-        "20000",
-        "--wavelength-nm",
-        "860",
-        "--source-mm",
-        "0.3x0.3",
-        "--duty-cycle",
-        "1",
-    ]);
+    drive_led1_at_20_w_per_sr(&rig, &hot, "1");
     let o = eyegate(&[
         "calibrate",
         "eye-safety",
@@ -494,24 +499,7 @@ fn the_leds_eye_safety_check_keeps_the_thesis_figures_and_refuses_an_led_above_a
     );
     // The same LED strobed at 10 %: its time average keeps the limits.
     let strobed = dir.join("strobed.calibration.toml");
-    ok(&[
-        "calibrate",
-        "led-emission",
-        "--calibration",
-        p(&hot),
-        "--out",
-        p(&strobed),
-        "--led",
-        "led1",
-        "--intensity-mw-sr",
-        "20000",
-        "--wavelength-nm",
-        "860",
-        "--source-mm",
-        "0.3x0.3",
-        "--duty-cycle",
-        "0.1",
-    ]);
+    drive_led1_at_20_w_per_sr(&hot, &strobed, "0.1");
     ok(&[
         "calibrate",
         "eye-safety",

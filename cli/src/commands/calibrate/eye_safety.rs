@@ -106,7 +106,7 @@ pub struct EyeSafetyArgs {
     #[arg(long)]
     pub calibration: PathBuf,
     /// The cornea's position, X,Y,Z in mm (world = the left camera's frame).
-    #[arg(long, value_name = "X,Y,Z", value_parser = parse_point, conflicts_with_all = ["distance_mm", "recording"])]
+    #[arg(long, value_name = "X,Y,Z", value_parser = super::parse_xyz, conflicts_with_all = ["distance_mm", "recording"])]
     pub eye_mm: Option<[f64; 3]>,
     /// Every LED at this distance from the eye (mm), as the thesis's worked example.
     #[arg(long, value_name = "MM", conflicts_with = "recording")]
@@ -118,20 +118,6 @@ pub struct EyeSafetyArgs {
     /// Print the figures as JSON.
     #[arg(long)]
     pub json: bool,
-}
-
-fn parse_point(text: &str) -> Result<[f64; 3], String> {
-    let v: Vec<f64> = text
-        .split(',')
-        .map(|s| s.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| format!("{text:?}: expected X,Y,Z in mm"))?;
-    match v.as_slice() {
-        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *z]),
-        _ => Err(format!(
-            "{text:?}: expected X,Y,Z, three finite numbers in mm"
-        )),
-    }
 }
 
 /// The median cornea centre of a recording's gaze samples (world, mm).
@@ -242,8 +228,8 @@ mod tests {
         assert_eq!(parse_size("0.3x0.3"), Ok([0.3, 0.3]));
         assert_eq!(parse_size("1X2"), Ok([1.0, 2.0]));
         assert!(parse_size("0.3").unwrap_err().contains("LENGTHxWIDTH"));
-        assert_eq!(parse_point("1,2,3"), Ok([1.0, 2.0, 3.0]));
-        assert!(parse_point("1,2").is_err());
-        assert!(parse_point("1,2,inf").is_err());
+        assert_eq!(super::super::parse_xyz("1,2,3"), Ok([1.0, 2.0, 3.0]));
+        assert!(super::super::parse_xyz("1,2").is_err());
+        assert!(super::super::parse_xyz("1,2,inf").is_err());
     }
 }

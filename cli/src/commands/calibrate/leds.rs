@@ -41,19 +41,10 @@ fn parse_led(text: &str) -> Result<(String, [f64; 3]), String> {
     let (name, xyz) = text
         .split_once('=')
         .ok_or_else(|| format!("{text:?}: expected NAME=X,Y,Z (mm)"))?;
-    let v: Vec<f64> = xyz
-        .split(',')
-        .map(|s| s.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| format!("{text:?}: X,Y,Z must be three numbers (mm)"))?;
-    match v.as_slice() {
-        [x, y, z] if v.iter().all(|c| c.is_finite()) && !name.trim().is_empty() => {
-            Ok((name.trim().to_owned(), [*x, *y, *z]))
-        }
-        _ => Err(format!(
-            "{text:?}: expected NAME=X,Y,Z with three finite numbers (mm)"
-        )),
+    if name.trim().is_empty() {
+        return Err(format!("{text:?}: expected NAME=X,Y,Z (mm)"));
     }
+    Ok((name.trim().to_owned(), super::parse_xyz(xyz)?))
 }
 
 pub fn run(args: &LedsArgs) -> anyhow::Result<()> {

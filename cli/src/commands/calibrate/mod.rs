@@ -93,6 +93,21 @@ pub fn run(command: &CalibrateCommand) -> anyhow::Result<ExitCode> {
 
 pub use crate::progress::line as progress;
 
+/// X,Y,Z in mm: three finite numbers.
+pub fn parse_xyz(text: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|s| s.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("{text:?}: X,Y,Z must be three numbers (mm)"))?;
+    match v.as_slice() {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *z]),
+        _ => Err(format!(
+            "{text:?}: expected X,Y,Z, three finite numbers (mm)"
+        )),
+    }
+}
+
 /// The comment lines above a calibration file's data that a new step keeps: all but the id
 /// and the lines starting with one of `replaced` (that step's own earlier notes).
 pub fn earlier_notes(path: &Path, replaced: &[&str]) -> String {
