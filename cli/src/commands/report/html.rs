@@ -281,7 +281,7 @@ fn section_motion(out: &mut String, f: &Fraction) {
         .filter_map(|s| Some((s.at_ns, s.rotation_deg?)))
         .collect();
     out.push_str(&format!(
-        "<p>{} samples against a reference ({} without one). Green: beam enabled; marks along the top: blinks (blue) and saccades (orange) as the arbiter inhibited for them.</p>\n",
+        "<p>{} gaze samples with a displacement from the reference ({} without one). Green: beam enabled; marks along the top: blinks (blue) and saccades (orange) as the arbiter inhibited for them.</p>\n",
         displacement.len(),
         f.samples.len() - displacement.len()
     ));

@@ -158,7 +158,7 @@ pub fn svg(
         "<path d=\"{path}\" stroke=\"#1f4e9c\" stroke-width=\"1.2\" fill=\"none\"/>\n"
     ));
     // The legend.
-    let mut x = LEFT + 330.0;
+    let mut x = LEFT + 420.0;
     for (label, colour) in
         std::iter::once(("beam on", "#c8ecc8")).chain(marks.iter().map(|(l, c, _)| (*l, *c)))
     {
