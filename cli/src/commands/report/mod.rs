@@ -95,9 +95,15 @@ impl Fraction {
     /// The intervals the gate held the beam enabled: each ENABLE until the next message or
     /// its expiry, whichever came first.
     pub fn beam_on(&self) -> Vec<(i64, i64)> {
+        self.intervals(|g| g.state == GateState::Enable)
+    }
+
+    /// The merged intervals of the gate messages that `holds`: each until the next message
+    /// or its expiry, whichever came first.
+    fn intervals(&self, holds: impl Fn(&GatePoint) -> bool) -> Vec<(i64, i64)> {
         let mut out: Vec<(i64, i64)> = Vec::new();
         for (i, g) in self.gates.iter().enumerate() {
-            if g.state != GateState::Enable {
+            if !holds(g) {
                 continue;
             }
             let next = self.gates.get(i + 1).map_or(g.valid_until_ns, |n| n.at_ns);
@@ -140,19 +146,7 @@ impl Fraction {
 
     /// The intervals a reason inhibited (for the plot's marks).
     pub fn reason_intervals(&self, reason: Reason) -> Vec<(i64, i64)> {
-        let mut out: Vec<(i64, i64)> = Vec::new();
-        for (i, g) in self.gates.iter().enumerate() {
-            if !g.reasons.contains(reason) {
-                continue;
-            }
-            let next = self.gates.get(i + 1).map_or(g.valid_until_ns, |n| n.at_ns);
-            let end = next.min(g.valid_until_ns).max(g.at_ns);
-            match out.last_mut() {
-                Some(last) if last.1 >= g.at_ns => last.1 = last.1.max(end),
-                _ => out.push((g.at_ns, end)),
-            }
-        }
-        out
+        self.intervals(|g| g.reasons.contains(reason))
     }
 
     /// Each time the eye left the tolerance (a sample beyond it after one within), and how
