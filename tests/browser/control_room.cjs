@@ -64,6 +64,9 @@ async function main() {
   });
   await page.waitForTimeout(5000);
   const lateness = await page.evaluate(() => window.lateness);
+  // What the page shows once it shows a verdict again: beside CPU hogs its timers can be
+  // starved past its 0.5 s of silence, and it then truthfully reads NO DATA for a moment.
+  await page.waitForFunction(() => document.getElementById("gate").dataset.state !== "nodata", null, { timeout: 30000 });
   say("live", { before, shown: await look(page), gateMs: spread(lateness.gate), previewMs: spread(lateness.preview) });
 
   // The control link cut: NO DATA; back: the page recovers by itself.

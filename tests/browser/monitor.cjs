@@ -32,15 +32,18 @@ async function main() {
   await page.waitForFunction(() => Number(document.getElementById("camera-left").dataset.drawn) > 0 &&
     Number(document.getElementById("camera-right").dataset.drawn) > 0, null, { timeout: 30000 });
   const first = await look(page);
-  const seqs = new Set(), states = new Set();
+  const seqs = new Set(), states = new Set(), noData = [];
+  let samples = 0;
   for (let i = 0; i < 30; i++) {
     await page.waitForTimeout(100);
     const now = await look(page);
+    samples += 1;
     if (now.seq) seqs.add(now.seq);
     states.add(now.state);
+    if (now.state === "nodata") noData.push(now.why);
   }
   const later = await look(page);
-  say("live", { first, later, distinctSeqs: seqs.size, states: [...states], atMs: Date.now() - started });
+  say("live", { first, later, distinctSeqs: seqs.size, states: [...states], samples, noData, atMs: Date.now() - started });
 
   // Read-only until an operator signs in with their own key.
   const readOnly = {

@@ -62,12 +62,17 @@ fn the_demos_blink_and_saccade_are_motion_events_on_zenoh() {
 fn stall_and_watch(side: &str) {
     let _one = one_graph_at_a_time();
     let room = unique_room(&format!("stall-{side}"));
-    let file = sim_launch_file(&room, free_port(), |t| t);
+    // The functional rate: at 224 fps beside two CPU hogs the graph's chain missed its
+    // deadlines so often that the beam never came on (2026-12-24). The watchdog's limit is
+    // two of the rate's periods whatever the rate.
+    let file = sim_launch_file(&room, free_port(), |t| at_rate(t, FUNCTIONAL_FPS));
     let summary = scratch_dir(&room).join("summary.json");
     let mut launch = Launch::start(&file, &["--summary", summary.to_str().unwrap()]);
     let camera = launch.pid_of(&format!("camera-{side}"));
-    launch.wait_for("beam on", Duration::from_secs(60), |l| {
-        l.contains("[beamsim]") && l.contains("BEAM ON")
+    // Both cameras' features through the solver to the arbiter: the chain streams. (Not the
+    // beam on: a beam that a loaded machine's late samples keep off is no part of this test.)
+    launch.wait_for("the arbiter's reference", Duration::from_secs(60), |l| {
+        l.contains("arbiter: reference set from")
     });
 
     let mark = launch.mark();
@@ -92,7 +97,7 @@ fn stall_and_watch(side: &str) {
         .and_then(|rest| rest.split(" ms").next())
         .and_then(|ms| ms.parse().ok())
         .expect("the stall's duration");
-    let period_ms = 1000.0 / 224.0;
+    let period_ms = 1000.0 / f64::from(FUNCTIONAL_FPS);
     println!(
         "{side}: stall reported {silent_ms} ms after the last frame's publication (period {period_ms:.2} ms)"
     );
