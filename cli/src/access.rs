@@ -148,11 +148,13 @@ pub fn launcher_rights() -> Rights {
     }
 }
 
-/// An operator's console (`eyegate command`): its commands, and the events that answer them.
+/// An operator's console (`eyegate command`, `eyegate session`): its commands and a session's
+/// steps (events, signed with the operator's key), the events that answer them, and what a
+/// session checks and watches (cameras, the nodes' health, gaze, the gate).
 pub fn operator_rights() -> Rights {
     Rights {
-        put: set(["command"]),
-        subscribe: set(["events"]),
+        put: set(["command", "events"]),
+        subscribe: set(["events", "camera/*", "health/*", "gaze", "gate"]),
         ..Rights::default()
     }
 }

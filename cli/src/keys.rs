@@ -186,7 +186,8 @@ pub fn ensure(
             name,
             Role::Operator,
             public(&secret, &room),
-            vec!["command".into()],
+            // Commands, and the steps of the sessions they run (`eyegate session`).
+            vec!["command".into(), "events".into()],
         );
     }
     let text = trust.to_toml();

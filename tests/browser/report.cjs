@@ -21,6 +21,8 @@ const { say, launch } = require("./page.cjs");
       plots: document.querySelectorAll("svg").length,
       beamOn: (document.getElementById("beam-on") || {}).textContent || "",
       inhibitRows: document.querySelectorAll("#inhibits tr").length - 1,
+      sessionSteps: [...document.querySelectorAll("#session tr")].slice(1)
+        .map((tr) => [...tr.children].slice(3, 5).map((td) => td.textContent)),
       damaged: !!document.getElementById("damaged"),
       text: document.body.innerText,
     }));

@@ -269,7 +269,8 @@ impl Launch {
         Launch::spawn(command)
     }
 
-    fn spawn(mut command: Command) -> Launch {
+    /// Any eyegate command (or a launcher), its output lines collected as a graph's are.
+    pub fn spawn(mut command: Command) -> Launch {
         use std::os::unix::process::CommandExt;
         command
             .stdin(Stdio::null())

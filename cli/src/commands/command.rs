@@ -8,7 +8,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
 
-use messages::{Command, EventKind, Names, Room};
+use messages::{Command, Event, EventKind, Names, Room};
 use transport::{Bus, BusConfig, Identity, ZenohMode};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -52,36 +52,118 @@ pub struct CommandArgs {
     pub duration_us: Option<u32>,
 }
 
+/// An operator's connection to a room: the bus as that operator, their key signing what
+/// they send (commands, and a session's steps as events).
+pub struct Console {
+    pub bus: Bus,
+    pub room: Room,
+    pub operator: String,
+    pub keys: crate::keys::KeyDir,
+    /// One publisher for every command: its sequence numbers rise from one command to the
+    /// next, which the receivers' replay check demands.
+    commands: transport::Publisher<messages::OperatorCommand>,
+}
+
+impl Console {
+    /// Connects as `operator` to the room of `launch` (or of `room` at `connect`), with the
+    /// keys of `keys` (default: the launch file's).
+    pub fn open(
+        launch: Option<&std::path::Path>,
+        room: Option<&str>,
+        connect: &[String],
+        keys: Option<PathBuf>,
+        operator: &str,
+    ) -> anyhow::Result<Console> {
+        let (room, connect, keys) = match launch {
+            Some(file) => {
+                let (room, listen, file_keys) = crate::launchfile::room_endpoints_keys(file)?;
+                (room, listen, keys.or(file_keys))
+            }
+            None => (
+                Room::new(room.context("--room or --launch")?)?,
+                connect.to_vec(),
+                keys,
+            ),
+        };
+        anyhow::ensure!(
+            !connect.is_empty(),
+            "--connect or --launch: where is the room's router?"
+        );
+        let keys = crate::keys::KeyDir(keys.context("--keys DIR or a launch file with `keys`")?);
+        let trust = keys.load_trust()?;
+        anyhow::ensure!(
+            trust.room() == &room,
+            "{}: the trust file is room {:?}'s, not {room:?}'s",
+            keys.trust().display(),
+            trust.room().as_str()
+        );
+        let signer = keys.operator_signer(operator, &trust)?;
+        let credentials = transport::Credentials {
+            user: crate::access::operator_user(operator),
+            password: messages::SecretKey::load(&keys.operator(operator))?
+                .bus_password(room.as_str()),
+        };
+        let bus = Bus::open(
+            &BusConfig {
+                mode: ZenohMode::Client,
+                listen: Vec::new(),
+                connect,
+                low_latency: true,
+                tls: None,
+                remote_links: false,
+                credentials: Some(credentials),
+                policy: None,
+            },
+            Names::new(room.clone()),
+            Identity::new(Some(signer), Some(trust)),
+        )
+        .context("zenoh session")?;
+        let commands = bus.publisher(&bus.names().command())?;
+        Ok(Console {
+            bus,
+            room,
+            operator: operator.to_owned(),
+            keys,
+            commands,
+        })
+    }
+
+    /// Sends `command` once and waits up to `wait` for its answer (the arbiter's, or the
+    /// camera node's for a strobe): the answering event, or None.
+    pub fn command(&self, command: Command, wait: Duration) -> anyhow::Result<Option<Event>> {
+        // The strobe is the camera node's to answer, everything else the arbiter's.
+        let strobe = matches!(command, Command::SetStrobe { .. });
+        let (tx, rx) = mpsc::channel();
+        let _events = self
+            .bus
+            .subscribe(&self.bus.names().events(), move |_, event| {
+                if let Ok(event) = event
+                    && matches!(
+                        event.kind,
+                        EventKind::CommandAccepted { .. } | EventKind::CommandRejected { .. }
+                    )
+                    // The camera nodes answer strobes alone (and refuse the others' replays).
+                    && strobe == event.text.starts_with("strobe")
+                {
+                    let _ = tx.send(event);
+                }
+            })?;
+        // Zenoh declares the routes of a new subscription asynchronously: let them settle
+        // before the one put (a command is never repeated: a repeat would be a replay).
+        std::thread::sleep(Duration::from_millis(300));
+        nodekit::issue_command(&self.commands, &self.operator, command)?;
+        Ok(rx.recv_timeout(wait).ok())
+    }
+}
+
 pub fn run(args: &CommandArgs) -> anyhow::Result<std::process::ExitCode> {
-    let (room, connect, keys) = match &args.launch {
-        Some(file) => {
-            let (room, listen, keys) = crate::launchfile::room_endpoints_keys(file)?;
-            (room, listen, args.keys.clone().or(keys))
-        }
-        None => (
-            Room::new(args.room.as_deref().context("--room or --launch")?)?,
-            args.connect.clone(),
-            args.keys.clone(),
-        ),
-    };
-    anyhow::ensure!(
-        !connect.is_empty(),
-        "--connect or --launch: where is the room's router?"
-    );
-    let keys = crate::keys::KeyDir(keys.context("--keys DIR or a launch file with `keys`")?);
-    let trust = keys.load_trust()?;
-    anyhow::ensure!(
-        trust.room() == &room,
-        "{}: the trust file is room {:?}'s, not {room:?}'s",
-        keys.trust().display(),
-        trust.room().as_str()
-    );
-    let signer = keys.operator_signer(&args.operator, &trust)?;
-    let credentials = transport::Credentials {
-        user: crate::access::operator_user(&args.operator),
-        password: messages::SecretKey::load(&keys.operator(&args.operator))?
-            .bus_password(room.as_str()),
-    };
+    let console = Console::open(
+        args.launch.as_deref(),
+        args.room.as_deref(),
+        &args.connect,
+        args.keys.clone(),
+        &args.operator,
+    )?;
     let command = match args.action {
         Action::Arm => Command::Arm,
         Action::Disarm => Command::Disarm,
@@ -92,52 +174,20 @@ pub fn run(args: &CommandArgs) -> anyhow::Result<std::process::ExitCode> {
             duration_us: args.duration_us.context("strobe: --duration-us N")?,
         },
     };
-    // The strobe is the camera node's to answer, everything else the arbiter's.
     let strobe = matches!(command, Command::SetStrobe { .. });
-    let bus = Bus::open(
-        &BusConfig {
-            mode: ZenohMode::Client,
-            listen: Vec::new(),
-            connect,
-            low_latency: true,
-            tls: None,
-            remote_links: false,
-            credentials: Some(credentials),
-            policy: None,
-        },
-        Names::new(room.clone()),
-        Identity::new(Some(signer), Some(trust)),
-    )
-    .context("zenoh session")?;
-    let (tx, rx) = mpsc::channel();
-    let _events = bus.subscribe(&bus.names().events(), move |_, event| {
-        if let Ok(event) = event
-            && matches!(
-                event.kind,
-                EventKind::CommandAccepted { .. } | EventKind::CommandRejected { .. }
-            )
-            && (!strobe || event.text.starts_with("strobe"))
-        {
-            let _ = tx.send(event);
-        }
-    })?;
-    let publisher = bus.publisher(&bus.names().command())?;
-    // Zenoh declares the routes of a new session asynchronously: let them settle before the
-    // one put (a command is never repeated: a repeat would be a replay).
-    std::thread::sleep(Duration::from_millis(300));
-    nodekit::issue_command(&publisher, &args.operator, command)?;
-    match rx.recv_timeout(Duration::from_secs_f64(args.wait_s.max(0.1))) {
-        Ok(event) => {
+    match console.command(command, Duration::from_secs_f64(args.wait_s.max(0.1)))? {
+        Some(event) => {
             println!("{}", event.text);
             Ok(match event.kind {
                 EventKind::CommandAccepted { .. } => std::process::ExitCode::SUCCESS,
                 _ => std::process::ExitCode::from(1),
             })
         }
-        Err(_) => {
+        None => {
             eprintln!(
-                "eyegate: no answer from the {} of room {room} within {} s",
+                "eyegate: no answer from the {} of room {} within {} s",
                 if strobe { "camera" } else { "arbiter" },
+                console.room,
                 args.wait_s
             );
             Ok(std::process::ExitCode::from(1))

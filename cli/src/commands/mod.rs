@@ -12,6 +12,7 @@ pub mod recording;
 pub mod report;
 pub mod rig;
 pub mod sensitivity;
+pub mod session;
 pub mod solve;
 pub mod watch;
 
@@ -76,6 +77,12 @@ pub enum Command {
     /// actions, every file with its SHA-256). Exit 1 if a file is damaged (it is still
     /// reported).
     Report(report::ReportArgs),
+    /// A treatment fraction, guided, against the room's running graph: pre-treatment QA
+    /// (keys, cameras at rate, the calibration on live frames, the LEDs' eye safety, the beam
+    /// interface), the subject calibration, the reference, treatment and close. Every step is a
+    /// signed event in the recording (`eyegate report` shows them). Exit 1 at a failed step,
+    /// with what failed and what to do.
+    Session(session::SessionArgs),
     /// The GenICam cameras this host sees, and stereo pairs of a running graph's cameras.
     #[command(subcommand)]
     Cameras(cameras::CamerasCommand),
@@ -112,6 +119,7 @@ impl Command {
             Command::Sensitivity(args) => sensitivity::run(args).map(done),
             Command::Recording(command) => recording::run(&command),
             Command::Report(args) => report::run(&args),
+            Command::Session(args) => session::run(&args),
             Command::Cameras(command) => cameras::run(&command),
             Command::Keys(command) => keys::run(command).map(done),
             Command::Pki(command) => pki::run(&command).map(done),

@@ -103,6 +103,8 @@ pub fn serve(
         let now = clock.now();
         let change = match input {
             Some(Ok(gate)) => {
+                // The health's rate: the arbiter's verdicts as this end hears them.
+                health.handled(now.real_ns - gate.message.produced_ns);
                 let refused = dead_man.refused;
                 let change = dead_man.on_gate(gate.message, gate.run_id, now);
                 if dead_man.refused > refused

@@ -82,10 +82,12 @@ fn folder_frames(
     Ok(frames)
 }
 
-/// Features of both cameras for live stereo pairs from the running graph's shared memory.
-fn live_frames(
-    args: &CheckArgs,
+/// Features of both cameras for `count` live stereo pairs from the running graph's shared
+/// memory (cameras at `aoi`).
+pub fn live_frames(
     launch_file: &std::path::Path,
+    aoi: transport::Aoi,
+    count: usize,
     calibration: &Calibration,
 ) -> anyhow::Result<Vec<[EyeFeatures; 2]>> {
     use messages::Names;
@@ -98,12 +100,7 @@ fn live_frames(
     let mut subscribers = Vec::new();
     for camera in [messages::CameraId::Left, messages::CameraId::Right] {
         let node = transport::open_ipc_node("eyegate-calibrate-check", Some(&names.shm_prefix()))?;
-        subscribers.push(FrameSubscriber::open(
-            node,
-            &names,
-            camera,
-            args.aoi.geometry(),
-        )?);
+        subscribers.push(FrameSubscriber::open(node, &names, camera, aoi.geometry())?);
     }
     let mut detectors = [0, 1]
         .map(|camera| pupil::Detector::new(pupil::Settings::default(), Some(calibration), camera));
@@ -112,13 +109,13 @@ fn live_frames(
     let mut frames = Vec::new();
     let mut seen = 0u64;
     let deadline = Instant::now() + Duration::from_secs(20);
-    while frames.len() < args.frames {
+    while frames.len() < count {
         if Instant::now() > deadline {
             bail!(
                 "only {} stereo pairs in 20 s from room {}: is the graph running with --aoi {:?}?",
                 frames.len(),
                 names.room(),
-                args.aoi
+                aoi
             );
         }
         for camera in 0..2 {
@@ -150,7 +147,7 @@ fn live_frames(
                 } else {
                     [other, mine]
                 });
-                super::progress(frames.len(), args.frames, "live stereo pairs");
+                super::progress(frames.len(), count, "live stereo pairs");
             }
             // Forget frames whose partner can no longer come.
             waiting[camera].retain(|id, _| id + 100 > h.frame_id);
@@ -239,7 +236,7 @@ pub fn run(args: &CheckArgs) -> anyhow::Result<ExitCode> {
     }
     let calibration = Calibration::load(&args.calibration)?;
     let frames = match (&args.launch, &args.recording) {
-        (Some(file), _) => live_frames(args, file, &calibration)?,
+        (Some(file), _) => live_frames(file, args.aoi, args.frames, &calibration)?,
         (None, Some(file)) => recorded_frames(args, file, &calibration)?,
         (None, None) => folder_frames(args, &calibration)?,
     };

@@ -2,10 +2,10 @@
 //! with the numbers that say whether to trust it. The verbs' shared helpers live here.
 
 mod cameras;
-mod check;
-mod eye_safety;
+pub(crate) mod check;
+pub(crate) mod eye_safety;
 mod leds;
-mod subject;
+pub(crate) mod subject;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;

@@ -52,7 +52,7 @@ const THESIS_MEAN: [f64; 3] = [0.5682, 0.4653, 0.4247];
 
 /// Per target, the visual axis's mean error and its spread to the three planes, with the
 /// thesis's figures for the same target number beside them.
-fn accuracy_table(targets: &[subject::TargetFit]) -> String {
+pub fn accuracy_table(targets: &[subject::TargetFit]) -> String {
     let mut out = String::from(
         "nine-point accuracy (the thesis's Table 5-2 beside: std of the angle to the y-z, z-x, x-y planes)\n\
          target  samples  mean error h, v (deg)   std y-z, z-x, x-y (deg)       thesis y-z, z-x, x-y\n",
@@ -90,13 +90,20 @@ fn accuracy_table(targets: &[subject::TargetFit]) -> String {
     out
 }
 
-pub fn run(args: &SubjectArgs) -> anyhow::Result<()> {
-    let mut calibration = Calibration::load(&args.calibration)?;
-    let targets_path = args
-        .targets
-        .clone()
-        .unwrap_or_else(|| args.images.join("targets.toml"));
-    let targets = Targets::load(&targets_path)?;
+/// The subject measured from fixations on the targets: the visual axis per target and over
+/// all, and the solver that learnt their optics on the way.
+pub struct Measured {
+    pub result: subject::SubjectResult,
+    pub solver: Solver,
+}
+
+/// Detects and solves every image of `targets` (in `images`/left and /right) with the rig's
+/// `calibration`, and fits the subject's visual axis to the fixations.
+pub fn measure(
+    calibration: &Calibration,
+    images: &std::path::Path,
+    targets: &Targets,
+) -> anyhow::Result<Measured> {
     // Measuring the subject: the rig's calibration without an earlier subject's optics.
     let mut rig_only = calibration.clone();
     rig_only.eye = None;
@@ -129,7 +136,7 @@ pub fn run(args: &SubjectArgs) -> anyhow::Result<()> {
             super::progress(done, total, image);
             let mut both = Vec::with_capacity(2);
             for (camera, side) in [(CameraId::Left, "left"), (CameraId::Right, "right")] {
-                let path = args.images.join(side).join(image);
+                let path = images.join(side).join(image);
                 let gray = Gray::read(&path)?;
                 let view = pupil::Image::new(&gray.pixels, gray.width, gray.height)
                     .ok_or_else(|| anyhow::anyhow!("{}: image too small", path.display()))?;
@@ -161,7 +168,20 @@ pub fn run(args: &SubjectArgs) -> anyhow::Result<()> {
     for r in &refused {
         eprintln!("not solved: {r}");
     }
-    let result = subject::estimate(&fixations)?;
+    Ok(Measured {
+        result: subject::estimate(&fixations)?,
+        solver,
+    })
+}
+
+pub fn run(args: &SubjectArgs) -> anyhow::Result<()> {
+    let mut calibration = Calibration::load(&args.calibration)?;
+    let targets_path = args
+        .targets
+        .clone()
+        .unwrap_or_else(|| args.images.join("targets.toml"));
+    let targets = Targets::load(&targets_path)?;
+    let Measured { result, solver } = measure(&calibration, &args.images, &targets)?;
     println!("target  samples  own alpha, beta (deg)   point of gaze error");
     for t in &result.targets {
         println!(

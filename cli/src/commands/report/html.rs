@@ -1,6 +1,6 @@
 //! The report's page: one HTML file with its styles and plots inline, printable to PDF.
 
-use messages::{EventKind, Reason};
+use messages::{Event, EventKind, Reason};
 
 use super::plot::{self, Panel};
 use super::{FileSummary, Fraction};
@@ -182,19 +182,45 @@ fn section_setup(out: &mut String, f: &Fraction) {
     out.push_str("</table>\n");
 }
 
+/// A session's step as its event says it: `session ID: STEP: OUTCOME: DETAIL`
+/// (`eyegate session`), signed by the operator who ran it.
+fn session_step(e: &Event) -> Option<(&str, &str, &str, &str, &str)> {
+    let EventKind::OperatorAction { operator, action } = &e.kind else {
+        return None;
+    };
+    let rest = action.strip_prefix("session ")?;
+    let (id, rest) = rest.split_once(": ")?;
+    let (step, rest) = rest.split_once(": ")?;
+    let (outcome, detail) = rest.split_once(": ").unwrap_or((rest, ""));
+    Some((operator, id, step, outcome, detail))
+}
+
 fn section_qa(out: &mut String, f: &Fraction) {
-    out.push_str("<h2 id=\"qa\">Pre-treatment QA</h2>\n");
-    let steps: Vec<_> = f.events.iter().filter(|e| e.node == "session").collect();
+    out.push_str("<h2 id=\"qa\">The session: pre-treatment QA, subject calibration, reference, treatment</h2>\n");
+    let steps: Vec<_> = f
+        .events
+        .iter()
+        .filter_map(|e| session_step(e).map(|s| (e.produced_ns, s)))
+        .collect();
     if steps.is_empty() {
-        out.push_str("<p>No QA step is recorded in these files: the fraction was not run as a guided session.</p>\n");
+        out.push_str("<p>No session step is recorded in these files: the fraction was not run as a guided session (<code>eyegate session</code>).</p>\n");
         return;
     }
-    out.push_str("<table><tr><th>time</th><th>step</th></tr>\n");
-    for e in steps {
+    out.push_str("<table id=\"session\"><tr><th>time</th><th>session</th><th>operator</th><th>step</th><th>result</th><th>detail</th></tr>\n");
+    for (at, (operator, id, step, outcome, detail)) in steps {
+        let class = match outcome {
+            "FAILED" => " class=\"bad\"",
+            "PASSED" => " class=\"ok\"",
+            _ => "",
+        };
         out.push_str(&format!(
-            "<tr><td>{}</td><td>{}</td></tr>\n",
-            utc(e.produced_ns),
-            escape(&e.text)
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td{class}>{}</td><td>{}</td></tr>\n",
+            utc(at),
+            escape(id),
+            escape(operator),
+            escape(step),
+            escape(outcome),
+            escape(detail)
         ));
     }
     out.push_str("</table>\n");
@@ -408,6 +434,8 @@ fn section_events(out: &mut String, f: &Fraction) {
         .events
         .iter()
         .filter_map(|e| match &e.kind {
+            // A session's steps have their own section.
+            EventKind::OperatorAction { .. } if session_step(e).is_some() => None,
             EventKind::OperatorAction { operator, action } => {
                 Some((e.produced_ns, operator.clone(), action.clone()))
             }

@@ -5,7 +5,7 @@ mod calibration;
 mod checkerboard;
 mod mirror;
 mod render;
-mod subject;
+pub(crate) mod subject;
 
 use std::path::{Path, PathBuf};
 
