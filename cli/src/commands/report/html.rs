@@ -495,3 +495,64 @@ fn section_files(out: &mut String, f: &Fraction) {
         ));
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn action(operator: &str, action: &str) -> Event {
+        Event::new(
+            operator,
+            1_000,
+            EventKind::OperatorAction {
+                operator: operator.to_owned(),
+                action: action.to_owned(),
+            },
+            action.to_owned(),
+        )
+    }
+
+    #[test]
+    fn a_sessions_steps_have_their_section_and_no_row_among_the_operator_actions() {
+        let f = Fraction {
+            events: vec![
+                action(
+                    "ann",
+                    "session 1a2b: QA eye safety: PASSED: cornea 6.36 of 100 W/m²",
+                ),
+                action(
+                    "ann",
+                    "session 1a2b: close: FAILED: the arbiter refused Disarm",
+                ),
+                action("monitor", "signed in"),
+            ],
+            ..Fraction::default()
+        };
+        assert_eq!(
+            session_step(&f.events[0]),
+            Some((
+                "ann",
+                "1a2b",
+                "QA eye safety",
+                "PASSED",
+                "cornea 6.36 of 100 W/m²"
+            ))
+        );
+        assert_eq!(session_step(&f.events[2]), None);
+        let html = page(&f);
+        let session = &html[html.find("id=\"session\"").unwrap()..];
+        let session = &session[..session.find("</table>").unwrap()];
+        assert_eq!(session.matches("<tr><td>").count(), 2, "{session}");
+        assert!(
+            session.contains("<td class=\"ok\">PASSED</td>"),
+            "{session}"
+        );
+        assert!(
+            session.contains("<td class=\"bad\">FAILED</td>"),
+            "{session}"
+        );
+        let operators = &html[html.find("id=\"operators\"").unwrap()..];
+        assert!(operators.contains("signed in"), "{operators}");
+        assert!(!operators.contains("session 1a2b"), "{operators}");
+    }
+}

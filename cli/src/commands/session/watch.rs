@@ -118,3 +118,50 @@ pub fn gate(s: &Session, span: Duration) -> Result<Watched, Failure> {
     }
     Ok(watched)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use messages::{ArbiterMode, CalibrationId, PlanId, Reason, ReasonSet};
+
+    fn gate(state: GateState, reasons: &[Reason]) -> Gate {
+        Gate {
+            seq: 1,
+            state,
+            mode: ArbiterMode::Enabled,
+            reasons: reasons.iter().copied().collect::<ReasonSet>(),
+            produced_ns: 0,
+            valid_until_ns: 0,
+            stamp: None,
+            calibration_id: CalibrationId(1),
+            plan_id: PlanId(2),
+            motion: [None, None],
+        }
+    }
+
+    #[test]
+    fn the_treatments_share_of_enable_and_its_inhibits_by_reason() {
+        use GateState::{Enable, Inhibit};
+        let mut watched = Watched::default();
+        let mut last = None;
+        for g in [
+            gate(Inhibit, &[Reason::Settling]),
+            gate(Enable, &[]),
+            gate(Enable, &[]),
+            gate(Inhibit, &[Reason::Blink, Reason::Settling]),
+            gate(Enable, &[]),
+        ] {
+            watched.add(&g, &mut last);
+        }
+        watched.seconds = 1.0;
+        assert_eq!(
+            (watched.verdicts, watched.enabled, watched.beam_offs),
+            (5, 3, 1)
+        );
+        assert_eq!(watched.reasons["settling"], 2);
+        assert_eq!(watched.reasons["blink"], 1);
+        let summary = watched.summary();
+        assert!(summary.contains("ENABLE in 60.0 %"), "{summary}");
+        assert!(summary.contains("blink 1, settling 2"), "{summary}");
+    }
+}
