@@ -16,34 +16,27 @@ use tests::{
 };
 
 /// The sim graph at the functional rate on a short loop of steady fixation, its recorder in
-/// `recordings`, its calibration `calibration` (the rig's true one if None).
-fn graph(room: &str, recordings: &Path, calibration: Option<&Path>) -> (Launch, PathBuf) {
+/// `recordings`, `edit` applied to its launch file; once the arbiter has its reference if
+/// `steady`, else once both cameras stream.
+fn graph(
+    room: &str,
+    recordings: &Path,
+    steady: bool,
+    edit: impl FnOnce(String) -> String,
+) -> (Launch, PathBuf) {
     let file = recording_launch_file(room, free_port(), Some(recordings), |text| {
-        let text =
-            at_rate(text, FUNCTIONAL_FPS).replace(DEMO_LOOP, "loop_s = 0.3, loop_start_s = [13.5]");
-        match calibration {
-            Some(path) => {
-                let rig = format!(
-                    "calibration = \"{}/launch/rig/default.calibration.toml\"",
-                    workspace().display()
-                );
-                assert!(
-                    text.contains(&rig),
-                    "launch/sim.toml changed its calibration"
-                );
-                text.replace(&rig, &format!("calibration = \"{}\"", path.display()))
-            }
-            None => text,
-        }
+        edit(
+            at_rate(text, FUNCTIONAL_FPS).replace(DEMO_LOOP, "loop_s = 0.3, loop_start_s = [13.5]"),
+        )
     });
     let mut launch = Launch::start(&file, &[]);
-    if calibration.is_none() {
+    if steady {
         launch.wait_for("the arbiter's reference", Duration::from_secs(120), |l| {
             l.contains("arbiter: reference set from")
         });
     } else {
-        // A calibration that does not fit may never give the arbiter a steady reference:
-        // both cameras streaming is what the session's QA needs to begin.
+        // A room that does not fit may never give the arbiter a steady reference: both
+        // cameras streaming is what the session's QA needs to begin.
         for camera in ["left", "right"] {
             let streaming = format!("camera {camera}: sim backend");
             launch.wait_for_since(0, "the cameras streaming", Duration::from_secs(120), |l| {
@@ -52,6 +45,19 @@ fn graph(room: &str, recordings: &Path, calibration: Option<&Path>) -> (Launch, 
         }
     }
     (launch, file)
+}
+
+/// `text` with its calibration `path` instead of the rig's true one.
+fn with_calibration(text: String, path: &Path) -> String {
+    let rig = format!(
+        "calibration = \"{}/launch/rig/default.calibration.toml\"",
+        workspace().display()
+    );
+    assert!(
+        text.contains(&rig),
+        "launch/sim.toml changed its calibration"
+    );
+    text.replace(&rig, &format!("calibration = \"{}\"", path.display()))
 }
 
 /// `eyegate session FILE --yes ...` to its end (bounded), its output and exit status.
@@ -84,10 +90,10 @@ fn recordings_in(dir: &Path) -> Vec<String> {
 const STEPS: [&str; 11] = [
     "open",
     "QA keys",
-    "QA arbiter",
     "QA cameras",
-    "QA calibration check",
     "QA eye safety",
+    "QA arbiter",
+    "QA calibration check",
     "QA beam interface",
     "subject calibration",
     "reference",
@@ -101,7 +107,7 @@ fn a_whole_session_runs_from_qa_to_close_and_its_report_shows_every_step() {
     let room = unique_room("session");
     let scratch = scratch_dir(&room);
     let dir = scratch.join("recordings");
-    let (mut launch, file) = graph(&room, &dir, None);
+    let (mut launch, file) = graph(&room, &dir, true, |t| t);
 
     // Ten images per target: the nine-point table's 40 are docs/calibration.md's.
     let (ok, out) = session(
@@ -247,7 +253,9 @@ fn a_failed_qa_step_stops_the_session_with_its_reason() {
             emission.radiant_intensity_mw_sr *= 100.0;
         }
     });
-    let (mut launch, file) = graph(&room, &scratch.join("recordings"), Some(&hot));
+    let (mut launch, file) = graph(&room, &scratch.join("recordings"), false, |t| {
+        with_calibration(t, &hot)
+    });
     let (ok, out) = session(&file, &scratch.join("work"), &["--no-subject"]);
     eprintln!("{out}");
     assert!(!ok, "{out}");
@@ -256,22 +264,21 @@ fn a_failed_qa_step_stops_the_session_with_its_reason() {
     assert!(launch.wait_exit(Duration::from_secs(30)).success());
     drop(launch);
 
-    // The right camera turned by 0.02 degrees about its own vertical axis since its
-    // calibration: the live frames no longer fit it.
+    // The right camera turned by 0.02 degrees about its own vertical axis since the rig's
+    // calibration (the synthetic camera's `sim_turned_deg`): the live frames no longer fit.
     let room = unique_room("session-bumped");
     let scratch = scratch_dir(&room);
-    let bumped = calibration_copy(&scratch, "bumped.calibration.toml", |c| {
-        let a = 0.02f64.to_radians();
-        let r = c.cameras.right.world_from_camera.rotation;
-        let turn = [
-            [a.cos(), 0.0, a.sin()],
-            [0.0, 1.0, 0.0],
-            [-a.sin(), 0.0, a.cos()],
-        ];
-        c.cameras.right.world_from_camera.rotation =
-            [0, 1, 2].map(|i| [0, 1, 2].map(|j| (0..3).map(|k| r[i][k] * turn[k][j]).sum()));
+    let (mut launch, file) = graph(&room, &scratch.join("recordings"), false, |t| {
+        let right = "args = { camera = \"right\", ";
+        assert!(
+            t.contains(right),
+            "launch/sim.toml changed its right camera"
+        );
+        t.replace(
+            right,
+            "args = { camera = \"right\", sim_turned_deg = 0.02, ",
+        )
     });
-    let (mut launch, file) = graph(&room, &scratch.join("recordings"), Some(&bumped));
     let (ok, out) = session(
         &file,
         &scratch.join("work"),

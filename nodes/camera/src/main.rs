@@ -29,6 +29,16 @@ struct Cli {
     /// Sensor noise seed of the synthetic rig.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// sim: this camera turned by DEG about its own vertical axis since the rig's
+    /// calibration (a bumped camera, which reports the calibration it was calibrated as:
+    /// what `eyegate calibrate check` and a session's QA must catch).
+    #[arg(
+        long,
+        value_name = "DEG",
+        default_value_t = 0.0,
+        allow_hyphen_values = true
+    )]
+    sim_turned_deg: f64,
     /// Pre-render this many seconds of the scenario from each --loop-start-s and stream them
     /// in a loop (0 = render every frame live, which this machine cannot do at 224 fps).
     #[arg(long, default_value_t = 0.0)]
@@ -150,6 +160,7 @@ fn main() -> anyhow::Result<()> {
         loop_s: cli.loop_s,
         loop_start_s: cli.loop_start_s.clone(),
         aoi: cli.aoi,
+        turned_deg: cli.sim_turned_deg,
     })
     .with_context(|| format!("camera {}: scenario {:?}", cli.camera, cli.scenario))?;
     if let Some(calibration) = &context.calibration

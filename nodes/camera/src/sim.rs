@@ -25,6 +25,8 @@ pub struct SimSettings {
     /// Where each excerpt of the loop starts, scenario seconds.
     pub loop_start_s: Vec<f64>,
     pub aoi: Aoi,
+    /// The camera turned about its own vertical axis since the rig's calibration, degrees.
+    pub turned_deg: f64,
 }
 
 enum Mode {
@@ -94,15 +96,23 @@ fn prerender(
 
 impl SimEye {
     pub fn new(settings: &SimSettings) -> anyhow::Result<SimEye> {
-        let rig = Rig::load(&settings.scenario)?;
+        let mut rig = Rig::load(&settings.scenario)?;
         let index = settings.camera.index();
+        // A bumped camera still reports the calibration it was calibrated as.
+        let calibration_id = rig.layout.calibration().id();
+        if settings.turned_deg != 0.0 {
+            let camera = &mut rig.layout.cameras[index];
+            camera.rotation *= nalgebra::Rotation3::from_axis_angle(
+                &nalgebra::Vector3::y_axis(),
+                settings.turned_deg.to_radians(),
+            );
+        }
         // Brightness scales with the exposure time (2 ms is the rig's nominal exposure).
         let sensor = SensorSettings {
             gain: f64::from(settings.exposure_us) / 2000.0,
             ..SensorSettings::default()
         };
         let mut renderer = rig.renderer(index, sensor, settings.seed);
-        let calibration_id = rig.layout.calibration().id();
         let exposure_s = f64::from(settings.exposure_us) * 1e-6;
         let mode = if settings.loop_s > 0.0 {
             anyhow::ensure!(

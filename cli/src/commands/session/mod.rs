@@ -97,6 +97,9 @@ impl Failure {
 /// A step's result: its detail line(s) when it passed.
 pub type StepResult = Result<Vec<String>, Failure>;
 
+/// A QA step: its name and its check.
+type Check = (&'static str, fn(&Session) -> StepResult);
+
 /// The session's record: every step printed and published as a signed event.
 pub struct Record {
     id: String,
@@ -271,12 +274,13 @@ pub fn run(args: &SessionArgs) -> anyhow::Result<ExitCode> {
 
 /// Every step in order; the first failure with its step's name.
 fn steps(s: &Session) -> anyhow::Result<Result<(), (&'static str, Failure)>> {
-    let qa: [(&'static str, fn(&Session) -> StepResult); 6] = [
+    let qa: [Check; 6] = [
         ("QA keys", qa::keys),
-        ("QA arbiter", qa::arbiter),
         ("QA cameras", qa::cameras),
-        ("QA calibration check", qa::calibration_check),
+        // The LEDs shine on the patient's eye from the start: their safety first.
         ("QA eye safety", qa::eye_safety),
+        ("QA arbiter", qa::arbiter),
+        ("QA calibration check", qa::calibration_check),
         ("QA beam interface", qa::beam_interface),
     ];
     for (step, check) in qa {

@@ -60,6 +60,7 @@ fn main() -> anyhow::Result<()> {
         loop_s: cli.loop_s,
         loop_start_s: cli.loop_start_s.clone(),
         aoi: transport::Aoi::FULL,
+        turned_deg: 0.0,
     })?;
     let period_ns = (1e9 / cli.fps).round() as i64;
     let frame_bytes = {
