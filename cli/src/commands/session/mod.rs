@@ -181,6 +181,24 @@ impl Session<'_> {
         }
     }
 
+    /// Every message of `topic` from now on, on a channel, while the subscription is held.
+    fn listen<M: messages::Message + Send + 'static>(
+        &self,
+        topic: &messages::Topic<M>,
+    ) -> Result<(transport::Subscription, mpsc::Receiver<M>), Failure> {
+        let (tx, rx) = mpsc::channel();
+        let subscription = self
+            .console
+            .bus
+            .subscribe(topic, move |_, message| {
+                if let Ok(message) = message {
+                    let _ = tx.send(message);
+                }
+            })
+            .map_err(|e| Failure::new(format!("{e}"), "check the room's router"))?;
+        Ok((subscription, rx))
+    }
+
     /// The next room event that `wanted` picks, within `wait`.
     fn next_event(&self, wait: Duration, wanted: impl Fn(&Event) -> bool) -> Option<Event> {
         let deadline = Instant::now() + wait;

@@ -3,7 +3,6 @@
 //! and the beam interface hearing the arbiter.
 
 use std::collections::BTreeMap;
-use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use calibrator::check::{self, Limits};
@@ -70,34 +69,18 @@ pub fn keys(s: &Session) -> StepResult {
 
 /// Both cameras streaming at their configured rate, on the calibration the session checks.
 pub fn cameras(s: &Session) -> StepResult {
-    let (tx, rx) = mpsc::channel::<CameraState>();
     let names = s.console.bus.names();
-    let mut subscriptions = Vec::new();
-    for camera in [CameraId::Left, CameraId::Right] {
-        let tx = tx.clone();
-        subscriptions.push(
-            s.console
-                .bus
-                .subscribe(&names.camera_state(camera), move |_, state| {
-                    if let Ok(state) = state {
-                        let _ = tx.send(state);
-                    }
-                })
-                .map_err(|e| Failure::new(format!("{e}"), "check the room's router"))?,
-        );
-    }
+    let listening = [CameraId::Left, CameraId::Right]
+        .map(|camera| s.listen::<CameraState>(&names.camera_state(camera)));
+    std::thread::sleep(LISTEN);
     let mut newest: BTreeMap<&'static str, CameraState> = BTreeMap::new();
-    let deadline = Instant::now() + LISTEN;
-    while let Some(left) = deadline.checked_duration_since(Instant::now()) {
-        if let Ok(state) = rx.recv_timeout(left) {
-            let side = match state.camera {
-                CameraId::Left => "left",
-                CameraId::Right => "right",
-            };
+    for (side, listened) in ["left", "right"].into_iter().zip(listening) {
+        let (subscription, rx) = listened?;
+        drop(subscription);
+        if let Some(state) = rx.try_iter().last() {
             newest.insert(side, state);
         }
     }
-    drop(subscriptions);
     let mut lines = Vec::new();
     for side in ["left", "right"] {
         let Some(state) = newest.get(side) else {
@@ -136,16 +119,7 @@ pub fn cameras(s: &Session) -> StepResult {
 
 /// The arbiter's newest verdict within [`LISTEN`].
 pub fn newest_gate(s: &Session) -> Result<Gate, Failure> {
-    let (tx, rx) = mpsc::channel::<Gate>();
-    let subscription = s
-        .console
-        .bus
-        .subscribe(&s.console.bus.names().gate(), move |_, gate| {
-            if let Ok(gate) = gate {
-                let _ = tx.send(gate);
-            }
-        })
-        .map_err(|e| Failure::new(format!("{e}"), "check the room's router"))?;
+    let (subscription, rx) = s.listen(&s.console.bus.names().gate())?;
     let gate = rx.recv_timeout(LISTEN);
     drop(subscription);
     gate.map_err(|_| {
@@ -256,31 +230,15 @@ pub fn calibration_check(s: &Session) -> StepResult {
 /// The LEDs' eye safety (IEC 62471, docs/eye-safety.md) at the eye's live position: the
 /// median cornea centre of the solver's samples.
 pub fn eye_safety(s: &Session) -> StepResult {
-    let (tx, rx) = mpsc::channel::<[f64; 3]>();
-    let subscription = s
-        .console
-        .bus
-        .subscribe(
-            &s.console.bus.names().gaze(),
-            move |_, gaze: Result<Gaze, _>| {
-                if let Ok(gaze) = gaze
-                    && let Ok(pose) = gaze.pose
-                {
-                    let _ = tx.send(pose.cornea_centre_mm);
-                }
-            },
-        )
-        .map_err(|e| Failure::new(format!("{e}"), "check the room's router"))?;
+    let (subscription, rx) = s.listen(&s.console.bus.names().gaze())?;
+    std::thread::sleep(LISTEN);
+    drop(subscription);
     let mut centres: [Vec<f64>; 3] = Default::default();
-    let deadline = Instant::now() + LISTEN;
-    while let Some(left) = deadline.checked_duration_since(Instant::now()) {
-        if let Ok(c) = rx.recv_timeout(left) {
-            for (axis, v) in centres.iter_mut().zip(c) {
-                axis.push(v);
-            }
+    for pose in rx.try_iter().filter_map(|g: Gaze| g.pose.ok()) {
+        for (axis, v) in centres.iter_mut().zip(pose.cornea_centre_mm) {
+            axis.push(v);
         }
     }
-    drop(subscription);
     if centres[0].is_empty() {
         return Err(Failure::new(
             format!("no gaze sample with an eye pose in {} s", LISTEN.as_secs()),
@@ -343,16 +301,7 @@ pub fn beam_interface(s: &Session) -> StepResult {
             "add the room's beam interface to the launch file",
         ));
     }
-    let (tx, rx) = mpsc::channel::<Health>();
-    let subscription = s
-        .console
-        .bus
-        .subscribe(&s.console.bus.names().health_all(), move |_, health| {
-            if let Ok(health) = health {
-                let _ = tx.send(health);
-            }
-        })
-        .map_err(|e| Failure::new(format!("{e}"), "check the room's router"))?;
+    let (subscription, rx) = s.listen::<Health>(&s.console.bus.names().health_all())?;
     let mut reports: BTreeMap<String, Vec<Health>> = BTreeMap::new();
     // Two reports of each (about a second apart): the second counts what came between.
     let deadline = Instant::now() + LISTEN;

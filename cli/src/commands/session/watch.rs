@@ -69,16 +69,7 @@ impl Watched {
 
 /// The gate for `span`, a progress line every two seconds on stderr.
 pub fn gate(s: &Session, span: Duration) -> Result<Watched, Failure> {
-    let (tx, rx) = mpsc::channel::<Gate>();
-    let _subscription = s
-        .console
-        .bus
-        .subscribe(&s.console.bus.names().gate(), move |_, gate| {
-            if let Ok(gate) = gate {
-                let _ = tx.send(gate);
-            }
-        })
-        .map_err(|e| Failure::new(format!("{e}"), "check the room's router"))?;
+    let (_subscription, rx) = s.listen(&s.console.bus.names().gate())?;
     let started = Instant::now();
     let mut watched = Watched::default();
     let mut last = None;
