@@ -226,7 +226,14 @@ pub fn run(args: &SessionArgs) -> anyhow::Result<ExitCode> {
         args.treatment_s > 0.0 && args.check_frames > 0 && args.subject_frames > 0,
         "--treatment-s, --check-frames and --subject-frames must be above 0"
     );
-    let console = Console::open(Some(&args.launch), None, &[], None, &args.operator)?;
+    let console =
+        Console::open(Some(&args.launch), None, &[], None, &args.operator).with_context(|| {
+            format!(
+                "joining room {}: is its graph running? (`eyegate launch {}`)",
+                launch.room,
+                args.launch.display()
+            )
+        })?;
     let events = console
         .bus
         .publisher(&console.bus.names().events())
