@@ -206,6 +206,12 @@ fn a_whole_session_runs_from_qa_to_close_and_its_report_shows_every_step() {
             "t{target}: {page_text}"
         );
     }
+    // Beside the thesis's Table 5-2.
+    assert!(
+        page_text.contains("(thesis 0.4186, 0.5287, 0.5735)"),
+        "{page_text}"
+    );
+    assert!(page_text.contains("mean std y-z "), "{page_text}");
     assert!(page_text.contains("s gated: "), "{page_text}");
     assert!(shown["plots"].as_u64().unwrap() >= 3, "{shown}");
     assert!(std::fs::metadata(&screenshot).unwrap().len() > 10_000);

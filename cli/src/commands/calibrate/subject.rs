@@ -37,7 +37,7 @@ pub struct SubjectArgs {
 
 /// The thesis's Table 5-2 (40 measurements per gaze direction of a real subject): the
 /// standard deviation of the gaze's angle to the y-z, z-x and x-y planes, degrees.
-const THESIS_TABLE_5_2: [[f64; 3]; 9] = [
+pub const THESIS_TABLE_5_2: [[f64; 3]; 9] = [
     [0.4186, 0.5287, 0.5735],
     [0.3149, 0.2722, 0.3150],
     [0.3587, 0.2652, 0.2070],
@@ -48,7 +48,7 @@ const THESIS_TABLE_5_2: [[f64; 3]; 9] = [
     [0.8038, 0.4280, 0.4057],
     [0.3532, 0.3447, 0.3936],
 ];
-const THESIS_MEAN: [f64; 3] = [0.5682, 0.4653, 0.4247];
+pub const THESIS_MEAN: [f64; 3] = [0.5682, 0.4653, 0.4247];
 
 /// Per target, the visual axis's mean error and its spread to the three planes, with the
 /// thesis's figures for the same target number beside them.

@@ -389,12 +389,19 @@ fn subject(s: &Session) -> anyhow::Result<Result<(), Failure>> {
         "{}",
         super::calibrate::subject::accuracy_table(&result.targets)
     );
-    for t in &result.targets {
+    use super::calibrate::subject::{THESIS_MEAN, THESIS_TABLE_5_2};
+    let mut sums = [0.0; 3];
+    for (i, t) in result.targets.iter().enumerate() {
+        // The thesis's Table 5-2 for the same target number (nine directions).
+        let thesis = THESIS_TABLE_5_2
+            .get(i)
+            .map(|r| format!(" (thesis {:.4}, {:.4}, {:.4})", r[0], r[1], r[2]))
+            .unwrap_or_default();
         s.record.step(
             STEP,
             Outcome::Done,
             &format!(
-                "target {} ({} samples): mean error h {:+.4}, v {:+.4} deg; std y-z {:.4}, z-x {:.4}, x-y {:.4} deg",
+                "target {} ({} samples): mean error h {:+.4}, v {:+.4} deg; std y-z {:.4}, z-x {:.4}, x-y {:.4} deg{thesis}",
                 t.target,
                 t.samples,
                 t.mean_error_deg[0],
@@ -404,7 +411,24 @@ fn subject(s: &Session) -> anyhow::Result<Result<(), Failure>> {
                 t.std_plane_deg[2]
             ),
         )?;
+        for (sum, v) in sums.iter_mut().zip(t.std_plane_deg) {
+            *sum += v;
+        }
     }
+    let n = result.targets.len().max(1) as f64;
+    s.record.step(
+        STEP,
+        Outcome::Done,
+        &format!(
+            "mean std y-z {:.4}, z-x {:.4}, x-y {:.4} deg (thesis {:.4}, {:.4}, {:.4})",
+            sums[0] / n,
+            sums[1] / n,
+            sums[2] / n,
+            THESIS_MEAN[0],
+            THESIS_MEAN[1],
+            THESIS_MEAN[2]
+        ),
+    )?;
     let [a, b] = result.axis.offset_deg;
     s.record.step(
         STEP,
