@@ -1,6 +1,6 @@
-//! The session's pre-treatment QA: keys and trust, both cameras at rate on the session's
-//! calibration, the calibration against live frames, the LEDs' eye safety at the live eye,
-//! and the beam interface hearing the arbiter.
+//! The session's pre-treatment QA: keys and trust, both cameras at rate, the LEDs' eye safety
+//! at the live eye, the arbiter on the session's calibration without a latched fault, the
+//! calibration against live frames, and the beam interface hearing the arbiter.
 
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
