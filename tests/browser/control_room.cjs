@@ -64,10 +64,15 @@ async function main() {
   });
   await page.waitForTimeout(5000);
   const lateness = await page.evaluate(() => window.lateness);
-  // What the page shows once it shows a verdict again: beside CPU hogs its timers can be
-  // starved past its 0.5 s of silence, and it then truthfully reads NO DATA for a moment.
-  await page.waitForFunction(() => document.getElementById("gate").dataset.state !== "nodata", null, { timeout: 30000 });
-  say("live", { before, shown: await look(page), gateMs: spread(lateness.gate), previewMs: spread(lateness.preview) });
+  // What the page shows when it shows a verdict: beside CPU hogs the page is starved past its
+  // 0.5 s of silence, and it truthfully reads NO DATA much of the time (verdicts 2.5 s late
+  // at p50 once, 2026-12-24). Read every 100 ms until a verdict shows, at most 30 s.
+  let shown = await look(page);
+  for (let i = 0; i < 300 && shown.state === "nodata"; i++) {
+    await page.waitForTimeout(100);
+    shown = await look(page);
+  }
+  say("live", { before, shown, gateMs: spread(lateness.gate), previewMs: spread(lateness.preview) });
 
   // The control link cut: NO DATA; back: the page recovers by itself.
   say("ready-for-cut", {});

@@ -32,17 +32,23 @@ async function main() {
   await page.waitForFunction(() => Number(document.getElementById("camera-left").dataset.drawn) > 0 &&
     Number(document.getElementById("camera-right").dataset.drawn) > 0, null, { timeout: 30000 });
   const first = await look(page);
+  // Three seconds at least; on a starved machine (two CPU hogs beside the graph) until both
+  // images, the plots and ten verdicts have moved, at most 20 s.
   const seqs = new Set(), states = new Set(), noData = [];
   let samples = 0;
-  for (let i = 0; i < 30; i++) {
+  let later = first;
+  const moved = (now) => now.left > first.left && now.right > first.right &&
+    now.leftFrame !== first.leftFrame && now.rightFrame !== first.rightFrame &&
+    now.displacementEnd !== first.displacementEnd && now.rotationEnd !== first.rotationEnd;
+  while (samples < 200 && (samples < 30 || seqs.size < 10 || !moved(later))) {
     await page.waitForTimeout(100);
     const now = await look(page);
     samples += 1;
     if (now.seq) seqs.add(now.seq);
     states.add(now.state);
     if (now.state === "nodata") noData.push(now.why);
+    later = now;
   }
-  const later = await look(page);
   say("live", { first, later, distinctSeqs: seqs.size, states: [...states], samples, noData, atMs: Date.now() - started });
 
   // Read-only until an operator signs in with their own key.

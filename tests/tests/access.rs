@@ -81,7 +81,8 @@ fn may_put(user: &str, key: &str) -> bool {
         "arbiter" => ["gate", "reference", "events"].contains(&key) || own_health,
         "beamsim" | "recorder" | "eyegate" => key == "events" || own_health,
         "monitor" => key == "command" || key == "events" || own_health,
-        "operator.operator" => key == "command",
+        // Commands, and a session's steps (`eyegate session`).
+        "operator.operator" => key == "command" || key == "events",
         "player" => key != "command" && key != "unknown",
         other => panic!("no such user {other}"),
     }
@@ -101,7 +102,12 @@ fn may_read(user: &str, key: &str) -> bool {
         }
         "beamsim" => key == "gate",
         "recorder" | "monitor" | "eyegate" => true,
-        "operator.operator" => key == "events",
+        // The answers, and what a session checks and watches.
+        "operator.operator" => {
+            ["events", "gaze", "gate"].contains(&key)
+                || key.starts_with("camera/")
+                || key.starts_with("health/")
+        }
         other => panic!("no such user {other}"),
     }
 }

@@ -585,7 +585,9 @@ fn the_clinic_runs_on_three_hosts_over_mutual_tls_and_a_cut_beam_link_turns_the_
     );
     let live = browser.wait_for(
         "the live room in the browser",
-        Duration::from_secs(180),
+        // The script's own bounds: sign-in 30 s, a verdict 60 s, the previews 60 s, 5 s of
+        // lateness, 30 s for a verdict shown.
+        Duration::from_secs(240),
         |l| l.contains("\"phase\":\"live\"") || l.contains("\"phase\":\"error\""),
     );
     let live: serde_json::Value = serde_json::from_str(&live).unwrap();

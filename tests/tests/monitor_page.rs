@@ -74,14 +74,16 @@ fn the_page_shows_the_live_room_turns_to_no_data_and_reviews_the_recording() {
             .env("EYEGATE_NODE_MODULES", &modules),
     );
 
-    let live = browser.phase("live", Duration::from_secs(150));
+    // The script's own waits: 90 s for a first verdict, 30 s for the images, at most 20 s of
+    // sampling.
+    let live = browser.phase("live", Duration::from_secs(200));
     let (first, later) = (&live["first"], &live["later"]);
     // The page showed the live verdict; where it showed NO DATA meanwhile, it was for silence
     // (its newest verdict over 0.5 s old), never a lost connection or a departed arbiter.
     // The target is no NO DATA at all while the graph runs; beside two CPU hogs the graph's
     // real-time threads, the hogs and Chromium share two cores, and the page (its timers, its
     // socket) is starved for over 0.5 s at times: NO DATA is then the truth (2026-12-24:
-    // idle, none; beside two hogs, 1–12 of 30 samples).
+    // idle, none; beside two hogs 1 of 30 samples in one run, 17 of 30 in another).
     let states = live["states"].as_array().unwrap();
     assert!(
         states.iter().any(|s| s == "enable" || s == "inhibit"),
