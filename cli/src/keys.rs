@@ -86,10 +86,8 @@ pub const RECORDINGS_INDEX: &str = "recordings/index";
 pub fn publishes(node: &NodeSpec) -> Vec<String> {
     let name = node.name.get_ref();
     let camera = node
-        .args
-        .iter()
-        .find(|(k, _)| k.get_ref() == "camera")
-        .and_then(|(_, v)| v.get_ref().as_str().map(str::to_owned));
+        .arg("camera")
+        .and_then(|v| v.as_str().map(str::to_owned));
     let mut keys = vec![format!("health/{name}"), "events".to_owned()];
     let cameras: Vec<String> = match camera {
         Some(c) => vec![c],

@@ -133,6 +133,16 @@ pub struct NodeSpec {
     pub host: Option<String>,
 }
 
+impl NodeSpec {
+    /// The value of the node's argument `key`, if it has one.
+    pub fn arg(&self, key: &str) -> Option<&toml::Value> {
+        self.args
+            .iter()
+            .find(|(k, _)| k.get_ref() == key)
+            .map(|(_, v)| v.get_ref())
+    }
+}
+
 fn never() -> Restart {
     Restart::Never
 }

@@ -624,20 +624,14 @@ fn launcher_identity(
 /// `auto_arm` is for the synthetic rig alone: a launch file that arms itself with a real
 /// camera in its room is refused (the arbiter also disarms for good on such a camera).
 fn refuse_auto_arm_with_real_cameras(checked: &Checked) -> anyhow::Result<()> {
-    let arg = |node: &launchfile::NodeSpec, key: &str| {
-        node.args
-            .iter()
-            .find(|(k, _)| k.get_ref() == key)
-            .map(|(_, v)| v.get_ref().clone())
-    };
     let auto_arm = checked.file.nodes.iter().find(|n| {
-        n.run.get_ref() == "arbiter" && arg(n, "auto_arm") == Some(toml::Value::Boolean(true))
+        n.run.get_ref() == "arbiter" && n.arg("auto_arm") == Some(&toml::Value::Boolean(true))
     });
     let Some(arbiter) = auto_arm else {
         return Ok(());
     };
     let real = checked.file.nodes.iter().find(|n| {
-        n.run.get_ref() == "camera" && arg(n, "backend").is_some_and(|b| b.as_str() != Some("sim"))
+        n.run.get_ref() == "camera" && n.arg("backend").is_some_and(|b| b.as_str() != Some("sim"))
     });
     if let Some(camera) = real {
         return Err(checked
@@ -649,7 +643,8 @@ fn refuse_auto_arm_with_real_cameras(checked: &Checked) -> anyhow::Result<()> {
                     "auto_arm is for the synthetic rig alone, and camera {} is not (backend {}): \
                      an operator arms with `eyegate command arm`",
                     camera.name.get_ref(),
-                    arg(camera, "backend")
+                    camera
+                        .arg("backend")
                         .map(|b| b.to_string())
                         .unwrap_or_default()
                 ),

@@ -452,11 +452,7 @@ fn render_fixations(s: &Session) -> Result<PathBuf, Failure> {
         .nodes
         .iter()
         .filter(|n| n.run.get_ref() == "camera")
-        .all(|n| {
-            n.args
-                .iter()
-                .any(|(k, v)| k.get_ref() == "backend" && v.get_ref().as_str() == Some("sim"))
-        });
+        .all(|n| n.arg("backend").and_then(toml::Value::as_str) == Some("sim"));
     if !sim {
         return Err(Failure::new(
             "no fixation images: the room's cameras are real",
@@ -555,9 +551,7 @@ fn monitor_url(launch: &Checked) -> Option<String> {
         .nodes
         .iter()
         .filter(|n| n.run.get_ref() == "monitor")
-        .flat_map(|n| n.args.iter())
-        .find(|(k, _)| k.get_ref() == "http")
-        .and_then(|(_, v)| v.get_ref().as_str().map(|a| format!("http://{a}/")))
+        .find_map(|n| n.arg("http")?.as_str().map(|a| format!("http://{a}/")))
 }
 
 /// The launch file's camera nodes' `aoi` (all alike), or the full frame.
@@ -567,9 +561,7 @@ pub fn cameras_aoi(launch: &Checked) -> anyhow::Result<transport::Aoi> {
         .nodes
         .iter()
         .filter(|n| n.run.get_ref() == "camera")
-        .flat_map(|n| n.args.iter())
-        .find(|(k, _)| k.get_ref() == "aoi")
-        .and_then(|(_, v)| v.get_ref().as_str().map(str::to_owned))
+        .find_map(|n| n.arg("aoi")?.as_str().map(str::to_owned))
         .unwrap_or_else(|| "1280x1024".to_owned());
     text.parse()
         .map_err(|e| anyhow::anyhow!("the cameras' aoi {text:?}: {e}"))

@@ -132,7 +132,7 @@ pub fn newest_gate(s: &Session) -> Result<Gate, Failure> {
 
 /// The arbiter gates with the session's calibration and holds no latched fault.
 pub fn arbiter(s: &Session) -> StepResult {
-    let gate = newest_gate(s)?;
+    let mut gate = newest_gate(s)?;
     let id = s.calibration.id();
     if gate.calibration_id != id {
         return Err(Failure::new(
@@ -144,7 +144,6 @@ pub fn arbiter(s: &Session) -> StepResult {
         ));
     }
     let mut lines = Vec::new();
-    let mut gate = gate;
     if gate.mode == messages::ArbiterMode::LatchedFault {
         let latched = gate.reasons.to_string();
         let remedy = "find the fault's cause (the monitor's events, the launcher's log), then \
