@@ -213,6 +213,14 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
         Duration::from_secs(3),
     );
     assert!(status.success(), "{}", launch.seen.join("\n"));
+    // What the recorder said of its frames (its drops, and why), shown with a failure.
+    for line in launch
+        .seen
+        .iter()
+        .filter(|l| l.contains("recorder: closed"))
+    {
+        eprintln!("{line}");
+    }
     let files = recordings_in(&dir);
     assert_eq!(files.len(), 1, "{files:?}");
     let path = &files[0];
@@ -424,7 +432,14 @@ fn a_sim_run_is_recorded_read_back_and_reprocessed_without_differences() {
     // Re-processing through today's nodes: no difference, and the same outputs twice.
     let (report, first) = reprocess(path, &scratch.join("outputs-1.jsonl"));
     // Its speed, for the log (BENCHMARKS.md has the figures; no test asserts a time).
-    eprintln!("{}", report.lines().next().unwrap_or_default());
+    // and what it compared, with the frames the recording lacks (none when the recorder lost
+    // none).
+    for line in report
+        .lines()
+        .filter(|l| l.starts_with("re-processed") || l.contains("recorded "))
+    {
+        eprintln!("{line}");
+    }
     for topic in [
         "features/left",
         "features/right",

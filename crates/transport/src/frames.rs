@@ -36,11 +36,12 @@ const MAX_SUBSCRIBERS: usize = 6;
 /// Frames a gating consumer may hold queued; it always takes the newest, so two is enough.
 const SUBSCRIBER_BUFFER: usize = 2;
 /// Frames an archiving consumer (the recorder) may hold queued: it takes every frame in
-/// order and runs below the gating path, so it needs slack. 32 periods (143 ms at 224 fps):
-/// with 8 (36 ms) the recorder lost ~3 frames a second per camera at 112 fps on this 2-core
-/// VM while the gating path took both cores. Costs shared memory: about 6 x 34 frames per
-/// camera (270 MB at 1280x1024).
-pub const ARCHIVE_BUFFER: usize = 32;
+/// order and runs below the gating path, so it needs slack. 64 periods (286 ms at 224 fps,
+/// 571 ms at 112): with 32 the recorder's frame threads on a loaded 2-core CI machine once
+/// took a frame 302 ms after its capture at 112 fps, and 5 frames the detectors had used
+/// were overwritten before it. Costs shared memory: about 6 x 66 frames per camera (520 MB
+/// at 1280x1024), of which only the frames in use are ever written (BENCHMARKS.md).
+pub const ARCHIVE_BUFFER: usize = 64;
 const FRAME_READY: EventId = EventId::new(1);
 const PUBLISHER_DEAD: EventId = EventId::new(2);
 

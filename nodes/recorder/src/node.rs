@@ -28,6 +28,56 @@ struct FrameCopy {
     record: FrameRecord,
     pixels: Vec<u8>,
     received_ns: i64,
+    /// Where the writer hands the buffer back once written (its camera thread's spares).
+    back: mpsc::SyncSender<Vec<u8>>,
+}
+
+/// A camera thread's buffers, written and handed back by the writer: the thread neither
+/// allocates nor frees while it streams. A fresh page is a page fault, which takes the
+/// process's memory-map lock, and a lower-priority thread that holds it for writing (the
+/// writer freeing a buffer, its compressors growing theirs) and is preempted would stall
+/// the frame thread with it. With a new buffer per frame each thread faulted ~300 pages a
+/// second at 112 fps; with these, a few in a whole run.
+struct Spares {
+    crops: (mpsc::SyncSender<Vec<u8>>, mpsc::Receiver<Vec<u8>>),
+    full: (mpsc::SyncSender<Vec<u8>>, mpsc::Receiver<Vec<u8>>),
+}
+
+/// Buffers a camera thread starts with, each written once: more than the writer holds in
+/// flight when it keeps up. Past them the thread allocates, and keeps what it allocated.
+const SPARE_CROPS: usize = 32;
+const SPARE_FULL: usize = 4;
+
+impl Spares {
+    /// Spares for crops of `crop_bytes` and whole frames of `full_bytes`; each queue holds
+    /// as many as the frame queue can, so a buffer handed back is never freed.
+    fn new(crop_bytes: usize, full_bytes: usize, queue_frames: usize, full: bool) -> Spares {
+        let spares = Spares {
+            crops: mpsc::sync_channel(queue_frames + SPARE_CROPS),
+            full: mpsc::sync_channel(queue_frames + SPARE_FULL),
+        };
+        let touched = |bytes: usize| {
+            // Written, not only reserved: its pages are faulted in here, before streaming.
+            let mut buffer = vec![1u8; bytes];
+            buffer.clear();
+            buffer
+        };
+        for _ in 0..SPARE_CROPS {
+            let _ = spares.crops.0.try_send(touched(crop_bytes));
+        }
+        for _ in 0..if full { SPARE_FULL } else { 0 } {
+            let _ = spares.full.0.try_send(touched(full_bytes));
+        }
+        spares
+    }
+
+    fn crop(&self) -> Vec<u8> {
+        self.crops.1.try_recv().unwrap_or_default()
+    }
+
+    fn full(&self) -> Vec<u8> {
+        self.full.1.try_recv().unwrap_or_default()
+    }
 }
 
 /// A pupil's centre (sensor pixels) and semi-major axis.
@@ -40,7 +90,11 @@ struct Shared {
     /// The window of each camera's frames the watchdog last said it read (frame pixels):
     /// kept in every crop, so that re-processing reads what the watchdog read.
     watched: [Mutex<Option<[u32; 4]>>; 2],
+    /// Triggers of which the file holds no frame: gaps in the trigger counter (the camera's
+    /// own skipped triggers, or frames overwritten in shared memory before their thread took
+    /// them) and frames that found the writer's queue full, which `queue_full` counts apart.
     dropped: [AtomicU64; 2],
+    queue_full: [AtomicU64; 2],
     /// Bus messages the full queue refused.
     bus_dropped: AtomicU64,
     stop: AtomicBool,
@@ -60,6 +114,7 @@ pub fn run(context: &NodeContext, cli: &Cli, shutdown: Shutdown) -> anyhow::Resu
         pupils: [Mutex::new(None), Mutex::new(None)],
         watched: [Mutex::new(None), Mutex::new(None)],
         dropped: [AtomicU64::new(0), AtomicU64::new(0)],
+        queue_full: [AtomicU64::new(0), AtomicU64::new(0)],
         bus_dropped: AtomicU64::new(0),
         stop: AtomicBool::new(false),
         busy: Arc::default(),
@@ -270,6 +325,13 @@ fn take_frames(
         FrameSubscriber::open_archiving(context.ipc_node()?, &context.names, camera, geometry)
             .with_context(|| format!("recorder {camera}: frame channel"))?;
     let mut window = CropWindow::new(cli.crop_px, geometry.width_px, geometry.height_px);
+    let [_, _, crop_w, crop_h] = window.window();
+    let spares = Spares::new(
+        crop_w as usize * crop_h as usize,
+        geometry.width_px as usize * geometry.height_px as usize,
+        cli.queue_frames,
+        cli.full_hz > 0.0,
+    );
     let full_period_ns = if cli.full_hz > 0.0 {
         (1e9 / cli.full_hz) as i64
     } else {
@@ -280,10 +342,12 @@ fn take_frames(
     let mut last_full_period: Option<i64> = None;
     let mut last_frame_id: Option<u64> = None;
     let dropped = &shared.dropped[camera.index()];
+    let queue_full = &shared.queue_full[camera.index()];
     let send = |copy: FrameCopy| match out.try_send(copy) {
         Ok(()) => Ok(()),
         Err(TrySendError::Full(_)) => {
             dropped.fetch_add(1, Ordering::Relaxed);
+            queue_full.fetch_add(1, Ordering::Relaxed);
             Ok(())
         }
         Err(TrySendError::Disconnected(_)) => Err(()),
@@ -294,8 +358,10 @@ fn take_frames(
         };
         let received_ns = realtime_ns();
         let header = *frame.header();
-        // Frames overwritten in shared memory before this thread took them (it fell more
-        // than the buffer behind) were never recorded: the trigger counter shows the gap.
+        // A gap in the trigger counter: frames overwritten in shared memory before this
+        // thread took them (it fell more than the buffer behind), or triggers the camera
+        // skipped itself (its health counts those). Either way the file lacks them;
+        // re-processing tells which the nodes saw (results without their frame).
         if let Some(last) = last_frame_id
             && header.frame_id > last + 1
         {
@@ -336,15 +402,24 @@ fn take_frames(
             offset_y_px: header.offset_y_px,
             window_px,
         };
-        let mut pixels = Vec::new();
+        let mut pixels = spares.crop();
         window.copy(frame.pixels(), header.stride_bytes as usize, &mut pixels);
         let period = header.capture_ns.div_euclid(full_period_ns);
         let full = cli.full_hz > 0.0 && last_full_period != Some(period);
-        let full_pixels = full.then(|| frame.pixels().to_vec());
+        let full_pixels = full.then(|| {
+            let mut whole = spares.full();
+            whole.clear();
+            whole.extend_from_slice(frame.pixels());
+            whole
+        });
         drop(frame);
         // Copies only: the writer encodes them, behind the frame queue, whose slack takes up
         // the moments the gating path holds the CPUs (shared memory keeps eight frames).
         let copy = |record: FrameRecord, pixels: Vec<u8>| FrameCopy {
+            back: match record.kind {
+                FrameKind::Crop => spares.crops.0.clone(),
+                FrameKind::Full => spares.full.0.clone(),
+            },
             record,
             pixels,
             received_ns,
@@ -450,6 +525,8 @@ fn write(
                 Ok(copy) => {
                     writer.write_frame(&copy.record, &copy.pixels, copy.received_ns)?;
                     health.handled(realtime_ns() - copy.record.published_ns);
+                    // Back to its camera thread; a full queue (its thread gone) frees it here.
+                    let _ = copy.back.try_send(copy.pixels);
                     match copy.record.kind {
                         FrameKind::Crop => stats.crops_written += 1,
                         FrameKind::Full => stats.full_frames_written += 1,
@@ -537,14 +614,20 @@ fn write(
         .map(|s| format!(", {s}"))
         .unwrap_or_default();
     let path = writer.finish(&stats)?;
+    let queue_full = |c: usize| shared.queue_full[c].load(Ordering::Relaxed);
     eprintln!(
-        "recorder: closed {} ({} bus messages, {} crops, {} full frames, frames dropped left {} right {}, bus messages dropped {}{synced})",
+        "recorder: closed {} ({} bus messages, {} crops, {} full frames, frames dropped left {} \
+         right {} (of which the writer's queue was full for left {} right {}; the rest are \
+         gaps in the trigger counter: skipped by the camera or overwritten before taken), bus \
+         messages dropped {}{synced})",
         path.display(),
         stats.bus_messages,
         stats.crops_written,
         stats.full_frames_written,
         stats.frames_dropped[0],
         stats.frames_dropped[1],
+        queue_full(0),
+        queue_full(1),
         stats.bus_dropped
     );
     Ok(())
