@@ -547,17 +547,23 @@ impl Console {
             ))
         });
         // The fault is named when the switch off or the arbiter's transition around it says
-        // so, or when the arbiter's gate messages add it to their reasons within 30 ms of the
-        // off: when another inhibit comes first (beside two CPU hogs, once, `no_gaze` from a
-        // gaze sample without a pose 9 ms after an oversized features pair), the fault is
-        // named a message later, the beam already off. A gate that never names it still
-        // fails here.
+        // so, or when the arbiter's gate messages add it to their reasons while it lasts:
+        // when another inhibit comes first (beside two CPU hogs, once, `no_gaze` from a gaze
+        // sample without a pose 9 ms after an oversized features pair; or the beam
+        // interface's own deadline when the arbiter is late), the fault is named a message
+        // later, the beam already off, which the time to beam off (below) bounds. A gate
+        // that never names it while it lasts still fails here.
+        let named_while_it_lasted = || {
+            self.reason_changes.lock().unwrap().iter().any(|(t, r)| {
+                *t >= t0
+                    && *t <= cleared + 30 * MS
+                    && r.iter().any(|x| reasons.contains(&x.as_str()))
+            })
+        };
         assert!(
-            void.is_some()
-                || reasons.iter().any(|r| why.contains(r))
-                || named_by_gate_at().is_some(),
-            "{fault}: off for the wrong reason, expected one of {reasons:?} within 30 ms of \
-             the off: {why}"
+            void.is_some() || reasons.iter().any(|r| why.contains(r)) || named_while_it_lasted(),
+            "{fault}: off for the wrong reason, expected one of {reasons:?} while the fault \
+             lasted: {why}"
         );
         let unsafe_enables = switches
             .iter()

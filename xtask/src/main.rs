@@ -185,6 +185,10 @@ fn test() -> Result<(), String> {
     unsafe {
         std::env::set_var("EYEGATE_PYTHONPATH", &python);
         std::env::set_var("EYEGATE_NODE_MODULES", &node);
+        // A failed test's message is the last it prints, not a backtrace after it: a log
+        // shown by its head and tail (CI's) then still says what failed. The message names
+        // the line.
+        std::env::set_var("RUST_BACKTRACE", "0");
     }
     // The multi-process tests run the release binaries just built. The fault-injection
     // suite runs last with its report shown: every fault, the worst time to beam off and
