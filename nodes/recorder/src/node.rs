@@ -414,7 +414,7 @@ fn take_frames(
         });
         drop(frame);
         // Copies only: the writer encodes them, behind the frame queue, whose slack takes up
-        // the moments the gating path holds the CPUs (shared memory keeps eight frames).
+        // the moments the gating path holds the CPUs (shared memory keeps `transport::ARCHIVE_BUFFER`).
         let copy = |record: FrameRecord, pixels: Vec<u8>| FrameCopy {
             back: match record.kind {
                 FrameKind::Crop => spares.crops.0.clone(),
