@@ -345,9 +345,11 @@ fn take_frames(
     let queue_full = &shared.queue_full[camera.index()];
     let send = |copy: FrameCopy| match out.try_send(copy) {
         Ok(()) => Ok(()),
-        Err(TrySendError::Full(_)) => {
+        Err(TrySendError::Full(copy)) => {
             dropped.fetch_add(1, Ordering::Relaxed);
             queue_full.fetch_add(1, Ordering::Relaxed);
+            // Kept for the next frame rather than freed here.
+            let _ = copy.back.try_send(copy.pixels);
             Ok(())
         }
         Err(TrySendError::Disconnected(_)) => Err(()),
@@ -414,7 +416,8 @@ fn take_frames(
         });
         drop(frame);
         // Copies only: the writer encodes them, behind the frame queue, whose slack takes up
-        // the moments the gating path holds the CPUs (shared memory keeps `transport::ARCHIVE_BUFFER`).
+        // the moments the gating path holds the CPUs (shared memory keeps
+        // `transport::ARCHIVE_BUFFER` frames).
         let copy = |record: FrameRecord, pixels: Vec<u8>| FrameCopy {
             back: match record.kind {
                 FrameKind::Crop => spares.crops.0.clone(),
