@@ -518,15 +518,13 @@ impl Console {
         // name: this fault's time to beam off is not measured either.
         // When the arbiter's gate messages first named one of the fault's reasons, within
         // 30 ms of the off.
-        let named_by_gate_at = || {
+        let named_by_gate_before = |until: i64| {
             self.reason_changes
                 .lock()
                 .unwrap()
                 .iter()
                 .find(|(t, r)| {
-                    *t >= t0
-                        && *t <= off_ns + 30 * MS
-                        && r.iter().any(|x| reasons.contains(&x.as_str()))
+                    *t >= t0 && *t <= until && r.iter().any(|x| reasons.contains(&x.as_str()))
                 })
                 .map(|(t, _)| *t)
         };
@@ -538,7 +536,7 @@ impl Console {
             {
                 return None;
             }
-            let judged = named_by_gate_at()?;
+            let judged = named_by_gate_before(off_ns + 30 * MS)?;
             Some(format!(
                 "the beam went off on its own {:.2} ms after the injection, which the arbiter's \
                  gate named {:.2} ms after it: {why}",
@@ -553,15 +551,10 @@ impl Console {
         // interface's own deadline when the arbiter is late), the fault is named a message
         // later, the beam already off, which the time to beam off (below) bounds. A gate
         // that never names it while it lasts still fails here.
-        let named_while_it_lasted = || {
-            self.reason_changes.lock().unwrap().iter().any(|(t, r)| {
-                *t >= t0
-                    && *t <= cleared + 30 * MS
-                    && r.iter().any(|x| reasons.contains(&x.as_str()))
-            })
-        };
         assert!(
-            void.is_some() || reasons.iter().any(|r| why.contains(r)) || named_while_it_lasted(),
+            void.is_some()
+                || reasons.iter().any(|r| why.contains(r))
+                || named_by_gate_before(cleared + 30 * MS).is_some(),
             "{fault}: off for the wrong reason, expected one of {reasons:?} while the fault \
              lasted: {why}"
         );

@@ -50,6 +50,13 @@ pub const THESIS_TABLE_5_2: [[f64; 3]; 9] = [
 ];
 pub const THESIS_MEAN: [f64; 3] = [0.5682, 0.4653, 0.4247];
 
+/// The targets' standard deviations to the y-z, z-x and x-y planes, averaged over the
+/// targets (the row the thesis gives as [`THESIS_MEAN`]).
+pub fn mean_std_planes(targets: &[subject::TargetFit]) -> [f64; 3] {
+    let n = targets.len().max(1) as f64;
+    [0, 1, 2].map(|plane| targets.iter().map(|t| t.std_plane_deg[plane]).sum::<f64>() / n)
+}
+
 /// Per target, the visual axis's mean error and its spread to the three planes, with the
 /// thesis's figures for the same target number beside them.
 pub fn accuracy_table(targets: &[subject::TargetFit]) -> String {
@@ -57,7 +64,6 @@ pub fn accuracy_table(targets: &[subject::TargetFit]) -> String {
         "nine-point accuracy (the thesis's Table 5-2 beside: std of the angle to the y-z, z-x, x-y planes)\n\
          target  samples  mean error h, v (deg)   std y-z, z-x, x-y (deg)       thesis y-z, z-x, x-y\n",
     );
-    let mut sums = [0.0; 3];
     for (i, t) in targets.iter().enumerate() {
         let thesis = THESIS_TABLE_5_2
             .get(i)
@@ -73,19 +79,11 @@ pub fn accuracy_table(targets: &[subject::TargetFit]) -> String {
             t.std_plane_deg[1],
             t.std_plane_deg[2],
         ));
-        for (sum, s) in sums.iter_mut().zip(t.std_plane_deg) {
-            *sum += s;
-        }
     }
-    let n = targets.len().max(1) as f64;
+    let mean = mean_std_planes(targets);
     out.push_str(&format!(
         "mean                                       {:.4} {:.4} {:.4}        {:.4} {:.4} {:.4}\n",
-        sums[0] / n,
-        sums[1] / n,
-        sums[2] / n,
-        THESIS_MEAN[0],
-        THESIS_MEAN[1],
-        THESIS_MEAN[2],
+        mean[0], mean[1], mean[2], THESIS_MEAN[0], THESIS_MEAN[1], THESIS_MEAN[2],
     ));
     out
 }

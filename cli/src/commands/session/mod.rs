@@ -389,8 +389,7 @@ fn subject(s: &Session) -> anyhow::Result<Result<(), Failure>> {
         "{}",
         super::calibrate::subject::accuracy_table(&result.targets)
     );
-    use super::calibrate::subject::{THESIS_MEAN, THESIS_TABLE_5_2};
-    let mut sums = [0.0; 3];
+    use super::calibrate::subject::{THESIS_MEAN, THESIS_TABLE_5_2, mean_std_planes};
     for (i, t) in result.targets.iter().enumerate() {
         // The thesis's Table 5-2 for the same target number (nine directions).
         let thesis = THESIS_TABLE_5_2
@@ -411,22 +410,14 @@ fn subject(s: &Session) -> anyhow::Result<Result<(), Failure>> {
                 t.std_plane_deg[2]
             ),
         )?;
-        for (sum, v) in sums.iter_mut().zip(t.std_plane_deg) {
-            *sum += v;
-        }
     }
-    let n = result.targets.len().max(1) as f64;
+    let mean = mean_std_planes(&result.targets);
     s.record.step(
         STEP,
         Outcome::Done,
         &format!(
             "mean std y-z {:.4}, z-x {:.4}, x-y {:.4} deg (thesis {:.4}, {:.4}, {:.4})",
-            sums[0] / n,
-            sums[1] / n,
-            sums[2] / n,
-            THESIS_MEAN[0],
-            THESIS_MEAN[1],
-            THESIS_MEAN[2]
+            mean[0], mean[1], mean[2], THESIS_MEAN[0], THESIS_MEAN[1], THESIS_MEAN[2]
         ),
     )?;
     let [a, b] = result.axis.offset_deg;
