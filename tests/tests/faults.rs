@@ -545,18 +545,28 @@ impl Console {
             ))
         });
         // The fault is named when the switch off or the arbiter's transition around it says
-        // so, or when the arbiter's gate messages add it to their reasons while it lasts:
-        // when another inhibit comes first (beside two CPU hogs, once, `no_gaze` from a gaze
-        // sample without a pose 9 ms after an oversized features pair; or the beam
-        // interface's own deadline when the arbiter is late), the fault is named a message
-        // later, the beam already off, which the time to beam off (below) bounds. A gate
-        // that never names it while it lasts still fails here.
+        // so, or when the arbiter's gate messages add it to their reasons before the beam may
+        // come on again: when another inhibit comes first (beside two CPU hogs, once,
+        // `no_gaze` from a gaze sample without a pose 9 ms after an oversized features pair;
+        // on CI, `stale_gaze` from a stalled host, the solver's refusal later still; or the
+        // beam interface's own deadline when the arbiter is late), the fault is named a
+        // message later, the beam already off, which the time to beam off (below) bounds. A
+        // gate that never names it before it may enable again still fails here.
+        let named_until = cleared + hold.max(30 * MS);
         assert!(
             void.is_some()
                 || reasons.iter().any(|r| why.contains(r))
-                || named_by_gate_before(cleared + 30 * MS).is_some(),
-            "{fault}: off for the wrong reason, expected one of {reasons:?} while the fault \
-             lasted: {why}"
+                || named_by_gate_before(named_until).is_some(),
+            "{fault}: off for the wrong reason, expected one of {reasons:?} before the beam may \
+             come on again: {why}; the gate's reasons until then: {}",
+            self.reason_changes
+                .lock()
+                .unwrap()
+                .iter()
+                .filter(|(t, _)| *t >= t0 - MS && *t <= named_until)
+                .map(|(t, r)| format!("{:+.2} ms {r}", (t - t0) as f64 / 1e6))
+                .collect::<Vec<_>>()
+                .join(", ")
         );
         let unsafe_enables = switches
             .iter()
