@@ -55,12 +55,23 @@ impl KeyDir {
 
     /// An operator's signer, checked against the trust file.
     pub fn operator_signer(&self, name: &str, trust: &Trust) -> anyhow::Result<Signer> {
-        let secret = SecretKey::load(&self.operator(name))?;
-        let signer = Signer::new_run(name, trust.room().clone(), &secret)?;
+        let path = self.operator(name);
+        self.operator_signer_of(name, trust, &SecretKey::load(&path)?)
+            .with_context(|| path.display().to_string())
+    }
+
+    /// The signer of operator `name` with `secret`, which must be the key the trust file
+    /// lists for them.
+    pub fn operator_signer_of(
+        &self,
+        name: &str,
+        trust: &Trust,
+        secret: &SecretKey,
+    ) -> anyhow::Result<Signer> {
+        let signer = Signer::new_run(name, trust.room().clone(), secret)?;
         anyhow::ensure!(
             trust.is_operator_key(name, &signer.public_key()),
-            "{}: not the key of an operator {name:?} in {}",
-            self.operator(name).display(),
+            "not the key of an operator {name:?} in {}",
             self.trust().display()
         );
         Ok(signer)

@@ -58,6 +58,10 @@ async function main() {
     commandStatus: await page.evaluate(async () => (await fetch("/api/command", {
       method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify({ command: "arm" }),
     })).status),
+    sessionStatus: await page.evaluate(async () => (await fetch("/api/session/start", {
+      method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify({ treatment_s: 5 }),
+    })).status),
+    sessionShown: await page.evaluate(() => !document.getElementById("session").hidden),
   };
   // The room's operator (keys/operators/operator.key): a wrong key first.
   await page.fill("#signin-name", "operator");
@@ -83,6 +87,48 @@ async function main() {
   await page.waitForSelector("#signin", { timeout: 10000 });
   const signedOut = await look(page);
   say("operator", { readOnly, refused, signedIn, logged, answered, signedOut, atMs: Date.now() - started });
+
+  // A treatment session from the page: signed in again, started, every question answered
+  // yes as it comes, to its close (the test's bound is the backstop: 200 s here).
+  const sessionFrom = Date.now();
+  await page.fill("#signin-name", "operator");
+  await page.fill("#signin-key", operatorKey);
+  await page.click("#signin");
+  await page.waitForSelector("#session:not([hidden])", { timeout: 10000 });
+  await page.fill("#session-treatment-s", "5");
+  await page.check("#session-no-subject");
+  await page.click("#session-start");
+  await page.waitForFunction(() => document.getElementById("session").dataset.state === "running", null, { timeout: 10000 });
+  const questions = [];
+  while (Date.now() - sessionFrom < 200000) {
+    const now = await page.evaluate(() => ({
+      state: document.getElementById("session").dataset.state,
+      asked: !document.getElementById("session-question").hidden && !document.getElementById("session-yes").disabled,
+      question: document.getElementById("session-question-text").textContent,
+    }));
+    if (now.state !== "running") break;
+    if (now.asked && questions[questions.length - 1] !== now.question) {
+      questions.push(now.question);
+      await page.click("#session-yes");
+    }
+    await page.waitForTimeout(200);
+  }
+  // The session's own signed steps, as the bus brought them back to the page.
+  const closed = await page.waitForFunction(() => [...document.querySelectorAll("#events li")]
+    .some((li) => /session [0-9a-f]+: close: DONE/.test(li.textContent)), null, { timeout: 10000 })
+    .then(() => true, () => false);
+  const sessionShot = screenshot.replace(/\.png$/, "-session.png");
+  await page.screenshot({ path: sessionShot, fullPage: true });
+  const ran = await page.evaluate(() => ({
+    state: document.getElementById("session").dataset.state,
+    shown: document.getElementById("session-state").textContent,
+    lines: document.getElementById("session-lines").textContent,
+    startedEvent: [...document.querySelectorAll("#events li")]
+      .some((li) => li.textContent.includes("operator operator: started a treatment session")),
+  }));
+  await page.click("#signout");
+  await page.waitForSelector("#signin", { timeout: 10000 });
+  say("session", { ...ran, questions, closed, sessionMs: Date.now() - sessionFrom });
 
   // A hung arbiter (stopped, its liveliness kept): silence alone turns the page to NO DATA.
   say("ready-for-hang", {});

@@ -49,7 +49,12 @@ fn the_page_shows_the_live_room_turns_to_no_data_and_reviews_the_recording() {
             .arg("--bus-auth")
             .args(["--http", "127.0.0.1:0"])
             .arg("--recordings")
-            .arg(&dir),
+            .arg(&dir)
+            // A signed-in operator runs a treatment session from the page.
+            .arg("--session-launch")
+            .arg(&file)
+            .arg("--eyegate")
+            .arg(bin_dir().join("eyegate")),
     );
     let line = monitor.wait_for("the monitor's address", Duration::from_secs(20), |l| {
         l.starts_with("monitor: http://")
@@ -167,6 +172,54 @@ fn the_page_shows_the_live_room_turns_to_no_data_and_reviews_the_recording() {
         "no answer from the arbiter: {operator}"
     );
     assert_eq!(operator["signedOut"]["controls"], 0, "{operator}");
+    assert_eq!(
+        operator["readOnly"]["sessionStatus"], 403,
+        "a session started without sign-in: {operator}"
+    );
+    assert_eq!(operator["readOnly"]["sessionShown"], false, "{operator}");
+
+    // The fraction from the page: `eyegate session`'s steps, as the signed-in operator.
+    let session = browser.phase("session", Duration::from_secs(240));
+    let lines = session["lines"].as_str().unwrap();
+    eprintln!("the page's session ({} ms):\n{lines}", session["sessionMs"]);
+    assert_eq!(session["state"], "passed", "{session}");
+    for step in [
+        "open",
+        "QA keys",
+        "QA cameras",
+        "QA eye safety",
+        "QA arbiter",
+        "QA calibration check",
+        "QA beam interface",
+        "subject calibration",
+        "reference",
+        "treatment",
+        "close",
+    ] {
+        assert!(
+            lines.lines().any(|l| l.starts_with(step)
+                && [" PASSED ", " DONE ", " SKIPPED "]
+                    .iter()
+                    .any(|w| l.contains(w))),
+            "no step {step:?} in the page's session: {session}"
+        );
+    }
+    assert!(!lines.contains("FAILED"), "{session}");
+    let questions = session["questions"].as_array().unwrap();
+    assert!(
+        questions
+            .iter()
+            .any(|q| q.as_str().unwrap().contains("take the reference"))
+            && questions
+                .iter()
+                .any(|q| q.as_str().unwrap().starts_with("Arm the gate")),
+        "the page did not ask the session's questions: {session}"
+    );
+    assert_eq!(
+        session["closed"], true,
+        "the session's signed close is not among the page's events: {session}"
+    );
+    assert_eq!(session["startedEvent"], true, "{session}");
 
     // A hung arbiter keeps its liveliness token: the page turns to NO DATA on silence alone
     // (STALE_MS, 500 ms, in app.js; the bound leaves room for a loaded browser), and back

@@ -74,6 +74,19 @@ impl Console {
         keys: Option<PathBuf>,
         operator: &str,
     ) -> anyhow::Result<Console> {
+        Console::open_as(launch, room, connect, keys, operator, None)
+    }
+
+    /// As [`Console::open`], with the operator's key given (the monitor's page hands over
+    /// the key its operator signed in with) rather than read from `operators/<name>.key`.
+    pub fn open_as(
+        launch: Option<&std::path::Path>,
+        room: Option<&str>,
+        connect: &[String],
+        keys: Option<PathBuf>,
+        operator: &str,
+        secret: Option<messages::SecretKey>,
+    ) -> anyhow::Result<Console> {
         let (room, connect, keys) = match launch {
             Some(file) => {
                 let (room, listen, file_keys) = crate::launchfile::room_endpoints_keys(file)?;
@@ -97,11 +110,14 @@ impl Console {
             keys.trust().display(),
             trust.room().as_str()
         );
-        let signer = keys.operator_signer(operator, &trust)?;
+        let secret = match secret {
+            Some(secret) => secret,
+            None => messages::SecretKey::load(&keys.operator(operator))?,
+        };
+        let signer = keys.operator_signer_of(operator, &trust, &secret)?;
         let credentials = transport::Credentials {
             user: crate::access::operator_user(operator),
-            password: messages::SecretKey::load(&keys.operator(operator))?
-                .bus_password(room.as_str()),
+            password: secret.bus_password(room.as_str()),
         };
         let bus = Bus::open(
             &BusConfig {

@@ -5,6 +5,7 @@ mod feed;
 mod flow;
 mod node;
 mod review;
+mod session;
 mod web;
 
 use std::net::SocketAddr;
@@ -25,8 +26,9 @@ use nodekit::{NodeArgs, NodeContext, Shutdown};
                   their name and their own key (keys/operators/<name>.key), or, with \
                   --accounts, their password, which unseals their key; the key is held for \
                   the session only. They can then arm, disarm, set the reference and reset \
-                  a latched fault; each command is signed as that operator and every action \
-                  is published as an event.\n\n\
+                  a latched fault, and run a treatment session from QA to close (the steps \
+                  of `eyegate session`, with --session-launch); each command is signed as \
+                  that operator and every action is published as an event.\n\n\
                   Off loopback the page is served over HTTPS only (--tls-cert, --tls-key) and \
                   shows nothing of the room until an operator signs in; a sign-in lasts 8 \
                   hours, 5 failed sign-ins of one name pause its sign-in for a minute, and \
@@ -54,6 +56,13 @@ struct Cli {
     /// The folder of recordings the page can review.
     #[arg(long, default_value = "recordings")]
     recordings: PathBuf,
+    /// The room's launch file: a signed-in operator runs a treatment session from the page
+    /// (`eyegate session FILE`, as them). The launcher passes its own.
+    #[arg(long, value_name = "FILE")]
+    session_launch: Option<PathBuf>,
+    /// The `eyegate` command the page's sessions run (default: the one beside this monitor).
+    #[arg(long, value_name = "FILE")]
+    eyegate: Option<PathBuf>,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -75,5 +84,18 @@ fn main() -> anyhow::Result<()> {
         .transpose()?;
     let shutdown = Shutdown::install();
     let context = NodeContext::open(&cli.node, "monitor")?;
-    node::run(&context, cli.http, tls, accounts, cli.recordings, shutdown)
+    let eyegate = match cli.eyegate {
+        Some(path) => path,
+        None => std::env::current_exe()?.with_file_name("eyegate"),
+    };
+    let sessions = session::Sessions::new(eyegate, cli.session_launch);
+    node::run(
+        &context,
+        cli.http,
+        tls,
+        accounts,
+        cli.recordings,
+        sessions,
+        shutdown,
+    )
 }

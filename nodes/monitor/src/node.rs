@@ -19,6 +19,7 @@ pub fn run(
     tls: Option<(PathBuf, PathBuf)>,
     accounts: Option<accounts::Accounts>,
     recordings: PathBuf,
+    runs: crate::session::Sessions,
     shutdown: Shutdown,
 ) -> anyhow::Result<()> {
     let node = context.name.as_str().to_owned();
@@ -85,6 +86,7 @@ pub fn run(
         open_view: http.ip().is_loopback(),
         https: tls.is_some(),
         failures: Mutex::new(Default::default()),
+        runs,
     });
     let acceptor = match &tls {
         Some((cert, key)) => Some(tls_acceptor(cert, key)?),

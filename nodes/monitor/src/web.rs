@@ -37,6 +37,8 @@ pub struct OperatorSession {
     pub commands: transport::Publisher<OperatorCommand>,
     /// After this the session is over and the operator signs in again.
     pub expires: Instant,
+    /// Their key, for a treatment session they start from the page (crate::session).
+    pub secret: SecretKey,
 }
 
 pub struct App {
@@ -61,6 +63,8 @@ pub struct App {
     pub https: bool,
     /// Operator name -> failed sign-ins since the first of them.
     pub failures: Mutex<HashMap<String, (u32, Instant)>>,
+    /// The treatment session run from the page.
+    pub runs: crate::session::Sessions,
 }
 
 pub fn router(app: Arc<App>) -> axum::Router {
@@ -73,6 +77,10 @@ pub fn router(app: Arc<App>) -> axum::Router {
         .route("/api/login", post(login))
         .route("/api/logout", post(logout))
         .route("/api/command", post(command))
+        .route("/api/session", get(session_status))
+        .route("/api/session/start", post(session_start))
+        .route("/api/session/answer", post(session_answer))
+        .route("/api/session/stop", post(session_stop))
         .route("/api/recordings", get(recordings))
         .route("/api/review/open", post(review_open))
         .route("/api/review/status", get(review_status))
@@ -289,14 +297,14 @@ fn log_action(app: &App, operator: &str, action: &str) {
     }
 }
 
-/// The signer of `name` if `typed` is the private key the trust file lists for that
-/// operator.
-fn operator_signer(trust: &Trust, name: &str, typed: &str) -> Option<Signer> {
+/// The signer of `name` and the key if `typed` is the private key the trust file lists for
+/// that operator.
+fn operator_signer(trust: &Trust, name: &str, typed: &str) -> Option<(Signer, SecretKey)> {
     let secret = SecretKey::from_hex(typed.trim())?;
     let signer = Signer::new_run(name, trust.room().clone(), &secret).ok()?;
     trust
         .is_operator_key(name, &signer.public_key())
-        .then_some(signer)
+        .then_some((signer, secret))
 }
 
 fn valid_operator_name(name: &str) -> bool {
@@ -353,7 +361,7 @@ async fn login(
         (None, _, Some(key)) => operator_signer(trust, name, key),
         _ => None,
     };
-    let Some(signer) = signer else {
+    let Some((signer, secret)) = signer else {
         app.failures
             .lock()
             .unwrap_or_else(|e| e.into_inner())
@@ -391,6 +399,7 @@ async fn login(
                 name: name.to_owned(),
                 commands,
                 expires: Instant::now() + SESSION_LENGTH,
+                secret,
             }),
         );
     app.failures
@@ -464,6 +473,95 @@ async fn command(
     }
     log_action(&app, &name, &format!("sent {}", request.command));
     Json(json!({"ok": true})).into_response()
+}
+
+async fn session_status(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    if !may_view(&app, &headers) {
+        return sign_in_first();
+    }
+    Json(app.runs.status()).into_response()
+}
+
+async fn session_start(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Json(options): Json<crate::session::Options>,
+) -> Response {
+    if !same_origin(&headers, false) {
+        return cross_origin();
+    }
+    let Some(operator) = session_of(&app, &headers) else {
+        return refuse(StatusCode::FORBIDDEN, "sign in as an operator first");
+    };
+    let what = format!(
+        "started a treatment session ({} s{})",
+        options.treatment_s,
+        if options.no_subject {
+            ", no subject calibration"
+        } else {
+            ""
+        }
+    );
+    match app.runs.start(&operator.name, &operator.secret, options) {
+        Ok(()) => {
+            log_action(&app, &operator.name, &what);
+            Json(json!({"ok": true})).into_response()
+        }
+        Err(why) => refuse(StatusCode::CONFLICT, &why),
+    }
+}
+
+#[derive(Deserialize)]
+struct Answer {
+    yes: bool,
+}
+
+async fn session_answer(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Json(answer): Json<Answer>,
+) -> Response {
+    if !same_origin(&headers, false) {
+        return cross_origin();
+    }
+    let Some(operator) = session_of(&app, &headers) else {
+        return refuse(StatusCode::FORBIDDEN, "sign in as an operator first");
+    };
+    match app.runs.answer(&operator.name, answer.yes) {
+        Ok(question) => {
+            let word = if answer.yes { "yes" } else { "no" };
+            log_action(
+                &app,
+                &operator.name,
+                &messages::bounded_text(format!("answered {word}: {question}")),
+            );
+            Json(json!({"ok": true})).into_response()
+        }
+        Err(why) => refuse(StatusCode::CONFLICT, &why),
+    }
+}
+
+/// Stops the session at once and disarms the room, as the operator who stops it.
+async fn session_stop(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    if !same_origin(&headers, false) {
+        return cross_origin();
+    }
+    let Some(operator) = session_of(&app, &headers) else {
+        return refuse(StatusCode::FORBIDDEN, "sign in as an operator first");
+    };
+    if let Err(why) = app.runs.stop(&operator.name) {
+        return refuse(StatusCode::CONFLICT, &why);
+    }
+    let disarmed = nodekit::issue_command(&operator.commands, &operator.name, Command::Disarm);
+    let what = match &disarmed {
+        Ok(_) => "stopped the treatment session; sent disarm".to_owned(),
+        Err(e) => format!("stopped the treatment session; disarm not sent: {e}"),
+    };
+    log_action(&app, &operator.name, &messages::bounded_text(what.clone()));
+    match disarmed {
+        Ok(_) => Json(json!({"ok": true})).into_response(),
+        Err(_) => refuse(StatusCode::SERVICE_UNAVAILABLE, &what),
+    }
 }
 
 /// 32 random bytes as hex.
@@ -563,7 +661,7 @@ mod tests {
             vec!["command".into()],
         );
         trust.add("solver", messages::Role::Node, public, vec!["gaze".into()]);
-        assert!(operator_signer(&trust, "ann", &key.to_hex()).is_some());
+        assert!(operator_signer(&trust, "ann", &key.to_hex()).is_some_and(|(_, k)| k == key));
         assert!(operator_signer(&trust, "ann", &format!(" {}\n", key.to_hex())).is_some());
         let other = SecretKey::from_bytes([4; 32]).to_hex();
         assert!(operator_signer(&trust, "ann", &other).is_none());

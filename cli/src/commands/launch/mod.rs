@@ -466,6 +466,19 @@ fn prepare(file: &Path, host: Option<&str>, here: bool) -> anyhow::Result<Prepar
                 ]);
             }
         }
+        // The monitor's page runs treatment sessions (`eyegate session FILE`) with this
+        // file and this very command.
+        if node.run.get_ref() == "monitor"
+            && let (Ok(file), Ok(eyegate)) =
+                (checked.source.path.canonicalize(), std::env::current_exe())
+        {
+            args.extend([
+                "--session-launch".to_owned(),
+                file.display().to_string(),
+                "--eyegate".to_owned(),
+                eyegate.display().to_string(),
+            ]);
+        }
         for (_, words) in launchfile::node_arguments(node) {
             args.extend(words);
         }

@@ -56,6 +56,11 @@ pub struct SessionArgs {
     /// the system's temporary folder.
     #[arg(long, value_name = "DIR")]
     pub work: Option<PathBuf>,
+    /// Driven by a program (the monitor's page): the operator's key is the first line of
+    /// stdin (hex, as in keys/operators/<name>.key); each question is a line `ask: ...` on
+    /// stdout, answered by the next line of stdin.
+    #[arg(long, conflicts_with = "yes")]
+    pub driven: bool,
 }
 
 /// How a step ended.
@@ -152,11 +157,19 @@ impl Session<'_> {
             println!("{question} [y/N] yes (--yes)");
             return Ok(true);
         }
-        print!("{question} [y/N] ");
+        if self.args.driven {
+            println!("ask: {question}");
+        } else {
+            print!("{question} [y/N] ");
+        }
         std::io::stdout().flush()?;
         let mut line = String::new();
         std::io::stdin().lock().read_line(&mut line)?;
-        Ok(matches!(line.trim(), "y" | "Y" | "yes" | "Yes"))
+        let yes = matches!(line.trim(), "y" | "Y" | "yes" | "Yes");
+        if self.args.driven {
+            println!("answered: {}", if yes { "yes" } else { "no" });
+        }
+        Ok(yes)
     }
 
     /// Sends `command` and waits for the arbiter's acceptance.
@@ -226,8 +239,21 @@ pub fn run(args: &SessionArgs) -> anyhow::Result<ExitCode> {
         args.treatment_s > 0.0 && args.check_frames > 0 && args.subject_frames > 0,
         "--treatment-s, --check-frames and --subject-frames must be above 0"
     );
-    let console =
-        Console::open(Some(&args.launch), None, &[], None, &args.operator).with_context(|| {
+    let secret = if args.driven {
+        let mut line = String::new();
+        std::io::stdin()
+            .lock()
+            .read_line(&mut line)
+            .context("--driven: reading the operator's key from stdin")?;
+        Some(
+            messages::SecretKey::from_hex(line.trim())
+                .context("--driven: the first line of stdin is not a key (64 hex digits)")?,
+        )
+    } else {
+        None
+    };
+    let console = Console::open_as(Some(&args.launch), None, &[], None, &args.operator, secret)
+        .with_context(|| {
             format!(
                 "joining room {}: is its graph running? (`eyegate launch {}`)",
                 launch.room,
@@ -543,19 +569,6 @@ fn monitor_url(launch: &Checked) -> Option<String> {
         .iter()
         .filter(|n| n.run.get_ref() == "monitor")
         .find_map(|n| n.arg("http")?.as_str().map(|a| format!("http://{a}/")))
-}
-
-/// The launch file's camera nodes' `aoi` (all alike), or the full frame.
-pub fn cameras_aoi(launch: &Checked) -> anyhow::Result<transport::Aoi> {
-    let text = launch
-        .file
-        .nodes
-        .iter()
-        .filter(|n| n.run.get_ref() == "camera")
-        .find_map(|n| n.arg("aoi")?.as_str().map(str::to_owned))
-        .unwrap_or_else(|| "1280x1024".to_owned());
-    text.parse()
-        .map_err(|e| anyhow::anyhow!("the cameras' aoi {text:?}: {e}"))
 }
 
 /// A path shown relative to the working folder where it is inside it.

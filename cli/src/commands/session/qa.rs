@@ -5,8 +5,8 @@
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
-use calibrator::check::{self, Limits};
-use messages::{CameraId, CameraState, Gate, Gaze, Health, HealthState};
+use calibrator::check::{self, EyeFeatures, Limits};
+use messages::{CameraId, CameraState, Features, Gate, Gaze, Health, HealthState};
 
 use super::{Failure, Session, StepResult};
 
@@ -190,18 +190,12 @@ pub fn arbiter(s: &Session) -> StepResult {
     Ok(lines)
 }
 
-/// The calibration against live stereo frames (`eyegate calibrate check --launch`).
+/// The calibration against the detectors' live features (as `eyegate calibrate check`
+/// does on frames): what the gate is fed, read from the bus, so the step runs wherever the
+/// session does (the treatment room's PC or the control room's monitor).
 pub fn calibration_check(s: &Session) -> StepResult {
     let id = s.calibration.id();
-    let aoi = super::cameras_aoi(&s.launch)
-        .map_err(|e| Failure::new(format!("{e:#}"), "fix the launch file"))?;
-    let frames = super::super::calibrate::check::live_frames(
-        &s.args.launch,
-        aoi,
-        s.args.check_frames,
-        &s.calibration,
-    )
-    .map_err(|e| Failure::new(format!("{e:#}"), "is the graph running on this host?"))?;
+    let frames = live_features(s, s.args.check_frames)?;
     let report = check::check(&s.calibration, &frames, Limits::default());
     let figures = format!(
         "{} stereo frames: pupil epipolar median {:.3} px, glint epipolar median {:.3} px, \
@@ -346,4 +340,68 @@ pub fn beam_interface(s: &Session) -> StepResult {
         ));
     }
     Ok(lines)
+}
+
+/// How long the calibration check waits for its stereo pairs.
+const FEATURES_WAIT: Duration = Duration::from_secs(20);
+
+/// `count` stereo pairs of the detectors' features, one frame in ten so that they span a
+/// little of the eye's movement, paired by frame id.
+fn live_features(s: &Session, count: usize) -> Result<Vec<[EyeFeatures; 2]>, Failure> {
+    let names = s.console.bus.names();
+    let listening = CameraId::BOTH.map(|camera| s.listen::<Features>(&names.features(camera)));
+    let [left, right] = listening;
+    let (left, right) = (left?, right?);
+    let mut waiting: [BTreeMap<u64, EyeFeatures>; 2] = Default::default();
+    let mut pairs = Vec::with_capacity(count);
+    let deadline = Instant::now() + FEATURES_WAIT;
+    while pairs.len() < count {
+        let Some(left_time) = deadline.checked_duration_since(Instant::now()) else {
+            return Err(Failure::new(
+                format!(
+                    "only {} of {count} stereo pairs of features in {} s",
+                    pairs.len(),
+                    FEATURES_WAIT.as_secs()
+                ),
+                "both detectors must see the eye: check the monitor's page",
+            ));
+        };
+        let mut got = false;
+        for (camera, rx) in [&left.1, &right.1].into_iter().enumerate() {
+            for f in rx.try_iter() {
+                got = true;
+                if f.stamp.frame_id % 10 != 0 {
+                    continue;
+                }
+                let id = f.stamp.frame_id;
+                waiting[camera].insert(id, eye_features(&f));
+                if let Some(other) = waiting[1 - camera].remove(&id) {
+                    let mine = waiting[camera].remove(&id).unwrap_or_default();
+                    pairs.push(if camera == 0 {
+                        [mine, other]
+                    } else {
+                        [other, mine]
+                    });
+                }
+                // A partner 100 frames behind no longer comes.
+                waiting[camera].retain(|k, _| k + 100 > id);
+            }
+        }
+        if !got {
+            std::thread::sleep(Duration::from_millis(5).min(left_time));
+        }
+    }
+    pairs.truncate(count);
+    Ok(pairs)
+}
+
+fn eye_features(f: &Features) -> EyeFeatures {
+    EyeFeatures {
+        pupil_px: f.pupil.found().map(|p| p.ellipse.centre_px),
+        glints: f
+            .glints
+            .iter()
+            .map(|g| (usize::from(g.led), g.centre_px))
+            .collect(),
+    }
 }

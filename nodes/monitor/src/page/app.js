@@ -120,6 +120,7 @@ function onHello(h) {
   $("events").replaceChildren();
   for (const event of h.snapshot.events) addEvent(event);
   renderOperator(h);
+  renderSession(h);
   drawGeometry();
 }
 
@@ -517,6 +518,70 @@ function reconnect() {
   if (old) old.close();
   connect();
 }
+
+// ---------------------------------------------------------------- the treatment session
+
+// `eyegate session`'s steps run by the monitor for the signed-in operator: its lines as they
+// come, its questions answered here, by the operator who started it.
+const session = { timer: null, operator: null, lines: -1 };
+
+function renderSession(hello) {
+  session.operator = hello.operator || null;
+  $("session").hidden = !session.operator;
+  if (session.operator && !session.timer) session.timer = setInterval(pollSession, 500);
+  if (!session.operator && session.timer) { clearInterval(session.timer); session.timer = null; }
+  pollSession();
+}
+
+async function pollSession() {
+  if ($("session").hidden) return;
+  try {
+    showSession(await (await fetch("/api/session")).json());
+  } catch (e) { /* the next poll */ }
+}
+
+function showSession(status) {
+  const run = status.run;
+  const running = Boolean(run && run.running);
+  const mine = Boolean(run && run.operator === session.operator);
+  $("session-start").disabled = !status.available || running;
+  $("session-stop").hidden = !running;
+  $("session-note").textContent = status.available ? "" : status.why;
+  let state = "none", text = "no session since the monitor started";
+  if (run && running) { state = "running"; text = `running, started by operator ${run.operator}`; }
+  else if (run) {
+    state = run.exit === "0" ? "passed" : "failed";
+    text = (run.exit === "0" ? "closed" : "stopped") + ` (exit ${run.exit})` +
+      (run.stopped_by ? `, stopped from the page by operator ${run.stopped_by}` : "");
+  }
+  $("session").dataset.state = state;
+  $("session-state").textContent = text;
+  const asked = Boolean(run && run.question);
+  $("session-question").hidden = !asked;
+  $("session-question-text").textContent = asked ? run.question : "";
+  for (const id of ["session-yes", "session-no"]) $(id).disabled = !asked || !mine;
+  const lines = run ? run.lines : [];
+  const box = $("session-lines");
+  if (lines.length !== session.lines || (run && run.dropped)) {
+    session.lines = lines.length;
+    box.textContent = lines.join("\n");
+    box.scrollTop = box.scrollHeight;
+  }
+}
+
+async function sessionPost(path, body) {
+  const answer = await post(path, body);
+  $("session-note").textContent = answer.ok ? "" : answer.error || "refused";
+  pollSession();
+}
+
+$("session-start").onclick = () => sessionPost("/api/session/start", {
+  treatment_s: Number($("session-treatment-s").value),
+  no_subject: $("session-no-subject").checked,
+});
+$("session-yes").onclick = () => sessionPost("/api/session/answer", { yes: true });
+$("session-no").onclick = () => sessionPost("/api/session/answer", { yes: false });
+$("session-stop").onclick = () => sessionPost("/api/session/stop");
 
 // ---------------------------------------------------------------- review
 
