@@ -150,11 +150,19 @@ pub fn launcher_rights() -> Rights {
 
 /// An operator's console (`eyegate command`, `eyegate session`): its commands and a session's
 /// steps (events, signed with the operator's key), the events that answer them, and what a
-/// session checks and watches (cameras, the nodes' health, gaze, the gate).
+/// session checks and watches (cameras, the detectors' features, the nodes' health, gaze,
+/// the gate).
 pub fn operator_rights() -> Rights {
     Rights {
         put: set(["command", "events"]),
-        subscribe: set(["events", "camera/*", "health/*", "gaze", "gate"]),
+        subscribe: set([
+            "events",
+            "camera/*",
+            "features/*",
+            "health/*",
+            "gaze",
+            "gate",
+        ]),
         ..Rights::default()
     }
 }

@@ -102,10 +102,12 @@ fn may_read(user: &str, key: &str) -> bool {
         }
         "beamsim" => key == "gate",
         "recorder" | "monitor" | "eyegate" => true,
-        // The answers, and what a session checks and watches.
+        // The answers, and what a session checks and watches (the detectors' features for
+        // its calibration check).
         "operator.operator" => {
             ["events", "gaze", "gate"].contains(&key)
                 || key.starts_with("camera/")
+                || key.starts_with("features/")
                 || key.starts_with("health/")
         }
         other => panic!("no such user {other}"),
