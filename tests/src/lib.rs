@@ -107,6 +107,21 @@ pub fn sim_launch_file(room: &str, port: u16, edit: impl FnOnce(String) -> Strin
 /// and the kernel's real-time throttling then stalls every node for 50 ms). The fault suite runs at 224 fps.
 pub const FUNCTIONAL_FPS: u32 = 112;
 
+/// The steps every whole treatment session (`eyegate session`) records, in order.
+pub const SESSION_STEPS: [&str; 11] = [
+    "open",
+    "QA keys",
+    "QA cameras",
+    "QA eye safety",
+    "QA arbiter",
+    "QA calibration check",
+    "QA beam interface",
+    "subject calibration",
+    "reference",
+    "treatment",
+    "close",
+];
+
 /// `text` (a launch file from [`sim_launch_file`] or its kin) with both cameras at `fps`, and
 /// the watchdog and the arbiter told the frame period (their stall and gaze deadlines).
 pub fn at_rate(text: String, fps: u32) -> String {

@@ -183,19 +183,7 @@ fn the_page_shows_the_live_room_turns_to_no_data_and_reviews_the_recording() {
     let lines = session["lines"].as_str().unwrap();
     eprintln!("the page's session ({} ms):\n{lines}", session["sessionMs"]);
     assert_eq!(session["state"], "passed", "{session}");
-    for step in [
-        "open",
-        "QA keys",
-        "QA cameras",
-        "QA eye safety",
-        "QA arbiter",
-        "QA calibration check",
-        "QA beam interface",
-        "subject calibration",
-        "reference",
-        "treatment",
-        "close",
-    ] {
+    for step in tests::SESSION_STEPS {
         assert!(
             lines.lines().any(|l| l.starts_with(step)
                 && [" PASSED ", " DONE ", " SKIPPED "]

@@ -11,8 +11,8 @@ use std::time::Duration;
 
 use calibration::Calibration;
 use tests::{
-    DEMO_LOOP, FUNCTIONAL_FPS, Launch, at_rate, bin_dir, eyegate, free_port, one_graph_at_a_time,
-    recording_launch_file, scratch_dir, text, unique_room, workspace,
+    DEMO_LOOP, FUNCTIONAL_FPS, Launch, SESSION_STEPS, at_rate, bin_dir, eyegate, free_port,
+    one_graph_at_a_time, recording_launch_file, scratch_dir, text, unique_room, workspace,
 };
 
 /// The sim graph at the functional rate on a short loop of steady fixation, its recorder in
@@ -86,21 +86,6 @@ fn recordings_in(dir: &Path) -> Vec<String> {
     files
 }
 
-/// The steps every whole session records, in order.
-const STEPS: [&str; 11] = [
-    "open",
-    "QA keys",
-    "QA cameras",
-    "QA eye safety",
-    "QA arbiter",
-    "QA calibration check",
-    "QA beam interface",
-    "subject calibration",
-    "reference",
-    "treatment",
-    "close",
-];
-
 #[test]
 fn a_whole_session_runs_from_qa_to_close_and_its_report_shows_every_step() {
     let _graph = one_graph_at_a_time();
@@ -125,7 +110,7 @@ fn a_whole_session_runs_from_qa_to_close_and_its_report_shows_every_step() {
     eprintln!("{out}");
     assert!(ok, "the session failed:\n{out}");
     let mut at = 0;
-    for step in STEPS {
+    for step in SESSION_STEPS {
         let found = out[at..]
             .find(&format!("\n{step:<22} "))
             .or_else(|| (at == 0 && out.starts_with(step)).then_some(0))
@@ -187,7 +172,7 @@ fn a_whole_session_runs_from_qa_to_close_and_its_report_shows_every_step() {
         .collect();
     let mut deduped = steps.clone();
     deduped.dedup();
-    assert_eq!(deduped, STEPS, "{shown}");
+    assert_eq!(deduped, SESSION_STEPS, "{shown}");
     for (step, result) in shown["sessionSteps"]
         .as_array()
         .unwrap()

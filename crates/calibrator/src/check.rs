@@ -19,6 +19,20 @@ pub struct EyeFeatures {
     pub glints: Vec<(usize, [f64; 2])>,
 }
 
+impl EyeFeatures {
+    /// What a detection (or a detector's features message) found: the pupil's and the
+    /// glints' centres as imaged.
+    pub fn of(pupil: &messages::Missing<messages::Pupil>, glints: &[messages::Glint]) -> Self {
+        EyeFeatures {
+            pupil_px: pupil.found().map(|p| p.ellipse.centre_px),
+            glints: glints
+                .iter()
+                .map(|g| (usize::from(g.led), g.centre_px))
+                .collect(),
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug)]
 pub struct Limits {
     /// Median epipolar error of pupil centres and glints, px.

@@ -159,6 +159,15 @@ fn cross_origin() -> Response {
     )
 }
 
+/// The operator signed in on this monitor's own page, or the refusal.
+fn signed_in(app: &App, headers: &HeaderMap) -> Result<Arc<OperatorSession>, Response> {
+    if !same_origin(headers, false) {
+        return Err(cross_origin());
+    }
+    session_of(app, headers)
+        .ok_or_else(|| refuse(StatusCode::FORBIDDEN, "sign in as an operator first"))
+}
+
 /// Off loopback, the room is shown to a signed-in operator only.
 fn may_view(app: &App, headers: &HeaderMap) -> bool {
     app.open_view || session_of(app, headers).is_some()
@@ -449,11 +458,9 @@ async fn command(
     headers: HeaderMap,
     Json(request): Json<CommandRequest>,
 ) -> Response {
-    if !same_origin(&headers, false) {
-        return cross_origin();
-    }
-    let Some(operator) = session_of(&app, &headers) else {
-        return refuse(StatusCode::FORBIDDEN, "sign in as an operator first");
+    let operator = match signed_in(&app, &headers) {
+        Ok(operator) => operator,
+        Err(refused) => return refused,
     };
     let name = operator.name.clone();
     let command = match request.command.as_str() {
@@ -487,11 +494,9 @@ async fn session_start(
     headers: HeaderMap,
     Json(options): Json<crate::session::Options>,
 ) -> Response {
-    if !same_origin(&headers, false) {
-        return cross_origin();
-    }
-    let Some(operator) = session_of(&app, &headers) else {
-        return refuse(StatusCode::FORBIDDEN, "sign in as an operator first");
+    let operator = match signed_in(&app, &headers) {
+        Ok(operator) => operator,
+        Err(refused) => return refused,
     };
     let what = format!(
         "started a treatment session ({} s{})",
@@ -521,11 +526,9 @@ async fn session_answer(
     headers: HeaderMap,
     Json(answer): Json<Answer>,
 ) -> Response {
-    if !same_origin(&headers, false) {
-        return cross_origin();
-    }
-    let Some(operator) = session_of(&app, &headers) else {
-        return refuse(StatusCode::FORBIDDEN, "sign in as an operator first");
+    let operator = match signed_in(&app, &headers) {
+        Ok(operator) => operator,
+        Err(refused) => return refused,
     };
     match app.runs.answer(&operator.name, answer.yes) {
         Ok(question) => {
@@ -543,11 +546,9 @@ async fn session_answer(
 
 /// Stops the session at once and disarms the room, as the operator who stops it.
 async fn session_stop(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
-    if !same_origin(&headers, false) {
-        return cross_origin();
-    }
-    let Some(operator) = session_of(&app, &headers) else {
-        return refuse(StatusCode::FORBIDDEN, "sign in as an operator first");
+    let operator = match signed_in(&app, &headers) {
+        Ok(operator) => operator,
+        Err(refused) => return refused,
     };
     if let Err(why) = app.runs.stop(&operator.name) {
         return refuse(StatusCode::CONFLICT, &why);

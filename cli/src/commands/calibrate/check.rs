@@ -41,14 +41,7 @@ pub struct CheckArgs {
 }
 
 fn features(d: &pupil::Detection) -> EyeFeatures {
-    EyeFeatures {
-        pupil_px: d.pupil.found().map(|p| p.ellipse.centre_px),
-        glints: d
-            .glints
-            .iter()
-            .map(|g| (usize::from(g.led), g.centre_px))
-            .collect(),
-    }
+    EyeFeatures::of(&d.pupil, &d.glints)
 }
 
 /// Features of both cameras for pairs of images spread over the folders.

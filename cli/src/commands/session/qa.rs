@@ -374,7 +374,7 @@ fn live_features(s: &Session, count: usize) -> Result<Vec<[EyeFeatures; 2]>, Fai
                     continue;
                 }
                 let id = f.stamp.frame_id;
-                waiting[camera].insert(id, eye_features(&f));
+                waiting[camera].insert(id, EyeFeatures::of(&f.pupil, &f.glints));
                 if let Some(other) = waiting[1 - camera].remove(&id) {
                     let mine = waiting[camera].remove(&id).unwrap_or_default();
                     pairs.push(if camera == 0 {
@@ -393,15 +393,4 @@ fn live_features(s: &Session, count: usize) -> Result<Vec<[EyeFeatures; 2]>, Fai
     }
     pairs.truncate(count);
     Ok(pairs)
-}
-
-fn eye_features(f: &Features) -> EyeFeatures {
-    EyeFeatures {
-        pupil_px: f.pupil.found().map(|p| p.ellipse.centre_px),
-        glints: f
-            .glints
-            .iter()
-            .map(|g| (usize::from(g.led), g.centre_px))
-            .collect(),
-    }
 }
