@@ -46,7 +46,8 @@ pub struct SessionArgs {
     /// Leave out the subject calibration (gating never needs it).
     #[arg(long, conflicts_with = "subject")]
     pub no_subject: bool,
-    /// Live stereo pairs for the calibration check.
+    /// Stereo pairs of the detectors' live features for the calibration check (one frame in
+    /// ten).
     #[arg(long, default_value_t = 20)]
     pub check_frames: usize,
     /// Treatment time, seconds: armed and gated, then the session closes.

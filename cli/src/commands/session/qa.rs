@@ -355,21 +355,33 @@ fn live_features(s: &Session, count: usize) -> Result<Vec<[EyeFeatures; 2]>, Fai
     let mut waiting: [BTreeMap<u64, EyeFeatures>; 2] = Default::default();
     let mut pairs = Vec::with_capacity(count);
     let deadline = Instant::now() + FEATURES_WAIT;
+    let mut heard = [0u64; 2];
     while pairs.len() < count {
         let Some(left_time) = deadline.checked_duration_since(Instant::now()) else {
-            return Err(Failure::new(
-                format!(
-                    "only {} of {count} stereo pairs of features in {} s",
-                    pairs.len(),
-                    FEATURES_WAIT.as_secs()
-                ),
-                "both detectors must see the eye: check the monitor's page",
-            ));
+            let wait = FEATURES_WAIT.as_secs();
+            return Err(if heard.contains(&0) {
+                Failure::new(
+                    format!(
+                        "no features from a detector in {wait} s (left {}, right {} heard)",
+                        heard[0], heard[1]
+                    ),
+                    "are both detectors running? (the monitor's page lists them; `eyegate launch` prints their state)",
+                )
+            } else {
+                Failure::new(
+                    format!(
+                        "only {} of {count} stereo pairs of features in {wait} s",
+                        pairs.len()
+                    ),
+                    "both detectors must see the eye in the same frames: check the monitor's page",
+                )
+            });
         };
         let mut got = false;
         for (camera, rx) in [&left.1, &right.1].into_iter().enumerate() {
             for f in rx.try_iter() {
                 got = true;
+                heard[camera] += 1;
                 if f.stamp.frame_id % 10 != 0 {
                     continue;
                 }
