@@ -224,14 +224,6 @@ impl BusConfig {
             // with the other end's subscriptions, when the old one's lease runs out.
             set("transport/link/tx/lease", GATEWAY_LEASE_MS.to_string())?;
             set("transport/link/tx/keep_alive", "4".into())?;
-            // A message that must not be dropped (a declaration) waits for a cut link's full
-            // queue until this closes the link, holding up the router's declarations meanwhile
-            // (beside two CPU hogs a new subscriber at the beam PC heard no gate for 1.5 s
-            // while the control link was cut): no longer than the lease that would close it.
-            set(
-                "transport/link/tx/queue/congestion_control/block/wait_before_close",
-                (GATEWAY_LEASE_MS * 1000).to_string(),
-            )?;
             set(
                 "connect/retry",
                 format!(
