@@ -138,7 +138,8 @@ impl Sessions {
                 "stopped_by": run.stopped_by,
             })
         });
-        json!({"ok": true, "available": self.unavailable().is_none(), "why": self.unavailable(), "run": run})
+        let why = self.unavailable();
+        json!({"ok": true, "available": why.is_none(), "why": why, "run": run})
     }
 
     /// Starts a session as `operator`, whose key `secret` signs its commands and steps.

@@ -159,13 +159,24 @@ fn cross_origin() -> Response {
     )
 }
 
-/// The operator signed in on this monitor's own page, or the refusal.
-fn signed_in(app: &App, headers: &HeaderMap) -> Result<Arc<OperatorSession>, Response> {
-    if !same_origin(headers, false) {
-        return Err(cross_origin());
+/// The operator signed in on this monitor's own page: a handler that takes it answers
+/// nobody else (a cross-origin request 403, no sign-in 403).
+struct SignedIn(Arc<OperatorSession>);
+
+impl axum::extract::FromRequestParts<Arc<App>> for SignedIn {
+    type Rejection = Response;
+
+    async fn from_request_parts(
+        parts: &mut axum::http::request::Parts,
+        app: &Arc<App>,
+    ) -> Result<Self, Self::Rejection> {
+        if !same_origin(&parts.headers, false) {
+            return Err(cross_origin());
+        }
+        session_of(app, &parts.headers)
+            .map(SignedIn)
+            .ok_or_else(|| refuse(StatusCode::FORBIDDEN, "sign in as an operator first"))
     }
-    session_of(app, headers)
-        .ok_or_else(|| refuse(StatusCode::FORBIDDEN, "sign in as an operator first"))
 }
 
 /// Off loopback, the room is shown to a signed-in operator only.
@@ -455,13 +466,9 @@ struct CommandRequest {
 
 async fn command(
     State(app): State<Arc<App>>,
-    headers: HeaderMap,
+    SignedIn(operator): SignedIn,
     Json(request): Json<CommandRequest>,
 ) -> Response {
-    let operator = match signed_in(&app, &headers) {
-        Ok(operator) => operator,
-        Err(refused) => return refused,
-    };
     let name = operator.name.clone();
     let command = match request.command.as_str() {
         "arm" => Command::Arm,
@@ -491,13 +498,9 @@ async fn session_status(State(app): State<Arc<App>>, headers: HeaderMap) -> Resp
 
 async fn session_start(
     State(app): State<Arc<App>>,
-    headers: HeaderMap,
+    SignedIn(operator): SignedIn,
     Json(options): Json<crate::session::Options>,
 ) -> Response {
-    let operator = match signed_in(&app, &headers) {
-        Ok(operator) => operator,
-        Err(refused) => return refused,
-    };
     let what = format!(
         "started a treatment session ({} s{})",
         options.treatment_s,
@@ -523,13 +526,9 @@ struct Answer {
 
 async fn session_answer(
     State(app): State<Arc<App>>,
-    headers: HeaderMap,
+    SignedIn(operator): SignedIn,
     Json(answer): Json<Answer>,
 ) -> Response {
-    let operator = match signed_in(&app, &headers) {
-        Ok(operator) => operator,
-        Err(refused) => return refused,
-    };
     match app.runs.answer(&operator.name, answer.yes) {
         Ok(question) => {
             let word = if answer.yes { "yes" } else { "no" };
@@ -545,11 +544,7 @@ async fn session_answer(
 }
 
 /// Stops the session at once and disarms the room, as the operator who stops it.
-async fn session_stop(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
-    let operator = match signed_in(&app, &headers) {
-        Ok(operator) => operator,
-        Err(refused) => return refused,
-    };
+async fn session_stop(State(app): State<Arc<App>>, SignedIn(operator): SignedIn) -> Response {
     if let Err(why) = app.runs.stop(&operator.name) {
         return refuse(StatusCode::CONFLICT, &why);
     }
