@@ -186,6 +186,10 @@ impl Default for BusConfig {
 /// How long a link between hosts may stay silent before it is closed.
 const GATEWAY_LEASE_MS: u64 = 1000;
 
+/// How long a router waits for room in a full link's queue for a message it may not drop
+/// before it closes that link.
+const BLOCKED_LINK_CLOSE_MS: u64 = 100;
+
 fn json_string(text: &str) -> String {
     serde_json::to_string(text).unwrap_or_else(|_| "\"\"".into())
 }
@@ -240,6 +244,14 @@ impl BusConfig {
             set(
                 "transport/link/tx/queue/congestion_control/drop/wait_before_drop",
                 "0".into(),
+            )?;
+            // A message that may not be dropped (a declaration, a query, a reply) waits for
+            // room in a full queue, and Zenoh 1.10.2 waits holding the routing tables: the
+            // whole room stalls meanwhile (5 s by default). A link that cannot take a batch
+            // in this time is closed instead and dialled again.
+            set(
+                "transport/link/tx/queue/congestion_control/block/wait_before_close",
+                (BLOCKED_LINK_CLOSE_MS * 1000).to_string(),
             )?;
         }
         if let Some(tls) = &self.tls {

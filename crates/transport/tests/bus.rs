@@ -330,3 +330,111 @@ fn a_client_that_stalled_hears_the_room_again() {
         "after its stall the listener heard nothing published for 10 s"
     );
 }
+
+/// A client whose link stops taking anything (a cut link to another host, before its lease
+/// runs out) while a new client joins: the router sends the newcomer's subscription to every
+/// client interested in it, the stalled one too, and a declaration may not be dropped. Zenoh
+/// waits for room in the stalled link's queue holding the routing tables, so until that wait
+/// ends nothing is routed: the newcomer hears nothing and the gate stalls for everyone.
+#[test]
+fn a_stalled_client_holds_up_neither_the_room_nor_a_newcomer() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+    use std::time::Instant;
+
+    let names = Names::new(Room::new(&format!("t-newcomer-{}", std::process::id())).unwrap());
+    let room = names.room().as_str().to_owned();
+    let hub = format!("tcp/127.0.0.1:{}", free_port());
+    let open = |mode, listen: &[String], connect: &[String], low_latency| {
+        open_bus(&names, mode, listen, connect, low_latency)
+    };
+    let _router = open(ZenohMode::Router, std::slice::from_ref(&hub), &[], true);
+    let gate_bus = open(ZenohMode::Client, &[], std::slice::from_ref(&hub), true);
+    let preview_bus = open(ZenohMode::Client, &[], std::slice::from_ref(&hub), false);
+    let stalled_bus = open(ZenohMode::Client, &[], std::slice::from_ref(&hub), false);
+    let beam_bus = open(ZenohMode::Client, &[], std::slice::from_ref(&hub), false);
+
+    let gate_key = format!("eyegate/{room}/gate");
+    let preview_key = format!("eyegate/{room}/preview/left");
+    // The stalled client, as the control room's monitor: it hears the room and publishes
+    // its commands, so the router tells it of every new subscriber of them.
+    let stalled = Arc::new(AtomicBool::new(true));
+    let stall = stalled.clone();
+    let _stalled_subscription = stalled_bus
+        .subscribe_raw(&format!("eyegate/{room}/**"), move |_, _| {
+            while stall.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        })
+        .unwrap();
+    let _command = stalled_bus
+        .raw_publisher(&format!("eyegate/{room}/command"))
+        .unwrap();
+    let beam_heard = Arc::new(AtomicU64::new(0));
+    let heard = beam_heard.clone();
+    let _beam_subscription = beam_bus
+        .subscribe_raw(&gate_key, move |_, _| {
+            heard.fetch_add(1, Ordering::Relaxed);
+        })
+        .unwrap();
+
+    // The gate at 1 kHz throughout.
+    let running = Arc::new(AtomicBool::new(true));
+    let gate_thread = {
+        let running = running.clone();
+        let gate = gate_bus.raw_dropping_publisher(&gate_key).unwrap();
+        std::thread::spawn(move || {
+            while running.load(Ordering::Relaxed) {
+                gate.put_bytes(vec![1; 64]).unwrap();
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        })
+    };
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while beam_heard.load(Ordering::Relaxed) == 0 {
+        assert!(
+            Instant::now() < deadline,
+            "the beam client never heard the gate"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // Previews until the router's queue to the stalled client is full.
+    let preview = preview_bus.raw_dropping_publisher(&preview_key).unwrap();
+    for _ in 0..2000 {
+        preview.put_bytes(vec![7; 30_000]).unwrap();
+    }
+
+    // A newcomer subscribes to the whole room, as a control-room probe would.
+    let before = beam_heard.load(Ordering::Relaxed);
+    let joined = Instant::now();
+    let (tx, rx) = mpsc::channel::<Instant>();
+    let newcomer = open(ZenohMode::Client, &[], std::slice::from_ref(&hub), false);
+    let _newcomer_subscription = newcomer
+        .subscribe_raw(&format!("eyegate/{room}/**"), move |key, _| {
+            if key.ends_with("/gate") {
+                let _ = tx.send(Instant::now());
+            }
+        })
+        .unwrap();
+    // The beam client's gate over the second the newcomer joins in.
+    std::thread::sleep(Duration::from_millis(1000));
+    let in_window = beam_heard.load(Ordering::Relaxed) - before;
+    let first = rx.recv_timeout(Duration::from_secs(10));
+    running.store(false, Ordering::Relaxed);
+    stalled.store(false, Ordering::Relaxed);
+    gate_thread.join().unwrap();
+    let first = first.map(|t| t.duration_since(joined));
+    eprintln!(
+        "newcomer's first gate: {first:?} after it opened; the beam client's in the second \
+         it opened in: {in_window}"
+    );
+    let first = first.expect("the newcomer heard no gate in 10 s");
+    assert!(
+        first < Duration::from_millis(500),
+        "the newcomer's first gate came {first:?} after it opened"
+    );
+    assert!(
+        in_window > 300,
+        "the beam client heard {in_window} gate messages in 1 s"
+    );
+}
