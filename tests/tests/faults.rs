@@ -505,12 +505,13 @@ impl Console {
         };
         // Off before the injection stays void: the graph inhibited by itself, and what
         // turned the beam off at last may be that too.
-        // Why: the beam interface's text and the arbiter's inhibit, around the switch.
+        // Why: the beam interface's text and the arbiter's inhibit, around the switch, each
+        // with its time from the injection (a slow one shows which process was late).
         let why: Vec<String> = self
             .texts
             .iter()
             .filter(|(t, _)| *t >= t0 - MS && *t <= off_ns + 30 * MS)
-            .map(|(_, text)| text.clone())
+            .map(|(t, text)| format!("{:+.2} ms {text}", (t - t0) as f64 / 1e6))
             .collect();
         let why = why.join(" | ");
         // The beam went off on its own just after the injection (a late gaze sample on a
