@@ -48,8 +48,9 @@ struct Outcome {
     /// measured. Reported apart, never counted among the measured faults.
     void: Option<String>,
     /// The time to beam off was over the bound by no more than the hypervisor took from every
-    /// CPU of this virtual machine while it ran (its steal time, at least): the graph could not
-    /// run at all then. Reported apart, never counted among the measured faults, and allowed
+    /// CPU of this virtual machine while it ran (its steal time, at least), or than the beam
+    /// interface's loop waited ready for a CPU the kernel gave to other tasks: the dead-man
+    /// could not run then. Reported apart, never counted among the measured faults, and allowed
     /// for at most [`HOST_STALLS_ALLOWED`] of the faults: a host that steals more is no place
     /// to measure the gate.
     host_stall: Option<String>,
@@ -98,6 +99,15 @@ fn stolen_from_every_cpu_ns(before: &[i64], after: &[i64]) -> i64 {
         .zip(after)
         .map(|(b, a)| (a - b - tick_ns).max(0))
         .min()
+        .unwrap_or(0)
+}
+
+/// How long a thread has waited runnable for a CPU, in all (`/proc/PID/task/TID/schedstat`'s
+/// second field): the time the kernel ran something else instead. 0 if it cannot be read.
+fn run_delay_ns(pid: u32) -> i64 {
+    std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/schedstat"))
+        .ok()
+        .and_then(|s| s.split_whitespace().nth(1)?.parse().ok())
         .unwrap_or(0)
 }
 
@@ -419,7 +429,10 @@ impl Console {
             &self.texts[self.texts.len().saturating_sub(8)..]
         );
         let from_beam = self.beam.len();
-        let steal_before = host_steal_ns();
+        // The beam interface's loop is its main thread: while it waits for a CPU, its
+        // dead-man cannot switch off (a clinic's interface is a host, or hardware, of its own).
+        let beam_pid = launch.pid_of("beamsim");
+        let (steal_before, beam_waited_before) = (host_steal_ns(), run_delay_ns(beam_pid));
         let t0 = realtime_ns();
         inject(self);
         let deadline = Instant::now() + Duration::from_secs(3);
@@ -431,7 +444,8 @@ impl Console {
             );
             self.pump(Duration::from_millis(5));
         }
-        let (steal_after, seen_off_ns) = (host_steal_ns(), realtime_ns());
+        let (steal_after, beam_waited_after, seen_off_ns) =
+            (host_steal_ns(), run_delay_ns(beam_pid), realtime_ns());
         let first_off = self.beam[from_beam..]
             .iter()
             .find(|(_, on)| !on)
@@ -441,6 +455,8 @@ impl Console {
         // switch and the reading may have been stolen too.
         let stolen_ns = stolen_from_every_cpu_ns(&steal_before, &steal_after)
             - (seen_off_ns - first_off).max(0);
+        let beam_waited_ns =
+            beam_waited_after - beam_waited_before - (seen_off_ns - first_off).max(0);
         // An event still on its way when the beam was seen on: the beam went off on its own
         // before the injection (a scheduling stall of the graph, which inhibits), and this
         // fault's time to beam off is not measured. The fault still runs its course and the
@@ -574,16 +590,22 @@ impl Console {
             .filter(|(t, on, by)| *on && *t > t0 && *t <= cleared + hold && !made_before(*by))
             .count();
         let off_after_ns = off_ns - t0;
+        // Over the bound by no more than the host withheld: the hypervisor's steal from every
+        // CPU, or the kernel running other tasks while the beam interface's loop was ready
+        // (beside CPU hogs, the kernel's fair server gives them 50 ms of every second even
+        // over real-time threads; the 2026-12-24 section of BENCHMARKS.md).
         let host_stall = (void.is_none()
             && off_after_ns > OFF_WITHIN_NS
-            && off_after_ns - OFF_WITHIN_NS <= stolen_ns)
-            .then(|| {
-                format!(
-                    "off after {:.2} ms, while the host took at least {:.0} ms from every CPU: {why}",
-                    off_after_ns as f64 / 1e6,
-                    stolen_ns as f64 / 1e6
-                )
-            });
+            && off_after_ns - OFF_WITHIN_NS <= stolen_ns.max(beam_waited_ns))
+        .then(|| {
+            format!(
+                "off after {:.2} ms, while the host took at least {:.0} ms from every CPU \
+                     and the beam interface waited {:.0} ms for a CPU: {why}",
+                off_after_ns as f64 / 1e6,
+                stolen_ns as f64 / 1e6,
+                beam_waited_ns as f64 / 1e6
+            )
+        });
         let outcome = Outcome {
             fault: fault.to_owned(),
             off_after_ns,
