@@ -6,6 +6,20 @@ use calibration::plan::Plan;
 use messages::{Names, NodeName, Room, SecretKey, Signer, Trust};
 use transport::{AliveToken, Bus, BusConfig, Identity, ZenohMode};
 
+/// Where a node sits, for its link to the host's router.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Seat {
+    /// On the gating path (cameras, detectors, watchdog, solver, arbiter, beam interface):
+    /// a low-latency link, each message written through to the router as it is published.
+    Gating,
+    /// Beside it, hearing the whole room (recorder, monitor): a queued link, from which the
+    /// router drops what the node does not read in time. On a low-latency link the router
+    /// writes to the node in the thread that routes each message, so a node that stopped
+    /// reading would stop the router reading the producers behind it, and with them the gate
+    /// (crates/transport/tests/bus.rs).
+    Observer,
+}
+
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Mode {
     Client,
@@ -83,7 +97,12 @@ impl NodeArgs {
     }
 
     /// The node's Zenoh configuration; `name` is its user when `--bus-auth` is given.
-    pub fn bus_config(&self, name: &NodeName, room: &Room) -> anyhow::Result<BusConfig> {
+    pub fn bus_config(
+        &self,
+        name: &NodeName,
+        room: &Room,
+        seat: Seat,
+    ) -> anyhow::Result<BusConfig> {
         let credentials = if self.bus_auth {
             let key = self
                 .key
@@ -121,7 +140,7 @@ impl NodeArgs {
             },
             listen: self.listen.clone(),
             connect: self.connect.clone(),
-            low_latency: !remote,
+            low_latency: !remote && seat == Seat::Gating,
             tls,
             remote_links: remote,
             credentials,
@@ -143,9 +162,14 @@ pub struct NodeContext {
 }
 
 impl NodeContext {
-    /// Opens the Zenoh session and declares the node alive.
+    /// Opens the Zenoh session of a node of the gating path and declares the node alive.
     pub fn open(args: &NodeArgs, default_name: &str) -> anyhow::Result<NodeContext> {
-        NodeContext::open_trusting(args, default_name, |_| true)
+        NodeContext::open_seated(args, default_name, Seat::Gating, |_| true)
+    }
+
+    /// [`NodeContext::open`] for a node beside the gating path ([`Seat::Observer`]).
+    pub fn open_observer(args: &NodeArgs, default_name: &str) -> anyhow::Result<NodeContext> {
+        NodeContext::open_seated(args, default_name, Seat::Observer, |_| true)
     }
 
     /// [`NodeContext::open`], trusting only the producers `keep` says (the beam interface
@@ -153,6 +177,15 @@ impl NodeContext {
     pub fn open_trusting(
         args: &NodeArgs,
         default_name: &str,
+        keep: impl Fn(&messages::Producer) -> bool,
+    ) -> anyhow::Result<NodeContext> {
+        NodeContext::open_seated(args, default_name, Seat::Gating, keep)
+    }
+
+    fn open_seated(
+        args: &NodeArgs,
+        default_name: &str,
+        seat: Seat,
         keep: impl Fn(&messages::Producer) -> bool,
     ) -> anyhow::Result<NodeContext> {
         let name = args.node_name(default_name)?;
@@ -169,7 +202,7 @@ impl NodeContext {
         let room = args.room()?;
         let identity = identity(args, &name, &room, keep)?;
         let names = Names::new(room);
-        let config = args.bus_config(&name, names.room())?;
+        let config = args.bus_config(&name, names.room(), seat)?;
         let bus = Bus::open(&config, names.clone(), identity)
             .with_context(|| format!("node {name}: zenoh session"))?;
         let alive = bus

@@ -13,7 +13,7 @@ mod secret;
 mod shutdown;
 mod throttle;
 
-pub use args::{NodeArgs, NodeContext};
+pub use args::{NodeArgs, NodeContext, Seat};
 pub use clock::{monotonic_ns, realtime_ns, thread_cpu_ns, utc_stamp};
 pub use command::issue_command;
 pub use health::{HEALTH_PERIOD, HealthReporter, LatencyWindow};

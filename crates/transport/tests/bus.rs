@@ -338,11 +338,29 @@ fn a_client_that_stalled_hears_the_room_again() {
 /// ends nothing is routed: the newcomer hears nothing and the gate stalls for everyone.
 #[test]
 fn a_stalled_client_holds_up_neither_the_room_nor_a_newcomer() {
+    stalled_client_holds_up_nothing("newcomer", false);
+}
+
+/// The same on one host: the gate's producer and consumer and the previews' publisher are the
+/// host's own nodes (low-latency links), the stalled client an observer of the room (the
+/// recorder, the monitor, the launcher). A low-latency link writes each message through to its
+/// socket in the thread that routes it, so an observer on one that stops reading stops the
+/// router's reading of the previews' publisher and of everything behind it (measured: the beam
+/// client heard 0 gate messages in the second, the newcomer none in 10 s). Observers therefore
+/// take queued links, which the router drops from when they are full.
+#[test]
+fn a_stalled_observer_of_the_host_holds_up_neither_the_gate_nor_a_newcomer() {
+    stalled_client_holds_up_nothing("observer", true);
+}
+
+/// `local`: the gate's and the previews' clients on low-latency links as a host's nodes are;
+/// otherwise queued, as processes of another host.
+fn stalled_client_holds_up_nothing(test: &str, local: bool) {
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
     use std::time::Instant;
 
-    let names = Names::new(Room::new(&format!("t-newcomer-{}", std::process::id())).unwrap());
+    let names = Names::new(Room::new(&format!("t-{test}-{}", std::process::id())).unwrap());
     let room = names.room().as_str().to_owned();
     let hub = format!("tcp/127.0.0.1:{}", free_port());
     let open = |mode, listen: &[String], connect: &[String], low_latency| {
@@ -350,14 +368,14 @@ fn a_stalled_client_holds_up_neither_the_room_nor_a_newcomer() {
     };
     let _router = open(ZenohMode::Router, std::slice::from_ref(&hub), &[], true);
     let gate_bus = open(ZenohMode::Client, &[], std::slice::from_ref(&hub), true);
-    let preview_bus = open(ZenohMode::Client, &[], std::slice::from_ref(&hub), false);
+    let preview_bus = open(ZenohMode::Client, &[], std::slice::from_ref(&hub), local);
     let stalled_bus = open(ZenohMode::Client, &[], std::slice::from_ref(&hub), false);
-    let beam_bus = open(ZenohMode::Client, &[], std::slice::from_ref(&hub), false);
+    let beam_bus = open(ZenohMode::Client, &[], std::slice::from_ref(&hub), local);
 
     let gate_key = format!("eyegate/{room}/gate");
     let preview_key = format!("eyegate/{room}/preview/left");
-    // The stalled client, as the control room's monitor: it hears the room and publishes
-    // its commands, so the router tells it of every new subscriber of them.
+    // The stalled client, as a monitor: it hears the room and publishes its commands, so the
+    // router tells it of every new subscriber of them.
     let stalled = Arc::new(AtomicBool::new(true));
     let stall = stalled.clone();
     let _stalled_subscription = stalled_bus
@@ -398,11 +416,17 @@ fn a_stalled_client_holds_up_neither_the_room_nor_a_newcomer() {
         );
         std::thread::sleep(Duration::from_millis(10));
     }
-    // Previews until the router's queue to the stalled client is full.
+    // Previews until the router's queue to the stalled client is full, from a thread of
+    // their own: on a low-latency link a put waits while the router does not read.
     let preview = preview_bus.raw_dropping_publisher(&preview_key).unwrap();
-    for _ in 0..2000 {
-        preview.put_bytes(vec![7; 30_000]).unwrap();
-    }
+    let (previews_done, previews_rx) = mpsc::channel::<()>();
+    std::thread::spawn(move || {
+        for _ in 0..2000 {
+            preview.put_bytes(vec![7; 30_000]).unwrap();
+        }
+        let _ = previews_done.send(());
+    });
+    let previews = previews_rx.recv_timeout(Duration::from_secs(10));
 
     // A newcomer subscribes to the whole room, as a control-room probe would.
     let before = beam_heard.load(Ordering::Relaxed);
@@ -427,6 +451,10 @@ fn a_stalled_client_holds_up_neither_the_room_nor_a_newcomer() {
     eprintln!(
         "newcomer's first gate: {first:?} after it opened; the beam client's in the second \
          it opened in: {in_window}"
+    );
+    assert!(
+        previews.is_ok(),
+        "2000 previews were not put in 10 s: the router stopped reading their publisher"
     );
     let first = first.expect("the newcomer heard no gate in 10 s");
     assert!(

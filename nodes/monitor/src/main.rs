@@ -83,7 +83,7 @@ fn main() -> anyhow::Result<()> {
         .map(accounts::Accounts::load)
         .transpose()?;
     let shutdown = Shutdown::install();
-    let context = NodeContext::open(&cli.node, "monitor")?;
+    let context = NodeContext::open_observer(&cli.node, "monitor")?;
     let eyegate = match cli.eyegate {
         Some(path) => path,
         None => std::env::current_exe()?.with_file_name("eyegate"),

@@ -907,7 +907,9 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
             mode: transport::ZenohMode::Client,
             listen: Vec::new(),
             connect: prepared.local.clone(),
-            low_latency: prepared.remote_tls.is_none(),
+            // Queued: the launcher hears the whole room for its summary, and the router must
+            // drop what it does not read in time rather than wait for it (nodekit::Seat).
+            low_latency: false,
             tls: prepared.remote_tls.clone(),
             remote_links: prepared.remote_tls.is_some(),
             credentials,
