@@ -25,6 +25,10 @@ commands:
           max <= 8 ms), frames dropped by any node, results lost, every node's CPU and
           memory, and MB/s recorded; exit 1 if a bound is not met (a benchmark, not a test):
           cargo xtask soak [--for SECONDS] [--settle SECONDS] [--full-hz HZ,...]
+            [--recorder 'KEY = VALUE, ...']... [--bin DIR|release]...
+          (--recorder: a run with these recorder arguments over the demo's; --bin: a run
+          of the build whose binaries are in DIR, `release` this tree's; runs in the
+          order given, every build with every recorder)
   camera-bench
           the camera node's aravis backend streaming from aravis' fake GigE Vision camera on
           loopback: frame rate achieved and CPU per frame (cargo xtask camera-bench [--for S])

@@ -31,6 +31,10 @@ struct Options {
     /// The recorder's arguments of each run, over the demo's (`key = value` pairs of its
     /// `args` table); one run each, side by side.
     variants: Vec<Vec<(String, String)>>,
+    /// The builds to run, each a directory holding `eyegate` and the nodes' binaries
+    /// (`None`: this tree's release build), in the order given: `--bin OLD --bin release
+    /// --bin OLD --bin release` alternates two builds. Each runs every variant.
+    bins: Vec<Option<PathBuf>>,
 }
 
 /// `key = value, key = value` (TOML inline-table entries whose values hold no comma).
@@ -55,11 +59,23 @@ fn variant_label(variant: &[(String, String)]) -> String {
     format!("recorder {}", pairs.join(", "))
 }
 
+fn run_label(bin: &Option<PathBuf>, recorder: &[(String, String)]) -> String {
+    match bin {
+        Some(dir) => format!(
+            "{}, the build in {}",
+            variant_label(recorder),
+            dir.display()
+        ),
+        None => variant_label(recorder),
+    }
+}
+
 fn parse_args(args: &[String]) -> Result<Options, String> {
     let mut options = Options {
         seconds: 60,
         settle: 60,
         variants: Vec::new(),
+        bins: Vec::new(),
     };
     let mut i = 0;
     while i < args.len() {
@@ -87,12 +103,22 @@ fn parse_args(args: &[String]) -> Result<Options, String> {
                     }
                 }
             }
+            "--bin" if value == "release" => options.bins.push(None),
+            "--bin" => {
+                let dir = PathBuf::from(value);
+                if !dir.join("eyegate").is_file() {
+                    return Err(format!(
+                        "--bin {value:?}: no `eyegate` there (a directory of a build's binaries, or `release` for this tree's)"
+                    ));
+                }
+                options.bins.push(Some(dir));
+            }
             "--recorder" => options
                 .variants
                 .push(parse_pairs(value).map_err(|e| format!("--recorder: {e}"))?),
             other => {
                 return Err(format!(
-                    "soak: unknown argument {other:?} (cargo xtask soak [--for S] [--settle S] [--full-hz HZ,...] [--recorder 'KEY = VALUE, ...']...)"
+                    "soak: unknown argument {other:?} (cargo xtask soak [--for S] [--settle S] [--full-hz HZ,...] [--recorder 'KEY = VALUE, ...']... [--bin DIR|release]...)"
                 ));
             }
         }
@@ -103,6 +129,9 @@ fn parse_args(args: &[String]) -> Result<Options, String> {
     }
     if options.variants.is_empty() {
         options.variants.push(Vec::new());
+    }
+    if options.bins.is_empty() {
+        options.bins.push(None);
     }
     Ok(options)
 }
@@ -367,16 +396,22 @@ fn stop(child: &mut Child, signal: i32, within: Duration) -> bool {
     false
 }
 
+/// A run: the build's binaries (`None`: this tree's) and the recorder's arguments.
+type RunSpec<'a> = (&'a Option<PathBuf>, &'a [(String, String)]);
+
 fn one(
     options: &Options,
     index: usize,
-    recorder: &[(String, String)],
+    (bin, recorder): RunSpec,
     dir: &Path,
 ) -> Result<Run, String> {
     let room = format!("soak-{}-{index}", std::process::id());
     let (file, http) = launch_file(&room, dir, recorder)?;
     let summary = dir.join(format!("summary-{index}.json"));
-    let eyegate = target_dir().join("release/eyegate");
+    let eyegate = bin
+        .clone()
+        .unwrap_or_else(|| target_dir().join("release"))
+        .join("eyegate");
     let began = Instant::now();
     let mut launcher = Command::new(&eyegate)
         .arg("launch")
@@ -400,7 +435,7 @@ fn one(
         },
     );
     let mut run = Run {
-        label: variant_label(recorder),
+        label: run_label(bin, recorder),
         summary: Value::Null,
         recorder_counts: String::new(),
         bytes: 0,
@@ -725,16 +760,21 @@ pub fn run(args: &[String]) -> Result<(), String> {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
     let mut all_met = true;
-    for (index, variant) in options.variants.iter().enumerate() {
+    let runs: Vec<RunSpec> = options
+        .bins
+        .iter()
+        .flat_map(|bin| options.variants.iter().map(move |v| (bin, v.as_slice())))
+        .collect();
+    for (index, &(bin, variant)) in runs.iter().enumerate() {
         eprintln!(
             "xtask: soak {} of {}: launch/sim.toml with {}: {} s settling, {} s measured",
             index + 1,
-            options.variants.len(),
-            variant_label(variant),
+            runs.len(),
+            run_label(bin, variant),
             options.settle,
             options.seconds
         );
-        let run = one(&options, index, variant, &dir)?;
+        let run = one(&options, index, (bin, variant), &dir)?;
         all_met &= report(&options, &run);
     }
     // The recordings are gone (deleted as they closed); the launcher's log and summary stay.
@@ -807,6 +847,16 @@ mod tests {
         assert!(parse_args(&args(&["--recorder", "crop_px"])).is_err());
         let o = parse_args(&args(&[])).unwrap();
         assert_eq!(o.variants, vec![Vec::new()]);
+        assert_eq!(o.bins, vec![None]);
+        let dir = std::env::temp_dir().join(format!("soak-bin-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let old = dir.display().to_string();
+        let e = parse_args(&args(&["--bin", &old])).err().unwrap();
+        assert!(e.contains("no `eyegate` there"), "{e}");
+        std::fs::write(dir.join("eyegate"), "").unwrap();
+        let o = parse_args(&args(&["--bin", &old, "--bin", "release"])).unwrap();
+        assert_eq!(o.bins, vec![Some(dir.clone()), None]);
+        std::fs::remove_dir_all(&dir).unwrap();
         assert!(parse_args(&args(&["--for"])).is_err());
         assert!(parse_args(&args(&["--for", "ten"])).is_err());
         assert!(parse_args(&args(&["--full-hz", "-1"])).is_err());
