@@ -72,6 +72,15 @@ fn pair(test: &str) -> (Bus, Bus) {
     (a, b)
 }
 
+/// The tests that flood a router with 60 MB of previews run one at a time: two at once on
+/// two cores starve each other's gate clients (a gate rate of 58 a second was seen).
+fn flooding() -> std::sync::MutexGuard<'static, ()> {
+    static FLOOD: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    FLOOD
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 fn health(n: u64) -> Health {
     Health {
         node: "n".into(),
@@ -264,6 +273,7 @@ fn recording_chunk_bytes() -> usize {
 /// droppable message to that client was dropped from then on (patches/zenoh-transport).
 #[test]
 fn a_client_that_stalled_hears_the_room_again() {
+    let _alone = flooding();
     let names = Names::new(Room::new(&format!("t-stall-{}", std::process::id())).unwrap());
     let hub = format!("tcp/127.0.0.1:{}", free_port());
     let open = |mode, listen: &[String], connect: &[String], low_latency| {
@@ -360,6 +370,7 @@ fn stalled_client_holds_up_nothing(test: &str, local: bool) {
     use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
     use std::time::Instant;
 
+    let _alone = flooding();
     let names = Names::new(Room::new(&format!("t-{test}-{}", std::process::id())).unwrap());
     let room = names.room().as_str().to_owned();
     let hub = format!("tcp/127.0.0.1:{}", free_port());
