@@ -769,6 +769,7 @@ pub fn room_bus(
             remote_links: false,
             credentials: Some(keys.credentials(user)),
             policy: None,
+            receive_buffer: None,
         },
         messages::Names::new(messages::Room::new(room).unwrap()),
         transport::Identity::new(signer, Some(keys.trust())),

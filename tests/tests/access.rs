@@ -182,6 +182,7 @@ fn open(
             remote_links: false,
             credentials,
             policy: None,
+            receive_buffer: None,
         },
         messages::Names::new(messages::Room::new(room).unwrap()),
         Identity::default(),

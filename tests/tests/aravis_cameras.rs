@@ -116,6 +116,7 @@ fn peer_bus(room: &str, port: u16, keys: &RoomKeys) -> Bus {
             remote_links: false,
             credentials: None,
             policy: None,
+            receive_buffer: None,
         },
         Names::new(Room::new(room).unwrap()),
         transport::Identity::new(Some(keys.operator("operator")), Some(keys.trust())),

@@ -129,6 +129,7 @@ impl Console {
                 remote_links: false,
                 credentials: Some(credentials),
                 policy: None,
+                receive_buffer: None,
             },
             Names::new(room.clone()),
             Identity::new(Some(signer), Some(trust)),

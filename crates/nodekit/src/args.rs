@@ -12,12 +12,19 @@ pub enum Seat {
     /// On the gating path (cameras, detectors, watchdog, solver, arbiter, beam interface):
     /// a low-latency link, each message written through to the router as it is published.
     Gating,
-    /// Beside it, hearing the whole room (recorder, monitor): a queued link, from which the
+    /// Beside it, hearing the whole room (monitor): a queued link, from which the
     /// router drops what the node does not read in time. On a low-latency link the router
     /// writes to the node in the thread that routes each message, so a node that stopped
     /// reading would stop the router reading the producers behind it, and with them the gate
     /// (crates/transport/tests/bus.rs).
     Observer,
+    /// The recorder: it must lose nothing, and a queued link drops (the router's queue holds
+    /// two messages, and a burst after a stall overflows it: the recording test beside two
+    /// CPU hogs lost a gate, a gaze's features and a verdict that way). A low-latency link,
+    /// with a receive buffer of about 1.5 s of the room, so the router waits on it only when
+    /// the recorder has fallen that far behind; a recorder hung for longer stops the gating
+    /// path, and the gate fails safe.
+    Archive,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -140,11 +147,12 @@ impl NodeArgs {
             },
             listen: self.listen.clone(),
             connect: self.connect.clone(),
-            low_latency: !remote && seat == Seat::Gating,
+            low_latency: !remote && seat != Seat::Observer,
             tls,
             remote_links: remote,
             credentials,
             policy: None,
+            receive_buffer: (seat != Seat::Gating).then_some(transport::OBSERVER_RECEIVE_BUFFER),
         })
     }
 }
@@ -170,6 +178,11 @@ impl NodeContext {
     /// [`NodeContext::open`] for a node beside the gating path ([`Seat::Observer`]).
     pub fn open_observer(args: &NodeArgs, default_name: &str) -> anyhow::Result<NodeContext> {
         NodeContext::open_seated(args, default_name, Seat::Observer, |_| true)
+    }
+
+    /// [`NodeContext::open`] for the recorder ([`Seat::Archive`]).
+    pub fn open_archive(args: &NodeArgs, default_name: &str) -> anyhow::Result<NodeContext> {
+        NodeContext::open_seated(args, default_name, Seat::Archive, |_| true)
     }
 
     /// [`NodeContext::open`], trusting only the producers `keep` says (the beam interface

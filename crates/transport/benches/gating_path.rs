@@ -131,6 +131,7 @@ fn bus(
             remote_links: false,
             credentials: None,
             policy: None,
+            receive_buffer: None,
         },
         names.clone(),
         identity(names, me),

@@ -135,6 +135,10 @@ pub struct BusConfig {
     pub credentials: Option<Credentials>,
     /// A router's access policy (docs/clinic.md): who may join it, and what each may do.
     pub policy: Option<RouterPolicy>,
+    /// The TCP receive buffer of this process's links, bytes (the kernel caps it at
+    /// `net.core.rmem_max`): an observer of the room on a queued link keeps what arrives
+    /// while it waits for a CPU, rather than the router dropping it.
+    pub receive_buffer: Option<u32>,
 }
 
 /// A user and password of Zenoh's user/password authentication.
@@ -179,9 +183,15 @@ impl Default for BusConfig {
             remote_links: false,
             credentials: None,
             policy: None,
+            receive_buffer: None,
         }
     }
 }
+
+/// An observer's TCP receive buffer: about a second and a half of the demo's room (bus
+/// messages and previews, ~2.5 MB/s), so that the kernel's fair server holding its threads
+/// for 50 ms, or a slow moment, costs nothing; the router drops only after that.
+pub const OBSERVER_RECEIVE_BUFFER: u32 = 4 << 20;
 
 /// How long a link between hosts may stay silent before it is closed.
 const GATEWAY_LEASE_MS: u64 = 1000;
@@ -253,6 +263,9 @@ impl BusConfig {
                 "transport/link/tx/queue/congestion_control/block/wait_before_close",
                 (BLOCKED_LINK_CLOSE_MS * 1000).to_string(),
             )?;
+        }
+        if let Some(bytes) = self.receive_buffer {
+            set("transport/link/tcp/so_rcvbuf", bytes.to_string())?;
         }
         if let Some(tls) = &self.tls {
             let path = |p: &std::path::Path| json_string(&p.display().to_string());

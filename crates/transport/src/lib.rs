@@ -6,8 +6,8 @@ mod frames;
 mod geometry;
 
 pub use bus::{
-    AliveToken, Bus, BusConfig, BusError, Credentials, Identity, Publisher, Queryable, RawPayload,
-    Request, RouterPolicy, Subscription, TlsFiles, ZenohMode,
+    AliveToken, Bus, BusConfig, BusError, Credentials, Identity, OBSERVER_RECEIVE_BUFFER,
+    Publisher, Queryable, RawPayload, Request, RouterPolicy, Subscription, TlsFiles, ZenohMode,
 };
 pub use frames::{
     ARCHIVE_BUFFER, Frame, FrameError, FramePublisher, FrameSubscriber, FrameWait, IpcNode,

@@ -51,6 +51,7 @@ fn open_bus(
             remote_links: false,
             credentials: None,
             policy: None,
+            receive_buffer: None,
         },
         names.clone(),
         identity(names),

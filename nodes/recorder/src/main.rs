@@ -118,6 +118,6 @@ fn main() -> anyhow::Result<()> {
         return Ok(());
     }
     let shutdown = Shutdown::install();
-    let context = NodeContext::open_observer(&cli.node, "recorder")?;
+    let context = NodeContext::open_archive(&cli.node, "recorder")?;
     node::run(&context, &cli, shutdown)
 }

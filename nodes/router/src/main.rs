@@ -81,6 +81,7 @@ fn main() -> anyhow::Result<()> {
             remote_links: cli.remote_links,
             credentials: None,
             policy,
+            receive_buffer: None,
         },
         Names::new(room),
         Identity::default(),

@@ -83,6 +83,7 @@ fn main() -> Result<(), String> {
                 _ => return Err(format!("--user and --password go together\n{USAGE}")),
             },
             policy: None,
+            receive_buffer: None,
         },
         names.clone(),
         Identity::default(),

@@ -44,6 +44,7 @@ pub fn open_bus(
             remote_links: false,
             credentials,
             policy: None,
+            receive_buffer: None,
         },
         names.clone(),
         transport::Identity::default(),
