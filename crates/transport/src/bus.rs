@@ -136,8 +136,8 @@ pub struct BusConfig {
     /// A router's access policy (docs/clinic.md): who may join it, and what each may do.
     pub policy: Option<RouterPolicy>,
     /// The TCP receive buffer of this process's links, bytes (the kernel caps it at
-    /// `net.core.rmem_max`): an observer of the room on a queued link keeps what arrives
-    /// while it waits for a CPU, rather than the router dropping it.
+    /// `net.core.rmem_max`): a process that hears the whole room keeps what arrives while it
+    /// waits for a CPU ([`OBSERVER_RECEIVE_BUFFER`]).
     pub receive_buffer: Option<u32>,
 }
 
@@ -188,9 +188,11 @@ impl Default for BusConfig {
     }
 }
 
-/// An observer's TCP receive buffer: about a second and a half of the demo's room (bus
-/// messages and previews, ~2.5 MB/s), so that the kernel's fair server holding its threads
-/// for 50 ms, or a slow moment, costs nothing; the router drops only after that.
+/// The TCP receive buffer of a process that hears the whole room (recorder, monitor,
+/// launcher): about a second and a half of the demo's room (bus messages and previews,
+/// ~2.5 MB/s), so that the kernel's fair server holding its threads for 50 ms, or a slow
+/// moment, costs nothing; only after that does the router drop for it (a queued link) or
+/// wait on it (the recorder's low-latency link).
 pub const OBSERVER_RECEIVE_BUFFER: u32 = 4 << 20;
 
 /// How long a link between hosts may stay silent before it is closed.
