@@ -354,11 +354,12 @@ fn a_stalled_client_holds_up_neither_the_room_nor_a_newcomer() {
 
 /// The same on one host: the gate's producer and consumer and the previews' publisher are the
 /// host's own nodes (low-latency links), the stalled client an observer of the room (the
-/// recorder, the monitor, the launcher). A low-latency link writes each message through to its
-/// socket in the thread that routes it, so an observer on one that stops reading stops the
-/// router's reading of the previews' publisher and of everything behind it (measured: the beam
-/// client heard 0 gate messages in the second, the newcomer none in 10 s). Observers therefore
-/// take queued links, which the router drops from when they are full.
+/// monitor, the launcher). A low-latency link writes each message through to its socket in
+/// the thread that routes it, so an observer on one that stops reading stops the router's
+/// reading of the previews' publisher and of everything behind it (measured: the beam client
+/// heard 0 gate messages in the second, the newcomer none in 10 s). Observers therefore take
+/// queued links, which the router drops from when they are full (the recorder, which must
+/// lose nothing, does not: nodekit::Seat::Archive).
 #[test]
 fn a_stalled_observer_of_the_host_holds_up_neither_the_gate_nor_a_newcomer() {
     stalled_client_holds_up_nothing("observer", true);
