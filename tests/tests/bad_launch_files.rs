@@ -52,12 +52,12 @@ fn an_unknown_key_is_named_with_its_line() {
 fn a_cpu_this_host_does_not_have_is_named_with_its_line() {
     let (e, text) = refuse(|t| {
         assert!(
-            t.contains("realtime = 48\ncpus = [1]\n"),
+            t.contains("realtime = 50\ncpus = [1]\n"),
             "launch/sim.toml moved its solver"
         );
         t.replacen(
-            "realtime = 48\ncpus = [1]\n",
-            "realtime = 48\ncpus = [1000]\n",
+            "realtime = 50\ncpus = [1]\n",
+            "realtime = 50\ncpus = [1000]\n",
             1,
         )
     });

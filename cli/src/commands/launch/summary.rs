@@ -506,14 +506,34 @@ pub fn lock(shared: &Shared) -> std::sync::MutexGuard<'_, Collector> {
 /// launcher is the host's router: its Zenoh threads only queue each sample, and a thread of
 /// normal priority counts them. The summary is a report of what was sent, not a consumer
 /// that acts: it opens the envelopes without checking signatures (a check per message
-/// costs ~75 µs here, a tenth of a core for the whole room).
+/// costs ~75 µs here, a tenth of a core for the whole room). It subscribes to what it counts
+/// and no more: a subscriber to the previews has the detectors encode them (~10 % of a core
+/// for the two, BENCHMARKS.md) and the router carry them, for nobody when no monitor runs.
 pub fn collect(bus: &Bus, shared: &Shared) -> Result<Vec<Subscription>, BusError> {
-    use messages::{Message, TopicKind};
+    use messages::{CameraId, Message, TopicKind};
     let names = bus.names().clone();
     let (tx, rx) = std::sync::mpsc::channel::<(String, Vec<u8>)>();
-    let subscription = bus.subscribe_raw(&names.everything(), move |key, bytes| {
-        let _ = tx.send((key.to_owned(), bytes.to_vec()));
-    })?;
+    let mut keys = vec![
+        names.gate().key().to_owned(),
+        names.gaze().key().to_owned(),
+        names.motion().key().to_owned(),
+        names.events().key().to_owned(),
+        names.health_all().key().to_owned(),
+    ];
+    for camera in CameraId::BOTH {
+        keys.push(names.camera_state(camera).key().to_owned());
+        keys.push(names.features(camera).key().to_owned());
+    }
+    let subscriptions = keys
+        .iter()
+        .map(|key| {
+            let tx = tx.clone();
+            bus.subscribe_raw(key, move |key, bytes| {
+                let _ = tx.send((key.to_owned(), bytes.to_vec()));
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    drop(tx);
     let c = shared.clone();
     std::thread::Builder::new()
         .name("summary".into())
@@ -549,5 +569,5 @@ pub fn collect(bus: &Bus, shared: &Shared) -> Result<Vec<Subscription>, BusError
             key: String::new(),
             source: Box::new(e),
         })?;
-    Ok(vec![subscription])
+    Ok(subscriptions)
 }
