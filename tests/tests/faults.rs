@@ -614,10 +614,38 @@ impl Console {
             void,
             host_stall,
         };
+        // What an unsafe enable needs to be judged: each switch on in the window, by which
+        // ENABLE made when, against when the fault cleared and the gate's reasons meanwhile
+        // (the arbiter's settle counts from its last inhibit, which these times show).
         let unsafe_text = if unsafe_enables > 0 {
-            "  UNSAFE ENABLE"
+            let at = |t: i64| format!("{:+.2} ms", (t - t0) as f64 / 1e6);
+            let ons: Vec<String> = switches
+                .iter()
+                .filter(|(t, on, by)| *on && *t > t0 && *t <= cleared + hold && !made_before(*by))
+                .map(|(t, _, by)| {
+                    let made_at = by
+                        .and_then(|seq| made.get(&seq))
+                        .map_or("?".into(), |m| at(*m));
+                    format!("on {} by ENABLE {by:?} made {made_at}", at(*t))
+                })
+                .collect();
+            let reasons: Vec<String> = self
+                .reason_changes
+                .lock()
+                .unwrap()
+                .iter()
+                .filter(|(t, _)| *t >= t0 - MS && *t <= cleared + hold)
+                .map(|(t, r)| format!("{} {r}", at(*t)))
+                .collect();
+            format!(
+                "  UNSAFE ENABLE: {}; cleared {}, hold {:.0} ms; the gate's reasons: {}",
+                ons.join(", "),
+                at(cleared),
+                hold as f64 / 1e6,
+                reasons.join(", ")
+            )
         } else {
-            ""
+            String::new()
         };
         match (&outcome.void, &outcome.host_stall) {
             (Some(void), _) => println!("fault {:<34} VOID: {void}{unsafe_text}", outcome.fault),
@@ -913,15 +941,26 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
             },
             |r, _, _| {
                 // The forger goes on for 50 ms at the cameras' rate.
+                let mut last_put = 0;
                 for _ in 0..11 {
                     std::thread::sleep(Duration::from_micros(4464));
                     let mut g = healthy_gaze(r.ids());
                     g.pose = Ok(Default::default());
                     g.confidence = 1.0;
                     let bytes = r.forged("solver", &gaze_key, &g);
+                    last_put = realtime_ns();
                     r.put_raw(&gaze_key, bytes);
                 }
-                realtime_ns()
+                let cleared = realtime_ns();
+                // The console runs below the gating path: a preemption here lengthens the
+                // window in which an enable counts as unsafe.
+                if cleared - last_put > MS {
+                    println!(
+                        "faults: the console read its clock {:.2} ms after starting its last forged put",
+                        (cleared - last_put) as f64 / 1e6
+                    );
+                }
+                cleared
             },
         ));
         outcomes.push(r.fault(
