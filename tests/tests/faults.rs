@@ -585,10 +585,11 @@ impl Console {
                 .collect::<Vec<_>>()
                 .join(", ")
         );
-        let unsafe_enables = switches
+        let unsafe_ons: Vec<&(i64, bool, Option<u64>)> = switches
             .iter()
             .filter(|(t, on, by)| *on && *t > t0 && *t <= cleared + hold && !made_before(*by))
-            .count();
+            .collect();
+        let unsafe_enables = unsafe_ons.len();
         let off_after_ns = off_ns - t0;
         // Over the bound by no more than the host withheld: the hypervisor's steal from every
         // CPU, or the kernel running other tasks while the beam interface's loop was ready
@@ -619,9 +620,8 @@ impl Console {
         // (the arbiter's settle counts from its last inhibit, which these times show).
         let unsafe_text = if unsafe_enables > 0 {
             let at = |t: i64| format!("{:+.2} ms", (t - t0) as f64 / 1e6);
-            let ons: Vec<String> = switches
+            let ons: Vec<String> = unsafe_ons
                 .iter()
-                .filter(|(t, on, by)| *on && *t > t0 && *t <= cleared + hold && !made_before(*by))
                 .map(|(t, _, by)| {
                     let made_at = by
                         .and_then(|seq| made.get(&seq))
