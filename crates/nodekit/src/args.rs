@@ -27,6 +27,17 @@ pub enum Seat {
     Archive,
 }
 
+impl Seat {
+    /// Its link to the router: whether low-latency (`remote`: a link to another host, queued
+    /// whatever the seat), and its TCP receive buffer.
+    pub fn link(self, remote: bool) -> (bool, Option<u32>) {
+        (
+            !remote && self != Seat::Observer,
+            (self != Seat::Gating).then_some(transport::OBSERVER_RECEIVE_BUFFER),
+        )
+    }
+}
+
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Mode {
     Client,
@@ -140,6 +151,7 @@ impl NodeArgs {
         };
         // Across hosts: a link that queues and drops, closed within a second of silence.
         let remote = tls.is_some();
+        let (low_latency, receive_buffer) = seat.link(remote);
         Ok(BusConfig {
             mode: match self.zenoh_mode {
                 Mode::Client => ZenohMode::Client,
@@ -147,12 +159,12 @@ impl NodeArgs {
             },
             listen: self.listen.clone(),
             connect: self.connect.clone(),
-            low_latency: !remote && seat != Seat::Observer,
+            low_latency,
             tls,
             remote_links: remote,
             credentials,
             policy: None,
-            receive_buffer: (seat != Seat::Gating).then_some(transport::OBSERVER_RECEIVE_BUFFER),
+            receive_buffer,
         })
     }
 }
@@ -284,4 +296,20 @@ fn identity(
     }
     trust.retain(keep);
     Ok(Identity::new(Some(signer), Some(trust)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Seat;
+    use transport::OBSERVER_RECEIVE_BUFFER as BUFFER;
+
+    #[test]
+    fn each_seat_takes_its_link() {
+        assert_eq!(Seat::Gating.link(false), (true, None));
+        assert_eq!(Seat::Observer.link(false), (false, Some(BUFFER)));
+        assert_eq!(Seat::Archive.link(false), (true, Some(BUFFER)));
+        for seat in [Seat::Gating, Seat::Observer, Seat::Archive] {
+            assert!(!seat.link(true).0, "{seat:?} across hosts is queued");
+        }
+    }
 }

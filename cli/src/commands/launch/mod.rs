@@ -903,19 +903,20 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<ExitCode> {
     }
     let room = prepared.checked.room.clone();
     let names = Names::new(room.clone());
+    // An observer's link: the launcher hears the whole room for its summary, and the router
+    // must drop what it does not read in time rather than wait for it.
+    let (low_latency, receive_buffer) = nodekit::Seat::Observer.link(prepared.remote_tls.is_some());
     let bus = Bus::open(
         &BusConfig {
             mode: transport::ZenohMode::Client,
             listen: Vec::new(),
             connect: prepared.local.clone(),
-            // Queued: the launcher hears the whole room for its summary, and the router must
-            // drop what it does not read in time rather than wait for it (nodekit::Seat).
-            low_latency: false,
+            low_latency,
             tls: prepared.remote_tls.clone(),
             remote_links: prepared.remote_tls.is_some(),
             credentials,
             policy: None,
-            receive_buffer: Some(transport::OBSERVER_RECEIVE_BUFFER),
+            receive_buffer,
         },
         names.clone(),
         identity,
