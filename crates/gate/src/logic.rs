@@ -77,6 +77,21 @@ const MOTION_HISTORY: usize = 8;
 /// a clock: it is stale, and the deadlines inhibit for it; a clock behind ours dates them all.
 const SKEW_RUN: u32 = 16;
 
+/// How long, on our monotonic clock, such a run must have lasted too. A stall of the host or
+/// a retransmission holds a stream back and then delivers its backlog at once, every message
+/// of it late: a run of 16 arriving within milliseconds (latched on 2026-12-25 after a
+/// 147 ms stall). A clock behind ours keeps dating them late, however long we wait. Its
+/// messages are stale meanwhile, so the gate inhibits for them until the latch.
+const SKEW_RUN_NS: i64 = 1_000_000_000;
+
+/// A stream's newest messages in a row dated beyond the skew limit in our past.
+#[derive(Clone, Copy, Default)]
+struct LateRun {
+    count: u32,
+    /// Our monotonic clock at the arrival of the run's first message.
+    since_mono_ns: i64,
+}
+
 /// The streams whose producers' clocks are checked, each with its own run of late dates.
 #[derive(Clone, Copy)]
 enum Stream {
@@ -170,9 +185,8 @@ pub struct GateLogic {
     /// Our own realtime clock jumped: every validity we sign is suspect, and the beam
     /// interface refuses this run from then on.
     own_clock_jumped: bool,
-    /// Per [`Stream`]: how many of its newest messages in a row were dated beyond the skew
-    /// limit in our past.
-    dated_behind: [u32; 5],
+    /// Per [`Stream`]: its newest messages in a row dated beyond the skew limit in our past.
+    dated_behind: [LateRun; 5],
     notices: Vec<Notice>,
 }
 
@@ -211,7 +225,7 @@ impl GateLogic {
             last_published_ns: i64::MIN / 2,
             clock_offset_ns: None,
             own_clock_jumped: false,
-            dated_behind: [0; 5],
+            dated_behind: [LateRun::default(); 5],
             notices: Vec::new(),
         }
     }
@@ -370,6 +384,7 @@ impl GateLogic {
             camera.calibration_id,
             None,
             camera.produced_ns,
+            mono_ns,
             real_ns,
         );
         self.cameras[camera.camera.index()] = Some(camera.status);
@@ -393,6 +408,7 @@ impl GateLogic {
             motion.calibration_id,
             None,
             motion.produced_ns,
+            mono_ns,
             real_ns,
         );
         let history = &mut self.motion[motion.camera.index()];
@@ -412,6 +428,7 @@ impl GateLogic {
             gaze.calibration_id,
             Some(gaze.plan_id),
             gaze.produced_ns,
+            mono_ns,
             real_ns,
         );
         self.gaze = Some((gaze, mono_ns));
@@ -474,6 +491,7 @@ impl GateLogic {
         calibration: CalibrationId,
         plan: Option<PlanId>,
         produced_ns: i64,
+        mono_ns: i64,
         real_ns: i64,
     ) {
         if calibration != self.settings.calibration_id {
@@ -510,20 +528,26 @@ impl GateLogic {
                 ),
             );
         } else if behind > limit {
-            *run += 1;
-            if *run >= SKEW_RUN {
+            if run.count == 0 {
+                run.since_mono_ns = mono_ns;
+            }
+            run.count = run.count.saturating_add(1);
+            let lasted_ns = mono_ns - run.since_mono_ns;
+            if run.count >= SKEW_RUN && lasted_ns >= SKEW_RUN_NS {
+                let count = run.count;
                 self.latch(
                     Reason::ClockSkew,
                     format!(
-                        "{what}: {SKEW_RUN} messages in a row produced more than {:.1} ms \
-                         behind the arbiter's clock (newest {:.1} ms)",
+                        "{what}: {count} messages in a row over {:.0} ms produced more than \
+                         {:.1} ms behind the arbiter's clock (newest {:.1} ms)",
+                        lasted_ns as f64 / 1e6,
                         limit as f64 / 1e6,
                         behind as f64 / 1e6
                     ),
                 );
             }
         } else {
-            *run = 0;
+            run.count = 0;
         }
     }
 

@@ -553,7 +553,7 @@ fn mismatched_ids_clock_skew_and_drops_latch() {
 }
 
 #[test]
-fn a_late_delivery_is_stale_and_a_clock_behind_ours_latches_once_it_dates_a_run() {
+fn a_late_delivery_or_a_backlog_is_stale_and_a_clock_behind_ours_latches_once_it_dates_a_second() {
     let (mut logic, t) = enabled_logic();
     // One sample delivered 100 ms after it was made (a busy machine): stale, no latch.
     let mut g = gaze(t - 100 * MS, 0.0);
@@ -568,15 +568,32 @@ fn a_late_delivery_is_stale_and_a_clock_behind_ours_latches_once_it_dates_a_run(
         "a late delivery does not latch"
     );
 
-    // A producer whose clock runs 100 ms behind ours dates every message in our past: the
-    // run of them latches.
+    // A stalled host, then the backlog of 150 ms of one stream delivered at once (40
+    // messages, every one of them late): stale, no latch, and the gate enables again.
     let (mut logic, t) = enabled_logic();
+    let after = t + 150 * MS;
+    for i in 0..40 {
+        let made = t + i * 3_750_000;
+        let now = after + i * 50_000;
+        logic.on_motion(motion(CameraId::Left, made, 0), now, now);
+        let (gate, _) = logic.on_tick(now, now, 0).expect("heartbeat");
+        assert_ne!(gate.mode, ArbiterMode::LatchedFault, "backlog message {i}");
+    }
+    let gate = steady(&mut logic, after + 2 * MS, 250);
+    assert_eq!(gate.state, GateState::Enable, "{}", gate.reasons);
+
+    // A producer whose clock runs 100 ms behind ours dates every message in our past: the
+    // run of them latches once it has lasted SKEW_RUN_NS, and not before.
+    let (mut logic, t) = enabled_logic();
+    let period = 4_464_286;
+    let messages = SKEW_RUN_NS / period + 1;
+    assert!(messages > i64::from(SKEW_RUN));
     let mut mode = None;
-    for i in 0..i64::from(SKEW_RUN) {
-        let now = t + i * MS;
+    for i in 0..=messages {
+        let now = t + i * period;
         logic.on_motion(motion(CameraId::Left, now - 100 * MS, 0), now, now);
         mode = Some(logic.on_tick(now, now, 0).expect("heartbeat").0.mode);
-        if i + 1 < i64::from(SKEW_RUN) {
+        if i * period < SKEW_RUN_NS {
             assert_ne!(mode, Some(ArbiterMode::LatchedFault), "message {i}");
         }
     }
