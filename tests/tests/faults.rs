@@ -333,8 +333,15 @@ impl Console {
         let mut reset_at = Instant::now();
         let mut referenced_at: Option<Instant> = None;
         while !self.beam_on() {
+            // What has arrived is read before the deadline is judged: a console held off
+            // its CPU past the deadline must not miss a beam-on that came meanwhile.
+            let overdue = Instant::now() >= deadline;
+            self.pump(Duration::from_millis(20));
+            if self.beam_on() {
+                break;
+            }
             assert!(
-                Instant::now() < deadline,
+                !overdue,
                 "the beam did not come on within {timeout:?}; last events: {:?}\n{}",
                 &self.texts[self.texts.len().saturating_sub(12)..],
                 {
@@ -359,7 +366,6 @@ impl Console {
                     referenced_at = Some(reset_at);
                 }
             }
-            self.pump(Duration::from_millis(20));
         }
     }
 
@@ -436,13 +442,18 @@ impl Console {
         let t0 = realtime_ns();
         inject(self);
         let deadline = Instant::now() + Duration::from_secs(3);
-        while !self.beam[from_beam..].iter().any(|(_, on)| !on) {
+        let off = |beam: &[(i64, bool)]| beam[from_beam..].iter().any(|(_, on)| !on);
+        while !off(&self.beam) {
+            // Judged after reading what has arrived: a console held off its CPU for the
+            // whole wait must not miss a beam-off the beam interface made in time (its
+            // latency is the beam interface's own date, below).
+            let overdue = Instant::now() >= deadline;
+            self.pump(Duration::from_millis(5));
             assert!(
-                Instant::now() < deadline,
+                !overdue || off(&self.beam),
                 "{fault}: the beam stayed on; events {:?}",
                 &self.texts[self.texts.len().saturating_sub(10)..]
             );
-            self.pump(Duration::from_millis(5));
         }
         let (steal_after, beam_waited_after, seen_off_ns) =
             (host_steal_ns(), run_delay_ns(beam_pid), realtime_ns());

@@ -13,7 +13,10 @@ fn frames_from_both_cameras_reach_the_gate() {
     let file = sim_launch_file(&room, free_port(), |t| at_rate(t, FUNCTIONAL_FPS));
     let summary = scratch_dir(&room).join("summary.json");
     let mut launch = Launch::start(&file, &["--summary", summary.to_str().unwrap()]);
-    let status = launch.stream_for(Duration::from_secs(7));
+    // 5 s from the first switch on (the reference and the settle first, longer on a busy
+    // machine, never shorter): a fixed run from the cameras' start left too little of them.
+    let beam_on = |l: &str| l.contains("BEAM ON");
+    let status = launch.stream_until(Some(("beam on", &beam_on)), Duration::from_secs(5));
     assert!(
         status.success(),
         "eyegate failed: {status}\n{}",
@@ -24,7 +27,7 @@ fn frames_from_both_cameras_reach_the_gate() {
         serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     for camera in ["left", "right"] {
         let c = &s["cameras"][camera];
-        // 7 s at 112 fps, less the start of the chain.
+        // At least 5 s at 112 fps.
         assert!(
             c["frames_published"].as_u64().unwrap() > 500,
             "{camera}: {c}"
