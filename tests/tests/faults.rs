@@ -401,7 +401,8 @@ impl Console {
     }
 
     /// Injects one fault with the beam on: `inject` runs at t0, `clear` removes the fault
-    /// and returns when it is gone. The beam must be off by t0 + 15 ms, for one of
+    /// and returns the console's clock read just before the action that removed it (the
+    /// fault lasted at least until then). The beam must be off by t0 + 15 ms, for one of
     /// `reasons` (names of gate reasons, or words of the beam interface's why), and stay off
     /// until the fault is cleared.
     fn fault(
@@ -675,6 +676,20 @@ impl Console {
 }
 
 /// An operator's reset of the latch after `delay`; returns when it was sent.
+/// Says when the console, which runs below the gating path, finished the action that
+/// cleared a fault more than the hold's 5 ms margin after its clock read `cleared` before
+/// it: the window in which an enable counts as unsafe (from `cleared`) was then shorter
+/// than it could be (1.0–2.5 ms after a SIGCONT is usual: the resumed node preempts us).
+fn lagged(cleared: i64, action: &str) {
+    let lag = realtime_ns() - cleared;
+    if lag > 5 * MS {
+        println!(
+            "faults: the console finished {action} {:.2} ms after reading its clock",
+            lag as f64 / 1e6
+        );
+    }
+}
+
 fn reset_after(console: &mut Console, delay: Duration) -> i64 {
     std::thread::sleep(delay);
     console.pump(Duration::ZERO);
@@ -826,8 +841,14 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
                         }
                     }
                     std::thread::sleep(Duration::from_millis(30));
+                    // Read before the SIGCONT: the resumed node and the chain catching up
+                    // run above the console, which read its clock 10 ms after the signal
+                    // once (2026-12-25) and counted the arbiter's settle, begun on the
+                    // node's return, as 10 ms short.
+                    let cleared = realtime_ns();
                     kill(pid, libc::SIGCONT);
-                    realtime_ns()
+                    lagged(cleared, "its SIGCONT");
+                    cleared
                 },
             ));
         }
@@ -962,16 +983,10 @@ fn injected_faults_turn_the_beam_off_within_15_ms_and_never_enable_it_unsafely()
                     last_put = realtime_ns();
                     r.put_raw(&gaze_key, bytes);
                 }
-                let cleared = realtime_ns();
-                // The console runs below the gating path: a preemption here lengthens the
-                // window in which an enable counts as unsafe.
-                if cleared - last_put > MS {
-                    println!(
-                        "faults: the console read its clock {:.2} ms after starting its last forged put",
-                        (cleared - last_put) as f64 / 1e6
-                    );
-                }
-                cleared
+                // The arbiter's settle counts from the refusal of the last forged sample,
+                // which comes after the put began.
+                lagged(last_put, "its last forged put");
+                last_put
             },
         ));
         outcomes.push(r.fault(
