@@ -675,7 +675,6 @@ impl Console {
     }
 }
 
-/// An operator's reset of the latch after `delay`; returns when it was sent.
 /// Says when the console, which runs below the gating path, finished the action that
 /// cleared a fault more than the hold's 5 ms margin after its clock read `cleared` before
 /// it: the window in which an enable counts as unsafe (from `cleared`) was then shorter
@@ -690,6 +689,7 @@ fn lagged(cleared: i64, action: &str) {
     }
 }
 
+/// An operator's reset of the latch after `delay`; returns when it was sent.
 fn reset_after(console: &mut Console, delay: Duration) -> i64 {
     std::thread::sleep(delay);
     console.pump(Duration::ZERO);
